@@ -1,0 +1,31 @@
+"""``python -m robot_bridge``: the robot bridge service."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from robot_bridge.config import BridgeConfig
+from robot_bridge.handler import BridgeHandler
+from robot_bridge.limits import JointLimits
+from robot_bridge.mujoco_backend import MujocoBackend
+from schemas.keys import Keys
+from services.app import service_main
+from services.config_io import load_config
+from services.errors import ConfigError
+from services.handler import ServiceHandler
+from services.robot.kinematics import RobotKinematics
+
+
+def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
+    """Build the bridge for the configured backend."""
+    cfg = load_config(BridgeConfig, ns.service_config, ns.set)
+    kin = RobotKinematics()
+    limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    if cfg.backend != "mujoco":
+        raise ConfigError(f"BridgeConfig.backend: {cfg.backend!r} is not available yet")
+    return BridgeHandler(cfg, keys, limits, kin.home_q, MujocoBackend(keys))
+
+
+if __name__ == "__main__":
+    sys.exit(service_main("bridge", make))

@@ -1,0 +1,64 @@
+"""Base models shared by every message and configuration.
+
+Every message carries a schema version, the time of the event it describes in the
+common time base (seconds), a sequence number and the name of its source.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
+
+SCHEMA_VERSION = 1
+"""The one message schema version this build speaks; any other is rejected."""
+
+N_JOINTS = 7
+"""Sliding track (prismatic) followed by the six revolute joints of the Smart-Six."""
+
+MAX_STAMP_S = 1.0e10
+"""Largest accepted event time [s] (about year 2286 in Unix time)."""
+
+
+class FrozenModel(BaseModel):
+    """A validated, immutable model: unknown fields, NaN and inf are rejected."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("value must be finite")
+    return v
+
+
+Finite = Annotated[float, AfterValidator(_finite)]
+Vec2 = tuple[Finite, Finite]
+Vec3 = tuple[Finite, Finite, Finite]
+Vec4 = tuple[Finite, Finite, Finite, Finite]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+JointVec = Annotated[tuple[Finite, ...], Field(min_length=N_JOINTS, max_length=N_JOINTS)]
+SourceName = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_\-]{0,63}$")]
+Stamp = Annotated[float, Field(ge=0.0, le=MAX_STAMP_S)]
+
+
+class Message(FrozenModel):
+    """Common header of every message on the bus.
+
+    ``stamp`` is the time of the event the message describes (exposure time for a frame,
+    sample time for a joint state), in seconds of the common time base: simulated time in
+    lockstep, the control PC's wall clock in real time.
+    """
+
+    version: int = SCHEMA_VERSION
+    stamp: Stamp  # [s] event time in the common time base
+    seq: Annotated[int, Field(ge=0)]  # per-publisher sequence number
+    source: SourceName  # name of the publishing service
+
+    @field_validator("version")
+    @classmethod
+    def _known_version(cls, v: int) -> int:
+        if v != SCHEMA_VERSION:
+            raise ValueError(f"unknown schema version {v} (this build speaks {SCHEMA_VERSION})")
+        return v

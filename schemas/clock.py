@@ -1,0 +1,45 @@
+"""Clock tick, lockstep acknowledgement and clock-offset exchange."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field
+
+from schemas.base import Message, Stamp
+
+Seq = Annotated[int, Field(ge=0)]
+
+
+class ClockTick(Message):
+    """Lockstep tick ``step`` at simulated time ``stamp``, published by the simulator.
+
+    ``watermarks`` maps every stream key published up to the previous step (as reported in
+    the acknowledgements, plus the simulator's own outputs for this step) to its last
+    sequence number: a participant processes the tick only once it has received everything
+    up to those numbers on the streams it subscribes to, which makes a run deterministic.
+    """
+
+    step: Seq
+    rnd: Annotated[int, Field(ge=0, le=7)] = 0  # round within the step
+    episode: Seq = 0  # changes when the simulator starts a new throw from home
+    dt: Annotated[float, Field(gt=0.0, le=1.0)]  # [s] control period
+    watermarks: dict[str, Seq] = Field(default_factory=dict)
+
+
+class LockstepAck(Message):
+    """A participant has finished step ``step``; ``published`` = last seq per stream key."""
+
+    step: Seq
+    rnd: Annotated[int, Field(ge=0, le=7)] = 0
+    published: dict[str, Seq] = Field(default_factory=dict)
+
+
+class TimeSyncReply(Message):
+    """Answer to an NTP-style query: the server's receive and transmit times.
+
+    ``stamp`` is the server's transmit time; the client computes the offset
+    theta = ((t1 - t0) + (t2 - t3)) / 2 with its own send (t0) and receive (t3) times.
+    """
+
+    receive_time: Stamp  # [s] server clock when the query arrived (t1)

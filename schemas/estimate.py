@@ -1,0 +1,33 @@
+"""Trajectory estimate with catch point, published by the estimator service."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from schemas.base import Finite, Mat3, Message, Stamp, Vec3
+
+
+class TrajectoryEstimate(Message):
+    """State of the ball's flight at ``t_ref`` and where/when it crosses the goal plane.
+
+    All vectors in the world frame. ``stamp`` is the exposure time of the newest sample used.
+    When ``valid`` is False only ``reason`` and ``n_samples`` are meaningful.
+    """
+
+    valid: bool
+    reason: Annotated[str, Field(max_length=200)] = ""
+    method: Literal["paper", "best", "prior"] = "best"
+    n_samples: Annotated[int, Field(ge=0)] = 0
+    t_ref: Stamp = 0.0  # [s]
+    p0: Vec3 = (0.0, 0.0, 0.0)  # [m] position at t_ref
+    v0: Vec3 = (0.0, 0.0, 0.0)  # [m/s] velocity at t_ref
+    drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0  # [1/m]
+    residual_rms: Annotated[float, Field(ge=0.0)] = 0.0  # [-] normalised image units
+    catch_point: Vec3 = (0.0, 0.0, 0.0)  # [m]
+    catch_time: Stamp = 0.0  # [s]
+    catch_cov: Mat3 = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # [m^2]
+    stable_paper: bool = False  # successive catch points within half the palm side
+    stable_cov: bool = False  # catch-point standard deviation below the bound
+    update_s: Annotated[Finite, Field(ge=0.0, le=10.0)] = 0.0  # [s] compute time

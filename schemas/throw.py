@@ -1,0 +1,51 @@
+"""Throw request (a Zenoh query to the simulator) and throw result."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from schemas.base import Finite, FrozenModel, Message, Vec3
+
+
+class ExplicitThrow(FrozenModel):
+    """A throw given by its parameters instead of a seed."""
+
+    distance: Annotated[float, Field(ge=2.0, le=15.0)]  # [m] release to goal plane along x
+    flight_time: Annotated[float, Field(ge=0.3, le=2.0)]  # [s] release to goal plane
+    arrival_y: Annotated[float, Field(ge=-2.0, le=2.0)]  # [m] on the goal plane
+    arrival_z: Annotated[float, Field(ge=0.2, le=2.5)]  # [m] on the goal plane
+    release_height: Annotated[float, Field(ge=0.5, le=3.0)] = 1.8  # [m]
+    release_lateral: Annotated[float, Field(ge=-1.0, le=1.0)] = 0.0  # [m]
+
+
+class ThrowRequest(Message):
+    """Ask the simulator for one throw: by ``seed`` from the configured distribution, or explicit."""
+
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
+    explicit: ExplicitThrow | None = None
+
+    @model_validator(mode="after")
+    def _one_of(self) -> ThrowRequest:
+        if (self.seed is None) == (self.explicit is None):
+            raise ValueError("give exactly one of seed or explicit")
+        return self
+
+
+class ThrowResult(Message):
+    """How a throw ended, judged by the simulator from ground truth."""
+
+    throw_id: Annotated[int, Field(ge=0)]
+    seed: int | None
+    outcome: Literal["caught", "intercepted", "missed", "aborted"]
+    miss_distance: Annotated[float, Field(ge=0.0)]  # [m] ball centre to palm centre, closest
+    release_pos: Vec3  # [m]
+    release_vel: Vec3  # [m/s]
+    arrival_point: Vec3  # [m]
+    flight_time: Finite  # [s]
+    arrival_time: Finite  # [s] when the ball reached the goal plane / the hand
+    catch_time_error: Finite | None = None  # [s] last estimated catch time minus truth
+    catch_point_error: Finite | None = None  # [m] last estimated catch point minus truth
+    n_estimates: Annotated[int, Field(ge=0)] = 0
+    joint_limit_violations: Annotated[int, Field(ge=0)] = 0

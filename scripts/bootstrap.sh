@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Make this checkout runnable on a fresh machine: the system libraries MuJoCo's offscreen
+# rendering needs (EGL/Mesa), a virtual environment in .venv with the exact locked
+# versions, and the project itself. Safe to run again: it does only what is missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+need_apt=()
+for lib in libEGL.so.1 libGL.so.1 libOpenGL.so.0; do
+  ldconfig -p 2>/dev/null | grep -q "$lib" || need_apt+=("$lib")
+done
+if ! ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/*_dri.so >/dev/null 2>&1 \
+   && ! ls /usr/lib/*/libgallium* >/dev/null 2>&1; then
+  need_apt+=(mesa-dri)
+fi
+if [ ${#need_apt[@]} -gt 0 ]; then
+  echo "bootstrap: installing system libraries for offscreen rendering (${need_apt[*]})"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq \
+    libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "bootstrap: creating .venv"
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.ballcatch-lock
+if [ ! -f "$stamp" ] || ! cmp -s requirements.lock "$stamp"; then
+  echo "bootstrap: installing locked dependencies"
+  .venv/bin/python -m pip install -q --upgrade pip >/dev/null
+  .venv/bin/python -m pip install -q -r requirements.lock
+  .venv/bin/python -m pip install -q --no-deps -e .
+  cp requirements.lock "$stamp"
+fi

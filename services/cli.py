@@ -1,0 +1,193 @@
+"""``ballcatch``: the command line of the whole system.
+
+Subcommands: ``up`` (start a router and the services, optionally inject throws), ``throw``
+(inject one throw into a running system), ``campaign`` (N seeded throws, results to a
+folder), ``bench`` (benchmarks printing figures and JSON), ``router``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from schemas.keys import Keys
+from schemas.throw import ExplicitThrow
+from services.errors import BallCatchError
+from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zenoh_args_from
+
+
+def _up(ns: argparse.Namespace) -> int:
+    from services.launcher import ROLES, Launch, available, rounds_arg, wait_port
+    from services.throw_client import request_throw, result_line, wait_alive
+
+    run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    services = [s for s in ROLES[ns.role] if available(s)]
+    if ns.record is None:
+        services = [s for s in services if s != "dashboard"]
+    endpoint = f"tcp/{ns.host}:{ns.port}"
+    launch = Launch(run_dir)
+    print(f"run folder: {run_dir}")
+    try:
+        if not ns.no_router:
+            router_argv = ["services.router", "--listen", endpoint]
+            for e in ns.router_connect:
+                router_argv += ["--connect", e]
+            launch.start("router", router_argv)
+            if not wait_port(ns.host, ns.port):
+                print(f"router did not come up on {endpoint}; see {run_dir}/router.log")
+                return 1
+        common = ["--connect", endpoint, "--clock", ns.clock, "--robot", ns.robot]
+        for name in services:
+            argv = [_module(name), *common]
+            if name == "sim":
+                argv += ["--participants", rounds_arg(list(ROLES["all"]) if ns.role != "all"
+                                                      else services)]
+                argv += [f"--set={s}" for s in ns.sim_set]
+            if name == "dashboard" and ns.record is not None:
+                argv += ["--save", str(ns.record)]
+            launch.start(name, argv, env={"MUJOCO_GL": "egl"})
+        print("started: " + ", ".join(services))
+        if ns.throws == 0:
+            return _wait_forever(launch)
+        return _inject(ns, launch, services, endpoint, request_throw, result_line, wait_alive)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        codes = launch.stop()
+        bad = {n: c for n, c in codes.items() if c not in (0, None, -15)}
+        print("stopped" + (f" (exit codes {bad})" if bad else ""))
+
+
+def _module(name: str) -> str:
+    from services.launcher import SERVICE_MODULES
+
+    return SERVICE_MODULES[name]
+
+
+def _wait_forever(launch: object) -> int:
+    print("running; Ctrl-C stops everything")
+    while True:
+        time.sleep(0.5)
+        dead = launch.dead()  # type: ignore[attr-defined]
+        if dead:
+            print(f"service(s) exited: {dead}; stopping")
+            return 1
+
+
+def _inject(ns, launch, services, endpoint, request_throw, result_line, wait_alive) -> int:  # type: ignore[no-untyped-def]
+    import zenoh
+
+    keys = Keys(ns.robot)
+    conf = build_config(ZenohArgs(mode="client", connect=(endpoint,)))
+    outcomes: dict[str, int] = {}
+    with zenoh.open(conf) as session:
+        wait_alive(session, keys, [s for s in services if s != "dashboard"], timeout_s=120.0)
+        for i in range(ns.throws):
+            dead = launch.dead()
+            if dead:
+                print(f"service(s) exited: {dead}; see {launch.run_dir}")
+                return 1
+            r = request_throw(session, keys, seed=ns.seed + i)
+            outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+            print(result_line(r), flush=True)
+    n = ns.throws
+    caught = outcomes.get("caught", 0)
+    intercepted = caught + outcomes.get("intercepted", 0)
+    print(f"{n} throws: {caught} caught ({caught / n:.0%}), {intercepted} intercepted "
+          f"({intercepted / n:.0%}), {outcomes.get('missed', 0)} missed")
+    if ns.record is not None:
+        print(f"rerun recording: {ns.record}")
+    return 0
+
+
+def _throw(ns: argparse.Namespace) -> int:
+    import zenoh
+
+    from services.throw_client import request_throw, result_line
+
+    explicit = None
+    if ns.seed is None:
+        explicit = ExplicitThrow(distance=ns.distance, flight_time=ns.flight_time,
+                                 arrival_y=ns.arrival_y, arrival_z=ns.arrival_z,
+                                 release_height=ns.release_height)
+    with zenoh.open(build_config(zenoh_args_from(ns))) as session:
+        r = request_throw(session, Keys(ns.robot), seed=ns.seed, explicit=explicit,
+                          timeout_s=ns.timeout)
+    print(r.model_dump_json() if ns.json else result_line(r))
+    return 0
+
+
+def _bench(ns: argparse.Namespace) -> int:
+    from services import bench
+
+    result = bench.run(ns.what, ns)
+    print(json.dumps(result, indent=None if ns.json else 2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ballcatch`` argument parser."""
+    p = argparse.ArgumentParser(prog="ballcatch", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    up = sub.add_parser("up", help="start a router and the services on this machine")
+    up.add_argument("--role", choices=("all", "vision-pc", "control-pc", "control-pc-nosim",
+                                       "sim-host"), default="all")
+    up.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep")
+    up.add_argument("--throws", type=int, default=0, help="inject N seeded throws, then stop")
+    up.add_argument("--seed", type=int, default=0, help="seed of the first throw")
+    up.add_argument("--record", type=Path, default=None, help="write a Rerun recording (.rrd)")
+    up.add_argument("--run-dir", default="runs", help="parent folder of the run folder")
+    up.add_argument("--host", default="127.0.0.1", help="router listen address")
+    up.add_argument("--port", type=int, default=7447, help="router listen port")
+    up.add_argument("--router-connect", action="append", default=[],
+                    help="endpoint of the other host's router")
+    up.add_argument("--no-router", action="store_true", help="use a router started elsewhere")
+    up.add_argument("--robot", default="smartsix")
+    up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
+    up.set_defaults(func=_up)
+
+    th = sub.add_parser("throw", help="inject one throw into a running system")
+    add_zenoh_flags(th)
+    th.add_argument("--robot", default="smartsix")
+    th.add_argument("--seed", type=int, default=None)
+    th.add_argument("--distance", type=float, default=6.2)
+    th.add_argument("--flight-time", type=float, default=0.8)
+    th.add_argument("--arrival-y", type=float, default=0.0)
+    th.add_argument("--arrival-z", type=float, default=1.3)
+    th.add_argument("--release-height", type=float, default=1.8)
+    th.add_argument("--timeout", type=float, default=300.0)
+    th.add_argument("--json", action="store_true")
+    th.set_defaults(func=_throw)
+
+    be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
+    be.add_argument("what", choices=("transport", "sim", "vision", "estimator", "loop"))
+    be.add_argument("--json", action="store_true", help="one line of JSON")
+    be.add_argument("--n", type=int, default=0, help="samples / throws (0: default)")
+    be.add_argument("--seconds", type=float, default=10.0)
+    be.set_defaults(func=_bench)
+
+    ro = sub.add_parser("router", help="run a Zenoh router")
+    add_zenoh_flags(ro)
+    ro.set_defaults(func=lambda ns: __import__("services.router").router.main(
+        ["--mode", "router", *sum((["--listen", e] for e in ns.listen), []),
+         *sum((["--connect", e] for e in ns.connect), [])]))
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``ballcatch`` console script."""
+    ns = build_parser().parse_args(argv)
+    try:
+        return int(ns.func(ns))
+    except BallCatchError as exc:
+        print(f"ballcatch: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""``ballcatch up``: a Zenoh router and every service as its own process on this machine.
+
+Each service's log goes into the run folder; Ctrl-C (or the end of ``--throws``) stops them
+all with SIGTERM, then SIGKILL for any that has not exited within the grace period.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SERVICE_MODULES: dict[str, str] = {
+    "sim": "sim_service",
+    "bridge": "robot_bridge",
+    "vision": "vision_service",
+    "estimator": "estimator_service",
+    "controller": "controller_service",
+    "dashboard": "services.dashboard",
+}
+
+ROLES: dict[str, tuple[str, ...]] = {
+    "all": ("sim", "bridge", "vision", "estimator", "controller", "dashboard"),
+    "vision-pc": ("vision",),
+    "control-pc": ("sim", "bridge", "estimator", "controller", "dashboard"),
+    "control-pc-nosim": ("bridge", "estimator", "controller", "dashboard"),
+    "sim-host": ("sim",),
+}
+
+LOCKSTEP_ROUNDS = (("bridge", "vision", "estimator"), ("controller",), ("bridge",))
+
+
+def available(name: str) -> bool:
+    """True when the service's package can be run with ``python -m``."""
+    mod = SERVICE_MODULES[name]
+    main = f"{mod}.__main__" if "." not in mod else mod
+    try:
+        return importlib.util.find_spec(main) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def rounds_arg(services: list[str]) -> str:
+    """The ``--participants`` flag of the simulator for the services that run."""
+    rounds = [",".join(n for n in r if n in services) for r in LOCKSTEP_ROUNDS]
+    return "|".join(rounds)
+
+
+def wait_port(host: str, port: int, timeout_s: float = 20.0) -> bool:
+    """Wait until something accepts TCP connections on host:port."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex((host, port)) == 0:
+                return True
+        time.sleep(0.1)
+    return False
+
+
+@dataclass
+class Launch:
+    """The processes of one run."""
+
+    run_dir: Path
+    procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> None:
+        """Start one process with its log in the run folder."""
+        log = open(self.run_dir / f"{name}.log", "wb")  # noqa: SIM115 - lives with the process
+        self.procs[name] = subprocess.Popen(
+            [sys.executable, "-m", *argv], stdout=log, stderr=subprocess.STDOUT,
+            env={**os.environ, **(env or {})}, start_new_session=True,
+        )
+
+    def dead(self) -> list[str]:
+        """Names of processes that have exited."""
+        return [n for n, p in self.procs.items() if p.poll() is not None]
+
+    def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
+        """SIGTERM the services, then the router; SIGKILL whatever outlives ``grace_s``."""
+        self._terminate([n for n in self.procs if n != "router"], grace_s)
+        self._terminate([n for n in self.procs if n == "router"], grace_s)
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def _terminate(self, names: list[str], grace_s: float) -> None:
+        for n in names:
+            if self.procs[n].poll() is None:
+                self.procs[n].send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for n in names:
+            p = self.procs[n]
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -1,0 +1,269 @@
+"""A service process on Zenoh: session, typed subscriptions, emitter, health, liveliness.
+
+:class:`ZenohNode` owns the session. Subscriptions decode and validate in Zenoh's callback
+thread and put the message into the node's inbox; a malformed payload is counted and
+logged (rate-limited), never raised. The service's own thread drains the inbox in a fixed
+order and calls its :class:`~services.handler.ServiceHandler`.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import zenoh
+
+from schemas.base import Message
+from schemas.camera import CameraFrameHeader
+from schemas.health import ServiceHealth
+from schemas.keys import Keys
+from services.codec import decode, encode
+from services.errors import LockstepError, MessageError
+from services.handler import SeqEmitterBase, Sub
+from services.log import log_event
+from services.qos import qos_for
+from services.zenoh_config import ZenohArgs, build_config
+
+M = TypeVar("M", bound=Message)
+
+MAX_FRAME_BYTES = 8192 * 8192 * 3
+
+
+@dataclass
+class Inbox:
+    """Validated messages of one subscription, waiting for the service thread."""
+
+    sub: Sub
+    items: deque[tuple[Message, bytes | None]] = field(default_factory=deque)
+    last_seq: int = -1  # highest sequence number accepted
+    last_stamp: float = -1.0
+    received: int = 0
+    rejected: int = 0
+    stale: int = 0
+    dropped: int = 0  # latest-only: older samples replaced by a newer one
+
+
+class ZenohNode:
+    """One Zenoh session with the project's typed helpers.
+
+    Args:
+        name: service name (``source`` of every message it publishes).
+        zargs: Zenoh flags.
+        keys: key expressions of the robot this service belongs to.
+    """
+
+    def __init__(self, name: str, zargs: ZenohArgs, keys: Keys, logger: logging.Logger) -> None:
+        """Open the session and declare the liveliness token."""
+        self.name = name
+        self.keys = keys
+        self.log = logger
+        self.session = zenoh.open(build_config(zargs))
+        self._cond = threading.Condition()
+        self._inboxes: dict[str, Inbox] = {}
+        self._internal: dict[str, Inbox] = {}
+        self._subscribers: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._queryables: list[Any] = []
+        self.emitter = ZenohEmitter(self)
+        self.counters: dict[str, int] = {}
+        self._started = time.monotonic()
+        self._token = self.session.liveliness().declare_token(keys.alive(name))
+        self._closed = False
+
+    # ----------------------------------------------------------------- subscriptions
+    def subscribe(self, sub: Sub) -> Inbox:
+        """Declare a subscription whose validated messages land in an :class:`Inbox`."""
+        inbox = Inbox(sub)
+        self._inboxes[sub.key] = inbox
+        self._declare(inbox)
+        return inbox
+
+    def subscribe_internal(self, sub: Sub) -> Inbox:
+        """A subscription of the runtime itself (ticks, acks): not drained by :meth:`drain`."""
+        inbox = Inbox(sub)
+        self._internal[sub.key] = inbox
+        self._declare(inbox)
+        return inbox
+
+    def take(self, inbox: Inbox, timeout_s: float) -> Message | None:
+        """Pop the oldest message of an inbox, waiting up to ``timeout_s``; None on timeout."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: bool(inbox.items) or self._closed, timeout_s):
+                return None
+            if not inbox.items:
+                return None
+            return inbox.items.popleft()[0]
+
+    def _declare(self, inbox: Inbox) -> None:
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self._accept(inbox, sample)
+
+        self._subscribers.append(self.session.declare_subscriber(inbox.sub.key, on_sample))
+
+    def _accept(self, inbox: Inbox, sample: zenoh.Sample) -> None:
+        try:
+            msg, payload = self._decode(inbox.sub, sample)
+        except MessageError as exc:
+            with self._cond:
+                inbox.rejected += 1
+                n = inbox.rejected
+            if n <= 5 or n % 1000 == 0:
+                log_event(self.log, logging.WARNING, "rejected message", key=inbox.sub.key,
+                          error=str(exc), rejected=n)
+            return
+        with self._cond:
+            if msg.seq <= inbox.last_seq and msg.stamp <= inbox.last_stamp:
+                inbox.stale += 1  # a replay or a duplicate: older in both seq and time
+                inbox.rejected += 1
+                return
+            inbox.last_seq = msg.seq
+            inbox.last_stamp = max(inbox.last_stamp, msg.stamp)
+            inbox.received += 1
+            if inbox.sub.latest_only and inbox.items:
+                inbox.dropped += len(inbox.items)
+                inbox.items.clear()
+            inbox.items.append((msg, payload))
+            self._cond.notify_all()
+
+    @staticmethod
+    def _decode(sub: Sub, sample: zenoh.Sample) -> tuple[Message, bytes | None]:
+        if not sub.frames:
+            return decode(sub.cls, sample.payload.to_bytes()), None
+        att = sample.attachment
+        if att is None:
+            raise MessageError(f"{sub.key}: frame without header attachment")
+        header = decode(CameraFrameHeader, att.to_bytes())
+        payload = sample.payload.to_bytes()
+        if len(payload) != header.payload_size() or len(payload) > MAX_FRAME_BYTES:
+            raise MessageError(
+                f"{sub.key}: payload of {len(payload)} bytes, header announces "
+                f"{header.payload_size()} ({header.roi.w}x{header.roi.h}x3)"
+            )
+        return header, payload
+
+    def drain(
+        self, watermarks: dict[str, int] | None = None
+    ) -> list[tuple[str, Message, bytes | None]]:
+        """Take waiting messages: keys in subscription order, each in arrival order.
+
+        With ``watermarks`` (lockstep), only messages up to each key's watermark are taken;
+        later ones (published in the current round) wait for the next tick, so delivery
+        does not depend on network timing.
+        """
+        out: list[tuple[str, Message, bytes | None]] = []
+        with self._cond:
+            for key, inbox in self._inboxes.items():
+                limit = None if watermarks is None else watermarks.get(key, -1)
+                while inbox.items and (limit is None or inbox.items[0][0].seq <= limit):
+                    msg, payload = inbox.items.popleft()
+                    out.append((key, msg, payload))
+        return out
+
+    def wait_for(self, watermarks: dict[str, int], timeout_s: float) -> None:
+        """Block until every subscribed key in ``watermarks`` reached its sequence number.
+
+        Raises:
+            LockstepError: naming the keys still missing after ``timeout_s``.
+        """
+        boxes = self._inboxes | self._internal
+        relevant = {k: s for k, s in watermarks.items() if k in boxes}
+
+        def done() -> bool:
+            return all(boxes[k].last_seq >= s for k, s in relevant.items())
+
+        with self._cond:
+            if not self._cond.wait_for(done, timeout=timeout_s):
+                missing = {
+                    k: (boxes[k].last_seq, s) for k, s in relevant.items() if boxes[k].last_seq < s
+                }
+                raise LockstepError(f"{self.name}: no data after {timeout_s}s on {missing}")
+
+    def wait_any(self, timeout_s: float) -> bool:
+        """Block until some inbox holds a message; False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(
+                lambda: any(i.items for i in self._inboxes.values()), timeout=timeout_s
+            )
+
+    def notify(self) -> None:
+        """Wake any thread waiting on the inbox (used at shutdown)."""
+        with self._cond:
+            self._cond.notify_all()
+
+    # ------------------------------------------------------------------ publishing
+    def put(self, key: str, data: bytes, attachment: bytes | None = None) -> None:
+        """Publish raw bytes on ``key`` with the stream's QoS (publisher declared once)."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            q = qos_for(key)
+            pub = self.session.declare_publisher(
+                key, congestion_control=q.congestion, priority=q.priority, express=q.express
+            )
+            self._publishers[key] = pub
+        pub.put(data, attachment=attachment)
+
+    def queryable(self, key: str, handler: Any) -> None:
+        """Declare a queryable; ``handler(query)`` runs in Zenoh's thread."""
+        self._queryables.append(self.session.declare_queryable(key, handler))
+
+    # ---------------------------------------------------------------------- health
+    def inbox_counters(self) -> dict[str, int]:
+        """Received / rejected / stale / dropped per subscribed key."""
+        out: dict[str, int] = {}
+        with self._cond:
+            for key, ib in self._inboxes.items():
+                tail = key.split("/", 2)[-1]
+                out[f"{tail}:received"] = ib.received
+                out[f"{tail}:rejected"] = ib.rejected
+                out[f"{tail}:stale"] = ib.stale
+                out[f"{tail}:dropped"] = ib.dropped
+        return out
+
+    def total_rejected(self) -> int:
+        """Rejected messages over all subscriptions."""
+        with self._cond:
+            return sum(ib.rejected for ib in self._inboxes.values())
+
+    def publish_health(self, stamp: float, state: str, extra: dict[str, int]) -> None:
+        """Publish a :class:`ServiceHealth` report."""
+        counters = self.inbox_counters() | self.counters | extra
+        self.emitter.emit(
+            self.keys.health(self.name), ServiceHealth, stamp=stamp, state=state,
+            uptime_s=time.monotonic() - self._started, counters=counters,
+        )
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for s in self._subscribers:
+            s.undeclare()
+        for q in self._queryables:
+            q.undeclare()
+        self._token.undeclare()
+        self.session.close()
+        self.notify()
+
+
+class ZenohEmitter(SeqEmitterBase):
+    """Emitter that publishes on the node's session and remembers the last seq per key."""
+
+    def __init__(self, node: ZenohNode) -> None:
+        """Bind to a node."""
+        super().__init__(node.name)
+        self.node = node
+
+    def emit(self, key: str, cls: type[M], payload: bytes | None = None, **fields: Any) -> M:
+        """Build and publish; frames carry the header as attachment and pixels as payload."""
+        msg = self.build(key, cls, fields)
+        if payload is None:
+            self.node.put(key, encode(msg))
+        else:
+            self.node.put(key, payload, attachment=encode(msg))
+        return msg

@@ -1,0 +1,45 @@
+"""Quality of service per stream (DESIGN.md section 6).
+
+Control and state topics: express, congestion control BLOCK, priority REAL_TIME.
+Camera frames: DROP (a late frame is worth nothing), priority DATA_HIGH, latest-only
+subscribers in real time. Everything else: BLOCK at DATA priority.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import zenoh
+
+
+@dataclass(frozen=True)
+class Qos:
+    """Publisher settings for one stream."""
+
+    congestion: zenoh.CongestionControl
+    priority: zenoh.Priority
+    express: bool
+
+
+CONTROL = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, True)
+FRAMES = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, True)
+DATA = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA, False)
+
+_CONTROL_TAILS = (
+    "/clock/",
+    "/robot/",
+    "/hand/",
+    "/sim/joint_",
+    "/sim/hand_ref",
+    "/vision/",
+    "/estimator/",
+)
+
+
+def qos_for(key: str) -> Qos:
+    """The QoS class of a stream, from its key expression."""
+    if key.endswith("/camera/frame"):
+        return FRAMES
+    if any(t in key for t in _CONTROL_TAILS):
+        return CONTROL
+    return DATA

@@ -1,0 +1,99 @@
+"""A periodic real-time loop: absolute deadlines, sleep then spin, statistics.
+
+Deadlines are absolute on ``time.monotonic_ns``: the loop never drifts, and a late cycle is
+counted, not made up in a burst (the next deadline is the next one in the future). The
+garbage collector is frozen and disabled while the loop runs. Where the machine permits,
+the process gets SCHED_FIFO and a CPU of its own; where it does not, a log line says so.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from services.log import log_event
+
+SPIN_NS = 300_000  # [ns] the last part of each wait is spent spinning, not sleeping
+
+
+@dataclass
+class LoopStats:
+    """Per-cycle timing of a periodic loop (ring of the last ``capacity`` cycles)."""
+
+    capacity: int = 100_000
+    cycles: int = 0
+    late_cycles: int = 0  # started more than ``late_threshold_ns`` after their deadline
+    skipped: int = 0  # deadlines passed over because a cycle overran a whole period
+    lateness_ns: list[int] = field(default_factory=list)
+    compute_ns: list[int] = field(default_factory=list)
+
+    def record(self, lateness: int, compute: int, late: bool) -> None:
+        """Add one cycle."""
+        self.cycles += 1
+        self.late_cycles += int(late)
+        if len(self.lateness_ns) >= self.capacity:
+            del self.lateness_ns[: self.capacity // 2]
+            del self.compute_ns[: self.capacity // 2]
+        self.lateness_ns.append(lateness)
+        self.compute_ns.append(compute)
+
+
+def try_realtime(logger: logging.Logger, cpu: int | None = None, priority: int = 80) -> bool:
+    """Ask for SCHED_FIFO and CPU affinity; log clearly when the machine refuses."""
+    ok = True
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        ok = False
+        log_event(logger, logging.WARNING, "real-time scheduling not available; running "
+                  "under the normal scheduler", error=str(exc))
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except (OSError, AttributeError) as exc:
+            ok = False
+            log_event(logger, logging.WARNING, "CPU affinity not available", cpu=cpu,
+                      error=str(exc))
+    return ok
+
+
+def run_periodic(
+    period_s: float,
+    body: Callable[[int, int], None],
+    should_stop: Callable[[], bool],
+    stats: LoopStats,
+    late_threshold_s: float = 200e-6,
+) -> None:
+    """Call ``body(cycle, deadline_ns)`` every ``period_s`` until ``should_stop()``."""
+    period = int(period_s * 1e9)
+    late_threshold = int(late_threshold_s * 1e9)
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        deadline = time.monotonic_ns() + period
+        cycle = 0
+        while not should_stop():
+            now = time.monotonic_ns()
+            if deadline - now > SPIN_NS:
+                time.sleep((deadline - now - SPIN_NS) / 1e9)
+            while time.monotonic_ns() < deadline:
+                pass
+            start = time.monotonic_ns()
+            body(cycle, deadline)
+            end = time.monotonic_ns()
+            lateness = start - deadline
+            stats.record(lateness, end - start, lateness > late_threshold)
+            cycle += 1
+            deadline += period
+            if end > deadline:  # overran: skip to the next deadline in the future
+                missed = (end - deadline) // period + 1
+                stats.skipped += int(missed)
+                deadline += missed * period
+    finally:
+        gc.enable()
+        gc.unfreeze()

@@ -1,0 +1,66 @@
+"""Inject a throw into a running system (a Zenoh query to the simulator) and get its result."""
+
+from __future__ import annotations
+
+import time
+
+import zenoh
+
+from schemas.keys import Keys
+from schemas.throw import ExplicitThrow, ThrowRequest, ThrowResult
+from services.codec import decode, encode
+from services.errors import BallCatchError
+
+
+class ThrowFailed(BallCatchError):
+    """The simulator refused the throw or did not answer."""
+
+
+def request_throw(
+    session: zenoh.Session, keys: Keys, seed: int | None = None,
+    explicit: ExplicitThrow | None = None, timeout_s: float = 300.0,
+) -> ThrowResult:
+    """Ask the simulator for one throw and wait for its judged result.
+
+    Raises:
+        ThrowFailed: the simulator answered with an error or not at all.
+    """
+    req = ThrowRequest(stamp=time.time(), seq=0, source="throw-cli", seed=seed, explicit=explicit)
+    replies = session.get(keys.throw, payload=encode(req), timeout=timeout_s)
+    for reply in replies:
+        if reply.ok is not None:
+            return decode(ThrowResult, reply.ok.payload.to_bytes())
+        raise ThrowFailed(f"simulator refused the throw: {reply.err.payload.to_bytes().decode()}")
+    raise ThrowFailed(f"no answer on {keys.throw} within {timeout_s}s (is the simulator up?)")
+
+
+def wait_alive(session: zenoh.Session, keys: Keys, names: list[str], timeout_s: float) -> None:
+    """Block until every named service's liveliness token is seen.
+
+    Raises:
+        ThrowFailed: listing the services still missing after ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    missing = set(names)
+    while time.monotonic() < deadline:
+        seen = set()
+        for reply in session.liveliness().get(keys.alive_all, timeout=1.0):
+            if reply.ok is not None:
+                seen.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        missing = set(names) - seen
+        if not missing:
+            return
+        time.sleep(0.2)
+    raise ThrowFailed(f"services not alive after {timeout_s}s: {sorted(missing)}")
+
+
+def result_line(r: ThrowResult) -> str:
+    """One human-readable line per throw."""
+    cte = "n/a" if r.catch_time_error is None else f"{r.catch_time_error * 1e3:+.1f} ms"
+    cpe = "n/a" if r.catch_point_error is None else f"{r.catch_point_error * 100:.1f} cm"
+    return (
+        f"throw {r.throw_id:3d} seed={r.seed} {r.outcome:<11s} miss={r.miss_distance * 100:5.1f} cm"
+        f" flight={r.flight_time:.3f} s arrival=({r.arrival_point[1]:+.2f}, "
+        f"{r.arrival_point[2]:.2f}) m estimates={r.n_estimates} catch-point err={cpe}"
+        f" catch-time err={cte}"
+    )

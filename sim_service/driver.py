@@ -1,0 +1,187 @@
+"""The simulator on the bus: what it publishes before each step and consumes after it.
+
+:class:`SimDriver` wraps the pure :class:`~sim_service.core.SimCore` with the message
+contracts. It is used by the Zenoh node (``sim_service.node``, the lockstep master) and by
+the in-process runner (``services.inprocess``) alike, so both produce the same messages.
+
+One *episode* is one throw: the world is reset with the robot at home and the ball in the
+pitcher's glove, the pitcher winds up and throws, the judge decides, and the episode ends
+``settle_s`` after the decision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from schemas.base import Message
+from schemas.camera import CameraFrameHeader, Roi, RoiRequest
+from schemas.estimate import TrajectoryEstimate
+from schemas.keys import Keys
+from schemas.robot import HandCommand, HandState, JointCommand, JointState
+from schemas.throw import ThrowResult
+from schemas.truth import GroundTruth
+from services.handler import Emitter, Sub
+from sim_service.config import SimConfig
+from sim_service.core import SimCore
+from sim_service.throws import ThrowSpec
+
+
+@dataclass
+class EpisodeLog:
+    """What the judge needs beyond ground truth: the last estimate before arrival."""
+
+    last_estimate: TrajectoryEstimate | None = None
+    n_estimates: int = 0
+    limit_violations: int = 0
+
+
+@dataclass
+class SimDriver:
+    """Bus-facing wrapper of the simulation core."""
+
+    cfg: SimConfig
+    keys: Keys
+    core: SimCore = field(init=False)
+    step: int = 0
+    episode: int = 0
+    throw_id: int = 0
+    truth_every: int = 5  # publish ground truth every N steps (dashboard, 100 Hz)
+    settle_s: float = 0.05  # [s] the episode goes on this long after the judge decided
+
+    def __post_init__(self) -> None:
+        """Build the world."""
+        self.core = SimCore(self.cfg)
+        self._q_ref: np.ndarray | None = None
+        self._qd_ref = np.zeros(7)
+        self._hand_close = False
+        self._frames: list[object] = []
+        self._spec: ThrowSpec | None = None
+        self._log = EpisodeLog()
+        self._ends_at: float | None = None
+        self.result: ThrowResult | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def subscriptions(self) -> list[Sub]:
+        """References from the bridge, ROI requests from vision, estimates for judging."""
+        return [
+            Sub(self.keys.sim_joint_ref, JointCommand),
+            Sub(self.keys.sim_hand_ref, HandCommand),
+            Sub(self.keys.camera_roi, RoiRequest),
+            Sub(self.keys.estimate, TrajectoryEstimate),
+        ]
+
+    def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
+        """Store the newest reference, hand command and ROI; keep the last estimate."""
+        if isinstance(msg, JointCommand):
+            self._q_ref = np.array(msg.q_ref)
+            self._qd_ref = np.array(msg.qd_ref)
+        elif isinstance(msg, HandCommand):
+            self._hand_close = msg.close
+        elif isinstance(msg, RoiRequest):
+            r = msg.roi
+            self.core.set_roi((r.x0, r.y0, r.w, r.h))
+        elif isinstance(msg, TrajectoryEstimate) and msg.valid and self._spec is not None:
+            if self.result is None:
+                self._log.last_estimate = msg
+                self._log.n_estimates += 1
+
+    # ---------------------------------------------------------------- episodes
+    def begin(self, spec: ThrowSpec) -> int:
+        """Start a new episode with ``spec``; returns its throw id."""
+        self.episode += 1
+        self.throw_id += 1
+        self.core.reset()
+        self.core.start_throw(spec)
+        self._spec = spec
+        self._q_ref = None
+        self._qd_ref = np.zeros(7)
+        self._hand_close = False
+        self._frames = []
+        self._log = EpisodeLog()
+        self._ends_at = None
+        self.result = None
+        return self.throw_id
+
+    @property
+    def active(self) -> bool:
+        """An episode is running and has not ended."""
+        return self._spec is not None and (self._ends_at is None or self.core.time < self._ends_at)
+
+    # -------------------------------------------------------------------- step
+    def publish(self, out: Emitter) -> None:
+        """Outputs at the current time: encoders, frames of the last step, hand, truth."""
+        t = self.core.time
+        q, qd = self.core.joint_state()
+        out.emit(self.keys.sim_joint_sensor, JointState, stamp=t, step=self.step,
+                 q=tuple(float(x) for x in q), qd=tuple(float(x) for x in qd))
+        for f in self._frames:
+            x0, y0, w, h = f.roi  # type: ignore[attr-defined]
+            out.emit(self.keys.camera_frame, CameraFrameHeader,
+                     payload=f.image.tobytes(),  # type: ignore[attr-defined]
+                     stamp=f.exposure_time, frame_number=f.number,  # type: ignore[attr-defined]
+                     full_width=self.cfg.camera.width, full_height=self.cfg.camera.height,
+                     roi=Roi(x0=x0, y0=y0, w=w, h=h))
+        self._frames = []
+        if self.step % self.truth_every == 0:
+            hs = self.core.hand_state()
+            out.emit(self.keys.hand_state, HandState, stamp=t,
+                     finger_angles=tuple(float(a) for a in hs.finger_angles),
+                     closed_fraction=float(np.clip(hs.closed_fraction, 0.0, 1.0)),
+                     commanded_close=self._hand_close)
+            tr = self.core.truth()
+            out.emit(self.keys.truth, GroundTruth, stamp=t, throw_id=self.throw_id,
+                     ball_pos=_v3(tr.ball_pos), ball_vel=_v3(tr.ball_vel),
+                     camera_pos=_v3(tr.camera_pos),
+                     camera_rot=tuple(_v3(r) for r in np.asarray(tr.camera_rot)),
+                     glove_pos=_v3(tr.glove_pos), q=tuple(float(x) for x in q),
+                     phase=tr.phase)
+        if self.result is not None and self._emit_result:
+            out.emit(self.keys.throw_result, ThrowResult, **self._result_fields())
+            self._emit_result = False
+
+    def advance(self) -> None:
+        """Apply the inputs received for this step and advance the physics one period."""
+        q_ref = self._q_ref if self._q_ref is not None else self.core.joint_state()[0]
+        self._frames = list(self.core.step(q_ref, self._qd_ref, self._hand_close))
+        self.step += 1
+        self._log.limit_violations += int(self.core.limit_violation())
+        if self.result is None:
+            outcome = self.core.outcome()
+            if outcome is not None:
+                self._finish(outcome)
+
+    def _finish(self, outcome: object) -> None:
+        self._ends_at = self.core.time + self.settle_s
+        self._outcome = outcome
+        self.result = ThrowResult(seq=self.throw_id, source="sim", **self._result_fields())
+        self._emit_result = True
+
+    def _result_fields(self) -> dict[str, Any]:
+        spec = self._spec
+        oc = self._outcome
+        if spec is None:  # pragma: no cover - only called inside an episode
+            raise RuntimeError("no episode")
+        est = self._log.last_estimate
+        arrival_time = float(oc.arrival_time)  # type: ignore[attr-defined]
+        arrival_pos = np.asarray(oc.arrival_pos)  # type: ignore[attr-defined]
+        return dict(
+            stamp=self.core.time, throw_id=self.throw_id, seed=spec.seed,
+            outcome=oc.outcome,  # type: ignore[attr-defined]
+            miss_distance=float(oc.miss_distance),  # type: ignore[attr-defined]
+            release_pos=spec.release_pos, release_vel=spec.release_vel,
+            arrival_point=spec.arrival_point, flight_time=spec.flight_time,
+            arrival_time=arrival_time,
+            catch_time_error=None if est is None else est.catch_time - arrival_time,
+            catch_point_error=None if est is None
+            else float(np.linalg.norm(np.array(est.catch_point) - arrival_pos)),
+            n_estimates=self._log.n_estimates,
+            joint_limit_violations=self._log.limit_violations,
+        )
+
+
+def _v3(a: object) -> tuple[float, float, float]:
+    x = np.asarray(a, dtype=float).reshape(3)
+    return (float(x[0]), float(x[1]), float(x[2]))
