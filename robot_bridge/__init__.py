@@ -1,0 +1,1 @@
+"""Robot bridge: limits and watchdog between the controller and a robot backend."""

@@ -34,7 +34,8 @@ class CameraFrameHeader(Message):
 
     @model_validator(mode="after")
     def _roi_inside(self) -> CameraFrameHeader:
-        if self.roi.x0 + self.roi.w > self.full_width or self.roi.y0 + self.roi.h > self.full_height:
+        r = self.roi
+        if r.x0 + r.w > self.full_width or r.y0 + r.h > self.full_height:
             raise ValueError(
                 f"roi {self.roi} exceeds the sensor {self.full_width}x{self.full_height}"
             )

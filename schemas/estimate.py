@@ -27,6 +27,7 @@ class TrajectoryEstimate(Message):
     residual_rms: Annotated[float, Field(ge=0.0)] = 0.0  # [-] normalised image units
     catch_point: Vec3 = (0.0, 0.0, 0.0)  # [m]
     catch_time: Stamp = 0.0  # [s]
+    catch_time_std: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0  # [s]
     catch_cov: Mat3 = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # [m^2]
     stable_paper: bool = False  # successive catch points within half the palm side
     stable_cov: bool = False  # catch-point standard deviation below the bound

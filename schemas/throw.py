@@ -21,7 +21,7 @@ class ExplicitThrow(FrozenModel):
 
 
 class ThrowRequest(Message):
-    """Ask the simulator for one throw: by ``seed`` from the configured distribution, or explicit."""
+    """Ask the simulator for one throw: by ``seed`` from the distribution, or explicit."""
 
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
     explicit: ExplicitThrow | None = None

@@ -1,0 +1,1 @@
+"""Shared runtime: Zenoh sessions, typed pub/sub, lockstep time, logging, launcher, CLI."""

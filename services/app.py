@@ -54,6 +54,7 @@ def run_event_loop(node: ZenohNode, handler: ServiceHandler, stop: threading.Eve
     """Real time, event-driven: run the handler whenever messages arrived."""
     for sub in handler.subscriptions():
         node.subscribe(sub)
+    node.announce()
     step = 0
     while not stop.is_set():
         if not node.wait_any(0.1):

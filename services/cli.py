@@ -129,6 +129,19 @@ def _bench(ns: argparse.Namespace) -> int:
     return 0
 
 
+def _router(ns: argparse.Namespace) -> int:
+    from services import router
+
+    argv: list[str] = []
+    for e in ns.listen:
+        argv += ["--listen", e]
+    for e in ns.connect:
+        argv += ["--connect", e]
+    if ns.config is not None:
+        argv += ["--config", str(ns.config)]
+    return router.main(argv)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ballcatch`` argument parser."""
     p = argparse.ArgumentParser(prog="ballcatch", description=__doc__)
@@ -164,6 +177,16 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--json", action="store_true")
     th.set_defaults(func=_throw)
 
+    ca = sub.add_parser("campaign", help="N seeded throws; results.jsonl and summary.json")
+    ca.add_argument("--throws", type=int, default=20)
+    ca.add_argument("--seed", type=int, default=0)
+    ca.add_argument("--out", type=Path, default=Path("runs/campaign"))
+    ca.add_argument("--profile", choices=("best", "paper"), default="best")
+    ca.add_argument("--in-process", action="store_true", help="all services in this process")
+    ca.add_argument("--record", type=Path, default=None, help="write a Rerun recording")
+    ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
+    ca.set_defaults(func=lambda ns: __import__("services.campaign").campaign.main_campaign(ns))
+
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "estimator", "loop"))
     be.add_argument("--json", action="store_true", help="one line of JSON")
@@ -173,9 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ro = sub.add_parser("router", help="run a Zenoh router")
     add_zenoh_flags(ro)
-    ro.set_defaults(func=lambda ns: __import__("services.router").router.main(
-        ["--mode", "router", *sum((["--listen", e] for e in ns.listen), []),
-         *sum((["--connect", e] for e in ns.connect), [])]))
+    ro.set_defaults(func=_router)
     return p
 
 

@@ -20,14 +20,17 @@ def _set_path(d: dict[str, Any], dotted: str, value: Any) -> None:
     d[parts[-1]] = value
 
 
-def load_config(cls: type[C], path: Path | None = None, overrides: list[str] | None = None) -> C:
-    """Validate ``cls`` from an optional JSON5 file and ``field.sub=value`` overrides.
+def load_config(
+    cls: type[C], path: Path | None = None, overrides: list[str] | None = None,
+    base: dict[str, Any] | None = None,
+) -> C:
+    """Validate ``cls`` from ``base``, then an optional JSON5 file, then ``field=value`` flags.
 
     Raises:
         ConfigError: the file is unreadable, or a field is unknown or out of range; the
             message names the model and the field.
     """
-    data: dict[str, Any] = {}
+    data: dict[str, Any] = dict(base or {})
     if path is not None:
         try:
             loaded = json5.loads(Path(path).read_text())
@@ -35,7 +38,7 @@ def load_config(cls: type[C], path: Path | None = None, overrides: list[str] | N
             raise ConfigError(f"{cls.__name__}: cannot read {path}: {exc}") from exc
         if not isinstance(loaded, dict):
             raise ConfigError(f"{cls.__name__}: {path} must hold an object")
-        data = loaded
+        data.update(loaded)
     for item in overrides or []:
         key, sep, raw = item.partition("=")
         if not sep:

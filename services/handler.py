@@ -74,7 +74,7 @@ class ServiceHandler(ABC):
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Do the work of control step ``step`` (time ``t``), lockstep round ``rnd``."""
 
-    def reset(self, episode: int) -> None:
+    def reset(self, episode: int) -> None:  # noqa: B027 - an optional hook
         """Forget per-throw state at the start of lockstep episode ``episode``."""
 
     def counters(self) -> dict[str, int]:

@@ -49,6 +49,7 @@ def run_participant(
     for sub in handler.subscriptions():
         node.subscribe(sub)
     ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick))
+    node.announce()
     ack_key = node.keys.clock_ack(handler.name)
     episode = -1
     while not stop.is_set():

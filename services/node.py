@@ -71,8 +71,13 @@ class ZenohNode:
         self.emitter = ZenohEmitter(self)
         self.counters: dict[str, int] = {}
         self._started = time.monotonic()
-        self._token = self.session.liveliness().declare_token(keys.alive(name))
+        self._token: Any = None
         self._closed = False
+
+    def announce(self) -> None:
+        """Declare the liveliness token (after the subscriptions: then "alive" means ready)."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
 
     # ----------------------------------------------------------------- subscriptions
     def subscribe(self, sub: Sub) -> Inbox:
@@ -246,7 +251,8 @@ class ZenohNode:
             s.undeclare()
         for q in self._queryables:
             q.undeclare()
-        self._token.undeclare()
+        if self._token is not None:
+            self._token.undeclare()
         self.session.close()
         self.notify()
 

@@ -30,7 +30,8 @@ def request_throw(
     for reply in replies:
         if reply.ok is not None:
             return decode(ThrowResult, reply.ok.payload.to_bytes())
-        raise ThrowFailed(f"simulator refused the throw: {reply.err.payload.to_bytes().decode()}")
+        why = reply.err.payload.to_bytes().decode() if reply.err is not None else "unknown"
+        raise ThrowFailed(f"simulator refused the throw: {why}")
     raise ThrowFailed(f"no answer on {keys.throw} within {timeout_s}s (is the simulator up?)")
 
 

@@ -62,6 +62,8 @@ class SimDriver:
         self._log = EpisodeLog()
         self._ends_at: float | None = None
         self.result: ThrowResult | None = None
+        self._emit_result = False
+        self._outcome: Any = None
 
     # ------------------------------------------------------------------ inputs
     def subscriptions(self) -> list[Sub]:
@@ -83,10 +85,10 @@ class SimDriver:
         elif isinstance(msg, RoiRequest):
             r = msg.roi
             self.core.set_roi((r.x0, r.y0, r.w, r.h))
-        elif isinstance(msg, TrajectoryEstimate) and msg.valid and self._spec is not None:
-            if self.result is None:
-                self._log.last_estimate = msg
-                self._log.n_estimates += 1
+        elif (isinstance(msg, TrajectoryEstimate) and msg.valid and self._spec is not None
+              and self.result is None):
+            self._log.last_estimate = msg
+            self._log.n_estimates += 1
 
     # ---------------------------------------------------------------- episodes
     def begin(self, spec: ThrowSpec) -> int:

@@ -56,6 +56,7 @@ class SimNode:
         for sub in driver.subscriptions():
             node.subscribe(sub)
         node.queryable(node.keys.throw, self._on_query)
+        node.announce()
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:

@@ -3,22 +3,17 @@
 from __future__ import annotations
 
 import logging
-import socket
 from collections.abc import Iterator
 
 import pytest
 import zenoh
 
 from schemas.keys import Keys
+from services.netutil import free_port
 from services.node import ZenohNode
 from services.zenoh_config import ZenohArgs, build_config
 
 
-def free_port() -> int:
-    """A TCP port nobody listens on right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture()

@@ -1,0 +1,164 @@
+"""The controller service: the 2 ms loop around :class:`~controller_service.core.ControllerCore`.
+
+Inputs (latest of each): joint state, ball measurement, pitcher state, trajectory estimate.
+Outputs every step: a joint command for the bridge, the hand command when it changes, and
+a (decimated) status for the dashboard. In lockstep the step runs in round 1, after the
+bridge has published the joint state of the same step; in real time it runs on its own
+absolute-deadline loop (:func:`run_realtime`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+
+import numpy as np
+
+from controller_service.config import ControllerConfig
+from controller_service.core import BallMeasurement as CoreBall
+from controller_service.core import ControllerCore, ControllerInput, Kinematics
+from estimator_service.ray_fit import drag_state_at
+from schemas.base import Message
+from schemas.estimate import TrajectoryEstimate
+from schemas.health import ControllerStatus
+from schemas.keys import Keys
+from schemas.robot import HandCommand, JointCommand, JointState
+from schemas.vision import BallMeasurement, PitcherHandState
+from services.clock import WallClock
+from services.handler import Emitter, ServiceHandler, Sub
+from services.lockstep import deliver
+from services.log import log_event
+from services.node import ZenohNode
+from services.rtloop import LoopStats, run_periodic, try_realtime
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+PREDICT_STEP_S = 0.01  # [s] RK4 step of the drag model (same as the estimator's)
+
+
+class EstimateView:
+    """A received :class:`TrajectoryEstimate` with the ``predict`` the core needs."""
+
+    def __init__(self, msg: TrajectoryEstimate) -> None:
+        """Keep the message's state as arrays."""
+        self.msg = msg
+        self.valid = msg.valid
+        self.catch_point = np.array(msg.catch_point)
+        self.catch_time = msg.catch_time
+        self.stable_paper = msg.stable_paper
+        self.stable_cov = msg.stable_cov
+        self._x0 = np.array([*msg.p0, *msg.v0])
+
+    def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Ball position and velocity at ``t`` (drag model when the estimate has one)."""
+        tau = t - self.msg.t_ref
+        if self.msg.drag_k == 0.0:
+            p = self._x0[:3] + self._x0[3:] * tau + 0.5 * GRAVITY * tau * tau
+            return p, self._x0[3:] + GRAVITY * tau
+        x = drag_state_at(self._x0, self.msg.drag_k, GRAVITY, tau, PREDICT_STEP_S)
+        return x[:3], x[3:]
+
+
+class ControllerHandler(ServiceHandler):
+    """Controller logic, transport-free."""
+
+    name = "controller"
+    rounds = (1,)
+
+    def __init__(self, cfg: ControllerConfig, keys: Keys, kin: Kinematics,
+                 status_every: int = 5) -> None:
+        """Build the core."""
+        self.cfg = cfg
+        self.keys = keys
+        self.kin = kin
+        self.status_every = status_every
+        self.core = ControllerCore(cfg, kin)
+        self._joint: JointState | None = None
+        self._ball: CoreBall | None = None
+        self._thrown: bool | None = None
+        self._estimate: EstimateView | None = None
+        self._hand: bool | None = None
+        self._phase = ""
+        self.stats: LoopStats | None = None
+        self.n_estimates = 0
+
+    def subscriptions(self) -> list[Sub]:
+        """Joint state, ball measurements, pitcher state, estimates."""
+        k = self.keys
+        return [Sub(k.joint_state, JointState), Sub(k.ball, BallMeasurement),
+                Sub(k.pitcher, PitcherHandState), Sub(k.estimate, TrajectoryEstimate)]
+
+    def reset(self, episode: int) -> None:
+        """A new throw from home: a fresh core."""
+        self.core = ControllerCore(self.cfg, self.kin)
+        self._joint = None
+        self._ball = None
+        self._thrown = None
+        self._estimate = None
+        self._hand = None
+        self._phase = ""
+
+    def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
+        """Keep the latest of each input."""
+        if isinstance(msg, JointState):
+            self._joint = msg
+        elif isinstance(msg, BallMeasurement):
+            if msg.found:
+                self._ball = CoreBall(found=True, X=msg.x_n, Y=msg.y_n, stamp=msg.stamp)
+        elif isinstance(msg, PitcherHandState):
+            self._thrown = msg.state == "thrown"
+        elif isinstance(msg, TrajectoryEstimate) and msg.valid:
+            self._estimate = EstimateView(msg)
+            self.n_estimates += 1
+
+    def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
+        """One control step."""
+        t0 = time.perf_counter()
+        j = self._joint
+        inp = ControllerInput(
+            t=t, q=None if j is None else np.array(j.q), qd=None if j is None else np.array(j.qd),
+            joint_stamp=None if j is None else j.stamp, ball=self._ball,
+            pitcher_thrown=self._thrown, estimate=self._estimate,
+        )
+        res = self.core.step(inp)
+        if not res.valid:
+            return
+        out.emit(self.keys.joint_cmd, JointCommand, stamp=t, step=step,
+                 q_ref=tuple(float(x) for x in res.q_ref),
+                 qd_ref=tuple(float(x) for x in res.qd_ref))
+        if res.hand_close != self._hand:
+            self._hand = res.hand_close
+            out.emit(self.keys.hand_cmd, HandCommand, stamp=t, close=res.hand_close,
+                     reason=f"phase {res.phase.value}")
+        phase = res.phase.value
+        changed = phase != self._phase
+        if changed or step % self.status_every == 0:
+            d = res.diag
+            out.emit(self.keys.controller_status, ControllerStatus, stamp=t, step=step,
+                     phase=phase, image_error_px=float(d.image_error_px),
+                     gain_k_so=float(d.k_so), scale=float(min(max(d.scale, 0.0), 1.0)),
+                     compute_s=time.perf_counter() - t0,
+                     detail=f"entered {phase}" if changed else "")
+        self._phase = phase
+
+
+def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
+                 ns: argparse.Namespace) -> None:
+    """The real-time 2 ms loop: absolute deadlines, statistics, RT scheduling if allowed."""
+    for sub in handler.subscriptions():
+        node.subscribe(sub)
+    node.announce()
+    try_realtime(node.log, cpu=None)
+    clock = WallClock()
+    stats = LoopStats()
+    if isinstance(handler, ControllerHandler):
+        handler.stats = stats
+
+    def body(cycle: int, deadline_ns: int) -> None:
+        deliver(node, handler)
+        handler.on_tick(cycle, clock.now(), -1, node.emitter)
+
+    run_periodic(0.002, body, stop.is_set, stats)
+    log_event(node.log, logging.INFO, "loop stopped", cycles=stats.cycles,
+              late_cycles=stats.late_cycles, skipped=stats.skipped)

@@ -1,0 +1,1 @@
+"""Estimator service: optical rays, weighted least-squares trajectory, catch point and time."""

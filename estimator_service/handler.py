@@ -1,0 +1,138 @@
+"""The estimator service: rays from measurements and joint states, trajectory, catch point.
+
+Joint states fill a :class:`~estimator_service.rays.JointHistory`; each found ball
+measurement becomes an optical ray with the camera pose interpolated at its exposure time
+(a measurement outside the buffered history is rejected and counted, never guessed), is
+added to the :class:`~estimator_service.core.TrajectoryEstimator`, and every update is
+published as a :class:`~schemas.estimate.TrajectoryEstimate`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from estimator_service.config import EstimatorConfig
+from estimator_service.core import EstimateResult, TrajectoryEstimator, prior_estimate
+from estimator_service.rays import (
+    CameraPoseModel,
+    HistoryOrderError,
+    JointHistory,
+    OutOfHistoryError,
+    camera_ray,
+)
+from schemas.base import Message
+from schemas.estimate import TrajectoryEstimate
+from schemas.keys import Keys
+from schemas.robot import JointState
+from schemas.vision import BallMeasurement, PitcherHandState
+from services.handler import Emitter, ServiceHandler, Sub
+
+
+def _v3(a: np.ndarray) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _finite_or(x: float, default: float) -> float:
+    return float(x) if math.isfinite(x) else default
+
+
+def estimate_fields(res: EstimateResult, stamp: float, update_s: float) -> dict[str, Any]:
+    """The fields of a TrajectoryEstimate message for one estimator result."""
+    fields: dict[str, Any] = dict(
+        stamp=stamp, valid=res.valid, reason=res.reason[:200],
+        method=res.method if res.method in ("paper", "best", "prior") else "best",
+        n_samples=res.n_samples, update_s=min(update_s, 10.0),
+    )
+    finite = bool(np.all(np.isfinite(res.p0)) and np.all(np.isfinite(res.v0)))
+    if finite:
+        fields.update(t_ref=max(res.t_ref, 0.0), p0=_v3(res.p0), v0=_v3(res.v0),
+                      drag_k=float(res.drag_k),
+                      residual_rms=_finite_or(res.residual_rms, 0.0))
+    if finite and np.all(np.isfinite(res.catch_point)) and math.isfinite(res.catch_time):
+        cov = res.catch_cov if np.all(np.isfinite(res.catch_cov)) else np.zeros((3, 3))
+        fields.update(catch_point=_v3(res.catch_point), catch_time=max(res.catch_time, 0.0),
+                      catch_cov=tuple(_v3(r) for r in cov),
+                      catch_time_std=min(_finite_or(res.catch_time_std, 0.0), 100.0),
+                      stable_paper=res.stable_paper, stable_cov=res.stable_cov)
+    elif res.valid:
+        fields.update(valid=False, reason="never reaches the plane")
+    return fields
+
+
+class EstimatorHandler(ServiceHandler):
+    """Estimator logic, transport-free."""
+
+    name = "estimator"
+    rounds = (0,)
+
+    def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel) -> None:
+        """Use ``kin`` for the camera pose at exposure time."""
+        self.cfg = cfg
+        self.keys = keys
+        self.kin = kin
+        self.history = JointHistory(capacity=2000)
+        self.est = TrajectoryEstimator(cfg)
+        self._pending: list[BallMeasurement] = []
+        self._release: float | None = None
+        self._prior_sent = False
+        self.n_out_of_history = 0
+        self.n_bad_history = 0
+        self.n_updates = 0
+
+    def subscriptions(self) -> list[Sub]:
+        """Joint states, ball measurements, pitcher state."""
+        return [Sub(self.keys.joint_state, JointState), Sub(self.keys.ball, BallMeasurement),
+                Sub(self.keys.pitcher, PitcherHandState)]
+
+    def reset(self, episode: int) -> None:
+        """A new throw: forget samples and history."""
+        self.history.clear()
+        self.est.reset()
+        self._pending = []
+        self._release = None
+        self._prior_sent = False
+
+    def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
+        """Buffer joint samples and measurements."""
+        if isinstance(msg, JointState):
+            try:
+                self.history.push(msg.stamp, np.array(msg.q))
+            except HistoryOrderError:
+                self.n_bad_history += 1
+        elif isinstance(msg, BallMeasurement):
+            if msg.found:
+                self._pending.append(msg)
+        elif (isinstance(msg, PitcherHandState) and msg.state == "thrown"
+              and msg.release_time is not None and self._release is None):
+            self._release = msg.release_time
+            self.est.set_release_time(msg.release_time)
+
+    def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
+        """Turn pending measurements into rays and publish every update."""
+        if self._release is not None and not self._prior_sent:
+            self._prior_sent = True
+            prior = prior_estimate(self._release, self.cfg)
+            out.emit(self.keys.estimate, TrajectoryEstimate, **estimate_fields(prior, t, 0.0))
+        pending, self._pending = self._pending, []
+        for m in pending:
+            try:
+                obs = camera_ray(self.history, self.kin, m.stamp, m.x_n, m.y_n)
+            except OutOfHistoryError:
+                self.n_out_of_history += 1
+                continue
+            t0 = time.perf_counter()
+            res = self.est.add(obs)
+            dt = time.perf_counter() - t0
+            self.n_updates += 1
+            if res.n_samples >= 2:
+                out.emit(self.keys.estimate, TrajectoryEstimate,
+                         **estimate_fields(res, m.stamp, dt))
+
+    def counters(self) -> dict[str, int]:
+        """Rejected measurements and updates."""
+        return {"out_of_history": self.n_out_of_history, "bad_history": self.n_bad_history,
+                "updates": self.n_updates}

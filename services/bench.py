@@ -1,0 +1,166 @@
+"""Benchmarks: each prints figures as JSON (``ballcatch bench WHAT --json``).
+
+Figures are medians and high percentiles of many samples measured in one run; ratios are
+between quantities measured side by side in that same run (the machines are shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+
+def _pct(xs: list[float] | np.ndarray, p: float) -> float:
+    return float(np.percentile(np.asarray(xs, dtype=float), p))
+
+
+# ------------------------------------------------------------------------ transport
+def _transport_peer(endpoint: str, n: int) -> None:
+    """Subscriber side (a separate process): records receive - send times, prints JSON."""
+    import threading
+
+    import zenoh
+
+    from schemas.robot import JointState
+    from services.codec import decode
+    from services.zenoh_config import ZenohArgs, build_config
+
+    typed: list[float] = []
+    raw: list[float] = []
+    done = threading.Event()
+
+    def on_typed(s: zenoh.Sample) -> None:
+        now = time.monotonic_ns()
+        msg = decode(JointState, s.payload.to_bytes())
+        typed.append((now - int(msg.stamp * 1e9)) / 1e3)
+
+    def on_raw(s: zenoh.Sample) -> None:
+        now = time.monotonic_ns()
+        raw.append((now - int.from_bytes(s.payload.to_bytes()[:8], "little")) / 1e3)
+        if len(raw) >= n:
+            done.set()
+
+    conf = build_config(ZenohArgs(mode="peer", listen=(endpoint,)))
+    with zenoh.open(conf) as s:
+        s.declare_subscriber("bench/typed", on_typed)
+        s.declare_subscriber("bench/raw", on_raw)
+        tok = s.liveliness().declare_token("bench/ready")
+        done.wait(120)
+        time.sleep(0.2)
+        tok.undeclare()
+    print(json.dumps({"typed": typed, "raw": raw}))
+
+
+def bench_transport(n: int = 2000) -> dict[str, Any]:
+    """One-way latency of typed messages and of raw bytes between two processes."""
+    import zenoh
+
+    from schemas.robot import JointState
+    from services.codec import encode
+    from services.netutil import free_port
+    from services.qos import CONTROL
+    from services.zenoh_config import ZenohArgs, build_config
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    peer = subprocess.Popen(
+        [sys.executable, "-c", f"from services.bench import _transport_peer; "
+         f"_transport_peer({endpoint!r}, {n})"],
+        stdout=subprocess.PIPE, env={**os.environ, "PYTHONPATH": os.getcwd()},
+    )
+    conf = build_config(ZenohArgs(mode="peer", connect=(endpoint,)))
+    q = tuple(float(i) * 0.1 for i in range(7))
+    with zenoh.open(conf) as s:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in s.liveliness().get("bench/ready", timeout=0.5)):
+                break
+            time.sleep(0.1)
+        pt, pr = (s.declare_publisher(k, congestion_control=CONTROL.congestion,
+                                      priority=CONTROL.priority, express=CONTROL.express)
+                  for k in ("bench/typed", "bench/raw"))
+        time.sleep(0.5)
+        for i in range(n):  # alternate so both see the same load
+            msg = JointState(stamp=time.monotonic_ns() / 1e9, seq=i, source="bench", step=i,
+                             q=q, qd=q)
+            pt.put(encode(msg))
+            time.sleep(0.0005)
+            pr.put(time.monotonic_ns().to_bytes(8, "little") + bytes(200))
+            time.sleep(0.0015)
+    out, _ = peer.communicate(timeout=60)
+    data = json.loads(out)
+    typed, raw = data["typed"][50:], data["raw"][50:]  # drop the warm-up
+    res = {
+        "samples": len(typed),
+        "typed_p50_us": _pct(typed, 50), "typed_p99_us": _pct(typed, 99),
+        "raw_p50_us": _pct(raw, 50), "raw_p99_us": _pct(raw, 99),
+    }
+    res["ratio_p50"] = res["typed_p50_us"] / res["raw_p50_us"]
+    return res
+
+
+# ----------------------------------------------------------------------------- sim
+def bench_sim(n: int = 2000) -> dict[str, Any]:
+    """Physics steps per second of SimCore and render time per frame (full and 150x150)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim_service.config import SimConfig
+    from sim_service.core import SimCore
+    from sim_service.throws import ThrowGenerator
+
+    core = SimCore(SimConfig())
+    core.reset()
+    core.start_throw(ThrowGenerator().sample(1))
+    q, _ = core.joint_state()
+    qd = np.zeros(7)
+    t0 = time.perf_counter()
+    steps = 0
+    while steps < n:
+        core.step(q, qd, False)
+        steps += 1
+    dt = time.perf_counter() - t0
+    full = []
+    roi = []
+    cam = core.camera
+    for _ in range(100):
+        t = time.perf_counter()
+        cam.render(None)
+        full.append((time.perf_counter() - t) * 1e3)
+        t = time.perf_counter()
+        cam.render((175, 112, 150, 150))
+        roi.append((time.perf_counter() - t) * 1e3)
+    return {
+        "control_steps_per_s": steps / dt,
+        "steps_per_s": steps * core.cfg.substeps / dt,
+        "note": "steps_per_s counts physics substeps (0.5 ms); control_steps_per_s counts "
+                "2 ms control steps including rendering of the frames due (112 fps)",
+        "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
+        "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
+    }
+
+
+def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
+    """Dispatch ``ballcatch bench WHAT``."""
+    n = int(ns.n)
+    if what == "transport":
+        return bench_transport(n or 2000)
+    if what == "sim":
+        return bench_sim(n or 2000)
+    if what == "vision":
+        from vision_service.bench import bench_vision
+
+        return bench_vision(n or 0)
+    if what == "estimator":
+        from estimator_service.bench_core import run_estimator_bench
+
+        return run_estimator_bench(n_throws=n or 200, seed=0)
+    if what == "loop":
+        from controller_service.bench_loop import bench_loop
+
+        return bench_loop(ns.seconds)
+    raise ValueError(what)

@@ -1,0 +1,188 @@
+"""``ballcatch campaign``: N seeded throws through the whole system, results to a folder.
+
+``--in-process`` runs the same handlers in one process (:mod:`services.inprocess`); without
+it the services run as separate processes over Zenoh in lockstep (:mod:`services.launcher`).
+Both give the same results for the same seed. Writes ``results.jsonl`` (one line per
+throw) and ``summary.json`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from schemas.keys import Keys
+from schemas.throw import ThrowResult
+
+
+def build_handlers(keys: Keys, profile: str) -> list[Any]:
+    """The bridge, vision, estimator and controller handlers of one robot."""
+    from controller_service.config import best_config, paper_config
+    from controller_service.handler import ControllerHandler
+    from estimator_service.config import EstimatorConfig
+    from estimator_service.handler import EstimatorHandler
+    from robot_bridge.config import BridgeConfig
+    from robot_bridge.handler import BridgeHandler
+    from robot_bridge.limits import JointLimits
+    from robot_bridge.mujoco_backend import MujocoBackend
+    from services.robot.kinematics import RobotKinematics
+    from vision_service.config import VisionConfig
+    from vision_service.handler import VisionHandler
+
+    kin = RobotKinematics()
+    limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    ctrl = paper_config() if profile == "paper" else best_config()
+    est = EstimatorConfig(method="paper" if profile == "paper" else "best")
+    return [
+        BridgeHandler(BridgeConfig(), keys, limits, kin.home_q, MujocoBackend(keys)),
+        VisionHandler(VisionConfig(), keys),
+        EstimatorHandler(est, keys, kin),
+        ControllerHandler(ctrl, keys, kin),
+    ]
+
+
+def in_process_results(seeds: list[int], profile: str, record: Path | None = None,
+                       sim_set: list[str] | None = None) -> Iterator[ThrowResult]:
+    """Run the throws of ``seeds`` in one process; yields each result."""
+    from services.config_io import load_config
+    from services.inprocess import InProcessBus
+    from sim_service.config import SimConfig
+    from sim_service.driver import SimDriver
+    from sim_service.throws import ThrowGenerator
+
+    keys = Keys("smartsix")
+    driver = SimDriver(load_config(SimConfig, None, sim_set or []), keys)
+    bus = InProcessBus(driver, build_handlers(keys, profile))
+    if record is not None:
+        from services.dashboard import DashboardRecorder, open_recording
+
+        recorder = DashboardRecorder(keys, open_recording(record, False, False))
+        wanted = {s.key for s in recorder.subscriptions()}
+        bus.taps.append(lambda k, m, p: recorder.on_message(k, m, p) if k in wanted else None)
+    gen = ThrowGenerator()
+    for seed in seeds:
+        yield bus.run_episode(gen.sample(seed))
+
+
+def summarise(results: list[ThrowResult], profile: str, seed: int) -> dict[str, Any]:
+    """The campaign's summary (keys fixed by the issue)."""
+    n = len(results)
+    caught = sum(r.outcome == "caught" for r in results)
+    intercepted = caught + sum(r.outcome == "intercepted" for r in results)
+
+    def med(xs: list[float]) -> float | None:
+        return statistics.median(xs) if xs else None
+
+    return {
+        "throws": n, "intercepted": intercepted, "caught": caught,
+        "interception_rate": intercepted / n if n else 0.0,
+        "catch_rate": caught / n if n else 0.0,
+        "profile": profile, "seed": seed,
+        "median_miss_distance_m": med([r.miss_distance for r in results]),
+        "median_abs_catch_time_error_s": med([abs(r.catch_time_error) for r in results
+                                              if r.catch_time_error is not None]),
+        "median_catch_point_error_m": med([r.catch_point_error for r in results
+                                           if r.catch_point_error is not None]),
+        "joint_limit_violations": sum(r.joint_limit_violations for r in results),
+    }
+
+
+def result_record(r: ThrowResult) -> dict[str, Any]:
+    """One line of results.jsonl."""
+    return {
+        "throw_id": r.throw_id, "seed": r.seed, "outcome": r.outcome,
+        "miss_distance_m": r.miss_distance, "catch_time_error_s": r.catch_time_error,
+        "catch_point_error_m": r.catch_point_error, "estimates": r.n_estimates,
+        "release_pos": r.release_pos, "release_vel": r.release_vel,
+        "arrival_point": r.arrival_point, "flight_time_s": r.flight_time,
+        "joint_limit_violations": r.joint_limit_violations,
+    }
+
+
+def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bool,
+                 record: Path | None = None, progress: Callable[[str], None] | None = None,
+                 sim_set: list[str] | None = None) -> dict[str, Any]:
+    """Run the campaign and write ``results.jsonl`` and ``summary.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = list(range(seed, seed + throws))
+    say = progress or (lambda s: print(s, flush=True))
+    source = (in_process_results(seeds, profile, record, sim_set) if in_process
+              else multi_process_results(seeds, profile, record, out, sim_set))
+    results: list[ThrowResult] = []
+    t0 = time.monotonic()
+    from services.throw_client import result_line
+
+    with open(out / "results.jsonl", "w") as f:
+        for r in source:
+            results.append(r)
+            f.write(json.dumps(result_record(r)) + "\n")
+            f.flush()
+            say(f"[{len(results)}/{throws}] {result_line(r)}")
+    summary = summarise(results, profile, seed)
+    summary["wall_s"] = time.monotonic() - t0
+    summary["mode"] = "in-process" if in_process else "multi-process"
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def multi_process_results(seeds: list[int], profile: str, record: Path | None, out: Path,
+                          sim_set: list[str] | None = None) -> Iterator[ThrowResult]:
+    """Start router + services as processes (lockstep) and inject the throws."""
+    import zenoh
+
+    from services.launcher import ROLES, Launch, available, rounds_arg, wait_port
+    from services.netutil import free_port
+    from services.throw_client import request_throw, wait_alive
+    from services.zenoh_config import ZenohArgs, build_config
+
+    keys = Keys("smartsix")
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run_dir = out / "logs"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    launch = Launch(run_dir)
+    services = [s for s in ROLES["all"] if available(s) and (s != "dashboard" or record)]
+    try:
+        launch.start("router", ["services.router", "--listen", endpoint])
+        if not wait_port("127.0.0.1", port):
+            raise RuntimeError(f"router did not start; see {run_dir}")
+        from services.launcher import SERVICE_MODULES
+
+        for name in services:
+            argv = [SERVICE_MODULES[name], "--connect", endpoint, "--clock", "lockstep"]
+            if name == "sim":
+                argv += ["--participants", rounds_arg(services)]
+                argv += [f"--set={s}" for s in sim_set or []]
+            if name == "controller":
+                argv += ["--profile", profile]
+            if name == "estimator":
+                argv += ["--set", f"method={'paper' if profile == 'paper' else 'best'}"]
+            if name == "dashboard" and record is not None:
+                argv += ["--save", str(record)]
+            launch.start(name, argv, env={"MUJOCO_GL": "egl"})
+        with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
+            wait_alive(s, keys, [n for n in services if n != "dashboard"], timeout_s=120.0)
+            for seed in seeds:
+                dead = launch.dead()
+                if dead:
+                    raise RuntimeError(f"service(s) exited: {dead}; see {run_dir}")
+                yield request_throw(s, keys, seed=seed)
+    finally:
+        launch.stop()
+
+
+def main_campaign(ns: Any) -> int:
+    """CLI glue."""
+    summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
+                           ns.record, sim_set=ns.sim_set)
+    print(json.dumps(summary, indent=2))
+    return 0 if summary["throws"] == ns.throws else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(0)

@@ -1,0 +1,224 @@
+"""The live dashboard: subscribes over Zenoh and logs to Rerun (the services stay Rerun-free).
+
+:class:`DashboardRecorder` turns bus messages into Rerun entities; it is used by the
+dashboard service (``python -m services.dashboard``) and, as a tap, by in-process runs.
+Timelines: ``sim_time`` (the common time base) and ``step`` (control step). Camera images
+are JPEG-compressed and decimated; high-rate series are decimated so that logging never
+slows the 2 ms loop (the dashboard is not a lockstep participant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from schemas.base import Message
+from schemas.camera import CameraFrameHeader
+from schemas.estimate import TrajectoryEstimate
+from schemas.health import ControllerStatus
+from schemas.keys import Keys
+from schemas.robot import JointState
+from schemas.throw import ThrowResult
+from schemas.truth import GroundTruth
+from schemas.vision import BallMeasurement, PitcherHandState
+from services.handler import Sub
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+def blueprint() -> rrb.Blueprint:
+    """3D world and camera image on top, time series and events below."""
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.Spatial3DView(name="world", origin="world"),
+                rrb.Spatial2DView(name="palm camera", origin="camera"),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
+                rrb.TimeSeriesView(name="catch point [m]", origin="plots/catch"),
+                rrb.TimeSeriesView(name="joint velocity [rad/s]", origin="plots/joints"),
+                rrb.TextLogView(name="events", origin="events"),
+            ),
+            row_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+class DashboardRecorder:
+    """Logs bus messages to a Rerun recording stream."""
+
+    def __init__(self, keys: Keys, rec: rr.RecordingStream, image_every: int = 2,
+                 joints_every: int = 5, goal_x: float = 1.0) -> None:
+        """Log the static scene (goal plane) and remember the decimation factors."""
+        self.keys = keys
+        self.rec = rec
+        self.image_every = image_every
+        self.joints_every = joints_every
+        self._frames = 0
+        self._estimates = 0
+        self._last_truth: GroundTruth | None = None
+        rec.log("world/goal_plane", rr.Boxes3D(centers=[[goal_x, 0.0, 1.3]],
+                                              half_sizes=[[0.002, 0.5, 0.4]],
+                                              colors=[[80, 80, 200]]), static=True)
+
+    def subscriptions(self) -> list[Sub]:
+        """Everything worth seeing."""
+        k = self.keys
+        return [
+            Sub(k.truth, GroundTruth), Sub(k.joint_state, JointState),
+            Sub(k.camera_frame, CameraFrameHeader, frames=True, latest_only=True),
+            Sub(k.ball, BallMeasurement), Sub(k.pitcher, PitcherHandState),
+            Sub(k.estimate, TrajectoryEstimate), Sub(k.controller_status, ControllerStatus),
+            Sub(k.throw_result, ThrowResult),
+        ]
+
+    def _time(self, stamp: float, step: int | None = None) -> None:
+        self.rec.set_time("sim_time", duration=stamp)
+        if step is not None:
+            self.rec.set_time("step", sequence=step)
+
+    def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
+        """Log one message."""
+        self._time(msg.stamp, getattr(msg, "step", None))
+        rec = self.rec
+        if isinstance(msg, GroundTruth):
+            self._last_truth = msg
+            rec.log("world/ball_truth", rr.Points3D([msg.ball_pos], radii=[0.06],
+                                                    colors=[[255, 115, 0]]))
+            rec.log("world/camera", rr.Transform3D(translation=msg.camera_pos,
+                                                   mat3x3=np.array(msg.camera_rot)))
+            rec.log("world/camera", rr.Pinhole(focal_length=500.0, width=500, height=375,
+                                               image_plane_distance=0.3), static=False)
+            rec.log("world/glove", rr.Points3D([msg.glove_pos], radii=[0.05],
+                                               colors=[[25, 150, 50]]))
+            rec.log("plots/catch/truth_x", rr.Scalars(msg.ball_pos[0]))
+        elif isinstance(msg, JointState):
+            if msg.step % self.joints_every == 0:
+                for i, v in enumerate(msg.qd):
+                    rec.log(f"plots/joints/qd{i}", rr.Scalars(v))
+        elif isinstance(msg, CameraFrameHeader) and payload is not None:
+            self._frames += 1
+            if self._frames % self.image_every == 0:
+                r = msg.roi
+                img = np.frombuffer(payload, np.uint8).reshape(r.h, r.w, 3)
+                full = np.zeros((msg.full_height, msg.full_width, 3), np.uint8)
+                full[r.y0:r.y0 + r.h, r.x0:r.x0 + r.w] = img
+                rec.log("camera/image", rr.Image(full).compress(jpeg_quality=80))
+                rec.log("camera/roi", rr.Boxes2D(mins=[[r.x0, r.y0]], sizes=[[r.w, r.h]],
+                                                 colors=[[255, 255, 0]]))
+        elif isinstance(msg, BallMeasurement):
+            if msg.found:
+                rec.log("camera/detection", rr.Points2D([[msg.u, msg.v]], radii=[msg.radius_px],
+                                                        colors=[[0, 255, 255]]))
+                rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
+                    msg.u - 250.0, msg.v - 187.5))))
+        elif isinstance(msg, PitcherHandState):
+            if msg.state == "thrown" and msg.release_time is not None:
+                rec.log("events", rr.TextLog(f"throw detected (release {msg.release_time:.3f}s)",
+                                             level="INFO"))
+        elif isinstance(msg, TrajectoryEstimate):
+            self._log_estimate(msg)
+        elif isinstance(msg, ControllerStatus):
+            rec.log("plots/image/controller_error_px", rr.Scalars(msg.image_error_px))
+            rec.log("plots/loop/compute_us", rr.Scalars(msg.compute_s * 1e6))
+            if msg.detail:
+                rec.log("events", rr.TextLog(f"phase {msg.phase}: {msg.detail}", level="INFO"))
+        elif isinstance(msg, ThrowResult):
+            rec.log("events", rr.TextLog(
+                f"throw {msg.throw_id}: {msg.outcome}, miss {msg.miss_distance * 100:.1f} cm",
+                level="WARN" if msg.outcome == "missed" else "INFO"))
+
+    def _log_estimate(self, msg: TrajectoryEstimate) -> None:
+        if not msg.valid:
+            return
+        self._estimates += 1
+        p0, v0 = np.array(msg.p0), np.array(msg.v0)
+        ts = np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
+        pts = p0 + np.outer(ts, v0) + 0.5 * np.outer(ts * ts, GRAVITY)
+        hue = (self._estimates * 37) % 255
+        self.rec.log("world/estimates", rr.LineStrips3D([pts], colors=[[hue, 80, 255 - hue]],
+                                                        radii=[0.004]))
+        self.rec.log("world/catch_point", rr.Points3D([msg.catch_point], radii=[0.03],
+                                                      colors=[[255, 0, 0]]))
+        self.rec.log("plots/catch/estimate_y", rr.Scalars(msg.catch_point[1]))
+        self.rec.log("plots/catch/estimate_z", rr.Scalars(msg.catch_point[2]))
+        self.rec.log("plots/catch/residual", rr.Scalars(msg.residual_rms))
+
+
+def open_recording(save: Path | None, spawn: bool, serve: bool,
+                   log: logging.Logger | None = None) -> rr.RecordingStream:
+    """A recording stream with the requested sinks; no display -> falls back to a file."""
+    rec = rr.RecordingStream("ballcatch")
+    sinks: list[object] = []
+    if save is not None:
+        save.parent.mkdir(parents=True, exist_ok=True)
+        sinks.append(rr.FileSink(str(save)))  # type: ignore[attr-defined]
+    if serve:
+        url = rec.serve_grpc()
+        rr.serve_web_viewer(connect_to=url, open_browser=False)
+        print(f"web viewer: http://localhost:9090/?url={url}", flush=True)
+    if spawn:
+        import os
+
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            fallback = save or Path("runs/dashboard.rrd")
+            print(f"no display to spawn a viewer on; saving to {fallback} instead "
+                  f"(open it with: rerun {fallback})", flush=True)
+            if save is None:
+                fallback.parent.mkdir(parents=True, exist_ok=True)
+                sinks.append(rr.FileSink(str(fallback)))  # type: ignore[attr-defined]
+        else:
+            rec.spawn(connect=False)
+            sinks.append(rr.GrpcSink())  # type: ignore[attr-defined]
+    if sinks:
+        rec.set_sinks(*sinks)  # type: ignore[arg-type]
+    rec.send_blueprint(blueprint())
+    return rec
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m services.dashboard [--save F.rrd] [--spawn] [--serve]``."""
+    from services.app import base_parser, install_stop
+    from services.lockstep import deliver
+    from services.log import setup_logging
+    from services.node import ZenohNode
+    from services.zenoh_config import zenoh_args_from
+
+    p: argparse.ArgumentParser = base_parser("dashboard")
+    p.add_argument("--save", type=Path, default=None, help="write an .rrd recording")
+    p.add_argument("--spawn", action="store_true", help="spawn the native viewer")
+    p.add_argument("--serve", action="store_true", help="serve the web viewer")
+    ns = p.parse_args(argv)
+    log = setup_logging("dashboard", ns.log_level)
+    stop = install_stop()
+    keys = Keys(ns.robot)
+    rec = open_recording(ns.save, ns.spawn, ns.serve, log)
+    recorder = DashboardRecorder(keys, rec)
+    node = ZenohNode("dashboard", zenoh_args_from(ns), keys, log)
+    for s in recorder.subscriptions():
+        node.subscribe(s)
+    node.announce()
+    lock = threading.Lock()
+    try:
+        while not stop.is_set():
+            if node.wait_any(0.2):
+                with lock:
+                    deliver(node, recorder)  # type: ignore[arg-type]
+    finally:
+        node.close()
+        rec.flush()
+        rec.disconnect()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Simulator service: the MuJoCo world, throws, ground truth and judging."""

@@ -1,0 +1,1 @@
+"""Vision service: camera frames to timestamped ball measurements, dynamic ROI, pitcher hand."""
