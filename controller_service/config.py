@@ -1,0 +1,124 @@
+"""Configuration of the controller core (paper sections 3.2, 4.2, 5.1).
+
+Defaults are the paper's values (profile "paper"); :func:`best_config` returns the
+profile this project found to work better in simulation (see its docstring).
+Pixel thresholds stay in pixels here and are converted once to normalised image units
+by the ``e_b*_norm`` properties (``focal_px`` = the camera's focal length in pixels).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from schemas.base import Finite, FrozenModel, Vec2, Vec3
+
+
+class ControllerConfig(FrozenModel):
+    """Frozen, validated parameters of laws (4)-(7), (12)-(15), the phases and the hand."""
+
+    profile: Literal["paper", "best"] = "paper"  # which tuning this config stands for
+    dt: float = Field(default=0.002, gt=0.0, le=0.02)  # [s] control period (paper: 2 ms)
+    focal_px: float = Field(default=500.0, gt=10.0, le=1e5)  # [px] focal length f
+    # --- Eq. (4a) / (5) / (6): visual servoing gains and thresholds
+    k_sp: Vec2 = (50.0, 50.0)  # [1/s] diagonal of K_sp in (4a)
+    k_o: float = Field(default=6.77, gt=0.0, le=1e3)  # [1/s] k_o of (6)
+    beta_o: float = Field(default=1.0, gt=0.0, le=20.0)  # [-] barrier factor beta_o of (6)
+    e_b1_px: float = Field(default=10.0, gt=0.0, le=1e4)  # [px] dead zone e_b1 of (5)
+    e_b2_px: float = Field(default=100.0, gt=0.0, le=1e4)  # [px] e_b2 of (6)
+    e_b3_px: float = Field(default=300.0, gt=0.0, le=1e4)  # [px] e_b3 of (6)
+    # True: (4a) as printed, including the ball-velocity component along the optical ray
+    # (it does not move the image; it asks the camera to move with the ball's radial speed).
+    # False: that component (null space of L_sp) is removed from the compensation.
+    radial_compensation: bool = True
+    # Null-space (along-ray) interception term added to (4a): see ibvs.approach_velocity.
+    approach_gain: float = Field(default=3.0, ge=0.0, le=100.0)  # [1/s] towards the target
+    approach_along_ray_only: bool = True  # True: only the null-space (ray) component is used
+    approach_max_speed: float = Field(default=1.5, ge=0.0, le=10.0)  # [m/s] cap of the term
+    # --- Eq. (14): Cartesian gain of the partitioned phase
+    k_p: Vec3 = (50.0, 50.0, 50.0)  # [1/s] diagonal of K_p
+    # --- Ball model / estimates (Appendix B)
+    min_depth: float = Field(default=0.3, gt=0.0, le=2.0)  # [m] ball closer: no z terms, w_c = 0
+    depth_prior: float = Field(default=4.0, gt=0.0, le=50.0)  # [m] z_hat if nothing better
+    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world gravity
+    use_prior: bool = True  # use the statistical prior until the first valid estimate
+    prior_release_pos: Vec3 = (7.15, 0.0, 1.8)  # [m] mean release point of the standard throws
+    prior_release_vel: Vec3 = (-8.0, 0.0, 3.3)  # [m/s] mean release velocity
+    # --- Catch geometry
+    goal_plane_x: float = Field(default=1.0, gt=-10.0, le=10.0)  # [m] world x of goal plane
+    ball_radius: float = Field(default=0.06, gt=0.0, le=0.5)  # [m]
+    stability_test: Literal["paper", "cov"] = "paper"  # which EstimateResult flag switches
+    # --- Eq. (12)-(13): quintic
+    quintic_min_duration: float = Field(default=0.04, gt=0.0, le=1.0)  # [s] guard on t_f - t_i
+    replan_from_measured: bool = False  # True: re-plan from the measured camera position
+    # --- Eq. (7): joint mapping
+    track_weight: float = Field(default=25.0, ge=1.0, le=1e6)  # [-] cost of track motion
+    dls_epsilon: float = Field(default=0.04, gt=0.0, le=1.0)  # [-] sigma_min below: damping on
+    dls_lambda_max: float = Field(default=0.04, ge=0.0, le=1.0)  # [-] maximum damping
+    joint_limit_gain: float = Field(default=2.0, ge=0.0, le=100.0)  # [1/s] K_r, limits cost
+    manipulability_gain: float = Field(default=0.0, ge=0.0, le=100.0)  # [1/s] K_r, manip.
+    limit_margin: Finite = Field(default=0.01, ge=0.0, le=0.5)  # [m or rad] kept from limits
+    # --- Phases and hand
+    hand_close_time: float = Field(default=0.30, ge=0.0, le=2.0)  # [s] fingers' closing time
+    hold_after_catch: float = Field(default=0.05, ge=0.0, le=1.0)  # [s] catch_time -> HOLD
+    hold_duration: float = Field(default=1.0, ge=0.0, le=30.0)  # [s] HOLD -> RETURN
+    return_min_duration: float = Field(default=1.5, gt=0.0, le=60.0)  # [s] RETURN at least
+    home_tolerance: float = Field(default=0.02, gt=0.0, le=1.0)  # [m or rad] "at home"
+    measurement_timeout: float = Field(default=0.10, gt=0.0, le=5.0)  # [s] INTERCEPT -> STOP
+    joint_state_timeout: float = Field(default=0.02, gt=0.0, le=5.0)  # [s] any -> STOPPED
+    intercept_timeout: float = Field(default=2.0, gt=0.0, le=30.0)  # [s] INTERCEPT at most
+
+    @model_validator(mode="after")
+    def _check_order(self) -> ControllerConfig:
+        """Eq. (6) needs e_b3 > e_b2 > e_b1 > 0."""
+        if not (self.e_b3_px > self.e_b2_px > self.e_b1_px):
+            raise ValueError(
+                f"need e_b3_px > e_b2_px > e_b1_px, got {self.e_b3_px}, {self.e_b2_px}, "
+                f"{self.e_b1_px}"
+            )
+        if any(k <= 0.0 for k in (*self.k_sp, *self.k_p)):
+            raise ValueError("k_sp and k_p must be positive")
+        return self
+
+    @property
+    def e_b1_norm(self) -> float:
+        """e_b1 of (5) in normalised image units."""
+        return self.e_b1_px / self.focal_px
+
+    @property
+    def e_b2_norm(self) -> float:
+        """e_b2 of (6) in normalised image units."""
+        return self.e_b2_px / self.focal_px
+
+    @property
+    def e_b3_norm(self) -> float:
+        """e_b3 of (6) in normalised image units."""
+        return self.e_b3_px / self.focal_px
+
+
+def paper_config() -> ControllerConfig:
+    """The paper's tuning (section 5.1), with (4a) exactly as printed."""
+    return ControllerConfig()
+
+
+def best_config() -> ControllerConfig:
+    """The tuning preferred here (closed-loop runs with the real kinematics, perfect tracking).
+
+    - the ball-velocity component along the optical ray is dropped from (4a): it cannot
+      move the image and, at ~8 m/s, it drove the camera backwards and saturated the
+      joint scaling, which then also slowed the rotation that keeps the ball in view;
+    - K_sp = 1 I2 instead of 50 I2: with z ~ 6 m the image term asked for tens of m/s
+      and chased the ball's current height (up to ~2.3 m) instead of the arrival point;
+    - the interception term acts in 3-D towards the predicted palm target (prior, then
+      the estimate), gain 12 1/s, capped at 3 m/s, so that the arm is already near the
+      catch point when the (much shorter than 0.4 s) quintic of the CATCH phase starts.
+    """
+    return ControllerConfig(
+        profile="best",
+        radial_compensation=False,
+        k_sp=(1.0, 1.0),
+        approach_along_ray_only=False,
+        approach_gain=12.0,
+        approach_max_speed=3.0,
+    )

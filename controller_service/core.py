@@ -1,0 +1,483 @@
+"""The controller's pure core: one ``step`` every 2 ms, inputs in, references out.
+
+Composes the phases (phases.py), the visual laws (ibvs.py: Eq. (4a), (4b), (14), (15)),
+the quintic of Eq. (12)-(13) and the joint mapping of Eq. (7). No clock reads and no I/O:
+the loop runner passes the time and the latest inputs and sends the outputs.
+
+Time: every time (``t``, stamps, ``EstimateResult.catch_time`` and the argument of
+``predict``) is in the one common time base [s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from controller_service import ibvs
+from controller_service.config import ControllerConfig
+from controller_service.joint_map import JointLimits, decelerate, map_twist
+from controller_service.phases import Phase, PhaseEvents, next_phase
+from controller_service.quintic import Quintic, rest_to_rest_duration
+
+Arr = npt.NDArray[np.float64]
+
+
+class Kinematics(Protocol):
+    """What the core needs of ``services.robot.kinematics.RobotKinematics``."""
+
+    @property
+    def q_min(self) -> Arr:
+        """Lower joint limits (7,)."""
+        ...
+
+    @property
+    def q_max(self) -> Arr:
+        """Upper joint limits (7,)."""
+        ...
+
+    @property
+    def qd_max(self) -> Arr:
+        """Joint speed limits (7,)."""
+        ...
+
+    @property
+    def qdd_max(self) -> Arr:
+        """Joint acceleration limits (7,)."""
+        ...
+
+    @property
+    def home_q(self) -> Arr:
+        """Home configuration (7,)."""
+        ...
+
+    def camera_pose(self, q: Arr) -> tuple[Arr, Arr]:
+        """(R_wc, c_w) of the palm camera."""
+        ...
+
+    def camera_jacobian(self, q: Arr) -> Arr:
+        """(6, 7) Jacobian [v; w] of the camera origin in world axes."""
+        ...
+
+
+class BallEstimate(Protocol):
+    """What the core needs of ``estimator_service.core.EstimateResult``."""
+
+    @property
+    def valid(self) -> bool:
+        """True when the fit produced a trajectory."""
+        ...
+
+    @property
+    def catch_point(self) -> Any:
+        """Crossing of the goal plane (3,) [m], world, or None."""
+        ...
+
+    @property
+    def catch_time(self) -> Any:
+        """Time of that crossing [s] (common time base), or None."""
+        ...
+
+    @property
+    def stable_paper(self) -> bool:
+        """The paper's stability test (successive catch points within 5.5 cm)."""
+        ...
+
+    @property
+    def stable_cov(self) -> bool:
+        """The covariance-based stability test."""
+        ...
+
+    def predict(self, t: float) -> tuple[Any, Any]:
+        """Ball (position, velocity) at time t, world."""
+        ...
+
+
+@dataclass(frozen=True)
+class BallMeasurement:
+    """Latest ball measurement: normalised image coordinates (X, Y) at exposure ``stamp``."""
+
+    found: bool
+    X: float  # [-] normalised
+    Y: float  # [-] normalised
+    stamp: float  # [s] exposure time
+
+
+@dataclass(frozen=True)
+class ControllerInput:
+    """Everything one step needs (None where nothing has arrived yet)."""
+
+    t: float  # [s] now
+    q: Arr | None = None  # joint positions (7,)
+    qd: Arr | None = None  # joint velocities (7,)
+    joint_stamp: float | None = None  # [s] sample time of q, qd
+    ball: BallMeasurement | None = None
+    pitcher_thrown: bool | None = None  # False: held, True: thrown, None: unknown
+    estimate: BallEstimate | None = None
+
+
+@dataclass(frozen=True)
+class ControllerDiagnostics:
+    """Per-step diagnostics for logs and the dashboard."""
+
+    image_error_px: float = 0.0  # [px] |e_s| f (0 when not servoing)
+    k_so: float = 0.0  # [1/s] gain of (6)
+    tau_norm: float = 0.0  # [-] |tau_eb1(e_s)|
+    scale: float = 1.0  # [-] joint command scaling
+    saturated: bool = False
+    manipulability: float = 0.0
+    sigma_min: float = 0.0
+    v_c: Arr = field(default_factory=lambda: np.zeros(6))  # camera twist, camera frame
+    plan_p: Arr | None = None  # [m] quintic sample p_d(t), world
+    plan_v: Arr | None = None  # [m/s] quintic sample p_dot_d(t), world
+    camera_target: Arr | None = None  # [m] where the camera (palm centre) is sent
+    catch_time: float | None = None  # [s] catch time in use
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    """References for the robot bridge and the hand."""
+
+    t: float  # [s]
+    q_ref: Arr  # joint position reference (7,)
+    qd_ref: Arr  # joint velocity reference (7,)
+    hand_close: bool
+    phase: Phase
+    valid: bool  # False only before the first joint state: do not send q_ref
+    diag: ControllerDiagnostics
+
+
+@dataclass
+class _Catch:
+    """The plan in use during CATCH."""
+
+    quintic: Quintic
+    point: Arr  # estimate's catch point the plan was made for
+    time: float  # its catch time
+    target: Arr  # camera target
+
+
+class ControllerCore:
+    """The 2 ms controller: phases, laws (4), (7), (12)-(15), hand timing."""
+
+    def __init__(self, cfg: ControllerConfig, kin: Kinematics) -> None:
+        """Bind the configuration and the robot model; no state until the first step."""
+        self.cfg = cfg
+        self.kin = kin
+        self.lim = JointLimits(
+            q_min=np.asarray(kin.q_min, dtype=np.float64),
+            q_max=np.asarray(kin.q_max, dtype=np.float64),
+            qd_max=np.asarray(kin.qd_max, dtype=np.float64),
+            qdd_max=np.asarray(kin.qdd_max, dtype=np.float64),
+        )
+        self.home = np.asarray(kin.home_q, dtype=np.float64)
+        self.g = np.asarray(cfg.gravity, dtype=np.float64)
+        self.phase = Phase.IDLE
+        self.q_ref: Arr | None = None
+        self.qd_ref = np.zeros(self.home.size)
+        self._t_phase = 0.0
+        self._armed = True
+        self._t_throw = 0.0
+        self._s: Arr | None = None  # last measured s
+        self._s_stamp = -np.inf
+        self._est: BallEstimate | None = None
+        self._catch: _Catch | None = None
+        self._return: Quintic | None = None
+        self._hand_close = False
+        self._v_cam_prev: Arr | None = None  # [m/s] commanded camera velocity, world
+        self._a_cam = np.zeros(3)  # [m/s^2] filtered commanded camera acceleration
+        self._joint_seen = False
+
+    # ------------------------------------------------------------------ step
+    def step(self, inp: ControllerInput) -> ControllerOutput:
+        """Advance one control period and return the references."""
+        t = inp.t
+        fresh = (
+            inp.q is not None
+            and inp.joint_stamp is not None
+            and t - inp.joint_stamp <= self.cfg.joint_state_timeout
+        )
+        if self.q_ref is None:
+            if not fresh or inp.q is None:
+                return self._output(t, valid=False, diag=ControllerDiagnostics())
+            self.q_ref = np.asarray(inp.q, dtype=np.float64).copy()
+            self._joint_seen = True
+            self._t_phase = t
+            if float(np.max(np.abs(self.q_ref - self.home))) > self.cfg.home_tolerance:
+                self._enter(Phase.RETURN, t)
+        self._observe(inp)
+        ev = self._events(inp, t, fresh)
+        new = next_phase(self.phase, ev)
+        if new is not self.phase:
+            self._enter(new, t, inp)
+        q_meas = np.asarray(inp.q, dtype=np.float64) if fresh and inp.q is not None else None
+        diag = self._command(t, q_meas)
+        return self._output(t, valid=True, diag=diag)
+
+    # ----------------------------------------------------------- bookkeeping
+    def _observe(self, inp: ControllerInput) -> None:
+        """Remember the latest found measurement, valid estimate and pitcher state."""
+        b = inp.ball
+        if b is not None and b.found and b.stamp >= self._s_stamp:
+            self._s = np.array([b.X, b.Y])
+            self._s_stamp = b.stamp
+        e = inp.estimate
+        if e is not None and e.valid:
+            self._est = e
+        if inp.pitcher_thrown is False and self.phase is Phase.IDLE:
+            self._armed = True
+
+    def _stable(self) -> bool:
+        """The configured stability test on the latest valid estimate."""
+        e = self._est
+        if e is None or e.catch_point is None or e.catch_time is None:
+            return False
+        return bool(e.stable_paper if self.cfg.stability_test == "paper" else e.stable_cov)
+
+    def _events(self, inp: ControllerInput, t: float, fresh: bool) -> PhaseEvents:
+        """Compute the booleans that drive :func:`next_phase`."""
+        cfg = self.cfg
+        in_phase = t - self._t_phase
+        at_rest = bool(np.all(self.qd_ref == 0.0))
+        last_seen = max(self._s_stamp, self._t_throw)
+        catch_passed = self._catch is not None and t >= self._catch.time + cfg.hold_after_catch
+        ret_done = (
+            self._return is not None
+            and t >= self._return.t_f
+            and self.q_ref is not None
+            and bool(np.all(self.q_ref == self.home))
+        )
+        return PhaseEvents(
+            throw_reported=self._armed and inp.pitcher_thrown is True,
+            estimate_stable=self._stable(),
+            catch_time_passed=catch_passed,
+            hold_done=in_phase >= cfg.hold_duration and at_rest,
+            return_done=ret_done,
+            joint_stale=not fresh,
+            measurement_stale=t - last_seen > cfg.measurement_timeout,
+            intercept_timeout=in_phase > cfg.intercept_timeout,
+            at_rest=at_rest,
+        )
+
+    def _enter(self, phase: Phase, t: float, inp: ControllerInput | None = None) -> None:
+        """On-entry actions of a phase."""
+        self.phase = phase
+        self._t_phase = t
+        if phase is Phase.INTERCEPT:
+            self._armed = False
+            self._t_throw = t
+            self._est = inp.estimate if inp is not None and inp.estimate is not None else None
+            if self._est is not None and not self._est.valid:
+                self._est = None
+            self._catch = None
+            self._v_cam_prev = None
+            self._a_cam = np.zeros(3)
+        elif phase is Phase.CATCH and inp is not None and inp.q is not None:
+            self._plan_catch(t, np.asarray(inp.q, dtype=np.float64), first=True)
+        elif phase is Phase.RETURN:
+            q_start = self.q_ref if self.q_ref is not None else self.home
+            dur = rest_to_rest_duration(
+                self.home - q_start, self.lim.qd_max, self.lim.qdd_max, self.cfg.return_min_duration
+            )
+            self._return = Quintic.plan(
+                t, t + dur, q_start, self.qd_ref, np.zeros_like(q_start), self.home
+            )
+        elif phase is Phase.IDLE:
+            self._hand_close = False
+            self._return = None
+            self._catch = None
+
+    # --------------------------------------------------------------- estimates
+    def _ball_world(self, t: float) -> tuple[Arr, Arr] | None:
+        """Ball (p, v) in the world from the estimate, else from the prior, else None."""
+        if self._est is not None:
+            p, v = self._est.predict(t)
+            return np.asarray(p, dtype=np.float64), np.asarray(v, dtype=np.float64)
+        if not self.cfg.use_prior:
+            return None
+        tau = t - self._t_throw
+        p0 = np.asarray(self.cfg.prior_release_pos)
+        v0 = np.asarray(self.cfg.prior_release_vel)
+        return p0 + v0 * tau + 0.5 * self.g * tau**2, v0 + self.g * tau
+
+    def _catch_guess(self) -> tuple[Arr, Arr] | None:
+        """(catch point, incoming velocity) from the estimate or the prior."""
+        e = self._est
+        if e is not None and e.catch_point is not None and e.catch_time is not None:
+            _, v = e.predict(float(e.catch_time))
+            return np.asarray(e.catch_point, dtype=np.float64), np.asarray(v, dtype=np.float64)
+        if not self.cfg.use_prior:
+            return None
+        p0 = np.asarray(self.cfg.prior_release_pos)
+        v0 = np.asarray(self.cfg.prior_release_vel)
+        if v0[0] >= 0.0:
+            return None
+        tau = (self.cfg.goal_plane_x - p0[0]) / v0[0]
+        return p0 + v0 * tau + 0.5 * self.g * tau**2, v0 + self.g * tau
+
+    def _camera_target(self, catch_point: Arr, v_in: Arr) -> Arr:
+        """Palm centre = catch point minus one ball radius along the approach axis.
+
+        The approach axis (optical axis) points against the incoming velocity, so the
+        palm sits one radius further along the ball's direction of travel.
+        """
+        n = float(np.linalg.norm(v_in))
+        d = v_in / n if n > 1e-9 else np.array([-1.0, 0.0, 0.0])
+        return np.asarray(catch_point + self.cfg.ball_radius * d, dtype=np.float64)
+
+    def _image_point(self, t: float, ball: ibvs.BallRelative | None) -> Arr | None:
+        """Measured s if fresh, else s predicted from the estimate, else None."""
+        if self._s is not None and t - self._s_stamp <= self.cfg.measurement_timeout:
+            return self._s
+        if ball is not None and ball.z > self.cfg.min_depth:
+            return np.asarray(ball.p_o[:2] / ball.z, dtype=np.float64)
+        return None
+
+    def _relative(self, t: float, r_wc: Arr, c_w: Arr) -> ibvs.BallRelative | None:
+        """Appendix B estimates in the camera frame at time t."""
+        bw = self._ball_world(t)
+        if bw is None:
+            return None
+        return ibvs.ball_relative(bw[0], bw[1], r_wc, c_w, self.cfg.min_depth)
+
+    # --------------------------------------------------------------- planning
+    def _plan_catch(self, t: float, q: Arr, first: bool) -> None:
+        """Plan (or re-plan) Eq. (12)-(13) to the camera target at the catch time."""
+        e = self._est
+        if e is None or e.catch_point is None or e.catch_time is None:
+            return
+        point = np.asarray(e.catch_point, dtype=np.float64)
+        t_c = float(e.catch_time)
+        _, v_in = e.predict(t_c)
+        target = self._camera_target(point, np.asarray(v_in, dtype=np.float64))
+        if first or self._catch is None or self.cfg.replan_from_measured:
+            _, c_w = self.kin.camera_pose(q)
+            v0 = self.kin.camera_jacobian(q)[:3] @ self.qd_ref
+            p0, a0 = np.asarray(c_w, dtype=np.float64), self._a_cam
+        else:
+            p0, v0, a0 = self._catch.quintic.evaluate(t)
+        quintic = Quintic.plan(
+            t, t_c, p0, v0, a0, target, min_duration=self.cfg.quintic_min_duration
+        )
+        self._catch = _Catch(quintic=quintic, point=point, time=t_c, target=target)
+
+    def _maybe_replan(self, t: float, q: Arr) -> None:
+        """Re-plan from the current state whenever a new catch estimate arrives."""
+        e, c = self._est, self._catch
+        if e is None or c is None or e.catch_point is None or e.catch_time is None:
+            return
+        if not self._stable():
+            return
+        same = float(e.catch_time) == c.time and np.array_equal(
+            np.asarray(e.catch_point, dtype=np.float64), c.point
+        )
+        if not same:
+            self._plan_catch(t, q, first=False)
+
+    # ---------------------------------------------------------------- command
+    def _command(self, t: float, q: Arr | None) -> ControllerDiagnostics:
+        """The phase's command; updates q_ref, qd_ref and the hand."""
+        ph = self.phase
+        if ph in (Phase.INTERCEPT, Phase.CATCH) and q is not None:
+            return self._servo(t, q)
+        if ph is Phase.RETURN and self._return is not None:
+            p, v, _ = self._return.evaluate(t)
+            if t >= self._return.t_f:
+                p, v = self.home.copy(), np.zeros_like(v)  # exactly home, not a rounding of it
+            self.q_ref = np.clip(p, self.lim.q_min, self.lim.q_max)
+            self.qd_ref = v
+            return ControllerDiagnostics()
+        if ph is Phase.HOLD:
+            self._hand_close = True
+        self._stop_step()
+        return ControllerDiagnostics()
+
+    def _stop_step(self) -> None:
+        """Decelerate to rest within the acceleration limits and integrate q_ref."""
+        self.qd_ref = decelerate(self.qd_ref, self.lim, self.cfg.dt)
+        if self.q_ref is not None:
+            self.q_ref = np.clip(
+                self.q_ref + self.qd_ref * self.cfg.dt, self.lim.q_min, self.lim.q_max
+            )
+
+    def _servo(self, t: float, q: Arr) -> ControllerDiagnostics:
+        """INTERCEPT: Eq. (4a)-(4b); CATCH: Eq. (14)-(15) on the quintic; then Eq. (7)."""
+        cfg = self.cfg
+        r_wc, c_w = self.kin.camera_pose(q)
+        r_wc, c_w = np.asarray(r_wc, dtype=np.float64), np.asarray(c_w, dtype=np.float64)
+        ball = self._relative(t, r_wc, c_w)
+        s = self._image_point(t, ball)
+        plan_p = plan_v = target = None
+        t_c: float | None = None
+        if self.phase is Phase.INTERCEPT:
+            guess = self._catch_guess()
+            target = self._camera_target(*guess) if guess is not None else None
+            if s is None:
+                p_dot, w, gains = np.zeros(3), np.zeros(3), ibvs.VisualGains(0.0, 0.0, 0.0)
+            else:
+                rel = ball if ball is not None else ibvs.zero_ball(cfg.depth_prior)
+                app = (
+                    ibvs.approach_velocity(target, c_w, r_wc, s, cfg)
+                    if target is not None
+                    else None
+                )
+                p_dot, w, gains = ibvs.intercept_law(s, rel, cfg, app)
+        else:
+            self._maybe_replan(t, q)
+            cat = self._catch
+            if cat is None:
+                p_dot = np.zeros(3)
+            else:
+                plan_p, plan_v, _ = cat.quintic.evaluate(t)
+                p_dot = ibvs.partitioned_translation(plan_v, plan_p, c_w, r_wc, cfg)
+                target, t_c = cat.target, cat.time
+                if t >= t_c - cfg.hand_close_time:
+                    self._hand_close = True
+            if s is None or ball is None or ball.z < cfg.min_depth:
+                w, gains = np.zeros(3), ibvs.VisualGains(0.0, 0.0, 0.0)
+            else:
+                w, gains = ibvs.partitioned_rotation(s, ball, p_dot, cfg)
+        v_c = np.concatenate([p_dot, w])
+        q_ref_prev = self.q_ref if self.q_ref is not None else q
+        cmd = map_twist(
+            v_c, r_wc, self.kin.camera_jacobian, q, q_ref_prev, self.qd_ref, self.lim, cfg
+        )
+        self.q_ref, self.qd_ref = cmd.q, cmd.qd
+        self._track_camera_accel(q)
+        return ControllerDiagnostics(
+            image_error_px=gains.error_px,
+            k_so=gains.k_so,
+            tau_norm=gains.tau_norm,
+            scale=cmd.scale,
+            saturated=cmd.saturated,
+            manipulability=cmd.manipulability,
+            sigma_min=cmd.sigma_min,
+            v_c=v_c,
+            plan_p=plan_p,
+            plan_v=plan_v,
+            camera_target=target,
+            catch_time=t_c,
+        )
+
+    def _track_camera_accel(self, q: Arr) -> None:
+        """Low-pass estimate of the commanded camera acceleration (for the quintic start)."""
+        v = self.kin.camera_jacobian(q)[:3] @ self.qd_ref
+        if self._v_cam_prev is not None:
+            raw = (v - self._v_cam_prev) / self.cfg.dt
+            self._a_cam = self._a_cam + 0.2 * (raw - self._a_cam)
+        self._v_cam_prev = v
+
+    def _output(self, t: float, valid: bool, diag: ControllerDiagnostics) -> ControllerOutput:
+        """Pack the references (copies, so callers cannot change the core's state)."""
+        q_ref = self.q_ref.copy() if self.q_ref is not None else self.home.copy()
+        return ControllerOutput(
+            t=t,
+            q_ref=q_ref,
+            qd_ref=self.qd_ref.copy(),
+            hand_close=self._hand_close,
+            phase=self.phase,
+            valid=valid,
+            diag=diag,
+        )

@@ -1,0 +1,68 @@
+"""Configuration of the estimator service (one frozen, validated model)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from schemas.base import FrozenModel, Vec3
+
+
+class EstimatorConfig(FrozenModel):
+    """Trajectory estimator settings; defaults are the paper's values where it gives them.
+
+    ``method="paper"`` is the paper's estimator (Eq. (8)-(11)); ``method="best"`` the
+    ray-perpendicular, depth-normalised, drag-aware fit of ``ray_fit.py``.
+    """
+
+    method: Literal["paper", "best"] = "best"  # which estimator feeds the results
+    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world frame, z up
+    # --- start conditions -------------------------------------------------------------
+    min_samples: Annotated[int, Field(ge=3, le=10000)] = 50  # paper: n >= 50 samples
+    min_baseline_m: Annotated[float, Field(ge=0.0, le=5.0)] = 0.10  # [m] paper: 10 cm motion
+    best_min_samples: Annotated[int, Field(ge=4, le=10000)] = 12  # "best" may start earlier
+    best_max_catch_std_m: Annotated[float, Field(gt=0.0, le=10.0)] = 0.25  # [m] "best" valid
+    # --- paper's weighted pseudo-inverse, Eq. (11) ------------------------------------------
+    paper_weighting: Literal["exponential", "linear", "uniform"] = "exponential"  # recency
+    paper_weight_tau_s: Annotated[float, Field(gt=0.0, le=100.0)] = 0.3  # [s] exp. time const
+    paper_linear_min_weight: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1  # oldest sample
+    # --- drag ---------------------------------------------------------------------------
+    drag: Literal["off", "known", "estimate"] = "known"  # drag model of the "best" fit
+    drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0213  # [1/m] known / prior mean k
+    drag_k_prior_std: Annotated[float, Field(gt=0.0, le=1.0)] = 0.005  # [1/m] for "estimate"
+    rk4_step_s: Annotated[float, Field(gt=0.0, le=0.2)] = 0.1  # [s] drag ODE step (~1 um)
+    gn_iterations_cold: Annotated[int, Field(ge=1, le=50)] = 6  # Gauss-Newton, first solve
+    gn_iterations_warm: Annotated[int, Field(ge=1, le=50)] = 1  # Gauss-Newton, warm start
+    # --- goal plane ---------------------------------------------------------------------
+    goal_point: Vec3 = (1.0, 0.0, 0.0)  # [m] a point of the goal plane
+    goal_normal: Vec3 = (1.0, 0.0, 0.0)  # [-] plane normal, towards the pitcher
+    max_horizon_s: Annotated[float, Field(gt=0.0, le=20.0)] = 3.0  # [s] catch-time search
+    # --- stability ----------------------------------------------------------------------
+    stable_tol_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.055  # [m] half the palm side
+    stable_consecutive: Annotated[int, Field(ge=1, le=100)] = 1  # successive changes below tol
+    stable_max_std_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02  # [m] catch-point 1-sigma
+    # --- noise and outliers -------------------------------------------------------------
+    pixel_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.3  # [px] image noise
+    focal_px: Annotated[float, Field(gt=1.0, le=1e5)] = 500.0  # [px] to normalise pixel_sigma
+    outlier_gate_sigma: Annotated[float, Field(ge=0.0, le=100.0)] = 5.0  # 0 disables gating
+    min_depth_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.05  # [m] ball in front of camera
+    max_cond: Annotated[float, Field(gt=1.0, le=1e16)] = 1e10  # "rays nearly parallel"
+    max_samples: Annotated[int, Field(ge=10, le=100000)] = 400  # oldest dropped beyond this
+    # --- prior of Appendix B (mean throw of the standard campaign, DESIGN.md section 7) ----
+    prior_release_pos: Vec3 = (7.15, 0.0, 1.8)  # [m] mean release point
+    prior_release_vel: Vec3 = (-8.2305, 0.0, 3.3496)  # [m/s] mean release velocity (drag)
+    prior_pos_std_m: Annotated[float, Field(gt=0.0, le=10.0)] = 0.2  # [m] per axis
+    prior_vel_std: Annotated[float, Field(gt=0.0, le=50.0)] = 0.8  # [m/s] per axis
+
+    @model_validator(mode="after")
+    def _checks(self) -> EstimatorConfig:
+        if np.linalg.norm(self.goal_normal) < 1e-9:
+            raise ValueError("goal_normal must be non-zero")
+        return self
+
+    @property
+    def sigma_norm(self) -> float:
+        """Image noise in normalised image units [-]."""
+        return self.pixel_sigma_px / self.focal_px

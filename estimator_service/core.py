@@ -1,0 +1,458 @@
+"""The estimator's pure core: rays in, trajectory, catch point and stability out (paper 4.1-4.2).
+
+``TrajectoryEstimator.add(obs)`` re-solves the fit at every new sample (the paper's Eq. (11)
+solved again, or the warm-started "best" fit) and returns an :class:`EstimateResult`; degenerate
+input never raises, it gives ``valid=False`` with the reason. The catch point is the crossing
+of the estimated trajectory with the goal plane (closed form for the parabola, root finding on
+the drag ODE). ``prior_estimate`` and ``relative_to_camera`` are Appendix B.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from estimator_service.config import EstimatorConfig
+from estimator_service.paper import fit_paper
+from estimator_service.ray_fit import (
+    BestFitter,
+    _batch,
+    drag_state_at,
+    ray_residuals,
+    rk4_grid,
+    vacuum_positions,
+)
+from estimator_service.rays import Observation, RayBuffer
+
+FloatArray = npt.NDArray[np.float64]
+
+_NAN3 = np.full(3, np.nan)
+_PREDICT_STEP = 0.01  # [s] RK4 step of EstimateResult.predict
+
+
+@dataclass(frozen=True)
+class EstimateResult:
+    """One estimate: the ball's state at ``t_ref`` and where/when it crosses the goal plane.
+
+    All vectors in the world frame. When ``valid`` is False, ``reason`` says why; the numbers
+    may still be filled (e.g. a fit whose catch point is too uncertain, or the prior).
+    """
+
+    valid: bool
+    reason: str
+    method: str  # "paper" | "best" | "prior"
+    t_ref: float  # [s]
+    p0: FloatArray  # [m] (3,) position at t_ref
+    v0: FloatArray  # [m/s] (3,) velocity at t_ref
+    drag_k: float  # [1/m] 0 for the drag-free model
+    gravity: FloatArray  # [m/s^2] (3,)
+    cov: FloatArray  # (6, 6) covariance of [p0; v0]
+    residual_rms: float  # [-] normalised image units
+    n_samples: int
+    catch_point: FloatArray  # [m] (3,)
+    catch_time: float  # [s]
+    catch_cov: FloatArray  # [m^2] (3, 3)
+    catch_time_std: float  # [s]
+    stable_paper: bool  # successive catch points within stable_tol_m (paper 4.2)
+    stable_cov: bool  # catch-point standard deviation below stable_max_std_m
+
+    def predict(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Ball position [m] and velocity [m/s] at time t from this estimate's model."""
+        tau = t - self.t_ref
+        if self.drag_k == 0.0:
+            p = self.p0 + self.v0 * tau + 0.5 * self.gravity * tau * tau
+            return p, self.v0 + self.gravity * tau
+        x = drag_state_at(
+            np.concatenate((self.p0, self.v0)), self.drag_k, self.gravity, tau, _PREDICT_STEP
+        )
+        return x[:3], x[3:]
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """Crossing of the goal plane: time (relative to t_ref), point and d(point, tau)/d(state)."""
+
+    ok: bool
+    tau: float  # [s] relative to t_ref
+    point: FloatArray  # [m] (3,)
+    velocity: FloatArray  # [m/s] (3,)
+    jac_p: FloatArray  # (3, 6 or 7) d p(tau) / d [p0, v0 (, k)] at fixed tau
+
+
+def _no_crossing() -> Crossing:
+    return Crossing(False, math.nan, _NAN3, _NAN3, np.full((3, 6), np.nan))
+
+
+def vacuum_crossing(
+    x: FloatArray, g: FloatArray, point: FloatArray, normal: FloatArray
+) -> Crossing:
+    """Closed-form crossing of the parabola (9) with the plane n . (p - point) = 0.
+
+    f(tau) = n.g tau^2 / 2 + n.v0 tau + n.(p0 - point); the crossing towards -n is the root with
+    f' = -sqrt(D) < 0: tau = (-b - sqrt(D)) / a = 2 c / (-b + sqrt(D)) (D = b^2 - 2 a c), the
+    second form being stable for a -> 0.
+    """
+    a = float(normal @ g)
+    b = float(normal @ x[3:])
+    c = float(normal @ (x[:3] - point))
+    disc = b * b - 2.0 * a * c
+    if disc < 0.0:
+        return _no_crossing()
+    sq = math.sqrt(disc)
+    den = -b + sq
+    if abs(den) > 1e-12 * (abs(b) + 1.0):
+        tau = 2.0 * c / den
+    elif a != 0.0:
+        tau = (-b - sq) / a
+    else:
+        return _no_crossing()  # moving away from (or along) the plane, no gravity along n
+    p = x[:3] + x[3:] * tau + 0.5 * g * tau * tau
+    jac = np.hstack((np.eye(3), tau * np.eye(3)))
+    return Crossing(True, tau, p, x[3:] + g * tau, jac)
+
+
+def drag_crossing(
+    x: FloatArray,
+    k: float,
+    g: FloatArray,
+    point: FloatArray,
+    normal: FloatArray,
+    horizon: float,
+    h: float,
+    with_k: bool = False,
+) -> Crossing:
+    """Crossing of the drag trajectory (a = g - k |v| v) with the goal plane, towards -normal.
+
+    The trajectory is integrated (RK4, step h) from the state's time forwards (or backwards if
+    the ball is already past the plane) until the signed distance changes sign; the root is
+    refined by Newton on single RK4 steps from the bracketing node. The sensitivity of the
+    position is from finite differences of a batch of perturbed trajectories.
+    """
+    P0, V0, ks = _batch(x, k, with_k)
+    f0 = float(normal @ (x[:3] - point))
+    forward = f0 >= 0.0
+    vac = vacuum_crossing(x, g, point, normal)
+    spans = [horizon]
+    if forward and vac.ok and 0.0 < vac.tau < horizon:
+        spans = [min(horizon, 1.3 * vac.tau + 0.1), horizon]
+    for span in spans:
+        dt, PP, VV = rk4_grid(P0, V0, ks, g, span if forward else -span, h)
+        f = (PP[0] - point) @ normal
+        if forward:
+            idx = np.nonzero((f[:-1] >= 0.0) & (f[1:] < 0.0))[0]
+            start = int(idx[0]) if idx.size else -1
+        else:
+            idx = np.nonzero((f[1:] >= 0.0) & (f[:-1] < 0.0))[0]
+            start = int(idx[0]) + 1 if idx.size else -1
+        if start >= 0:
+            break
+    else:
+        return _no_crossing()
+    nxt = start + 1 if forward else start - 1
+    step = abs(dt)
+    fs, fn = float(f[start]), float(f[nxt])
+    delta = step * fs / (fs - fn)  # [s] after the earlier node
+    tau_s = start * dt
+    Ps, Vs = PP[:, start], VV[:, start]
+    p = v = _NAN3
+    Pd = PP[:, start]
+    for _ in range(3):
+        if delta == 0.0:
+            Pd, Vd = Ps, Vs
+        else:
+            _, Pg, Vg = rk4_grid(Ps, Vs, ks, g, delta, step + 1.0)
+            Pd, Vd = Pg[:, -1], Vg[:, -1]
+        p, v = Pd[0], Vd[0]
+        vn = float(normal @ v)
+        if not vn < 0.0:
+            return _no_crossing()
+        delta -= float(normal @ (p - point)) / vn
+    jac = np.zeros((3, 7 if with_k else 6))
+    jac[:, :3] = np.eye(3)
+    jac[:, 3:6] = ((Pd[1:4] - Pd[0]) / 1e-5).T
+    if with_k:
+        jac[:, 6] = (Pd[4] - Pd[0]) / 1e-6
+    return Crossing(True, tau_s + delta, p, v, jac)
+
+
+def crossing_covariance(
+    cr: Crossing, normal: FloatArray, cov: FloatArray, k_var: float = 0.0
+) -> tuple[FloatArray, float]:
+    """Covariance of the catch point (3, 3) and std of the catch time [s], by propagation.
+
+    With tau* defined by n . (p(tau*) - point) = 0: d tau* = -n^T dp / (n . v) and
+    d p_c = (I - v n^T / (n . v)) dp, where dp = jac_p d[p0, v0 (, k)] (k uncorrelated).
+    """
+    vn = float(normal @ cr.velocity)
+    proj = np.eye(3) - np.outer(cr.velocity, normal) / vn
+    J6 = cr.jac_p[:, :6]
+    Jc = proj @ J6
+    Jt = -(normal @ J6) / vn
+    cov_c = Jc @ cov @ Jc.T
+    var_t = float(Jt @ cov @ Jt)
+    if cr.jac_p.shape[1] == 7 and k_var > 0.0:
+        jk = cr.jac_p[:, 6]
+        cov_c = cov_c + k_var * np.outer(proj @ jk, proj @ jk)
+        var_t += k_var * float(normal @ jk / vn) ** 2
+    return np.asarray(0.5 * (cov_c + cov_c.T), np.float64), math.sqrt(max(var_t, 0.0))
+
+
+def _invalid(reason: str, method: str, n: int, g: FloatArray) -> EstimateResult:
+    return EstimateResult(
+        valid=False,
+        reason=reason,
+        method=method,
+        t_ref=math.nan,
+        p0=_NAN3,
+        v0=_NAN3,
+        drag_k=math.nan,
+        gravity=g,
+        cov=np.full((6, 6), np.nan),
+        residual_rms=math.nan,
+        n_samples=n,
+        catch_point=_NAN3,
+        catch_time=math.nan,
+        catch_cov=np.full((3, 3), np.nan),
+        catch_time_std=math.nan,
+        stable_paper=False,
+        stable_cov=False,
+    )
+
+
+def _is_rotation(R: FloatArray) -> bool:
+    if float(np.max(np.abs(R.T @ R - np.eye(3)))) > 1e-6:
+        return False
+    x, y, z = R[:, 0], R[:, 1], R[:, 2]
+    det = (
+        x[0] * (y[1] * z[2] - y[2] * z[1])
+        - x[1] * (y[0] * z[2] - y[2] * z[0])
+        + x[2] * (y[0] * z[1] - y[1] * z[0])
+    )
+    return bool(det > 0.0)
+
+
+class TrajectoryEstimator:
+    """Accumulates the rays of one throw and re-solves the trajectory at every new sample."""
+
+    def __init__(self, cfg: EstimatorConfig | None = None) -> None:
+        """Build an estimator for ``cfg.method`` ("paper" or "best")."""
+        self.cfg = cfg if cfg is not None else EstimatorConfig()
+        self._g = np.asarray(self.cfg.gravity, np.float64)
+        n = np.asarray(self.cfg.goal_normal, np.float64)
+        self._normal = n / np.linalg.norm(n)
+        self._point = np.asarray(self.cfg.goal_point, np.float64)
+        self._buf = RayBuffer(self.cfg.max_samples)
+        self._fitter = BestFitter(self.cfg)
+        self._c_first = _NAN3
+        self._baseline = 0.0
+        self._last_catch: FloatArray | None = None
+        self._streak = 0
+        self._t_release: float | None = None
+
+    def set_release_time(self, t_release: float | None) -> None:
+        """The release time of this throw if known (the prior's epoch; default: first sample)."""
+        self._t_release = t_release
+
+    @property
+    def n_samples(self) -> int:
+        """Number of rays of the current throw."""
+        return self._buf.n
+
+    def reset(self) -> None:
+        """Forget the current throw (call at every new throw)."""
+        self._buf.clear()
+        self._fitter.reset()
+        self._c_first = _NAN3
+        self._baseline = 0.0
+        self._last_catch = None
+        self._streak = 0
+        self._t_release = None
+
+    def add(self, obs: Observation) -> EstimateResult:
+        """Add one ray and return the estimate from all rays so far (never raises on bad data)."""
+        method = self.cfg.method
+        if not obs.is_finite():
+            return _invalid("non-finite input", method, self._buf.n, self._g)
+        R = np.asarray(obs.R, np.float64)
+        if not _is_rotation(R):
+            return _invalid("invalid rotation", method, self._buf.n, self._g)
+        if self._buf.n and obs.t <= self._buf.t[-1]:
+            return _invalid("out-of-order sample", method, self._buf.n, self._g)
+        self._buf.append(obs)
+        if self._buf.n == 1:
+            self._c_first = np.asarray(obs.c, np.float64).copy()
+        self._baseline = max(self._baseline, float(np.linalg.norm(obs.c - self._c_first)))
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return self._with_stability(self._solve())
+
+    # ------------------------------------------------------------------------------------
+    def _solve(self) -> EstimateResult:
+        cfg, buf, n = self.cfg, self._buf, self._buf.n
+        t_ref = float(buf.t[-1])
+        if cfg.method == "paper":
+            if n < cfg.min_samples:
+                return _invalid("too few samples", "paper", n, self._g)
+            if self._baseline < cfg.min_baseline_m:
+                return _invalid("no baseline", "paper", n, self._g)
+            sol = fit_paper(buf.t, buf.c, buf.r, t_ref, cfg)
+            if not sol.ok:
+                return _invalid("rays nearly parallel", "paper", n, self._g)
+            e, _ = ray_residuals(buf, vacuum_positions(sol.x, self._g, buf.t - t_ref))
+            rms = float(np.sqrt(np.mean(e * e)))
+            return self._finish("paper", t_ref, sol.x, 0.0, sol.cov, 0.0, rms, n)
+        if n < cfg.best_min_samples:
+            return _invalid("too few samples", "best", n, self._g)
+        fit = self._fitter.update(buf, self._t_release)
+        if not fit.ok:
+            return _invalid(fit.reason, "best", n, self._g)
+        k = fit.k if cfg.drag != "off" else 0.0
+        out = self._finish("best", t_ref, fit.x, k, fit.cov, fit.k_var, fit.rms, n)
+        self._fitter.mark_unreliable(not out.valid)
+        return out
+
+    def _finish(
+        self,
+        method: str,
+        t_ref: float,
+        x: FloatArray,
+        k: float,
+        cov: FloatArray,
+        k_var: float,
+        rms: float,
+        n: int,
+    ) -> EstimateResult:
+        cfg = self.cfg
+        if k == 0.0:
+            cr = vacuum_crossing(x, self._g, self._point, self._normal)
+        else:
+            cr = drag_crossing(
+                x,
+                k,
+                self._g,
+                self._point,
+                self._normal,
+                cfg.max_horizon_s,
+                cfg.rk4_step_s,
+                with_k=k_var > 0.0,
+            )
+        if not cr.ok or not np.all(np.isfinite(cov)):
+            reason = "never reaches the plane" if not cr.ok else "non-finite covariance"
+            out = _invalid(reason, method, n, self._g)
+            return replace(
+                out, t_ref=t_ref, p0=x[:3], v0=x[3:], drag_k=k, cov=cov, residual_rms=rms
+            )
+        cov_c, t_std = crossing_covariance(cr, self._normal, cov, k_var)
+        std_max = math.sqrt(max(float(np.linalg.eigvalsh(cov_c)[-1]), 0.0))
+        valid, reason = True, ""
+        if method == "best" and not std_max <= cfg.best_max_catch_std_m:
+            valid, reason = False, "catch point too uncertain"
+        return EstimateResult(
+            valid=valid,
+            reason=reason,
+            method=method,
+            t_ref=t_ref,
+            p0=x[:3].copy(),
+            v0=x[3:].copy(),
+            drag_k=k,
+            gravity=self._g,
+            cov=cov,
+            residual_rms=rms,
+            n_samples=n,
+            catch_point=cr.point,
+            catch_time=t_ref + cr.tau,
+            catch_cov=cov_c,
+            catch_time_std=t_std,
+            stable_paper=False,
+            stable_cov=valid and std_max < cfg.stable_max_std_m,
+        )
+
+    def _with_stability(self, result: EstimateResult) -> EstimateResult:
+        """Paper 4.2: stable when successive catch points move less than stable_tol_m."""
+        if not result.valid:
+            return result
+        if (
+            self._last_catch is not None
+            and float(np.linalg.norm(result.catch_point - self._last_catch)) < self.cfg.stable_tol_m
+        ):
+            self._streak += 1
+        else:
+            self._streak = 0
+        self._last_catch = result.catch_point
+        if self._streak >= self.cfg.stable_consecutive:
+            return replace(result, stable_paper=True)
+        return result
+
+
+def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None) -> EstimateResult:
+    """Appendix B's rough initial estimate before the first fit: the mean throw.
+
+    The state at ``t_release`` is the mean release point and velocity of the throw
+    distribution (config ``prior_release_pos``/``prior_release_vel``, from the standard
+    campaign), with the configured per-axis spread as covariance. ``valid`` is False (reason
+    "prior") so nothing catches on it, but every number is filled for the visual law (4).
+    """
+    cfg = cfg if cfg is not None else EstimatorConfig()
+    g = np.asarray(cfg.gravity, np.float64)
+    x = np.concatenate((np.asarray(cfg.prior_release_pos), np.asarray(cfg.prior_release_vel)))
+    k = cfg.drag_k if cfg.drag != "off" else 0.0
+    cov = np.diag([cfg.prior_pos_std_m**2] * 3 + [cfg.prior_vel_std**2] * 3)
+    normal = np.asarray(cfg.goal_normal, np.float64)
+    normal = normal / np.linalg.norm(normal)
+    point = np.asarray(cfg.goal_point, np.float64)
+    if k == 0.0:
+        cr = vacuum_crossing(x, g, point, normal)
+    else:
+        cr = drag_crossing(x, k, g, point, normal, cfg.max_horizon_s, cfg.rk4_step_s)
+    if cr.ok:
+        cov_c, t_std = crossing_covariance(cr, normal, cov)
+        cp, ct = cr.point, t_release + cr.tau
+    else:
+        cov_c, t_std, cp, ct = np.full((3, 3), np.nan), math.nan, _NAN3, math.nan
+    return EstimateResult(
+        valid=False,
+        reason="prior",
+        method="prior",
+        t_ref=t_release,
+        p0=x[:3],
+        v0=x[3:],
+        drag_k=k,
+        gravity=g,
+        cov=cov,
+        residual_rms=math.nan,
+        n_samples=0,
+        catch_point=cp,
+        catch_time=ct,
+        catch_cov=cov_c,
+        catch_time_std=t_std,
+        stable_paper=False,
+        stable_cov=False,
+    )
+
+
+def relative_to_camera(
+    result: EstimateResult, t: float, c: FloatArray, R: FloatArray
+) -> tuple[FloatArray, FloatArray, float, FloatArray]:
+    """Appendix B: the ball relative to the camera at time t.
+
+    p_o^c = R^T (p(t) - c(t)), v_o^c = R^T v(t) (the ball's absolute velocity in camera axes),
+    z_hat = third component of p_o^c (the depth of L_sp in (4)), w_o = p x v / |p|^2 in camera
+    axes. The paper's formula omits c(t); it is needed for a camera not at the goal origin.
+
+    Args:
+        result: an estimate with finite p0, v0 (a fit or the prior).
+        t: time [s].
+        c: camera origin at t [m] (3,).
+        R: world <- camera rotation at t (3, 3).
+
+    Returns:
+        (p_o^c (3,), v_o^c (3,), z_hat, w_o (3,)).
+    """
+    p, v = result.predict(t)
+    p_c = R.T @ (p - np.asarray(c, np.float64))
+    v_c = R.T @ v
+    n2 = float(p_c @ p_c)
+    w = np.cross(p_c, v_c) / n2 if n2 > 0.0 else np.zeros(3)
+    return p_c, v_c, float(p_c[2]), w

@@ -1,0 +1,99 @@
+"""Tests of the dynamic window (ROI) tracker."""
+
+from __future__ import annotations
+
+import pytest
+
+from vision_service.config import VisionConfig
+from vision_service.detector import Detection
+from vision_service.roi import Roi, RoiTracker, TrackState
+
+DT = 1.0 / 112.0
+
+
+def seen(u: float, v: float, r: float = 8.0) -> Detection:
+    return Detection(True, u, v, r, 0.9, 200, 1)
+
+
+MISS = Detection.missing()
+
+
+def test_starts_searching_full_frame() -> None:
+    """Before any detection the window is the full frame and there is no prediction."""
+    d = RoiTracker().update(0, 0.0, MISS)
+    assert d.state is TrackState.SEARCHING
+    assert d.roi == Roi(0, 0, 500, 375)
+    assert d.predicted is None
+
+
+def test_window_centred_on_detection() -> None:
+    """After a detection the 150x150 window is centred on the ball."""
+    d = RoiTracker().update(0, 0.0, seen(260.0, 190.0))
+    assert d.state is TrackState.TRACKING
+    assert d.roi == Roi(186, 116, 150, 150)
+    assert d.roi.contains(260.0, 190.0)
+
+
+@pytest.mark.parametrize(
+    "u, v, x0, y0", [(3.0, 2.0, 0, 0), (499.0, 374.0, 350, 225), (10.0, 370.0, 0, 225)]
+)
+def test_window_clamped_inside_image(u: float, v: float, x0: int, y0: int) -> None:
+    """Near the image's corners the window is clamped inside the image."""
+    d = RoiTracker().update(0, 0.0, seen(u, v))
+    assert (d.roi.x0, d.roi.y0, d.roi.width, d.roi.height) == (x0, y0, 150, 150)
+
+
+def test_constant_velocity_prediction() -> None:
+    """A ball moving at constant image velocity is predicted at the next exposure time."""
+    tr = RoiTracker()
+    for k in range(6):
+        d = tr.update(k, k * DT, seen(100.0 + 4.0 * k, 200.0 - 2.0 * k, 6.0 + 0.1 * k))
+    assert d.predicted is not None
+    assert d.predicted[0] == pytest.approx(100.0 + 4.0 * 6, abs=1e-6)
+    assert d.predicted[1] == pytest.approx(200.0 - 2.0 * 6, abs=1e-6)
+    assert d.t_next == pytest.approx(6 * DT)
+
+
+def test_miss_widens_then_lost_after_n() -> None:
+    """A miss gives the full frame (SEARCHING, prediction kept); N misses declare LOST."""
+    cfg = VisionConfig(lost_after_frames=4)
+    tr = RoiTracker(cfg)
+    tr.update(0, 0.0, seen(200.0, 200.0))
+    tr.update(1, DT, seen(203.0, 200.0))
+    for k in range(2, 5):
+        d = tr.update(k, k * DT, MISS)
+        assert d.state is TrackState.SEARCHING and d.roi == Roi.full((500, 375))
+        assert d.predicted is not None
+    d = tr.update(5, 5 * DT, MISS)
+    assert d.state is TrackState.LOST and d.predicted is None
+    assert tr.state is TrackState.LOST
+    d = tr.update(6, 6 * DT, seen(150.0, 150.0))  # found again: a new track
+    assert d.state is TrackState.TRACKING and d.roi.contains(150.0, 150.0)
+
+
+def test_dropped_frames_count_as_misses() -> None:
+    """Misses are counted in frame numbers, so a gap in the frame counter counts."""
+    tr = RoiTracker(VisionConfig(lost_after_frames=5))
+    tr.update(0, 0.0, seen(200.0, 200.0))
+    assert tr.update(5, 5 * DT, MISS).state is TrackState.LOST
+
+
+def test_fresh_external_prediction_takes_precedence() -> None:
+    """A fresh external prediction centres the window; a stale one is ignored."""
+    tr = RoiTracker()
+    tr.update(0, 0.0, seen(200.0, 200.0))
+    tr.set_external_prediction(2 * DT, 300.0, 120.0, 9.0)
+    d = tr.update(1, DT, seen(201.0, 200.0))
+    assert d.predicted == pytest.approx((300.0, 120.0, 9.0), abs=1e-9)
+    assert d.roi == Roi(226, 46, 150, 150)
+    tr.set_external_prediction(0.5, 300.0, 120.0)  # far from t_next: stale
+    d = tr.update(2, 2 * DT, seen(202.0, 200.0))
+    assert d.predicted is not None and d.predicted[0] == pytest.approx(203.0, abs=0.5)
+
+
+def test_window_grows_with_a_near_ball() -> None:
+    """A ball whose radius exceeds ROI / factor gets a larger window (up to the image)."""
+    d = RoiTracker().update(0, 0.0, seen(250.0, 187.5, 80.0))
+    assert d.roi.width == 240 and d.roi.height == 240
+    d = RoiTracker().update(0, 0.0, seen(250.0, 187.5, 200.0))
+    assert (d.roi.width, d.roi.height) == (500, 375)
