@@ -1,0 +1,1 @@
+"""Robot model: one description, URDF (Pinocchio) and MJCF (MuJoCo) generated from it."""

@@ -1,0 +1,143 @@
+"""The palm camera: MuJoCo rendering of a full frame or of a region of interest (ROI).
+
+A ROI is rendered by itself: the MuJoCo camera's intrinsics are set so that its frustum covers
+exactly that window of the full sensor, and a renderer sized w x h draws it (no full-frame
+render, no cropping), which is what makes small windows cheap, like on the real camera.
+
+Intrinsics: with a sensor of size s and principal offset p (MuJoCo length units), the optical
+axis lies (s/2 - p) from the image's left edge and from its top edge (checked by rendering).
+In OpenCV pixel convention (pixel centres at integers) the optical axis of a window whose
+top-left pixel is (x0, y0) lies at the pixel-edge coordinate (cx - x0 + 0.5, cy - y0 + 0.5),
+which gives p = pitch * (w/2 - (cx - x0) - 0.5) and likewise for y.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from services.errors import BallCatchError
+from services.robot.description import CAMERA_FRAME
+from sim_service.config import CameraConfig, SimConfig
+
+PIXEL_PITCH = 1.0e-3
+"""[length unit / px] nominal pixel size used to express intrinsics in MuJoCo's length units."""
+
+Roi = tuple[int, int, int, int]
+"""(x0, y0, w, h) [px]: top-left pixel (OpenCV), width and height."""
+
+
+class CameraError(BallCatchError):
+    """The camera cannot render the requested window."""
+
+
+def clamp_roi(roi: Roi, width: int, height: int) -> Roi:
+    """Clamp a ROI inside the full frame (keeping its size where it fits).
+
+    Args:
+        roi: requested (x0, y0, w, h) [px].
+        width: full-frame width [px].
+        height: full-frame height [px].
+
+    Returns:
+        A window inside the frame, at least 1 x 1.
+    """
+    x0, y0, w, h = (int(v) for v in roi)
+    w = min(max(w, 1), width)
+    h = min(max(h, 1), height)
+    x0 = min(max(x0, 0), width - w)
+    y0 = min(max(y0, 0), height - h)
+    return (x0, y0, w, h)
+
+
+class PalmCamera:
+    """Renders the ``palm_camera`` of a MuJoCo model with OpenCV intrinsics.
+
+    Keeps one ``mujoco.Renderer`` per window size; shadows, reflections and skybox off.
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, cfg: SimConfig | CameraConfig
+    ) -> None:
+        """Bind the camera to a model and its data.
+
+        Args:
+            model: the compiled world (must contain the camera ``palm_camera``).
+            data: its data (the state rendered is the one in ``data`` at render time).
+            cfg: simulation config (its ``camera`` part is used) or a camera config.
+        """
+        self.model = model
+        self.data = data
+        self.cfg: CameraConfig = cfg.camera if isinstance(cfg, SimConfig) else cfg
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_FRAME)
+        if cam_id < 0:
+            raise CameraError(f"model has no camera {CAMERA_FRAME!r}")
+        self.cam_id = int(cam_id)
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._option = mujoco.MjvOption()
+
+    @property
+    def full_roi(self) -> Roi:
+        """The whole sensor as a window."""
+        return (0, 0, self.cfg.width, self.cfg.height)
+
+    def _renderer(self, w: int, h: int) -> mujoco.Renderer:
+        key = (w, h)
+        r = self._renderers.get(key)
+        if r is None:
+            r = mujoco.Renderer(self.model, height=h, width=w)
+            flags = r.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+            self._renderers[key] = r
+        return r
+
+    def set_window(self, roi: Roi) -> None:
+        """Set the MuJoCo camera's intrinsics so its frustum is exactly the window ``roi``."""
+        c = self.cfg
+        x0, y0, w, h = roi
+        i = self.cam_id
+        self.model.cam_resolution[i] = (w, h)
+        self.model.cam_sensorsize[i] = (w * PIXEL_PITCH, h * PIXEL_PITCH)
+        px = PIXEL_PITCH * (w / 2.0 - (c.cx - x0) - 0.5)
+        py = PIXEL_PITCH * (h / 2.0 - (c.cy - y0) - 0.5)
+        self.model.cam_intrinsic[i] = (c.fx * PIXEL_PITCH, c.fy * PIXEL_PITCH, px, py)
+
+    def render(
+        self, roi: Roi | None = None, rng: np.random.Generator | None = None
+    ) -> npt.NDArray[np.uint8]:
+        """Render the full frame or a window of it.
+
+        Args:
+            roi: (x0, y0, w, h) window in full-frame pixels, or None for the full frame. It must
+                lie inside the frame (see :func:`clamp_roi`).
+            rng: when given and ``pixel_noise_sigma`` > 0, Gaussian sensor noise is added.
+
+        Returns:
+            (h, w, 3) uint8 RGB image, row 0 at the top (v down), column 0 at the left (u right).
+
+        Raises:
+            CameraError: the window does not lie inside the full frame.
+        """
+        win = self.full_roi if roi is None else tuple(int(v) for v in roi)
+        x0, y0, w, h = win
+        inside = x0 >= 0 and y0 >= 0 and x0 + w <= self.cfg.width and y0 + h <= self.cfg.height
+        if w < 1 or h < 1 or not inside:
+            raise CameraError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
+        self.set_window((x0, y0, w, h))
+        r = self._renderer(w, h)
+        r.update_scene(self.data, camera=self.cam_id, scene_option=self._option)
+        img = r.render()
+        sigma = self.cfg.pixel_noise_sigma
+        if rng is not None and sigma > 0.0:
+            noise = rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sigma)
+            img = np.clip(img.astype(np.float32) + noise, 0.0, 255.0).astype(np.uint8)
+        return img
+
+    def close(self) -> None:
+        """Release the renderers (GL contexts)."""
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()

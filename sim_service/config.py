@@ -1,0 +1,96 @@
+"""Configuration of the simulated world: physics, camera, ball, hand, servos, lighting."""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import Field, model_validator
+
+from schemas.base import FrozenModel, Vec3, Vec4
+from services.robot.description import RobotConfig
+
+
+class CameraConfig(FrozenModel):
+    """Palm camera: pinhole intrinsics, frame rate, ROI and sensor noise."""
+
+    width: int = Field(500, ge=16, le=4096)  # [px] full-frame width
+    height: int = Field(375, ge=16, le=4096)  # [px] full-frame height
+    fps: float = Field(112.0, gt=0.0, le=2000.0)  # [1/s] exposure rate (hardware sync)
+    fx: float = Field(500.0, gt=0.0, le=1e5)  # [px] focal length along u
+    fy: float = Field(500.0, gt=0.0, le=1e5)  # [px] focal length along v
+    cx: float = Field(250.0, ge=-1e4, le=1e4)  # [px] principal point u (OpenCV, pixel centres)
+    cy: float = Field(187.5, ge=-1e4, le=1e4)  # [px] principal point v
+    roi_size: int = Field(150, ge=8, le=4096)  # [px] default side of the square ROI
+    pixel_noise_sigma: float = Field(2.0, ge=0.0, le=100.0)  # [grey levels] Gaussian noise, 0: off
+    znear: float = Field(0.01, gt=0.0, le=1.0)  # [m] near clipping distance
+
+
+class BallConfig(FrozenModel):
+    """The thrown ball."""
+
+    radius: float = Field(0.06, gt=0.0, le=0.5)  # [m]
+    mass: float = Field(0.15, gt=0.0, le=10.0)  # [kg]
+    drag_k: float = Field(0.0213, ge=0.0, le=1.0)  # [1/m] a = g - k |v| v
+    rgba: Vec4 = (1.0, 0.45, 0.0, 1.0)  # ball colour (orange)
+    friction: float = Field(1.2, ge=0.0, le=5.0)  # [-] sliding friction with palm and fingers
+    contact_timeconst: float = Field(0.01, gt=0.0, le=0.1)  # [s] soft padded contact
+    contact_dampratio: float = Field(3.0, gt=0.0, le=10.0)  # [-] > 1: absorbs, no bounce
+
+
+class HandConfig(FrozenModel):
+    """Finger servos (Dynamixel AX-12): torque-limited position servos with back-EMF damping.
+
+    Saturated, a finger obeys tau = stall_torque - damping * omega, so its top speed is
+    ``noload_speed``; a 90 deg sweep then takes about 0.3 s (the AX-12 figure).
+    """
+
+    stall_torque: float = Field(1.5, gt=0.0, le=50.0)  # [N m] AX-12A at 12 V
+    noload_speed: float = Field(math.radians(330.0), gt=0.0, le=50.0)  # [rad/s] top speed
+    kp: float = Field(40.0, gt=0.0, le=1e4)  # [N m/rad] servo position gain
+    armature: float = Field(1.0e-3, gt=0.0, le=1.0)  # [kg m^2] reflected rotor inertia
+    closed_tolerance: float = Field(math.radians(3.0), gt=0.0, le=0.5)  # [rad] "closed" within
+
+
+class LightingConfig(FrozenModel):
+    """Scene lighting and its seeded, smooth variation."""
+
+    variation: float = Field(0.4, ge=0.0, le=0.9)  # [-] diffuse scaled within 1 +- this
+    period: float = Field(2.0, gt=0.05, le=100.0)  # [s] typical time scale of the variation
+    n_lights: int = Field(3, ge=1, le=8)  # number of scene lights that vary
+
+
+class SimConfig(FrozenModel):
+    """The whole simulated world (frozen, validated)."""
+
+    timestep: float = Field(0.0005, gt=0.0, le=0.01)  # [s] physics substep
+    control_period: float = Field(0.002, gt=0.0, le=0.1)  # [s] one SimCore.step
+    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world
+    servo_bandwidth_hz: float = Field(25.0, gt=0.0, le=500.0)  # [Hz] joint servo natural freq.
+    servo_damping: float = Field(1.0, gt=0.0, le=5.0)  # [-] servo damping ratio (1: critical)
+    hold_time: float = Field(0.5, gt=0.0, le=10.0)  # [s] caught = still held this long after
+    release_accel_time: float = Field(0.2, gt=0.0, le=5.0)  # [s] pitcher's final arm swing
+    glove_stop_time: float = Field(0.06, gt=0.0, le=5.0)  # [s] glove deceleration constant
+    glove_rgba: Vec4 = (0.1, 0.6, 0.2, 1.0)  # pitcher's glove colour (green)
+    pitcher_x: float = Field(7.8, gt=0.0, le=50.0)  # [m] where the pitcher's body stands
+    distractors: bool = True  # orange-ish distractor objects in the background
+    seed: int = Field(0, ge=0)  # seeds lighting, noise and the background layout
+    camera: CameraConfig = CameraConfig()
+    ball: BallConfig = BallConfig()
+    hand: HandConfig = HandConfig()
+    lighting: LightingConfig = LightingConfig()
+    robot: RobotConfig = RobotConfig()
+
+    @model_validator(mode="after")
+    def _check_periods(self) -> SimConfig:
+        n = self.control_period / self.timestep
+        if abs(n - round(n)) > 1e-9 or round(n) < 1:
+            raise ValueError(
+                f"control_period ({self.control_period}) must be a multiple of timestep "
+                f"({self.timestep})"
+            )
+        return self
+
+    @property
+    def substeps(self) -> int:
+        """Physics substeps per control period."""
+        return round(self.control_period / self.timestep)

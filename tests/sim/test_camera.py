@@ -1,0 +1,83 @@
+"""Palm camera: ROI rendering, pinhole projection, noise."""
+
+from __future__ import annotations
+
+import cv2
+import mujoco
+import numpy as np
+import pytest
+
+from services.robot.kinematics import RobotKinematics
+from sim_service.camera import PalmCamera, clamp_roi
+from sim_service.config import CameraConfig, SimConfig
+from sim_service.world import build_world_mjcf
+
+
+@pytest.fixture(scope="module")
+def scene() -> tuple[mujoco.MjModel, mujoco.MjData, PalmCamera, SimConfig]:
+    """The world at home, noise-free camera."""
+    cfg = SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0))
+    m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg))
+    d = mujoco.MjData(m)
+    d.qpos[:7] = cfg.robot.home_q
+    mujoco.mj_forward(m, d)
+    return m, d, PalmCamera(m, d, cfg), cfg
+
+
+def _place_ball(m: mujoco.MjModel, d: mujoco.MjData, p_cam: np.ndarray) -> None:
+    r, c = RobotKinematics().camera_pose(RobotKinematics().home_q)
+    adr = m.jnt_qposadr[m.joint("ball_free").id]
+    d.qpos[adr:adr + 3] = c + r @ p_cam
+    mujoco.mj_forward(m, d)
+
+
+def _orange_centroid(img: np.ndarray) -> tuple[float, float]:
+    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+    mask = (hsv[..., 0] >= 8) & (hsv[..., 0] <= 22) & (hsv[..., 1] > 200) & (hsv[..., 2] > 30)
+    ys, xs = np.nonzero(mask)
+    assert xs.size > 100
+    return float(xs.mean()), float(ys.mean())
+
+
+@pytest.mark.parametrize("p_cam", [(0.05, -0.03, 2.0), (0.4, 0.2, 2.0), (-0.3, -0.25, 2.0)])
+def test_ball_appears_at_its_pinhole_projection(scene, p_cam) -> None:  # type: ignore[no-untyped-def]
+    """The orange blob's centroid is within 0.5 px of f X/Z + c at 2 m (u right, v down)."""
+    m, d, cam, cfg = scene
+    p = np.array(p_cam)
+    _place_ball(m, d, p)
+    c = cfg.camera
+    u, v = c.fx * p[0] / p[2] + c.cx, c.fy * p[1] / p[2] + c.cy
+    cu, cv = _orange_centroid(cam.render())
+    assert abs(cu - u) < 0.5 and abs(cv - v) < 0.5
+
+
+def test_window_equals_crop_of_full_frame(scene) -> None:  # type: ignore[no-untyped-def]
+    """A 150 x 150 window rendered by itself equals the same window of the full frame."""
+    m, d, cam, _ = scene
+    _place_ball(m, d, np.array([0.3, 0.1, 2.0]))
+    full = cam.render()
+    for x0, y0 in [(250, 150), (0, 0), (350, 225), (101, 37)]:
+        win = cam.render((x0, y0, 150, 150))
+        assert win.shape == (150, 150, 3)
+        diff = np.abs(win.astype(int) - full[y0:y0 + 150, x0:x0 + 150].astype(int))
+        assert np.mean(diff > 8) < 0.002  # a few rasterisation differences on edges at most
+        assert np.mean(diff) < 0.5
+
+
+def test_noise_is_seeded(scene) -> None:  # type: ignore[no-untyped-def]
+    """Sensor noise: same seed, same image; its standard deviation is the configured sigma."""
+    m, d, _, _ = scene
+    cam = PalmCamera(m, d, CameraConfig(pixel_noise_sigma=3.0))
+    roi = (100, 100, 150, 150)
+    a = cam.render(roi, np.random.default_rng(5))
+    b = cam.render(roi, np.random.default_rng(5))
+    clean = cam.render(roi)
+    np.testing.assert_array_equal(a, b)
+    assert 2.0 < float(np.std(a.astype(float) - clean)) < 3.5
+
+
+def test_clamp_roi_keeps_windows_inside() -> None:
+    """ROIs are moved inside the frame, keeping their size."""
+    assert clamp_roi((-20, 300, 150, 150), 500, 375) == (0, 225, 150, 150)
+    assert clamp_roi((480, -5, 150, 150), 500, 375) == (350, 0, 150, 150)
+    assert clamp_roi((0, 0, 900, 900), 500, 375) == (0, 0, 500, 375)
