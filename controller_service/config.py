@@ -112,7 +112,12 @@ def best_config() -> ControllerConfig:
       and chased the ball's current height (up to ~2.3 m) instead of the arrival point;
     - the interception term acts in 3-D towards the predicted palm target (prior, then
       the estimate), gain 12 1/s, capped at 3 m/s, so that the arm is already near the
-      catch point when the (much shorter than 0.4 s) quintic of the CATCH phase starts.
+      catch point when the (much shorter than 0.4 s) quintic of the CATCH phase starts;
+    - the close command leaves 0.05 s before the catch time instead of a full closing time
+      (0.27 s in the simulated hand): the simulated fingers, once closed, form a cage in
+      front of the palm that the ball would hit; the padded palm stops the ball and the
+      fingers close over it (caught for closing starts from 0.12 s before to 0.08 s after
+      arrival, measured in sim_service tests).
     """
     return ControllerConfig(
         profile="best",
@@ -121,4 +126,5 @@ def best_config() -> ControllerConfig:
         approach_along_ray_only=False,
         approach_gain=12.0,
         approach_max_speed=3.0,
+        hand_close_time=0.05,
     )

@@ -1,7 +1,8 @@
 """The estimator service: rays from measurements and joint states, trajectory, catch point.
 
 Joint states fill a :class:`~estimator_service.rays.JointHistory`; each found ball
-measurement becomes an optical ray with the camera pose interpolated at its exposure time
+measurement after the release reported by the vision service (the wind-up is no ballistic
+flight; samples are held back until the throw is confirmed) becomes an optical ray with the camera pose interpolated at its exposure time
 (a measurement outside the buffered history is rejected and counted, never guessed), is
 added to the :class:`~estimator_service.core.TrajectoryEstimator`, and every update is
 published as a :class:`~schemas.estimate.TrajectoryEstimate`.
@@ -68,6 +69,7 @@ class EstimatorHandler(ServiceHandler):
 
     name = "estimator"
     rounds = (0,)
+    HOLD_BACK = 40  # measurements kept while the throw is not yet confirmed (~0.36 s)
 
     def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel) -> None:
         """Use ``kin`` for the camera pose at exposure time."""
@@ -82,6 +84,7 @@ class EstimatorHandler(ServiceHandler):
         self.n_out_of_history = 0
         self.n_bad_history = 0
         self.n_updates = 0
+        self.n_before_release = 0
 
     def subscriptions(self) -> list[Sub]:
         """Joint states, ball measurements, pitcher state."""
@@ -117,8 +120,14 @@ class EstimatorHandler(ServiceHandler):
             self._prior_sent = True
             prior = prior_estimate(self._release, self.cfg)
             out.emit(self.keys.estimate, TrajectoryEstimate, **estimate_fields(prior, t, 0.0))
+        if self._release is None:  # still in the pitcher's hand: not a ballistic flight
+            self._pending = self._pending[-self.HOLD_BACK:]
+            return
         pending, self._pending = self._pending, []
         for m in pending:
+            if m.stamp < self._release:
+                self.n_before_release += 1
+                continue
             try:
                 obs = camera_ray(self.history, self.kin, m.stamp, m.x_n, m.y_n)
             except OutOfHistoryError:
@@ -135,4 +144,4 @@ class EstimatorHandler(ServiceHandler):
     def counters(self) -> dict[str, int]:
         """Rejected measurements and updates."""
         return {"out_of_history": self.n_out_of_history, "bad_history": self.n_bad_history,
-                "updates": self.n_updates}
+                "updates": self.n_updates, "before_release": self.n_before_release}

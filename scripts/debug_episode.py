@@ -39,7 +39,12 @@ def main(seed: int = 1, profile: str = "best") -> None:
                           f"ct={msg.catch_time:.3f} stable={msg.stable_paper}/{msg.stable_cov}")
         if tail == "estimator/estimate":
             counts["est_valid"] += int(msg.valid)
-        if tail == "sim/truth" and counts[tail] % 25 == 0:
+            counts["reason:" + (msg.reason or "ok")] += 1
+            if not msg.valid and counts["est_printed"] < 400 and counts[tail] % 10 == 0:
+                events.append(f"{msg.stamp:.3f} est invalid n={msg.n_samples} {msg.reason} "
+                              f"cp={tuple(round(x, 2) for x in msg.catch_point)} "
+                              f"res={msg.residual_rms:.4f}")
+        if tail == "sim/truth" and (counts[tail] % 25 == 0 or 1.2 < msg.stamp < 1.4):
             events.append(f"{msg.stamp:.3f} truth ball={tuple(round(x, 2) for x in msg.ball_pos)}"
                           f" cam={tuple(round(x, 2) for x in msg.camera_pos)} {msg.phase}")
 

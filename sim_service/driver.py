@@ -168,7 +168,10 @@ class SimDriver:
             raise RuntimeError("no episode")
         est = self._log.last_estimate
         arrival_time = float(oc.arrival_time)  # type: ignore[attr-defined]
-        arrival_pos = np.asarray(oc.arrival_pos)  # type: ignore[attr-defined]
+        # the estimator predicts the crossing of the goal plane: judge it against the true one
+        release_time = self.core.truth().release_time
+        crossing_time = (release_time or 0.0) + spec.flight_time
+        crossing = np.asarray(spec.arrival_point)
         return dict(
             stamp=self.core.time, throw_id=self.throw_id, seed=spec.seed,
             outcome=oc.outcome,  # type: ignore[attr-defined]
@@ -176,9 +179,9 @@ class SimDriver:
             release_pos=spec.release_pos, release_vel=spec.release_vel,
             arrival_point=spec.arrival_point, flight_time=spec.flight_time,
             arrival_time=arrival_time,
-            catch_time_error=None if est is None else est.catch_time - arrival_time,
+            catch_time_error=None if est is None else est.catch_time - crossing_time,
             catch_point_error=None if est is None
-            else float(np.linalg.norm(np.array(est.catch_point) - arrival_pos)),
+            else float(np.linalg.norm(np.array(est.catch_point) - crossing)),
             n_estimates=self._log.n_estimates,
             joint_limit_violations=self._log.limit_violations,
         )

@@ -95,8 +95,11 @@ def _pitcher(cfg: SimConfig) -> str:
     )
     glove = (
         f'    <body name="{GLOVE_BODY}" mocap="true" pos="{x - 0.5} 0.2 1.7">\n'
-        f'      <geom name="glove_geom" type="ellipsoid" size="{0.9 * r} {1.5 * r} {1.7 * r}"'
-        f' pos="{1.1 * r} 0 0" rgba="{_f(cfg.glove_rgba)}" contype="0" conaffinity="0"/>\n'
+        # the glove holds the ball from behind and below, so that a solid patch of it shows
+        # under the ball from the robot's side (not just a thin ring around it)
+        f'      <geom name="glove_geom" type="ellipsoid" size="{1.0 * r} {1.6 * r} {1.3 * r}"'
+        f' pos="{1.1 * r} 0 {-1.1 * r}" rgba="{_f(cfg.glove_rgba)}" contype="0"'
+        f' conaffinity="0"/>\n'
         f"    </body>\n"
     )
     return body + glove

@@ -89,7 +89,9 @@ class RobotConfig(FrozenModel):
     track_x: float = Field(0.0, ge=-5.0, le=5.0)  # [m] world x of the track's line
     carriage_height: float = Field(0.1, ge=0.0, le=1.0)  # [m] carriage top above the floor
     pedestal_height: float = Field(0.4, ge=0.0, le=2.0)  # [m] pedestal on the carriage
-    joint_accel_factor: float = Field(3.0, gt=0.0, le=100.0)  # [1/s] qdd_max = this * qd_max
+    # [1/s] qdd_max = this * qd_max (not public; 8/s reaches top speed in 125 ms, typical of
+    # a 6 kg-payload arm; 3/s was too slow to reach the catch point in the last 0.5 s)
+    joint_accel_factor: float = Field(8.0, gt=0.0, le=100.0)
     palm_side: float = Field(0.11, gt=0.0, le=0.5)  # [m] side of the square palm plate
     palm_thickness: float = Field(0.02, gt=0.0, le=0.1)  # [m] flange to palm surface
     finger_length: float = Field(0.09, gt=0.0, le=0.3)  # [m] hinge to finger tip

@@ -49,7 +49,7 @@ def test_limits_keep_the_public_numbers() -> None:
     np.testing.assert_allclose(q_max[1:] / DEG, ARM_Q_MAX_DEG)
     assert q_max[6] == pytest.approx(2700 * DEG)
     np.testing.assert_allclose(qd_max[1:] / DEG, [140, 160, 170, 450, 375, 550])
-    np.testing.assert_allclose(qdd_max[1:], 3.0 * qd_max[1:])
+    np.testing.assert_allclose(qdd_max[1:], cfg.joint_accel_factor * qd_max[1:])
     assert (q_min[0], q_max[0], qd_max[0], qdd_max[0]) == (-1.0, 1.0, 1.0, 3.0)
 
 
