@@ -1,0 +1,54 @@
+"""Services stop cleanly and quickly on SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import zenoh
+
+from schemas.keys import Keys
+from services.throw_client import wait_alive
+from services.zenoh_config import ZenohArgs, build_config
+
+
+@pytest.mark.parametrize("module", ["robot_bridge", "estimator_service", "vision_service",
+                                    "controller_service"])
+def test_service_exits_within_two_seconds_of_sigterm(router, module):
+    """A running service exits with code 0 within 2 s of SIGTERM, closing its session."""
+    name = {"robot_bridge": "bridge", "estimator_service": "estimator",
+            "vision_service": "vision", "controller_service": "controller"}[module]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, "--connect", router, "--robot", "shut"],
+        env={**os.environ, "PYTHONPATH": os.getcwd()}, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        with zenoh.open(build_config(ZenohArgs(mode="client", connect=(router,)))) as s:
+            wait_alive(s, Keys("shut"), [name], timeout_s=60.0)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=10)
+        elapsed = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = proc.stdout.read().decode() if proc.stdout else ""
+    assert rc == 0, out
+    assert elapsed < 2.0, f"took {elapsed:.2f}s to stop"
+    assert '"msg": "stopped"' in out
+
+
+def test_bad_config_fails_at_start_naming_the_field(router):
+    """A config value out of range stops the service at start with the field named."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "robot_bridge", "--connect", router, "--set",
+         "watchdog_cycles=0"],
+        env={**os.environ, "PYTHONPATH": os.getcwd()}, capture_output=True, timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "watchdog_cycles" in proc.stderr.decode()

@@ -1,0 +1,53 @@
+"""The whole system in lockstep: same seed, same result, in one process or many."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from schemas.keys import Keys
+from schemas.truth import GroundTruth
+from services.campaign import build_handlers, multi_process_results
+from services.inprocess import InProcessBus
+from sim_service.config import SimConfig
+from sim_service.driver import SimDriver
+from sim_service.throws import ThrowGenerator
+
+SEED = 4
+
+
+def _in_process(seed: int):
+    keys = Keys("smartsix")
+    bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
+    truth: list[tuple[float, tuple[float, float, float]]] = []
+    bus.taps.append(lambda k, m, p: truth.append((m.stamp, m.ball_pos))
+                    if isinstance(m, GroundTruth) else None)
+    result = bus.run_episode(ThrowGenerator().sample(seed))
+    return result, truth
+
+
+def _key_fields(r):
+    d = r.model_dump()
+    for volatile in ("stamp", "seq", "source"):
+        d.pop(volatile)
+    return d
+
+
+def test_two_lockstep_runs_give_identical_ground_truth():
+    """Two in-process runs of the same seeded throw produce bit-identical truth and results."""
+    r1, t1 = _in_process(SEED)
+    r2, t2 = _in_process(SEED)
+    assert len(t1) > 100
+    assert t1 == t2
+    assert _key_fields(r1) == _key_fields(r2)
+
+
+def test_multi_process_run_equals_in_process_run(tmp_path: Path):
+    """The services as separate processes over Zenoh (lockstep) give the in-process result."""
+    r_in, _ = _in_process(SEED)
+    (r_mp,) = list(multi_process_results([SEED], "best", None, tmp_path))
+    a, b = _key_fields(r_in), _key_fields(r_mp)
+    a.pop("throw_id"), b.pop("throw_id")
+    assert a == b
+    assert np.isfinite(r_mp.miss_distance)
