@@ -46,9 +46,16 @@ def build_handlers(keys: Keys, profile: str) -> list[Any]:
     ]
 
 
+Tap = Callable[[str, Any, bytes | None], None]
+
+
 def in_process_results(seeds: list[int], profile: str, record: Path | None = None,
-                       sim_set: list[str] | None = None) -> Iterator[ThrowResult]:
-    """Run the throws of ``seeds`` in one process; yields each result."""
+                       sim_set: list[str] | None = None,
+                       taps: list[Tap] | None = None) -> Iterator[ThrowResult]:
+    """Run the throws of ``seeds`` in one process; yields each result.
+
+    ``taps`` are added to the bus's taps: each sees every message ``(key, msg, payload)``.
+    """
     from services.config_io import load_config
     from services.inprocess import InProcessBus
     from sim_service.config import SimConfig
@@ -64,6 +71,7 @@ def in_process_results(seeds: list[int], profile: str, record: Path | None = Non
         recorder = DashboardRecorder(keys, open_recording(record, False, False))
         wanted = {s.key for s in recorder.subscriptions()}
         bus.taps.append(lambda k, m, p: recorder.on_message(k, m, p) if k in wanted else None)
+    bus.taps.extend(taps or [])
     gen = ThrowGenerator()
     for seed in seeds:
         yield bus.run_episode(gen.sample(seed))
@@ -106,12 +114,21 @@ def result_record(r: ThrowResult) -> dict[str, Any]:
 
 def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bool,
                  record: Path | None = None, progress: Callable[[str], None] | None = None,
-                 sim_set: list[str] | None = None) -> dict[str, Any]:
-    """Run the campaign and write ``results.jsonl`` and ``summary.json``."""
+                 sim_set: list[str] | None = None, trace_throws: int = 3,
+                 on_result: Callable[[ThrowResult], None] | None = None) -> dict[str, Any]:
+    """Run the campaign and write ``results.jsonl`` and ``summary.json``.
+
+    In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
+    (:mod:`services.traces`) for the report; ``on_result`` sees each result as it comes.
+    """
+    from services.traces import TraceRecorder
+
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + throws))
     say = progress or (lambda s: print(s, flush=True))
-    source = (in_process_results(seeds, profile, record, sim_set) if in_process
+    tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)
+    source = (in_process_results(seeds, profile, record, sim_set,
+                                 [tracer] if trace_throws > 0 else None) if in_process
               else multi_process_results(seeds, profile, record, out, sim_set))
     results: list[ThrowResult] = []
     t0 = time.monotonic()
@@ -123,6 +140,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
             f.write(json.dumps(result_record(r)) + "\n")
             f.flush()
             say(f"[{len(results)}/{throws}] {result_line(r)}")
+            if on_result is not None:
+                on_result(r)
     summary = summarise(results, profile, seed)
     summary["wall_s"] = time.monotonic() - t0
     summary["mode"] = "in-process" if in_process else "multi-process"
@@ -177,10 +196,17 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
 
 
 def main_campaign(ns: Any) -> int:
-    """CLI glue."""
+    """CLI glue: progress bar on stderr, then the summary, the table and the report's path."""
+    from services.report import ProgressBar, success_table, write_report
+
+    bar = ProgressBar(ns.throws)
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
-                           ns.record, sim_set=ns.sim_set)
+                           ns.record, progress=bar.line, sim_set=ns.sim_set,
+                           trace_throws=getattr(ns, "traces", 3), on_result=bar.update)
+    bar.close()
     print(json.dumps(summary, indent=2))
+    print(success_table(summary))
+    print(f"report: {write_report(Path(ns.out))}", flush=True)
     return 0 if summary["throws"] == ns.throws else 1
 
 

@@ -1,0 +1,148 @@
+"""DashboardRecorder: a recorded in-process lockstep throw read back with Rerun's own readers.
+
+The recording is read with ``rerun.chunk.RrdReader`` (chunks as Arrow record batches, part of
+rerun-sdk); the dataframe view (``ChunkStore.reader(index="sim_time", contents=...)``) needs
+the optional ``datafusion`` package and is checked only where it is installed.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rerun.chunk import ChunkStore, RrdReader
+
+from schemas.base import Message
+from schemas.camera import CameraFrameHeader
+from schemas.estimate import TrajectoryEstimate
+from schemas.keys import Keys
+from schemas.truth import GroundTruth
+from services.campaign import build_handlers
+from services.dashboard import DashboardRecorder, open_recording
+from services.inprocess import InProcessBus
+from sim_service.config import SimConfig
+from sim_service.driver import SimDriver
+from sim_service.throws import ThrowGenerator
+
+SEED = 0
+
+
+@dataclass
+class Seen:
+    """What the bus carried, as a tap saw it."""
+
+    truth: list[GroundTruth] = field(default_factory=list)
+    estimates: list[TrajectoryEstimate] = field(default_factory=list)
+    frames: int = 0  # camera frames with pixels
+
+
+@dataclass
+class Run:
+    """A recorded throw and what the tap saw."""
+
+    store: ChunkStore
+    seen: Seen
+    path: Path
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
+    """One throw in process, recorded to an .rrd by the DashboardRecorder tap."""
+    path = tmp_path_factory.mktemp("dash") / "run.rrd"
+    keys = Keys("smartsix")
+    bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
+    rec = open_recording(path, spawn=False, serve=False)
+    recorder = DashboardRecorder(keys, rec)
+    wanted = {s.key for s in recorder.subscriptions()}
+    seen = Seen()
+
+    def tap(key: str, msg: Message, payload: bytes | None) -> None:
+        if key in wanted:
+            recorder.on_message(key, msg, payload)
+        if isinstance(msg, GroundTruth) and key == keys.truth:
+            seen.truth.append(msg)
+        elif isinstance(msg, TrajectoryEstimate) and key == keys.estimate and msg.valid:
+            seen.estimates.append(msg)
+        elif isinstance(msg, CameraFrameHeader) and key == keys.camera_frame and payload:
+            seen.frames += 1
+
+    bus.taps.append(tap)
+    bus.run_episode(ThrowGenerator().sample(SEED))
+    rec.flush()
+    rec.disconnect()
+    return Run(RrdReader(path).stream().collect(), seen, path)
+
+
+def rows(store: ChunkStore, entity: str, column: str) -> list[tuple[int, Any]]:
+    """(sim_time [ns], value) of every logged row of ``entity``, in sim-time order."""
+    out: list[tuple[int, Any]] = []
+    for chunk in store.stream():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        times = batch.column("sim_time").cast("int64").to_pylist()
+        out += list(zip(times, batch.column(column).to_pylist(), strict=True))
+    return sorted(out, key=lambda r: r[0])  # stable: logging order kept at equal times
+
+
+def entities(store: ChunkStore) -> dict[str, int]:
+    """Number of rows per entity path."""
+    n: dict[str, int] = defaultdict(int)
+    for chunk in store.stream():
+        n[chunk.entity_path] += chunk.num_rows
+    return dict(n)
+
+
+def test_expected_entities_present(run: Run) -> None:
+    """The recording holds the world, camera, plot and event entities the blueprint shows."""
+    got = entities(run.store)
+    for entity in ("/world/ball_truth", "/world/estimates", "/world/catch_point",
+                   "/world/goal_plane", "/world/camera", "/camera/image", "/camera/roi",
+                   "/camera/detection", "/plots/catch/truth_x", "/events"):
+        assert got.get(entity, 0) > 0, f"{entity} missing; have {sorted(got)}"
+
+
+def test_ball_positions_equal_ground_truth(run: Run) -> None:
+    """/world/ball_truth has one row per GroundTruth, at its stamp, with its ball position."""
+    logged = rows(run.store, "/world/ball_truth", "Points3D:positions")
+    assert len(logged) == len(run.seen.truth) > 0
+    t_ns = np.array([t for t, _ in logged])
+    pos = np.array([p[0] for _, p in logged])
+    np.testing.assert_array_equal(t_ns, [round(m.stamp * 1e9) for m in run.seen.truth])
+    np.testing.assert_allclose(pos, [m.ball_pos for m in run.seen.truth], atol=1e-5)
+
+
+def test_one_estimate_row_per_valid_update(run: Run) -> None:
+    """/world/estimates and /world/catch_point get one row per valid estimator update."""
+    assert run.seen.estimates, "the throw produced no valid estimate"
+    strips = rows(run.store, "/world/estimates", "LineStrips3D:strips")
+    points = rows(run.store, "/world/catch_point", "Points3D:positions")
+    assert len(strips) == len(points) == len(run.seen.estimates)
+    np.testing.assert_allclose([p[0] for _, p in points],
+                               [e.catch_point for e in run.seen.estimates], atol=1e-5)
+    first = np.array(strips[0][1][0])  # the first strip's points, starting at p0
+    np.testing.assert_allclose(first[0], run.seen.estimates[0].p0, atol=1e-5)
+
+
+def test_image_frames_present(run: Run) -> None:
+    """Every image_every-th camera frame is logged as a JPEG on /camera/image."""
+    images = rows(run.store, "/camera/image", "EncodedImage:blob")
+    assert len(images) == run.seen.frames // 2 > 0
+    blob = bytes(images[0][1][0])
+    assert blob[:2] == b"\xff\xd8"  # JPEG start-of-image marker
+    types = rows(run.store, "/camera/image", "EncodedImage:media_type")
+    assert types[0][1] == ["image/jpeg"]
+
+
+def test_dataframe_view_matches(run: Run) -> None:
+    """The dataframe view on sim_time returns the same ball positions (needs datafusion)."""
+    pytest.importorskip("datafusion")
+    df = run.store.reader(index="sim_time", contents=["/world/ball_truth"])
+    table = df.select("sim_time", "/world/ball_truth:Points3D:positions").to_arrow_table()
+    pos = np.array([p[0] for p in table.column(1).to_pylist()])
+    assert table.num_rows == len(run.seen.truth)
+    np.testing.assert_allclose(pos, [m.ball_pos for m in run.seen.truth], atol=1e-5)
