@@ -466,6 +466,23 @@ class SimCore:
             self._camera = PalmCamera(self.model, self.data, self.cfg)
         return self._camera.render(None)
 
+    def place_ball(self, p: npt.ArrayLike) -> None:
+        """Put the ball at rest at ``p`` (world) and free it from the glove (benches, tests)."""
+        d = self.data
+        d.qpos[self._ball_q:self._ball_q + 3] = np.asarray(p, dtype=float)
+        d.qvel[self._ball_v:self._ball_v + 6] = 0.0
+        self._released = True
+        self._sync_kinematics()
+
+    def render_window(self, roi: Roi | None, light_scale: float = 1.0,
+                      noise: bool = True) -> npt.NDArray[np.uint8]:
+        """Render one frame now with all varying lights scaled by ``light_scale``."""
+        self._sync_kinematics()
+        self.model.light_diffuse[self._lights] = self._light_base * light_scale
+        if self._camera is None:
+            self._camera = PalmCamera(self.model, self.data, self.cfg)
+        return self._camera.render(roi, self._rng if noise else None)
+
     def _new_lighting(self) -> None:
         """Draw new smooth lighting variations (between throws)."""
         n = len(self._lights)

@@ -1,0 +1,151 @@
+"""``ballcatch bench vision``: the detector on MuJoCo-rendered frames of the real world.
+
+Frames come from the simulator's palm camera at the home pose (500x375, sensor noise on,
+the cluttered scene with orange-ish distractors and the pitcher's green glove in view): the
+ball is placed at 1-7 m across the image, the scene lighting scaled by 0.6-1.4 (+-40 %).
+Labels are the pinhole projection of the ball's centre. Frames where the ball is only partly
+in view or hidden behind part of the scene (checked by ray casts to its rim) are not used;
+frames with no ball at all (label None) measure false detections. Speed and
+accuracy come from :func:`vision_service.bench_core.bench_vision`, which also times a plain
+OpenCV HSV threshold + contours baseline on the same frames. Frame-to-measurement latency
+is measured through Zenoh: frames published by one session, processed by the vision
+handler on another, measurements received back.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from vision_service.bench_core import LabelledFrame, bench_vision as bench_frames
+
+
+def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000) -> list[LabelledFrame]:
+    """Labelled frames rendered by MuJoCo (see the module docstring)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim_service.config import SimConfig
+    from sim_service.core import SimCore
+
+    cfg = SimConfig()
+    core = SimCore(cfg)
+    core.reset()
+    cam = cfg.camera
+    rng = np.random.default_rng(seed)
+    r_wc, c_w = core.camera_pose()
+    out: list[LabelledFrame] = []
+    for _ in range(n_empty):  # no ball in view: only distractors, glove and clutter
+        core.place_ball(c_w - 2.0 * r_wc[:, 2])
+        out.append(LabelledFrame(core.render_window(None, float(rng.uniform(0.6, 1.4))), None))
+    while len(out) < n + n_empty:
+        light = float(rng.uniform(0.6, 1.4))
+        depth = float(rng.uniform(1.0, 7.0))  # [m] along the optical axis
+        u = float(rng.uniform(-10.0, cam.width + 10.0))
+        v = float(rng.uniform(-10.0, cam.height + 10.0))
+        p_c = np.array([(u - cam.cx) / cam.fx * depth, (v - cam.cy) / cam.fy * depth, depth])
+        core.place_ball(c_w + r_wc @ p_c)
+        r_px = cam.fx * cfg.ball.radius / depth
+        inside = r_px + 1 <= u <= cam.width - 1 - r_px and r_px + 1 <= v <= cam.height - 1 - r_px
+        p_w = c_w + r_wc @ p_c
+        if not inside or not fully_visible(core, c_w, r_wc, p_w, cfg.ball.radius):
+            continue  # partly in view or hidden behind the scene: neither hit nor false alarm
+        img = core.render_window(None, light)
+        out.append(LabelledFrame(img, (u, v), r_px))
+    core.close()
+    return out
+
+
+def fully_visible(core: Any, c_w: np.ndarray, r_wc: np.ndarray, p_w: np.ndarray,
+                  radius: float) -> bool:
+    """True when rays from the camera to the ball's centre and rim all hit the ball first."""
+    import mujoco
+
+    m, d = core.model, core.data
+    ball = m.geom("ball_geom").id
+    start = c_w + 0.03 * r_wc[:, 2]  # just in front of the palm
+    axis = (p_w - start) / np.linalg.norm(p_w - start)
+    e1 = np.cross(axis, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    targets = [p_w] + [p_w + 0.9 * radius * (np.cos(a) * e1 + np.sin(a) * e2)
+                       for a in np.linspace(0.0, 2 * np.pi, 8, endpoint=False)]
+    gid = np.zeros(1, dtype=np.int32)
+    for tgt in targets:
+        vec = tgt - start
+        mujoco.mj_ray(m, d, start, vec / np.linalg.norm(vec), None, 1, -1, gid)
+        if int(gid[0]) != ball:
+            return False
+    return True
+
+
+def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]:
+    """Frame published -> measurement received, through a router on loopback [ms]."""
+    from schemas.camera import CameraFrameHeader, Roi
+    from schemas.keys import Keys
+    from schemas.vision import BallMeasurement
+    from services.app import run_event_loop
+    from services.handler import Sub
+    from services.netutil import free_port
+    from services.node import ZenohNode
+    from services.zenoh_config import ZenohArgs, build_config
+    from vision_service.config import VisionConfig
+    from vision_service.handler import VisionHandler
+
+    import zenoh
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(build_config(ZenohArgs(mode="router", listen=(endpoint,))))
+    keys = Keys("bench")
+    args = ZenohArgs(mode="client", connect=(endpoint,))
+    log = logging.getLogger("bench")
+    cam, vis = ZenohNode("camera", args, keys, log), ZenohNode("vision", args, keys, log)
+    stop = threading.Event()
+    handler = VisionHandler(VisionConfig(), keys)
+    th = threading.Thread(target=run_event_loop, args=(vis, handler, stop, time.time),
+                          daemon=True)
+    th.start()
+    inbox = cam.subscribe(Sub(keys.ball, BallMeasurement))
+    sent: dict[int, float] = {}
+    lat: list[float] = []
+    try:
+        time.sleep(1.0)  # discovery
+        for i in range(n):
+            f = frames[i % len(frames)]
+            img = np.ascontiguousarray(f.image)
+            sent[i] = time.perf_counter()
+            cam.emitter.emit(keys.camera_frame, CameraFrameHeader, payload=img.tobytes(),
+                             stamp=1.0 + i / 112.0, frame_number=i, full_width=img.shape[1],
+                             full_height=img.shape[0],
+                             roi=Roi(x0=0, y0=0, w=img.shape[1], h=img.shape[0]))
+            deadline = time.perf_counter() + 1.0
+            while time.perf_counter() < deadline:
+                if cam.wait_any(0.05):
+                    for _, m, _ in cam.drain():
+                        if isinstance(m, BallMeasurement) and m.frame_number in sent:
+                            lat.append((time.perf_counter() - sent[m.frame_number]) * 1e3)
+                    break
+            time.sleep(1 / 112.0)
+    finally:
+        stop.set()
+        th.join(timeout=2)
+        cam.close()
+        vis.close()
+        router.close()
+    arr = np.asarray(lat[10:] or lat)
+    return {"latency_ms_p50": float(np.percentile(arr, 50)),
+            "latency_ms_p99": float(np.percentile(arr, 99)), "latency_samples": len(lat),
+            "received": inbox.received}
+
+
+def bench_vision(n: int = 0) -> dict[str, Any]:
+    """All figures of ``ballcatch bench vision`` (keys fixed by the issue)."""
+    frames = mujoco_frames(n or 300)
+    out: dict[str, Any] = dict(bench_frames(frames))
+    out.update(zenoh_latency(frames))
+    out["frames"] = len(frames)
+    out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
+    return out
