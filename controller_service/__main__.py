@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     """Parse flags (plus ``--profile``) and serve."""
     p = base_parser("controller")
     p.add_argument("--profile", choices=("paper", "best"), default="best")
+    p.add_argument("--stats-out", default=None, help="real time: write loop statistics (JSON)")
     return service_main("controller", make, argv, parser=p, realtime=run_realtime)
 
 

@@ -36,6 +36,9 @@ class ControllerConfig(FrozenModel):
     approach_gain: float = Field(default=3.0, ge=0.0, le=100.0)  # [1/s] towards the target
     approach_along_ray_only: bool = True  # True: only the null-space (ray) component is used
     approach_max_speed: float = Field(default=1.5, ge=0.0, le=10.0)  # [m/s] cap of the term
+    # Cap [m/s] on the norm of the commanded camera translation, applied before Eq. (7)
+    # so that the joint scaling does not also slow the rotation (0: no cap).
+    max_translation_speed: float = Field(default=0.0, ge=0.0, le=20.0)
     # --- Eq. (14): Cartesian gain of the partitioned phase
     k_p: Vec3 = (50.0, 50.0, 50.0)  # [1/s] diagonal of K_p
     # --- Ball model / estimates (Appendix B)

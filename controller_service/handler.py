@@ -10,6 +10,7 @@ absolute-deadline loop (:func:`run_realtime`).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import threading
 import time
@@ -160,5 +161,24 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
         handler.on_tick(cycle, clock.now(), -1, node.emitter)
 
     run_periodic(0.002, body, stop.is_set, stats)
-    log_event(node.log, logging.INFO, "loop stopped", cycles=stats.cycles,
-              late_cycles=stats.late_cycles, skipped=stats.skipped)
+    summary = loop_summary(stats)
+    log_event(node.log, logging.INFO, "loop stopped", **summary)
+    out = getattr(ns, "stats_out", None)
+    if out:
+        with open(out, "w") as f:
+            json.dump(summary, f)
+
+
+def loop_summary(stats: LoopStats) -> dict[str, float]:
+    """Period error and compute time percentiles of a loop run [us]."""
+    late = np.asarray(stats.lateness_ns[100:] or stats.lateness_ns or [0], dtype=float) / 1e3
+    comp = np.asarray(stats.compute_ns[100:] or stats.compute_ns or [0], dtype=float) / 1e3
+    return {
+        "cycles": stats.cycles, "late_cycles": stats.late_cycles, "skipped": stats.skipped,
+        "period_err_us_p50": float(np.percentile(late, 50)),
+        "period_err_us_p99": float(np.percentile(late, 99)),
+        "period_err_us_max": float(np.max(late)),
+        "compute_us_p50": float(np.percentile(comp, 50)),
+        "compute_us_p99": float(np.percentile(comp, 99)),
+        "cycles_over_1ms_late": int(np.sum(late > 1000.0)),
+    }

@@ -50,6 +50,9 @@ class SimDriver:
     throw_id: int = 0
     truth_every: int = 5  # publish ground truth every N steps (dashboard, 100 Hz)
     settle_s: float = 0.05  # [s] the episode goes on this long after the judge decided
+    # [s] added to the simulator's time in every stamp: 0 in lockstep (simulated time is the
+    # common time base); in real time the wall-clock time at which simulated time was 0
+    t_offset: float = 0.0
 
     def __post_init__(self) -> None:
         """Build the world."""
@@ -115,7 +118,7 @@ class SimDriver:
     # -------------------------------------------------------------------- step
     def publish(self, out: Emitter) -> None:
         """Outputs at the current time: encoders, frames of the last step, hand, truth."""
-        t = self.core.time
+        t = self.core.time + self.t_offset
         q, qd = self.core.joint_state()
         out.emit(self.keys.sim_joint_sensor, JointState, stamp=t, step=self.step,
                  q=tuple(float(x) for x in q), qd=tuple(float(x) for x in qd))
@@ -123,7 +126,7 @@ class SimDriver:
             x0, y0, w, h = f.roi  # type: ignore[attr-defined]
             out.emit(self.keys.camera_frame, CameraFrameHeader,
                      payload=f.image.tobytes(),  # type: ignore[attr-defined]
-                     stamp=f.exposure_time, frame_number=f.number,  # type: ignore[attr-defined]
+                     stamp=f.exposure_time + self.t_offset, frame_number=f.number,  # type: ignore[attr-defined]
                      full_width=self.cfg.camera.width, full_height=self.cfg.camera.height,
                      roi=Roi(x0=x0, y0=y0, w=w, h=h))
         self._frames = []
@@ -170,15 +173,15 @@ class SimDriver:
         arrival_time = float(oc.arrival_time)  # type: ignore[attr-defined]
         # the estimator predicts the crossing of the goal plane: judge it against the true one
         release_time = self.core.truth().release_time
-        crossing_time = (release_time or 0.0) + spec.flight_time
+        crossing_time = (release_time or 0.0) + spec.flight_time + self.t_offset
         crossing = np.asarray(spec.arrival_point)
         return dict(
-            stamp=self.core.time, throw_id=self.throw_id, seed=spec.seed,
+            stamp=self.core.time + self.t_offset, throw_id=self.throw_id, seed=spec.seed,
             outcome=oc.outcome,  # type: ignore[attr-defined]
             miss_distance=float(oc.miss_distance),  # type: ignore[attr-defined]
             release_pos=spec.release_pos, release_vel=spec.release_vel,
             arrival_point=spec.arrival_point, flight_time=spec.flight_time,
-            arrival_time=arrival_time,
+            arrival_time=arrival_time + self.t_offset,
             catch_time_error=None if est is None else est.catch_time - crossing_time,
             catch_point_error=None if est is None
             else float(np.linalg.norm(np.array(est.catch_point) - crossing)),

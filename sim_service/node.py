@@ -112,6 +112,10 @@ class SimNode:
         """Real time: physics paced by the wall clock; throws start when requested."""
         period = self.driver.cfg.control_period
         next_t = time.monotonic()
+        # wall-clock stamps: simulated time t is published as t_offset + t; a simulator that
+        # falls behind real time publishes stamps that lag, which the others see as stale
+        self.driver.t_offset = time.time() - self.driver.core.time
+        lagging = 0
         query: zenoh.Query | None = None
         reported = False
         while not stop.is_set():
@@ -138,8 +142,11 @@ class SimNode:
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            else:
+            elif delay < -0.05:  # more than 50 ms behind: resynchronise, count, keep going
+                lagging += 1
+                self.node.counters["realtime_resync"] = lagging
                 next_t = time.monotonic()
+                self.driver.t_offset = time.time() - self.driver.core.time
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -170,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         log_event(log, logging.ERROR, "stopped on error", error=str(exc))
         return 1
     finally:
+        driver.core.close()
         node.close()
     return 0
 
