@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 
 from robot_bridge.config import BridgeConfig
 from robot_bridge.handler import BridgeHandler
@@ -14,7 +15,9 @@ from services.app import service_main
 from services.config_io import load_config
 from services.errors import ConfigError
 from services.handler import ServiceHandler
+from services.node import ZenohNode
 from services.robot.kinematics import RobotKinematics
+from services.timesync import serve_time
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
@@ -27,5 +30,11 @@ def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     return BridgeHandler(cfg, keys, limits, kin.home_q, MujocoBackend(keys))
 
 
+def setup(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
+          ns: argparse.Namespace) -> None:
+    """The bridge's clock is the control PC's time base: serve it to the vision PC."""
+    node.keep(serve_time(node.session, node.keys.time_sync("bridge"), source="bridge"))
+
+
 if __name__ == "__main__":
-    sys.exit(service_main("bridge", make))
+    sys.exit(service_main("bridge", make, setup=setup))

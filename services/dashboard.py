@@ -45,6 +45,8 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
                 rrb.TimeSeriesView(name="catch point [m]", origin="plots/catch"),
                 rrb.TimeSeriesView(name="joint velocity [rad/s]", origin="plots/joints"),
+                rrb.TimeSeriesView(name="estimator", origin="plots/estimator"),
+                rrb.TimeSeriesView(name="loop [us]", origin="plots/loop"),
                 rrb.TextLogView(name="events", origin="events"),
             ),
             row_shares=[3, 2],
@@ -66,6 +68,10 @@ class DashboardRecorder:
         self._frames = 0
         self._estimates = 0
         self._last_truth: GroundTruth | None = None
+        self._release_logged: float | None = None
+        from services.robot.kinematics import RobotKinematics
+
+        self._kin = RobotKinematics()
         rec.log("world/goal_plane", rr.Boxes3D(centers=[[goal_x, 0.0, 1.3]],
                                               half_sizes=[[0.002, 0.5, 0.4]],
                                               colors=[[80, 80, 200]]), static=True)
@@ -100,7 +106,9 @@ class DashboardRecorder:
                                                image_plane_distance=0.3), static=False)
             rec.log("world/glove", rr.Points3D([msg.glove_pos], radii=[0.05],
                                                colors=[[25, 150, 50]]))
-            rec.log("plots/catch/truth_x", rr.Scalars(msg.ball_pos[0]))
+            frames = self._kin.fk_frames(np.array(msg.q))
+            rec.log("world/robot", rr.LineStrips3D([np.array([p for _, _, p in frames])],
+                                                   radii=[0.03], colors=[[200, 200, 210]]))
         elif isinstance(msg, JointState):
             if msg.step % self.joints_every == 0:
                 for i, v in enumerate(msg.qd):
@@ -122,7 +130,8 @@ class DashboardRecorder:
                 rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
                     msg.u - 250.0, msg.v - 187.5))))
         elif isinstance(msg, PitcherHandState):
-            if msg.state == "thrown" and msg.release_time is not None:
+            if msg.state == "thrown" and msg.release_time != self._release_logged:
+                self._release_logged = msg.release_time  # one event per throw
                 rec.log("events", rr.TextLog(f"throw detected (release {msg.release_time:.3f}s)",
                                              level="INFO"))
         elif isinstance(msg, TrajectoryEstimate):
@@ -151,7 +160,8 @@ class DashboardRecorder:
                                                       colors=[[255, 0, 0]]))
         self.rec.log("plots/catch/estimate_y", rr.Scalars(msg.catch_point[1]))
         self.rec.log("plots/catch/estimate_z", rr.Scalars(msg.catch_point[2]))
-        self.rec.log("plots/catch/residual", rr.Scalars(msg.residual_rms))
+        self.rec.log("plots/estimator/residual", rr.Scalars(msg.residual_rms))
+        self.rec.log("plots/estimator/update_ms", rr.Scalars(msg.update_s * 1e3))
 
 
 def open_recording(save: Path | None, spawn: bool, serve: bool,

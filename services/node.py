@@ -212,6 +212,10 @@ class ZenohNode:
             self._publishers[key] = pub
         pub.put(data, attachment=attachment)
 
+    def keep(self, declaration: Any) -> None:
+        """Keep a declaration made directly on the session; undeclared at close."""
+        self._subscribers.append(declaration)
+
     def queryable(self, key: str, handler: Any) -> None:
         """Declare a queryable; ``handler(query)`` runs in Zenoh's thread."""
         self._queryables.append(self.session.declare_queryable(key, handler))

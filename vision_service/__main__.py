@@ -1,14 +1,31 @@
-"""``python -m vision_service``: the vision service (simulated palm camera over Zenoh)."""
+"""``python -m vision_service``: the vision service.
+
+``--camera sim`` (default): frames from the simulator over Zenoh. ``--camera device:N`` or
+``--camera file:PATH``: a local camera or recording read by a :class:`CameraPump` in this
+process; its exposure times are put in the control PC's time base with the offset measured
+against ``--time-server`` (an NTP-style exchange; ``--clock-offset`` adds a known offset,
+e.g. to test the estimate).
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+import threading
+import time
 
+from schemas.camera import RoiRequest
 from schemas.keys import Keys
-from services.app import service_main
+from services.app import base_parser, service_main
+from services.codec import decode
 from services.config_io import load_config
+from services.errors import ConfigError, MessageError
 from services.handler import ServiceHandler
+from services.log import log_event
+from services.node import ZenohNode
+from services.timesync import estimate_offset
+from vision_service.cameras import CameraDriver, CameraPump, OpenCvCamera, VideoFileCamera
 from vision_service.config import VisionConfig
 from vision_service.handler import VisionHandler
 
@@ -19,5 +36,54 @@ def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     return VisionHandler(cfg, keys, latest_only=ns.clock == "wall")
 
 
+def open_camera(spec: str, now: object) -> CameraDriver:
+    """The driver named by ``--camera``.
+
+    Raises:
+        ConfigError: an unknown camera kind.
+    """
+    kind, _, arg = spec.partition(":")
+    if kind == "device":
+        return OpenCvCamera(int(arg or 0), now=now)  # type: ignore[arg-type]
+    if kind == "file":
+        return VideoFileCamera(arg, t0=time.time())
+    raise ConfigError(f"--camera {spec!r}: expected sim, device:N or file:PATH")
+
+
+def setup(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
+          ns: argparse.Namespace) -> None:
+    """Start the local camera pump when the camera is not the simulator's."""
+    if ns.camera == "sim":
+        return
+    offset = ns.clock_offset
+    if ns.time_server:
+        est = estimate_offset(node.session, node.keys.time_sync(ns.time_server))
+        offset += est.offset_s
+        log_event(node.log, logging.INFO, "clock offset to the control PC", offset_s=offset,
+                  round_trip_s=est.round_trip_s)
+    driver = open_camera(ns.camera, lambda: time.time() + offset)
+    pump = CameraPump(driver, node.keys, node.emitter)
+
+    def on_roi(sample: object) -> None:
+        try:
+            pump.on_roi(decode(RoiRequest, sample.payload.to_bytes()))  # type: ignore[attr-defined]
+        except MessageError:
+            node.counters["roi:rejected"] = node.counters.get("roi:rejected", 0) + 1
+
+    node.keep(node.session.declare_subscriber(node.keys.camera_roi, on_roi))
+    threading.Thread(target=pump.run, args=(stop,), daemon=True, name="camera").start()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse flags (plus the camera ones) and serve."""
+    p = base_parser("vision")
+    p.add_argument("--camera", default="sim", help="sim | device:N | file:PATH")
+    p.add_argument("--time-server", default="bridge",
+                   help="service whose clock is the time base (local cameras only)")
+    p.add_argument("--clock-offset", type=float, default=0.0,
+                   help="[s] known offset added to this host's clock (local cameras)")
+    return service_main("vision", make, argv, parser=p, setup=setup)
+
+
 if __name__ == "__main__":
-    sys.exit(service_main("vision", make))
+    sys.exit(main())
