@@ -101,7 +101,7 @@ def _time_linear_fit(est: TrajectoryEstimator, method: str, reps: int = 20) -> f
 
     Eq. (11) for "paper", the depth-normalised drag-free linear fit for "best".
     """
-    buf, cfg = est._buf, est.cfg  # noqa: SLF001 - the bench looks inside on purpose
+    buf, cfg = est._buf, est.cfg
     t_ref = float(buf.t[-1])
     g = np.asarray(cfg.gravity)
     mask = np.ones(buf.n, dtype=bool)

@@ -229,6 +229,6 @@ class RayBuffer:
         return self._d[self._a : self._b]
 
     @property
-    def U(self) -> FloatArray:  # noqa: N802
+    def U(self) -> FloatArray:
         """Perpendicular bases (n, 2, 3)."""
         return self._u[self._a : self._b]

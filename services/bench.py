@@ -126,13 +126,12 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
     dt = time.perf_counter() - t0
     full = []
     roi = []
-    cam = core.camera
     for _ in range(100):
         t = time.perf_counter()
-        cam.render(None)
+        core.render_window(None, noise=False)
         full.append((time.perf_counter() - t) * 1e3)
         t = time.perf_counter()
-        cam.render((175, 112, 150, 150))
+        core.render_window((175, 112, 150, 150), noise=False)
         roi.append((time.perf_counter() - t) * 1e3)
     return {
         "control_steps_per_s": steps / dt,

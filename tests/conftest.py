@@ -14,8 +14,6 @@ from services.node import ZenohNode
 from services.zenoh_config import ZenohArgs, build_config
 
 
-
-
 @pytest.fixture()
 def router() -> Iterator[str]:
     """A Zenoh router in this process; yields its endpoint."""

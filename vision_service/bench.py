@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from vision_service.bench_core import LabelledFrame, bench_vision as bench_frames
+from vision_service.bench_core import LabelledFrame
+from vision_service.bench_core import bench_vision as bench_frames
 
 
 def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000) -> list[LabelledFrame]:
@@ -84,6 +85,8 @@ def fully_visible(core: Any, c_w: np.ndarray, r_wc: np.ndarray, p_w: np.ndarray,
 
 def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]:
     """Frame published -> measurement received, through a router on loopback [ms]."""
+    import zenoh
+
     from schemas.camera import CameraFrameHeader, Roi
     from schemas.keys import Keys
     from schemas.vision import BallMeasurement
@@ -94,8 +97,6 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
     from services.zenoh_config import ZenohArgs, build_config
     from vision_service.config import VisionConfig
     from vision_service.handler import VisionHandler
-
-    import zenoh
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = zenoh.open(build_config(ZenohArgs(mode="router", listen=(endpoint,))))

@@ -166,7 +166,8 @@ def synthetic_frames(
         r = float(rng.uniform(*radius_range))
         c = (float(rng.uniform(r + 2, w - r - 2)), float(rng.uniform(r + 2, h - r - 2)))
         cv2.circle(img, (int(c[0]), int(c[1])), int(r * 1.6 + 3), (0.4, 0.4, 0.42), -1)
-        draw_ball(img, c, r, light=tuple(rng.normal(0, 0.4, 3) + (0.0, 0.0, 1.0)))
+        lx, ly, lz = rng.normal(0, 0.4, 3) + np.array([0.0, 0.0, 1.0])
+        draw_ball(img, c, r, light=(float(lx), float(ly), float(lz)))
         frames.append(LabelledFrame(finish(img, rng, gain, noise_sigma), c, r))
     return frames
 

@@ -119,7 +119,7 @@ class PitcherHandTracker:
         else:
             self._moving = []
             if gap <= margin:
-                self._held = (self._held + [offset])[-self._held_window :]
+                self._held = ([*self._held, offset])[-self._held_window :]
         k = self.cfg.throw_confirm_frames
         if len(self._run) >= k or len(self._moving) >= k:
             self._state = ThrowState.THROWN

@@ -68,7 +68,7 @@ def run_throw(
     frame_dt = 1.0 / 112.0
     next_frame, pending = 0.0, []  # (deliver time, measurement)
     latest: BallMeasurement | None = None
-    n = int(round(t_end / cfg.dt))
+    n = round(t_end / cfg.dt)
     for k in range(n):
         t = k * cfg.dt
         r, c = kin.camera_pose(q)

@@ -23,7 +23,7 @@ def _palm_error(log: Log, kin: object, ball: Ball, dt: float) -> float:
     point, t_c = ball.crossing(1.0)
     v = ball.state(t_c)[1]
     target = point + 0.06 * v / np.linalg.norm(v)
-    _, c = kin.camera_pose(log.q[int(round(t_c / dt))])  # type: ignore[attr-defined]
+    _, c = kin.camera_pose(log.q[round(t_c / dt)])  # type: ignore[attr-defined]
     return float(np.linalg.norm(c - target))
 
 

@@ -72,7 +72,7 @@ def test_estimator_catch_point_and_time_noise_free() -> None:
     t_c = (P0[0] - 1.0) / -V0[0]
     assert res.catch_time == pytest.approx(t_c, abs=1e-9)
     np.testing.assert_allclose(res.catch_point, parabola(P0, V0)(t_c), atol=1e-9)
-    p, v = res.predict(0.3)
+    p, _v = res.predict(0.3)
     np.testing.assert_allclose(p, parabola(P0, V0)(0.3), atol=1e-9)
 
 

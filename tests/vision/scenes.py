@@ -41,7 +41,7 @@ def glove_scene(
     """A plain grey frame with the green glove (ellipse 16x11 px) and optionally the ball."""
     rng = np.random.default_rng(seed)
     img = np.full((375, 500, 3), 0.45)
-    g = (int(round(glove[0] * 16)), int(round(glove[1] * 16)))
+    g = (round(glove[0] * 16), round(glove[1] * 16))
     draw_glove = lambda: cv2.ellipse(  # noqa: E731
         img, g, (16 * 16, 11 * 16), 15.0, 0, 360, GLOVE_RGB, -1, cv2.LINE_AA, 4
     )

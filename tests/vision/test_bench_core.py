@@ -24,7 +24,7 @@ def test_bench_reports_all_keys_with_fake_clock() -> None:
     ticks = itertools.count(0.0, 0.001)  # every clock read advances 1 ms
     frames = synthetic_frames(12, seed=2)
     out = bench_vision(frames, repeats=1, clock=lambda: next(ticks))
-    assert KEYS <= out.keys()
+    assert out.keys() >= KEYS
     assert abs(out["roi_ms_p50"] - 1.0) < 1e-9 and abs(out["full_ms_p50"] - 1.0) < 1e-9
     assert out["n_timed_frames"] == 12
 

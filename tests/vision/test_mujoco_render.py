@@ -25,7 +25,7 @@ def rig() -> tuple[Any, Any, Any]:
     cfg = SimConfig()
     try:
         model = mujoco.MjModel.from_xml_string(world.build_world_mjcf(cfg))
-    except Exception as exc:  # noqa: BLE001 - the world is another part, still in progress
+    except Exception as exc:
         pytest.skip(f"world does not compile yet: {exc}")
     data = mujoco.MjData(model)
     names = ["track"] + [f"j{i}" for i in range(1, 7)]
@@ -35,7 +35,7 @@ def rig() -> tuple[Any, Any, Any]:
         cam = camera.PalmCamera(model, data, cfg)
         mujoco.mj_forward(model, data)
         cam.render()
-    except Exception as exc:  # noqa: BLE001 - no GL context on this machine
+    except Exception as exc:
         pytest.skip(f"cannot render: {exc}")
     return model, data, cam
 
