@@ -2,7 +2,8 @@
 
 :class:`DashboardRecorder` turns bus messages into Rerun entities; it is used by the
 dashboard service (``python -m services.dashboard``) and, as a tap, by in-process runs.
-Timelines: ``sim_time`` (the common time base) and ``step`` (control step). Camera images
+Timelines: ``sim_time`` (the common time base; in lockstep each throw starts at 0),
+``run_time`` (throws one after another) and ``step`` (control step). Camera images
 are JPEG-compressed and decimated; high-rate series are decimated so that logging never
 slows the 2 ms loop (the dashboard is not a lockstep participant).
 """
@@ -69,6 +70,8 @@ class DashboardRecorder:
         self._estimates = 0
         self._last_truth: GroundTruth | None = None
         self._release_logged: float | None = None
+        self._last_stamp = 0.0
+        self._run_base = 0.0
         from services.robot.kinematics import RobotKinematics
 
         self._kin = RobotKinematics()
@@ -88,7 +91,12 @@ class DashboardRecorder:
         ]
 
     def _time(self, stamp: float, step: int | None = None) -> None:
+        # each throw's simulated time starts at 0: "run_time" keeps throws one after another
+        if stamp < self._last_stamp - 0.5:
+            self._run_base += self._last_stamp + 0.5
+        self._last_stamp = stamp
         self.rec.set_time("sim_time", duration=stamp)
+        self.rec.set_time("run_time", duration=self._run_base + stamp)
         if step is not None:
             self.rec.set_time("step", sequence=step)
 

@@ -98,7 +98,10 @@ class SimDriver:
         """Start a new episode with ``spec``; returns its throw id."""
         self.episode += 1
         self.throw_id += 1
-        self.core.reset()
+        # sensor noise and lighting of a throw depend only on its seed (or its id), not on
+        # the throws before it, so any throw of a campaign can be replayed alone
+        episode_seed = spec.seed if spec.seed is not None else 2**31 + self.throw_id
+        self.core.reset(seed=self.cfg.seed * 1_000_003 + episode_seed)
         self.core.start_throw(spec)
         self._spec = spec
         self._q_ref = None

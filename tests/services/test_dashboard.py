@@ -102,7 +102,7 @@ def test_expected_entities_present(run: Run) -> None:
     got = entities(run.store)
     for entity in ("/world/ball_truth", "/world/estimates", "/world/catch_point",
                    "/world/goal_plane", "/world/camera", "/camera/image", "/camera/roi",
-                   "/camera/detection", "/plots/catch/truth_x", "/events"):
+                   "/camera/detection", "/world/robot", "/plots/estimator/residual", "/events"):
         assert got.get(entity, 0) > 0, f"{entity} missing; have {sorted(got)}"
 
 
