@@ -23,6 +23,10 @@ class ControllerConfig(FrozenModel):
     focal_px: float = Field(default=500.0, gt=10.0, le=1e5)  # [px] focal length f
     # --- Eq. (4a) / (5) / (6): visual servoing gains and thresholds
     k_sp: Vec2 = (50.0, 50.0)  # [1/s] diagonal of K_sp in (4a)
+    # True: K_sp is read as a gain on the pixel-unit interaction matrix, L_sp,px = f L_sp,
+    # applied to the normalised error, i.e. the effective gain of (4a) is K_sp / focal_px
+    # (see docs/paper_profile.md). False: K_sp acts on consistent units as printed.
+    k_sp_pixel_matrix: bool = False
     k_o: float = Field(default=6.77, gt=0.0, le=1e3)  # [1/s] k_o of (6)
     beta_o: float = Field(default=1.0, gt=0.0, le=20.0)  # [-] barrier factor beta_o of (6)
     e_b1_px: float = Field(default=10.0, gt=0.0, le=1e4)  # [px] dead zone e_b1 of (5)
@@ -36,9 +40,6 @@ class ControllerConfig(FrozenModel):
     approach_gain: float = Field(default=3.0, ge=0.0, le=100.0)  # [1/s] towards the target
     approach_along_ray_only: bool = True  # True: only the null-space (ray) component is used
     approach_max_speed: float = Field(default=1.5, ge=0.0, le=10.0)  # [m/s] cap of the term
-    # Cap [m/s] on the norm of the commanded camera translation, applied before Eq. (7)
-    # so that the joint scaling does not also slow the rotation (0: no cap).
-    max_translation_speed: float = Field(default=0.0, ge=0.0, le=20.0)
     # --- Eq. (14): Cartesian gain of the partitioned phase
     k_p: Vec3 = (50.0, 50.0, 50.0)  # [1/s] diagonal of K_p
     # --- Ball model / estimates (Appendix B)
@@ -101,8 +102,45 @@ class ControllerConfig(FrozenModel):
 
 
 def paper_config() -> ControllerConfig:
-    """The paper's tuning (section 5.1), with (4a) exactly as printed."""
-    return ControllerConfig()
+    """The paper's tuning (section 5.1): its laws and gains, three readings chosen here.
+
+    Laws (4)-(7), (12)-(15) and the gains K_sp = 50 I2, k_o = 6.77, e_b1/e_b2/e_b3 =
+    10/100/300 px, beta_o = 1, K_p = 50 I3 are kept. Where a printed form or an unstated
+    detail broke the loop, the most plausible reading is used (docs/paper_profile.md has
+    the measurements; seeds 0-9, paper estimator):
+
+    - (4a) without the ball-velocity component along the optical ray
+      (``radial_compensation=False``). As printed, p_dot_o - S(-p_o) w_o equals exactly
+      the ball's radial velocity (the tangential part cancels against w_o): it lies in
+      the null space of L_sp, so it does not move the image and drops out of Appendix A's
+      analysis, but it asks the camera to back away at ~8 m/s to keep the range constant,
+      the opposite of "a motion feasible with the interception". Alone: 0/10 -> 0/10;
+      with the next reading it is what separates 0/10 from 8/10 interceptions.
+    - K_sp = 50 is read as a gain on the pixel-unit interaction matrix (f L_sp) applied to
+      the normalised error (``k_sp_pixel_matrix=True``, effective 50 / f = 0.1 1/s).
+      With consistent units K_sp = 50 asks for z K_sp |e_s| ~ 6 m * 50 * 0.1 = 30 m/s at
+      release; the uniform joint scaling then also throttles the rotation (4b) (scale
+      ~0.01), the ball drifts to 200 px and the camera follows the ball's current height
+      instead of the catch point. The paper's unit of e_s is not stated; this is the only
+      unit mix that gives a command the Smart-Six can execute. 0/10 -> 8/10 intercepted.
+    - The close command leaves 0.10 s before the estimated catch time
+      (``hand_close_time=0.10``), not a full closing time: the paper starts closing "in
+      advance on the basis of the estimated catching time" without a number; 0.30 s
+      closes the simulated fingers (0.27 s) into a cage before the ball arrives
+      (intercepted 8/10, caught 0/10); 0.10 s lies in the measured catching window
+      (0.12 s before to 0.08 s after arrival). Caught 0/10 -> 9/10.
+
+    The estimator's z_hat before the first estimate comes from the statistical prior
+    (``prior_release_pos``/``prior_release_vel``) and the switch to (14)-(15) happens on
+    the paper's stability test, both unchanged. The null-space interception term along
+    the ray (``approach_gain`` = 3 1/s, capped at 1.5 m/s; not in the paper) is the
+    config default and is kept: it fills the freedom the dropped radial term leaves.
+    """
+    return ControllerConfig(
+        radial_compensation=False,
+        k_sp_pixel_matrix=True,
+        hand_close_time=0.10,
+    )
 
 
 def best_config() -> ControllerConfig:

@@ -439,10 +439,6 @@ class ControllerCore:
                 w, gains = np.zeros(3), ibvs.VisualGains(0.0, 0.0, 0.0)
             else:
                 w, gains = ibvs.partitioned_rotation(s, ball, p_dot, cfg)
-        v_max = cfg.max_translation_speed
-        sp = float(np.linalg.norm(p_dot))
-        if v_max > 0.0 and sp > v_max:
-            p_dot = p_dot * (v_max / sp)
         v_c = np.concatenate([p_dot, w])
         q_ref_prev = self.q_ref if self.q_ref is not None else q
         cmd = map_twist(

@@ -27,7 +27,6 @@ from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
-from services.clock import WallClock
 from services.handler import Emitter, ServiceHandler, Sub
 from services.lockstep import deliver
 from services.log import log_event
@@ -146,22 +145,35 @@ class ControllerHandler(ServiceHandler):
 
 def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
                  ns: argparse.Namespace) -> None:
-    """The real-time 2 ms loop: absolute deadlines, statistics, RT scheduling if allowed."""
+    """The real-time 2 ms loop: absolute deadlines, statistics, RT scheduling if allowed.
+
+    The period is 2 ms of the common time base: ``2 ms / time_scale`` on the wall
+    (``--time-scale``, see :mod:`services.app`). The handler is reset when the simulator
+    announces a new episode, as in lockstep.
+    """
+    from services.app import EpisodeWatch, ScaledWallClock
+
+    scale = float(getattr(ns, "time_scale", 1.0))
     for sub in handler.subscriptions():
         node.subscribe(sub)
+    episodes = EpisodeWatch(node, handler)
     node.announce()
     try_realtime(node.log, cpu=None)
-    clock = WallClock()
+    clock = ScaledWallClock(scale)
     stats = LoopStats()
     if isinstance(handler, ControllerHandler):
         handler.stats = stats
 
     def body(cycle: int, deadline_ns: int) -> None:
+        episodes.poll()
         deliver(node, handler)
         handler.on_tick(cycle, clock.now(), -1, node.emitter)
 
-    run_periodic(0.002, body, stop.is_set, stats)
+    log_event(node.log, logging.INFO, "real-time loop", period_s=0.002, time_scale=scale,
+              wall_period_s=0.002 / scale)
+    run_periodic(0.002 / scale, body, stop.is_set, stats)
     summary = loop_summary(stats)
+    summary["time_scale"] = scale
     log_event(node.log, logging.INFO, "loop stopped", **summary)
     out = getattr(ns, "stats_out", None)
     if out:

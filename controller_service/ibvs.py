@@ -161,7 +161,8 @@ def intercept_law(
 
     (4a) p_dot_c = L_sp_hat^+ K_sp e_s + p_dot_o_hat - S(-p_o_hat) w_o_hat  (+ approach)
     (4b) w_c = L_so^+ K_so(e_s) tau_eb1(e_s) + w_o_hat
-    L_sp_hat uses z_hat = ball.z (clamped to ``min_depth``). With
+    L_sp_hat uses z_hat = ball.z (clamped to ``min_depth``). With ``cfg.k_sp_pixel_matrix``
+    the pseudo-inverse is that of the pixel-unit L_sp (f L_sp), so K_sp acts as K_sp / f. With
     ``cfg.radial_compensation`` False the compensation's component along the ray (which
     cannot move the image) is removed. ``approach`` is added as is (see
     :func:`approach_velocity`).
@@ -173,7 +174,8 @@ def intercept_law(
     if not cfg.radial_compensation:
         n = ray_direction(s)
         comp = comp - n * float(n @ comp)
-    p_dot = np.linalg.pinv(lsp) @ (np.asarray(cfg.k_sp) * e) + comp
+    k_sp = np.asarray(cfg.k_sp) / (cfg.focal_px if cfg.k_sp_pixel_matrix else 1.0)
+    p_dot = np.linalg.pinv(lsp) @ (k_sp * e) + comp
     if approach is not None:
         p_dot = p_dot + approach
     rot, gains = rotation_term(e, cfg)

@@ -2,10 +2,11 @@
 
 Joint states fill a :class:`~estimator_service.rays.JointHistory`; each found ball
 measurement after the release reported by the vision service (the wind-up is no ballistic
-flight; samples are held back until the throw is confirmed) becomes an optical ray with the camera pose interpolated at its exposure time
-(a measurement outside the buffered history is rejected and counted, never guessed), is
-added to the :class:`~estimator_service.core.TrajectoryEstimator`, and every update is
-published as a :class:`~schemas.estimate.TrajectoryEstimate`.
+flight; samples are held back until the throw is confirmed) becomes an optical ray with
+the camera pose interpolated at its exposure time (a measurement outside the buffered
+history is rejected and counted, never guessed), is added to the
+:class:`~estimator_service.core.TrajectoryEstimator`, and every update is published as a
+:class:`~schemas.estimate.TrajectoryEstimate`.
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ class EstimatorHandler(ServiceHandler):
     name = "estimator"
     rounds = (0,)
     HOLD_BACK = 40  # measurements kept while the throw is not yet confirmed (~0.36 s)
+    WAIT_FOR_HISTORY_S = 0.1  # [s] real time: how long a measurement may wait for joints
 
     def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel) -> None:
         """Use ``kin`` for the camera pose at exposure time."""
@@ -85,6 +87,7 @@ class EstimatorHandler(ServiceHandler):
         self.n_bad_history = 0
         self.n_updates = 0
         self.n_before_release = 0
+        self.n_waited = 0
 
     def subscriptions(self) -> list[Sub]:
         """Joint states, ball measurements, pitcher state."""
@@ -124,10 +127,14 @@ class EstimatorHandler(ServiceHandler):
             self._pending = self._pending[-self.HOLD_BACK:]
             return
         pending, self._pending = self._pending, []
-        for m in pending:
+        for i, m in enumerate(pending):
             if m.stamp < self._release:
                 self.n_before_release += 1
                 continue
+            if rnd == -1 and self._joints_not_yet(m.stamp, t):
+                self._pending = pending[i:]  # wait for the joint states of these exposures
+                self.n_waited += 1
+                break
             try:
                 obs = camera_ray(self.history, self.kin, m.stamp, m.x_n, m.y_n)
             except OutOfHistoryError:
@@ -141,7 +148,16 @@ class EstimatorHandler(ServiceHandler):
                 out.emit(self.keys.estimate, TrajectoryEstimate,
                          **estimate_fields(res, m.stamp, dt))
 
+    def _joints_not_yet(self, stamp: float, now: float) -> bool:
+        """Real time: ``stamp`` is after the newest joint state, which may still come."""
+        if now - stamp > self.WAIT_FOR_HISTORY_S:
+            return False
+        if not len(self.history):
+            return True
+        return stamp > self.history.span()[1]
+
     def counters(self) -> dict[str, int]:
         """Rejected measurements and updates."""
         return {"out_of_history": self.n_out_of_history, "bad_history": self.n_bad_history,
-                "updates": self.n_updates, "before_release": self.n_before_release}
+                "updates": self.n_updates, "before_release": self.n_before_release,
+                "waited_for_joints": self.n_waited}

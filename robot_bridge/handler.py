@@ -2,7 +2,9 @@
 
 Round 0 of each step publishes the robot's joint state; round 2 takes the controller's
 command of the step, passes it through :class:`~robot_bridge.limits.LimitCore` and sends
-the result to the backend. In real time (``rnd == -1``) both happen on every sample.
+the result to the backend. In real time (``rnd == -1``) both happen once per new joint
+sample (the robot's own cycle): the handler runs on every delivery, commands included, but
+the limit core and its watchdog count robot cycles, and a joint state is published once.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class BridgeHandler(ServiceHandler):
         self.core.reset(self.home_q)
         self._hand: bool | None = None
         self._synced = False
+        self._last_sample_t: float | None = None  # real time: the sample last acted on
 
     def subscriptions(self) -> list[Sub]:
         """Backend streams, then the controller's joint and hand commands."""
@@ -59,12 +62,17 @@ class BridgeHandler(ServiceHandler):
         """A new episode starts from rest where the robot is."""
         self._synced = False
         self._hand = None
+        self._last_sample_t = None
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Round 0: publish joint state. Round 2: send the limited reference."""
         sample = self.backend.latest_sample()
         if sample is None:
             return
+        if rnd == -1:
+            if sample.t == self._last_sample_t:
+                return  # woken by a command: wait for the robot's next sample
+            self._last_sample_t = sample.t
         if not self._synced:
             self.core.reset(sample.q)
             self._synced = True

@@ -188,7 +188,8 @@ def service_main(
         elif realtime is not None:
             realtime(node, handler, stop, ns)
         else:
-            run_event_loop(node, handler, stop, ScaledWallClock(ns.time_scale).now)
+            node.now = ScaledWallClock(ns.time_scale).now
+            run_event_loop(node, handler, stop, node.now)
     except BallCatchError as exc:
         log_event(log, logging.ERROR, "stopped on error", error=str(exc))
         return 1

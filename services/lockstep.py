@@ -52,12 +52,15 @@ def run_participant(
     node.announce()
     ack_key = node.keys.clock_ack(handler.name)
     episode = -1
+    last_tick = [0.0]
+    node.now = lambda: last_tick[0]
     while not stop.is_set():
         tick = node.take(ticks, timeout_s=0.2)
         if tick is None:
             continue
         if not isinstance(tick, ClockTick):  # pragma: no cover - the inbox is typed
             raise LockstepError(f"{handler.name}: unexpected {type(tick).__name__}")
+        last_tick[0] = tick.stamp
         node.wait_for(tick.watermarks, timeout_s)
         if tick.episode != episode:
             episode = tick.episode

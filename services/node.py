@@ -12,6 +12,7 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -44,6 +45,7 @@ class Inbox:
     received: int = 0
     rejected: int = 0
     stale: int = 0
+    skewed: int = 0  # stamp further than max_skew_s from the receiver's clock
     dropped: int = 0  # latest-only: older samples replaced by a newer one
 
 
@@ -73,6 +75,10 @@ class ZenohNode:
         self._started = time.monotonic()
         self._token: Any = None
         self._closed = False
+        # the receiver's clock (simulated time in lockstep, wall time in real time): messages
+        # stamped further than max_skew_s from it are rejected; None until it is known
+        self.now: Callable[[], float] | None = None
+        self.max_skew_s = 10.0
 
     def announce(self) -> None:
         """Declare the liveliness token (after the subscriptions: then "alive" means ready)."""
@@ -121,7 +127,12 @@ class ZenohNode:
                 log_event(self.log, logging.WARNING, "rejected message", key=inbox.sub.key,
                           error=str(exc), rejected=n)
             return
+        now = self.now() if self.now is not None else None
         with self._cond:
+            if now is not None and abs(msg.stamp - now) > self.max_skew_s:
+                inbox.skewed += 1  # far in the past or the future of this service's clock
+                inbox.rejected += 1
+                return
             if msg.seq <= inbox.last_seq and msg.stamp <= inbox.last_stamp:
                 inbox.stale += 1  # a replay or a duplicate: older in both seq and time
                 inbox.rejected += 1
@@ -225,11 +236,12 @@ class ZenohNode:
         """Received / rejected / stale / dropped per subscribed key."""
         out: dict[str, int] = {}
         with self._cond:
-            for key, ib in self._inboxes.items():
+            for key, ib in (self._inboxes | self._internal).items():
                 tail = key.split("/", 2)[-1]
                 out[f"{tail}:received"] = ib.received
                 out[f"{tail}:rejected"] = ib.rejected
                 out[f"{tail}:stale"] = ib.stale
+                out[f"{tail}:skewed"] = ib.skewed
                 out[f"{tail}:dropped"] = ib.dropped
         return out
 

@@ -8,6 +8,7 @@ while a throw is in progress, so an idle system costs nothing.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import queue
 import sys
@@ -16,9 +17,10 @@ import time
 
 import zenoh
 
+from schemas.clock import ClockTick
 from schemas.keys import Keys
 from schemas.throw import ThrowRequest, ThrowResult
-from services.app import base_parser, install_stop
+from services.app import ScaledWallClock, base_parser, install_stop
 from services.codec import decode, encode
 from services.config_io import load_config
 from services.errors import BallCatchError, MessageError
@@ -108,45 +110,118 @@ class SimNode:
                   **(d.result.model_dump() if d.result else {}))
         return d.result
 
-    def serve_realtime(self, stop: threading.Event) -> None:
-        """Real time: physics paced by the wall clock; throws start when requested."""
-        period = self.driver.cfg.control_period
-        next_t = time.monotonic()
-        # wall-clock stamps: simulated time t is published as t_offset + t; a simulator that
-        # falls behind real time publishes stamps that lag, which the others see as stale
-        self.driver.t_offset = time.time() - self.driver.core.time
-        lagging = 0
+    def serve_realtime(self, stop: threading.Event, time_scale: float = 1.0) -> None:
+        """Real time: physics paced by the (scaled) wall clock; throws start when requested.
+
+        Stamps are in the common real-time base ``time_scale * time.time()``
+        (:class:`~services.app.ScaledWallClock`): simulated time t is published as
+        ``t_offset + t``, with ``t_offset`` anchored when the loop starts and again at each
+        throw (the world, and with it simulated time, restarts from 0 at every throw).
+
+        A simulator that cannot keep up publishes stamps that lag its clock; when the lag
+        exceeds ``RESYNC_S`` the offset is moved forward (simulated time skips; counted as
+        ``realtime_resync``). The health report carries ``lag_ms`` (now), ``lag_max_ms`` (last
+        second), ``rt_factor_permille`` (simulated seconds per clock second over the last
+        second, x1000), ``time_scale_permille`` and ``step_ms_p50_us`` style figures, so a
+        machine too slow for the chosen time scale shows as such instead of failing silently.
+        Rendering is off between throws (nobody needs frames then), which frees the CPU.
+        """
+        d = self.driver
+        period = d.cfg.control_period
+        clock = ScaledWallClock(time_scale)
+        d.t_offset = clock.now() - d.core.time
+        d.core.render_full()  # build the renderer now: the first frame costs ~0.3 s
+        d.core.render_enabled = False
         query: zenoh.Query | None = None
         reported = False
+        health = _RealtimeHealth(self.node, time_scale)
         while not stop.is_set():
             if query is None:
                 try:
                     req, query = self.requests.get_nowait()
-                    self.driver.begin(spec_for(req, self.gen))
+                    d.begin(spec_for(req, self.gen))
+                    d.core.render_enabled = True
+                    d.t_offset = clock.now() - d.core.time  # simulated time restarted at 0
                     reported = False
+                    self._publish_episode()
+                    log_event(self.node.log, logging.INFO, "throw started",
+                              throw_id=d.throw_id, seed=req.seed)
                 except queue.Empty:
                     pass
                 except BallCatchError as exc:
                     if query is not None:
                         query.reply_err(str(exc).encode())
                     query = None
-            self.driver.publish(self.node.emitter)
-            deliver(self.node, self.driver)  # type: ignore[arg-type]
-            self.driver.advance()
-            res = self.driver.result
+            if d.step % EPISODE_EVERY == 0:
+                self._publish_episode()
+            t_work = time.monotonic()
+            d.publish(self.node.emitter)
+            deliver(self.node, d)  # type: ignore[arg-type]
+            d.advance()
+            if not d.active and d.core.render_enabled:
+                d.core.render_enabled = False  # the throw is over: stop rendering
+            res = d.result
             if query is not None and res is not None and not reported:
                 query.reply(self.node.keys.throw, encode(res))
+                log_event(self.node.log, logging.INFO, "throw done", **res.model_dump())
                 query = None
                 reported = True
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -0.05:  # more than 50 ms behind: resynchronise, count, keep going
-                lagging += 1
-                self.node.counters["realtime_resync"] = lagging
-                next_t = time.monotonic()
-                self.driver.t_offset = time.time() - self.driver.core.time
+            work = time.monotonic() - t_work
+            # the next step is due when the clock reaches its simulated time
+            lag = clock.now() - (d.t_offset + d.core.time)
+            if lag < 0.0:
+                time.sleep(-lag / time_scale)
+            elif lag > RESYNC_S:  # too far behind: skip simulated time, count, keep going
+                self.node.counters["realtime_resync"] = (
+                    self.node.counters.get("realtime_resync", 0) + 1)
+                d.t_offset = clock.now() - d.core.time
+            health.record(max(lag, 0.0), work, period)
+
+    def _publish_episode(self) -> None:
+        """The real-time episode marker (a tick without watermarks): services reset on it."""
+        d = self.driver
+        self.node.emitter.emit(self.node.keys.clock_tick, ClockTick,
+                               stamp=d.core.time + d.t_offset, step=d.step, rnd=0,
+                               episode=d.episode, dt=d.cfg.control_period)
+
+
+RESYNC_S = 0.05  # [s] of the time base: a simulator further behind skips ahead
+EPISODE_EVERY = 50  # steps between repeated episode markers (late joiners learn the episode)
+
+
+class _RealtimeHealth:
+    """The simulator's real-time figures, published once a second as its health report."""
+
+    def __init__(self, node: ZenohNode, time_scale: float) -> None:
+        self.node = node
+        self.time_scale = time_scale
+        self._t0 = time.monotonic()
+        self._sim = 0.0
+        self._lag_max = 0.0
+        self._work: list[float] = []
+
+    def record(self, lag: float, work: float, period: float) -> None:
+        """One step: lag behind the clock [s], compute time [s] (wall), step length [s]."""
+        self._sim += period
+        self._lag_max = max(self._lag_max, lag)
+        self._work.append(work)
+        now = time.monotonic()
+        if now - self._t0 < 1.0:
+            return
+        elapsed = (now - self._t0) * self.time_scale  # [s] of the time base
+        work_sorted = sorted(self._work)
+        c = self.node.counters
+        c["rt_factor_permille"] = int(1000.0 * self._sim / elapsed)
+        c["time_scale_permille"] = round(1000.0 * self.time_scale)
+        c["lag_ms"] = int(1000.0 * lag)
+        c["lag_max_ms"] = int(1000.0 * self._lag_max)
+        c["step_us_p50"] = int(1e6 * work_sorted[len(work_sorted) // 2])
+        c["step_us_max"] = int(1e6 * work_sorted[-1])
+        c["steps"] = c.get("steps", 0) + len(self._work)
+        with contextlib.suppress(Exception):  # the session may be closing at shutdown
+            self.node.publish_health(time.time(), "running" if c["rt_factor_permille"] >= 950
+                                     else "degraded", {})
+        self._t0, self._sim, self._lag_max, self._work = now, 0.0, 0.0, []
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,12 +242,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     driver = SimDriver(cfg, keys)
     sim = SimNode(node, driver, ThrowGenerator(ThrowDistribution()), rounds or DEFAULT_ROUNDS)
-    log_event(log, logging.INFO, "started", clock=ns.clock)
+    log_event(log, logging.INFO, "started", clock=ns.clock, time_scale=ns.time_scale)
     try:
         if ns.clock == "lockstep":
             sim.serve_lockstep(stop)
         else:
-            sim.serve_realtime(stop)
+            sim.serve_realtime(stop, ns.time_scale)
     except BallCatchError as exc:
         log_event(log, logging.ERROR, "stopped on error", error=str(exc))
         return 1

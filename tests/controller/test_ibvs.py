@@ -148,3 +148,32 @@ def test_ball_relative_appendix_b() -> None:
     np.testing.assert_allclose(b.pd_o - radial, np.cross(b.w_o, b.p_o), atol=1e-12)
     near = ibvs.ball_relative(c + r @ np.array([0.0, 0.0, 0.1]), v_w, r, c, 0.15)
     assert np.all(near.w_o == 0.0)
+
+
+def test_k_sp_pixel_matrix_divides_the_translational_gain_by_f() -> None:
+    """With k_sp_pixel_matrix, (4a)'s image term acts as K_sp / f; (4b) is unchanged."""
+    base = ControllerConfig(radial_compensation=False)
+    pix = ControllerConfig(radial_compensation=False, k_sp_pixel_matrix=True)
+    r, c = _random_pose()
+    p_c = np.array([0.15, -0.1, 1.0]) * 3.0
+    pd_w = np.array([-8.0, 0.5, 2.0])
+    ball = ibvs.ball_relative(c + r @ p_c, pd_w, r, c, base.min_depth)
+    s = p_c[:2] / p_c[2]
+    v0, w0, _ = ibvs.intercept_law(s, ball, base)
+    v1, w1, _ = ibvs.intercept_law(s, ball, pix)
+    comp = ibvs.compensation_translation(ball)
+    n = ibvs.ray_direction(s)
+    comp = comp - n * float(n @ comp)
+    np.testing.assert_allclose(v1 - comp, (v0 - comp) / 500.0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(w1, w0, rtol=1e-12)
+
+
+def test_paper_config_keeps_the_paper_gains() -> None:
+    """The paper profile keeps K_sp = 50, k_o = 6.77, the thresholds, beta_o and K_p."""
+    from controller_service.config import paper_config
+
+    cfg = paper_config()
+    assert cfg.k_sp == (50.0, 50.0) and cfg.k_p == (50.0, 50.0, 50.0)
+    assert (cfg.k_o, cfg.beta_o) == (6.77, 1.0)
+    assert (cfg.e_b1_px, cfg.e_b2_px, cfg.e_b3_px) == (10.0, 100.0, 300.0)
+    assert cfg.k_sp_pixel_matrix and not cfg.radial_compensation
