@@ -86,8 +86,10 @@ class ControllerHandler(ServiceHandler):
     def subscriptions(self) -> list[Sub]:
         """Joint state, ball measurements, pitcher state, estimates."""
         k = self.keys
-        return [Sub(k.joint_state, JointState), Sub(k.ball, BallMeasurement),
-                Sub(k.pitcher, PitcherHandState), Sub(k.estimate, TrajectoryEstimate)]
+        return [Sub(k.joint_state, JointState, sources=("bridge",)),
+                Sub(k.ball, BallMeasurement, sources=("vision",)),
+                Sub(k.pitcher, PitcherHandState, sources=("vision",)),
+                Sub(k.estimate, TrajectoryEstimate, sources=("estimator",))]
 
     def reset(self, episode: int) -> None:
         """A new throw from home: a fresh core."""

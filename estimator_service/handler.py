@@ -91,8 +91,10 @@ class EstimatorHandler(ServiceHandler):
 
     def subscriptions(self) -> list[Sub]:
         """Joint states, ball measurements, pitcher state."""
-        return [Sub(self.keys.joint_state, JointState), Sub(self.keys.ball, BallMeasurement),
-                Sub(self.keys.pitcher, PitcherHandState)]
+        k = self.keys
+        return [Sub(k.joint_state, JointState, sources=("bridge",)),
+                Sub(k.ball, BallMeasurement, sources=("vision",)),
+                Sub(k.pitcher, PitcherHandState, sources=("vision",))]
 
     def reset(self, episode: int) -> None:
         """A new throw: forget samples and history."""

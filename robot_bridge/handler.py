@@ -45,8 +45,8 @@ class BridgeHandler(ServiceHandler):
         """Backend streams, then the controller's joint and hand commands."""
         return [
             *self.backend.subscriptions(),
-            Sub(self.keys.joint_cmd, JointCommand),
-            Sub(self.keys.hand_cmd, HandCommand),
+            Sub(self.keys.joint_cmd, JointCommand, sources=("controller",)),
+            Sub(self.keys.hand_cmd, HandCommand, sources=("controller",)),
         ]
 
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:

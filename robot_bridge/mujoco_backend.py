@@ -25,7 +25,7 @@ class MujocoBackend(RobotBackend):
 
     def subscriptions(self) -> list[Sub]:
         """The simulator's encoder stream."""
-        return [Sub(self.keys.sim_joint_sensor, JointState)]
+        return [Sub(self.keys.sim_joint_sensor, JointState, sources=("sim",))]
 
     def on_message(self, key: str, msg: Message) -> None:
         """Keep the newest encoder sample."""

@@ -30,6 +30,10 @@ class Sub:
     cls: type[Message]
     frames: bool = False  # header in the attachment, pixels in the payload
     latest_only: bool = False  # real time: keep only the newest sample (ring of one)
+    # the services allowed to publish on this key (None: anyone). A message claiming another
+    # source is rejected: one stray publisher cannot poison a stream's sequence numbers.
+    # (This is a consistency check, not security: the routers' access control is.)
+    sources: tuple[str, ...] | None = None
 
 
 class Emitter(Protocol):

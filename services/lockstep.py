@@ -48,7 +48,7 @@ def run_participant(
     """
     for sub in handler.subscriptions():
         node.subscribe(sub)
-    ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick))
+    ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick, sources=("sim",)))
     node.announce()
     ack_key = node.keys.clock_ack(handler.name)
     episode = -1
@@ -92,7 +92,7 @@ class LockstepMaster:
         self.timeout_s = timeout_s
         self.participants = sorted({p for r in self.rounds for p in r})
         self._acks = {
-            p: node.subscribe_internal(Sub(node.keys.clock_ack(p), LockstepAck))
+            p: node.subscribe_internal(Sub(node.keys.clock_ack(p), LockstepAck, sources=(p,)))
             for p in self.participants
         }
         self.watermarks: dict[str, int] = {}

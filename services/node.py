@@ -46,6 +46,7 @@ class Inbox:
     rejected: int = 0
     stale: int = 0
     skewed: int = 0  # stamp further than max_skew_s from the receiver's clock
+    foreign: int = 0  # from a source not allowed on this key
     dropped: int = 0  # latest-only: older samples replaced by a newer one
 
 
@@ -129,6 +130,10 @@ class ZenohNode:
             return
         now = self.now() if self.now is not None else None
         with self._cond:
+            if inbox.sub.sources is not None and msg.source not in inbox.sub.sources:
+                inbox.foreign += 1
+                inbox.rejected += 1
+                return
             if now is not None and abs(msg.stamp - now) > self.max_skew_s:
                 inbox.skewed += 1  # far in the past or the future of this service's clock
                 inbox.rejected += 1
@@ -242,6 +247,7 @@ class ZenohNode:
                 out[f"{tail}:rejected"] = ib.rejected
                 out[f"{tail}:stale"] = ib.stale
                 out[f"{tail}:skewed"] = ib.skewed
+                out[f"{tail}:foreign"] = ib.foreign
                 out[f"{tail}:dropped"] = ib.dropped
         return out
 

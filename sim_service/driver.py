@@ -71,11 +71,12 @@ class SimDriver:
     # ------------------------------------------------------------------ inputs
     def subscriptions(self) -> list[Sub]:
         """References from the bridge, ROI requests from vision, estimates for judging."""
+        servo = ("bridge", "c4g_emulator")  # the robot's controller side
         return [
-            Sub(self.keys.sim_joint_ref, JointCommand),
-            Sub(self.keys.sim_hand_ref, HandCommand),
-            Sub(self.keys.camera_roi, RoiRequest),
-            Sub(self.keys.estimate, TrajectoryEstimate),
+            Sub(self.keys.sim_joint_ref, JointCommand, sources=servo),
+            Sub(self.keys.sim_hand_ref, HandCommand, sources=servo),
+            Sub(self.keys.camera_roi, RoiRequest, sources=("vision",)),
+            Sub(self.keys.estimate, TrajectoryEstimate, sources=("estimator",)),
         ]
 
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:

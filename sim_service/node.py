@@ -224,6 +224,14 @@ class _RealtimeHealth:
         self._t0, self._sim, self._lag_max, self._work = now, 0.0, 0.0, []
 
 
+def _health_loop(node: ZenohNode, stop: threading.Event) -> None:
+    while not stop.wait(1.0):
+        try:
+            node.publish_health(time.time(), "running", {})
+        except Exception:  # the session may be closing under us at shutdown
+            return
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m sim_service``."""
     p: argparse.ArgumentParser = base_parser("sim")
@@ -243,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     driver = SimDriver(cfg, keys)
     sim = SimNode(node, driver, ThrowGenerator(ThrowDistribution()), rounds or DEFAULT_ROUNDS)
     log_event(log, logging.INFO, "started", clock=ns.clock, time_scale=ns.time_scale)
+    node.now = lambda: driver.core.time + driver.t_offset  # for the stamp-skew check
+    if ns.clock == "lockstep":  # (real time reports its own health with the timing figures)
+        threading.Thread(target=_health_loop, args=(node, stop), daemon=True).start()
     try:
         if ns.clock == "lockstep":
             sim.serve_lockstep(stop)

@@ -53,7 +53,7 @@ class VisionHandler(ServiceHandler):
     def subscriptions(self) -> list[Sub]:
         """Camera frames (pixels as payload)."""
         return [Sub(self.keys.camera_frame, CameraFrameHeader, frames=True,
-                    latest_only=self.latest_only)]
+                    latest_only=self.latest_only, sources=("sim", "vision"))]
 
     def reset(self, episode: int) -> None:
         """A new throw: forget the track, the throw decision and the frame numbering."""
