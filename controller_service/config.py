@@ -158,7 +158,12 @@ def best_config() -> ControllerConfig:
       (0.27 s in the simulated hand): the simulated fingers, once closed, form a cage in
       front of the palm that the ball would hit; the padded palm stops the ball and the
       fingers close over it (caught for closing starts from 0.12 s before to 0.08 s after
-      arrival, measured in sim_service tests).
+      arrival, measured in sim_service tests);
+    - the switch to CATCH waits for the covariance-based stability test (catch-point
+      standard deviation under 2 cm) instead of the paper's (two successive catch points
+      within 5.5 cm): early estimates can be consistent yet biased, and a late re-plan of
+      0.2 m in 0.35 s exceeds the arm's accelerations (seeds 0-19: 16/20 caught with the
+      paper's test, 17/20 with this one; seeds 100-119: 17/20).
     """
     return ControllerConfig(
         profile="best",
@@ -168,4 +173,5 @@ def best_config() -> ControllerConfig:
         approach_gain=12.0,
         approach_max_speed=3.0,
         hand_close_time=0.05,
+        stability_test="cov",
     )

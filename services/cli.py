@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -20,9 +21,18 @@ from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zeno
 
 
 def _up(ns: argparse.Namespace) -> int:
-    from services.launcher import ROLES, Launch, available, rounds_arg, wait_port
+    from services.launcher import (
+        ROLES,
+        Launch,
+        available,
+        rounds_arg,
+        router_config,
+        service_config,
+        wait_port,
+    )
     from services.throw_client import request_throw, result_line, wait_alive
 
+    signal.signal(signal.SIGTERM, _interrupt)  # systemd stop = Ctrl-C: services in order
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
     services = [s for s in ROLES[ns.role] if available(s)]
@@ -33,7 +43,12 @@ def _up(ns: argparse.Namespace) -> int:
     print(f"run folder: {run_dir}")
     try:
         if not ns.no_router:
-            router_argv = ["services.router", "--listen", endpoint]
+            router_argv = ["services.router"]
+            conf = router_config(run_dir, ns.role, ns.router_config, ns.secure)
+            if conf is not None:
+                router_argv += ["--config", str(conf)]
+            if ns.router_config is None:  # a lab file brings its own listen endpoints
+                router_argv += ["--listen", endpoint]
             for e in ns.router_connect:
                 router_argv += ["--connect", e]
             launch.start("router", router_argv)
@@ -43,6 +58,9 @@ def _up(ns: argparse.Namespace) -> int:
         common = ["--connect", endpoint, "--clock", ns.clock, "--robot", ns.robot]
         for name in services:
             argv = [_module(name), *common]
+            conf = service_config(ns.secure, ns.role, name)
+            if conf is not None:
+                argv += ["--config", str(conf)]
             if name == "sim":
                 argv += ["--participants", rounds_arg(list(ROLES["all"]) if ns.role != "all"
                                                       else services)]
@@ -50,16 +68,23 @@ def _up(ns: argparse.Namespace) -> int:
             if name == "dashboard" and ns.record is not None:
                 argv += ["--save", str(ns.record)]
             launch.start(name, argv, env={"MUJOCO_GL": "egl"})
-        print("started: " + ", ".join(services))
+        print("started: " + ", ".join(services), flush=True)
         if ns.throws == 0:
             return _wait_forever(launch)
-        return _inject(ns, launch, services, endpoint, request_throw, result_line, wait_alive)
+        # across hosts the throw needs every lockstep participant, not only this host's
+        expected = sorted(set(services) | (set(ROLES["all"]) if ns.role != "all" else set()))
+        return _inject(ns, launch, [s for s in expected if s != "dashboard" and available(s)],
+                       endpoint, request_throw, result_line, wait_alive)
     except KeyboardInterrupt:
         return 0
     finally:
         codes = launch.stop()
         bad = {n: c for n, c in codes.items() if c not in (0, None, -15)}
-        print("stopped" + (f" (exit codes {bad})" if bad else ""))
+        print("stopped" + (f" (exit codes {bad})" if bad else ""), flush=True)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _module(name: str) -> str:
@@ -81,8 +106,11 @@ def _wait_forever(launch: object) -> int:
 def _inject(ns, launch, services, endpoint, request_throw, result_line, wait_alive) -> int:  # type: ignore[no-untyped-def]
     import zenoh
 
+    from services.launcher import service_config
+
     keys = Keys(ns.robot)
-    conf = build_config(ZenohArgs(mode="client", connect=(endpoint,)))
+    conf = build_config(ZenohArgs(mode="client", connect=(endpoint,),
+                                  config=service_config(ns.secure, ns.role, "operator")))
     outcomes: dict[str, int] = {}
     with zenoh.open(conf) as session:
         wait_alive(session, keys, [s for s in services if s != "dashboard"], timeout_s=120.0)
@@ -160,6 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--router-connect", action="append", default=[],
                     help="endpoint of the other host's router")
     up.add_argument("--no-router", action="store_true", help="use a router started elsewhere")
+    up.add_argument("--router-config", type=Path, default=None,
+                    help="router JSON5 with the lab's listen/connect endpoints "
+                    "(deploy/vision-pc.json5); it must listen on --host:--port too")
+    up.add_argument("--secure", type=Path, default=None, metavar="DIR",
+                    help="credentials made by python -m services.security: user/password "
+                    "for every session and access control on the router")
     up.add_argument("--robot", default="smartsix")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
     up.set_defaults(func=_up)

@@ -7,6 +7,7 @@ all with SIGTERM, then SIGKILL for any that has not exited within the grace peri
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import signal
 import socket
@@ -62,6 +63,75 @@ def wait_port(host: str, port: int, timeout_s: float = 20.0) -> bool:
                 return True
         time.sleep(0.1)
     return False
+
+
+def secure_folder(secure_dir: Path, role: str) -> Path:
+    """The credential folder of ``role`` made by ``python -m services.security``.
+
+    Raises:
+        ConfigError: the folder or its router config is missing.
+    """
+    from services.errors import ConfigError
+
+    folder = secure_dir / role
+    if not (folder / "router.json5").is_file():
+        raise ConfigError(f"--secure {secure_dir}: no {role}/router.json5 (generate it with "
+                          "python -m services.security --out DIR)")
+    return folder
+
+
+def service_config(secure_dir: Path | None, role: str, name: str) -> Path | None:
+    """The client config (credentials) of one service, or None when not secured.
+
+    Raises:
+        ConfigError: secured, but the service has no config in the role's folder.
+    """
+    from services.errors import ConfigError
+
+    if secure_dir is None:
+        return None
+    path = secure_folder(secure_dir, role) / f"{name}.json5"
+    if not path.is_file():
+        raise ConfigError(f"--secure {secure_dir}: no {role}/{name}.json5")
+    return path
+
+
+def router_config(run_dir: Path, role: str, lab_config: Path | None,
+                  secure_dir: Path | None) -> Path | None:
+    """The router's config file: the lab file's endpoints, with the role's credentials.
+
+    Without ``secure_dir`` this is ``lab_config`` itself (or None). With it, the role's
+    ``router.json5`` gets the absolute path of its dictionary and, when ``lab_config`` is
+    given, that file's listen and connect endpoints; the result is written into the run
+    folder (mode 0600: it holds the router's password).
+
+    Raises:
+        ConfigError: a file is missing or unreadable.
+    """
+    from services.errors import ConfigError
+
+    if lab_config is not None and not lab_config.is_file():
+        raise ConfigError(f"--router-config {lab_config}: no such file")
+    if secure_dir is None:
+        return lab_config
+    folder = secure_folder(secure_dir, role).resolve()
+    conf = json.loads((folder / "router.json5").read_text())
+    conf["transport"]["auth"]["usrpwd"]["dictionary_file"] = str(folder / "credentials.txt")
+    if lab_config is not None:
+        import zenoh
+
+        try:
+            lab = zenoh.Config.from_file(str(lab_config))
+        except Exception as exc:  # zenoh's own ZError on bad JSON5
+            raise ConfigError(f"--router-config {lab_config}: {exc}") from exc
+        for part in ("listen", "connect"):  # endpoints, timeouts, retry: all of it
+            conf[part] = {k: v for k, v in json.loads(lab.get_json(part)).items()
+                          if v is not None}
+    path = run_dir / "router.json5"
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(conf, f, indent=2)
+    return path
 
 
 @dataclass
