@@ -105,7 +105,8 @@ class SimNode:
             master.run_step(d.step, d.core.time, d.episode)
             deliver(self.node, d, master.watermarks)  # type: ignore[arg-type]
             d.advance()
-        d.publish(self.node.emitter)  # the final outputs, with the throw result
+        # nothing is published after the last step: frames rendered by it would reach the
+        # participants at the first tick of the next episode, after their reset
         log_event(self.node.log, logging.INFO, "throw done",
                   **(d.result.model_dump() if d.result else {}))
         return d.result

@@ -43,11 +43,14 @@ def test_two_lockstep_runs_give_identical_ground_truth():
     assert _key_fields(r1) == _key_fields(r2)
 
 
-def test_multi_process_run_equals_in_process_run(tmp_path: Path):
-    """The services as separate processes over Zenoh (lockstep) give the in-process result."""
-    r_in, _ = _in_process(SEED)
-    (r_mp,) = list(multi_process_results([SEED], "best", None, tmp_path))
-    a, b = _key_fields(r_in), _key_fields(r_mp)
-    a.pop("throw_id"), b.pop("throw_id")
-    assert a == b
-    assert np.isfinite(r_mp.miss_distance)
+def test_multi_process_runs_equal_in_process_runs(tmp_path: Path):
+    """Services as separate processes over Zenoh (lockstep) give the in-process results,
+    throw after throw (each throw also equals the same seed thrown alone)."""
+    seeds = [SEED, 1]
+    r_mp = list(multi_process_results(seeds, "best", None, tmp_path))
+    for seed, mp in zip(seeds, r_mp, strict=True):
+        r_in, _ = _in_process(seed)
+        a, b = _key_fields(r_in), _key_fields(mp)
+        a.pop("throw_id"), b.pop("throw_id")
+        assert a == b, f"seed {seed}"
+        assert np.isfinite(mp.miss_distance)
