@@ -13,12 +13,13 @@ if ! ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/*_dri.so >/dev/null 2>&1 \
    && ! ls /usr/lib/*/libgallium* >/dev/null 2>&1; then
   need_apt+=(mesa-dri)
 fi
+command -v ip >/dev/null 2>&1 || need_apt+=(iproute2)  # the two-host network test
 if [ ${#need_apt[@]} -gt 0 ]; then
-  echo "bootstrap: installing system libraries for offscreen rendering (${need_apt[*]})"
+  echo "bootstrap: installing system packages (${need_apt[*]})"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq \
-    libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 >/dev/null
+    libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 iproute2 >/dev/null
 fi
 
 PY=${PYTHON:-python3}
