@@ -147,6 +147,63 @@ def bench_vision(n: int = 0) -> dict[str, Any]:
     frames = mujoco_frames(n or 300)
     out: dict[str, Any] = dict(bench_frames(frames))
     out.update(zenoh_latency(frames))
+    out.update(release_delays(30))
     out["frames"] = len(frames)
     out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
     return out
+
+
+def release_delays(n_throws: int = 50, cfg: Any = None) -> dict[str, float]:
+    """How many frames after the real release the pitcher tracker declares the throw.
+
+    Each seeded standard throw is simulated with the robot still at home, frames through the
+    vision handler (ROI tracking included); the delay is (exposure of the deciding frame -
+    true release time) in frame periods.
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from schemas.keys import Keys
+    from schemas.vision import PitcherHandState
+    from services.inprocess import InProcessBus
+    from sim_service.config import SimConfig
+    from sim_service.driver import SimDriver
+    from sim_service.throws import ThrowGenerator
+    from vision_service.config import VisionConfig
+    from vision_service.handler import VisionHandler
+
+    keys = Keys("bench")
+    driver = SimDriver(SimConfig(), keys)
+    gen = ThrowGenerator()
+    period = 1.0 / driver.cfg.camera.fps
+    delays: list[float] = []
+    early = 0
+    for seed in range(n_throws):
+        decided: list[float] = []
+
+        def tap(key: str, msg: object, payload: bytes | None, out: list[float] = decided) -> None:
+            if isinstance(msg, PitcherHandState) and msg.state == "thrown" and not out:
+                out.append(msg.stamp)
+
+        bus = InProcessBus(driver, [VisionHandler(cfg or VisionConfig(), keys)])
+        bus.taps.append(tap)
+        driver.begin(gen.sample(seed))
+        bus.handlers[0].reset(driver.episode)
+        while driver.core.time < gen.dist.windup_s + 0.15:  # release + 0.15 s
+            driver.publish(bus.emitters["sim"])
+            for i in range(1, 2):
+                bus.deliver(i)
+            bus.handlers[0].on_tick(driver.step, driver.core.time, 0, bus.emitters["vision"])
+            bus.deliver(0)
+            driver.advance()
+        release = driver.core.truth().release_time
+        if not decided or release is None:
+            delays.append(float("inf"))
+            continue
+        d = (decided[0] - release) / period
+        early += int(d < 0)
+        delays.append(d)
+    arr = np.asarray(delays)
+    return {"release_throws": n_throws,
+            "release_delay_frames_p50": float(np.percentile(arr, 50)),
+            "release_delay_frames_p95": float(np.percentile(arr, 95)),
+            "release_within_2_frames_rate": float(np.mean((arr >= 0) & (arr <= 2.0))),
+            "release_early": early}

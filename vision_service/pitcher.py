@@ -162,9 +162,11 @@ class PitcherHandTracker:
 
     def _estimate_release(self) -> float:
         """Time the ball started to move away: a line through the moving samples, backwards."""
-        samples = self._moving if len(self._moving) >= 2 else self._run
+        samples = self._moving if len(self._moving) >= 2 or not self._run else self._run
         if not self._held and self._run:
             samples = self._run
+        if not samples:  # pragma: no cover - THROWN is only decided on a non-empty run
+            return self._t_contact if self._t_contact is not None else 0.0
         ts = np.array([s[0] for s in samples])
         ys = np.array([s[1] for s in samples])
         lo = self._t_contact if self._t_contact is not None else float(ts[0]) - 1.0
