@@ -1,4 +1,10 @@
-"""``python -m robot_bridge``: the robot bridge service."""
+"""``python -m robot_bridge``: the robot bridge service.
+
+``--set backend=c4g`` drives the robot over C4G Open: the bridge starts a
+:class:`~robot_bridge.c4g.server.C4gServer` on ``c4g.host``:``c4g.port`` (``--set
+c4g.port=...``) and waits in every lockstep step (round 0) for the C4G cycle of the step,
+at most ``cycle_timeout_s``; in lockstep the server's wall-clock late-cycle check is off.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,7 @@ import argparse
 import sys
 import threading
 
+from robot_bridge.backend import RobotBackend
 from robot_bridge.config import BridgeConfig
 from robot_bridge.handler import BridgeHandler
 from robot_bridge.limits import JointLimits
@@ -20,14 +27,34 @@ from services.robot.kinematics import RobotKinematics
 from services.timesync import serve_time
 
 
+def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool) -> RobotBackend:
+    """The configured backend; for ``c4g`` its server is started (port bound) here.
+
+    Raises:
+        ConfigError: the C4G server's port cannot be bound.
+    """
+    if cfg.backend == "mujoco":
+        return MujocoBackend(keys)
+    from robot_bridge.c4g.backend import C4gBackend
+    from robot_bridge.c4g.server import C4gServer
+
+    c4g = cfg.c4g.model_copy(update={"late_cycle_ms": None}) if lockstep else cfg.c4g
+    server = C4gServer(c4g)
+    try:
+        server.start()
+    except OSError as exc:
+        raise ConfigError(f"BridgeConfig.c4g: cannot bind UDP {c4g.host}:{c4g.port}: {exc}") \
+            from exc
+    return C4gBackend(server, keys, cycle_timeout_s=cfg.cycle_timeout_s)
+
+
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     """Build the bridge for the configured backend."""
     cfg = load_config(BridgeConfig, ns.service_config, ns.set)
     kin = RobotKinematics()
     limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
-    if cfg.backend != "mujoco":
-        raise ConfigError(f"BridgeConfig.backend: {cfg.backend!r} is not available yet")
-    return BridgeHandler(cfg, keys, limits, kin.home_q, MujocoBackend(keys))
+    backend = make_backend(cfg, keys, lockstep=ns.clock == "lockstep")
+    return BridgeHandler(cfg, keys, limits, kin.home_q, backend)
 
 
 def setup(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,

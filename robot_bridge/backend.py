@@ -24,7 +24,13 @@ class JointSample:
 
 
 class RobotBackend(ABC):
-    """A robot the bridge drives: it yields joint samples and takes references."""
+    """A robot the bridge drives: it yields joint samples and takes references.
+
+    Per cycle the bridge calls :meth:`begin_cycle`, then :meth:`latest_sample` (and
+    publishes it when the cycle brought one), and later :meth:`send`. A backend whose
+    robot keeps its own cycle (C4G Open) synchronises in :meth:`begin_cycle` and reports a
+    broken link through :meth:`fault`; for a bus-fed backend both are no-ops.
+    """
 
     @abstractmethod
     def subscriptions(self) -> list[Sub]:
@@ -43,3 +49,22 @@ class RobotBackend(ABC):
         self, out: Emitter, step: int, t: float, q_ref: Arr, qd_ref: Arr, hand_close: bool | None
     ) -> None:
         """Send this cycle's reference (and a hand command when not None) to the robot."""
+
+    def begin_cycle(self, step: int, t: float, lockstep: bool) -> bool:
+        """Start control step ``step`` at time ``t`` [s]; True when it brought a new sample.
+
+        In lockstep a backend with its own link waits (bounded) for the robot's cycle of
+        the step here. The default: nothing to wait for, the sample is current.
+        """
+        return True
+
+    def fault(self) -> str | None:
+        """Why the robot link is down (the robot is driving off), or None when it is fine."""
+        return None
+
+    def counters(self) -> dict[str, int]:
+        """Backend counters for the health report (none by default)."""
+        return {}
+
+    def close(self) -> None:  # noqa: B027 - an optional hook
+        """Release the link (sockets, threads); nothing by default."""

@@ -5,9 +5,18 @@ command of the step, passes it through :class:`~robot_bridge.limits.LimitCore` a
 the result to the backend. In real time (``rnd == -1``) both happen once per new joint
 sample (the robot's own cycle): the handler runs on every delivery, commands included, but
 the limit core and its watchdog count robot cycles, and a joint state is published once.
+
+Each round 0 first calls the backend's :meth:`~robot_bridge.backend.RobotBackend.begin_cycle`
+(in lockstep the C4G backend waits there, bounded, for the robot's cycle of the step; a
+cycle that does not come publishes no joint state). When the backend reports a link fault
+(:meth:`~robot_bridge.backend.RobotBackend.fault`: the robot drives off) the limit core is
+halted: a defined stop at the acceleration limits, commands ignored, mode ``stopping`` then
+``stopped``, logged once with its cause, until the next episode finds the link running.
 """
 
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 
@@ -18,6 +27,9 @@ from schemas.base import Message
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from services.handler import Emitter, ServiceHandler, Sub
+from services.log import log_event
+
+_log = logging.getLogger("bridge")
 
 
 class BridgeHandler(ServiceHandler):
@@ -40,6 +52,9 @@ class BridgeHandler(ServiceHandler):
         self._hand: bool | None = None
         self._synced = False
         self._last_sample_t: float | None = None  # real time: the sample last acted on
+        self._link_fault: str | None = None  # the robot link's fault being acted on
+        self.link_faults = 0  # link faults that stopped the robot
+        self.events: list[dict[str, object]] = []  # link faults: step, cause, detail
 
     def subscriptions(self) -> list[Sub]:
         """Backend streams, then the controller's joint and hand commands."""
@@ -63,9 +78,14 @@ class BridgeHandler(ServiceHandler):
         self._synced = False
         self._hand = None
         self._last_sample_t = None
+        self._link_fault = None
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Round 0: publish joint state. Round 2: send the limited reference."""
+        fresh = True
+        if rnd in (0, -1):
+            fresh = self.backend.begin_cycle(step, t, lockstep=rnd == 0)
+            self._check_link(step)
         sample = self.backend.latest_sample()
         if sample is None:
             return
@@ -76,7 +96,9 @@ class BridgeHandler(ServiceHandler):
         if not self._synced:
             self.core.reset(sample.q)
             self._synced = True
-        if rnd in (0, -1):
+        if self._link_fault is not None:
+            self.core.halt()
+        if rnd in (0, -1) and fresh:
             out.emit(self.keys.joint_state, JointState, stamp=sample.t, step=step,
                      q=tuple(float(x) for x in sample.q), qd=tuple(float(x) for x in sample.qd),
                      mode=self.core.mode)
@@ -85,6 +107,24 @@ class BridgeHandler(ServiceHandler):
             hand, self._hand = self._hand, None
             self.backend.send(out, step, t, q_ref, qd_ref, hand)
 
+    def _check_link(self, step: int) -> None:
+        """Follow the backend's link fault (the core is halted while one is set); log it."""
+        fault = self.backend.fault()
+        if fault == self._link_fault:
+            return
+        self._link_fault = fault
+        if fault is not None:
+            self.link_faults += 1
+            detail = getattr(self.backend, "last_error", None)
+            event: dict[str, object] = {"step": step, "cause": fault, "detail": detail}
+            self.events.append(event)
+            log_event(_log, logging.WARNING, "robot link fault: defined stop", **event)
+
     def counters(self) -> dict[str, int]:
-        """Refused / clamped commands and watchdog stops."""
-        return self.core.counters.as_dict()
+        """Refused / clamped commands, watchdog and link stops, and the backend's counters."""
+        return {**self.backend.counters(), **self.core.counters.as_dict(),
+                "link_faults": self.link_faults}
+
+    def close(self) -> None:
+        """Release the backend's link."""
+        self.backend.close()

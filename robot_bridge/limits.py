@@ -44,6 +44,7 @@ class BridgeCounters:
     clamped: int = 0
     watchdog_stops: int = 0
     stale_cycles: int = 0
+    link_stops: int = 0  # stops because the robot link failed (e.g. a missing C4G cycle)
 
     def as_dict(self) -> dict[str, int]:
         """Counters for the health report."""
@@ -62,14 +63,32 @@ class LimitCore:
     mode: str = "stopped"
     _pending: tuple[Arr, Arr] | None = None
     _stale: int = 0
+    _halted: bool = False
 
     def reset(self, q: Arr) -> None:
-        """Hold position ``q`` at rest (start-up or a new episode)."""
+        """Hold position ``q`` at rest (start-up or a new episode); clears a halt."""
         self.q_ref = np.clip(np.asarray(q, dtype=float), self.limits.q_min, self.limits.q_max)
         self.qd_ref = np.zeros(N_JOINTS)
         self._pending = None
         self._stale = 0
+        self._halted = False
         self.mode = "stopped"
+
+    @property
+    def halted(self) -> bool:
+        """A halt is in force: commands are ignored until :meth:`reset`."""
+        return self._halted
+
+    def halt(self) -> None:
+        """Stop now (the robot link failed): a defined stop, commands ignored.
+
+        From this cycle on every joint decelerates at its acceleration limit; commands are
+        ignored until :meth:`reset`.
+        """
+        if not self._halted and self.mode == "running":
+            self.counters.link_stops += 1
+            self.mode = "stopping"
+        self._halted = True
 
     def command(self, q_cmd: Arr, qd_cmd: Arr) -> None:
         """Take the controller's latest command (used at the next :meth:`cycle`)."""
@@ -79,7 +98,10 @@ class LimitCore:
     def cycle(self) -> tuple[Arr, Arr, str]:
         """Produce this cycle's reference (q, qd) and the bridge mode."""
         pending, self._pending = self._pending, None
-        if pending is not None and self._acceptable(*pending):
+        if self._halted:
+            self.counters.stale_cycles += 1
+            self._decelerate()
+        elif pending is not None and self._acceptable(*pending):
             self._stale = 0
             self._follow(*pending)
             self.mode = "running"

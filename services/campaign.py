@@ -20,8 +20,16 @@ from schemas.keys import Keys
 from schemas.throw import ThrowResult
 
 
-def build_handlers(keys: Keys, profile: str) -> list[Any]:
-    """The bridge, vision, estimator and controller handlers of one robot."""
+def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
+                   bridge_cfg: Any = None) -> list[Any]:
+    """The bridge, vision, estimator and controller handlers of one robot.
+
+    ``backend="c4g"``: the bridge drives the robot through a C4G Open server on a free
+    loopback UDP port, and a C4G emulator (backed by the simulator) comes first in the
+    list, so that in process it sends each step's C4G packet before the bridge waits for
+    it. Handlers with a ``close()`` hold sockets: call it when done (:func:`close_handlers`).
+    ``bridge_cfg``: the bridge's :class:`~robot_bridge.config.BridgeConfig` (default one).
+    """
     from controller_service.config import best_config, paper_config
     from controller_service.handler import ControllerHandler
     from estimator_service.config import EstimatorConfig
@@ -38,12 +46,41 @@ def build_handlers(keys: Keys, profile: str) -> list[Any]:
     limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
     ctrl = paper_config() if profile == "paper" else best_config()
     est = EstimatorConfig(method="paper" if profile == "paper" else "best")
+    bcfg = bridge_cfg if bridge_cfg is not None else BridgeConfig()
+    front: list[Any] = []
+    if backend == "mujoco":
+        robot: Any = MujocoBackend(keys)
+    elif backend == "c4g":
+        from robot_bridge.c4g.backend import C4gBackend
+        from robot_bridge.c4g.config import EmulatorConfig
+        from robot_bridge.c4g.emulator import SIM_FOLLOWING_ERROR, EmulatorHandler
+        from robot_bridge.c4g.server import C4gServer
+
+        server = C4gServer(bcfg.c4g.model_copy(
+            update={"host": "127.0.0.1", "port": 0, "late_cycle_ms": None}))
+        server.start()
+        robot = C4gBackend(server, keys, cycle_timeout_s=bcfg.cycle_timeout_s)
+        ecfg = EmulatorConfig(following_error=SIM_FOLLOWING_ERROR)
+        front.append(EmulatorHandler(ecfg, keys, server.address, bcfg.c4g.track_m_per_rev))
+    else:
+        from services.errors import ConfigError
+
+        raise ConfigError(f"backend {backend!r}: expected 'mujoco' or 'c4g'")
     return [
-        BridgeHandler(BridgeConfig(), keys, limits, kin.home_q, MujocoBackend(keys)),
+        *front,
+        BridgeHandler(bcfg, keys, limits, kin.home_q, robot),
         VisionHandler(VisionConfig(), keys),
         EstimatorHandler(est, keys, kin),
         ControllerHandler(ctrl, keys, kin),
     ]
+
+
+def close_handlers(handlers: list[Any]) -> None:
+    """Close the handlers that hold a link (the C4G emulator's socket, the bridge's server)."""
+    for h in handlers:
+        close = getattr(h, "close", None)
+        if close is not None:
+            close()
 
 
 Tap = Callable[[str, Any, bytes | None], None]
@@ -51,20 +88,33 @@ Tap = Callable[[str, Any, bytes | None], None]
 
 def in_process_results(seeds: list[int], profile: str, record: Path | None = None,
                        sim_set: list[str] | None = None,
-                       taps: list[Tap] | None = None) -> Iterator[ThrowResult]:
+                       taps: list[Tap] | None = None,
+                       backend: str = "mujoco") -> Iterator[ThrowResult]:
     """Run the throws of ``seeds`` in one process; yields each result.
 
     ``taps`` are added to the bus's taps: each sees every message ``(key, msg, payload)``.
+    ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``, see :func:`build_handlers`).
     """
     from services.config_io import load_config
-    from services.inprocess import InProcessBus
     from sim_service.config import SimConfig
     from sim_service.driver import SimDriver
-    from sim_service.throws import ThrowGenerator
 
     keys = Keys("smartsix")
     driver = SimDriver(load_config(SimConfig, None, sim_set or []), keys)
-    bus = InProcessBus(driver, build_handlers(keys, profile))
+    handlers = build_handlers(keys, profile, backend)
+    try:
+        yield from _run_in_process(driver, handlers, seeds, record, taps)
+    finally:
+        close_handlers(handlers)
+
+
+def _run_in_process(driver: Any, handlers: list[Any], seeds: list[int], record: Path | None,
+                    taps: list[Tap] | None) -> Iterator[ThrowResult]:
+    from services.inprocess import InProcessBus
+    from sim_service.throws import ThrowGenerator
+
+    keys = driver.keys
+    bus = InProcessBus(driver, handlers)
     if record is not None:
         from services.dashboard import DashboardRecorder, open_recording
 
@@ -115,11 +165,13 @@ def result_record(r: ThrowResult) -> dict[str, Any]:
 def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bool,
                  record: Path | None = None, progress: Callable[[str], None] | None = None,
                  sim_set: list[str] | None = None, trace_throws: int = 3,
-                 on_result: Callable[[ThrowResult], None] | None = None) -> dict[str, Any]:
+                 on_result: Callable[[ThrowResult], None] | None = None,
+                 backend: str = "mujoco") -> dict[str, Any]:
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
     (:mod:`services.traces`) for the report; ``on_result`` sees each result as it comes.
+    ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``).
     """
     from services.traces import TraceRecorder
 
@@ -128,8 +180,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     say = progress or (lambda s: print(s, flush=True))
     tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)
     source = (in_process_results(seeds, profile, record, sim_set,
-                                 [tracer] if trace_throws > 0 else None) if in_process
-              else multi_process_results(seeds, profile, record, out, sim_set))
+                                 [tracer] if trace_throws > 0 else None, backend) if in_process
+              else multi_process_results(seeds, profile, record, out, sim_set, backend))
     results: list[ThrowResult] = []
     t0 = time.monotonic()
     from services.throw_client import result_line
@@ -145,16 +197,32 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     summary = summarise(results, profile, seed)
     summary["wall_s"] = time.monotonic() - t0
     summary["mode"] = "in-process" if in_process else "multi-process"
+    if backend != "mujoco":
+        summary["backend"] = backend
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
 def multi_process_results(seeds: list[int], profile: str, record: Path | None, out: Path,
-                          sim_set: list[str] | None = None) -> Iterator[ThrowResult]:
-    """Start router + services as processes (lockstep) and inject the throws."""
+                          sim_set: list[str] | None = None,
+                          backend: str = "mujoco") -> Iterator[ThrowResult]:
+    """Start router + services as processes (lockstep) and inject the throws.
+
+    ``backend="c4g"`` also starts the C4G emulator and links it to the bridge's C4G Open
+    server on a free loopback UDP port.
+    """
     import zenoh
 
-    from services.launcher import ROLES, Launch, available, rounds_arg, wait_port
+    from services.launcher import (
+        ROLES,
+        Launch,
+        available,
+        backend_args,
+        free_udp_port,
+        rounds_arg,
+        wait_port,
+        with_backend,
+    )
     from services.netutil import free_port
     from services.throw_client import request_throw, wait_alive
     from services.zenoh_config import ZenohArgs, build_config
@@ -165,7 +233,9 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
     run_dir = out / "logs"
     run_dir.mkdir(parents=True, exist_ok=True)
     launch = Launch(run_dir)
-    services = [s for s in ROLES["all"] if available(s) and (s != "dashboard" or record)]
+    services = with_backend(
+        [s for s in ROLES["all"] if available(s) and (s != "dashboard" or record)], backend)
+    c4g_port = free_udp_port() if backend == "c4g" else None
     try:
         launch.start("router", ["services.router", "--listen", endpoint])
         if not wait_port("127.0.0.1", port):
@@ -174,6 +244,7 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
 
         for name in services:
             argv = [SERVICE_MODULES[name], "--connect", endpoint, "--clock", "lockstep"]
+            argv += backend_args(name, backend, c4g_port)
             if name == "sim":
                 argv += ["--participants", rounds_arg(services)]
                 argv += [f"--set={s}" for s in sim_set or []]
@@ -202,7 +273,8 @@ def main_campaign(ns: Any) -> int:
     bar = ProgressBar(ns.throws)
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
                            ns.record, progress=bar.line, sim_set=ns.sim_set,
-                           trace_throws=getattr(ns, "traces", 3), on_result=bar.update)
+                           trace_throws=getattr(ns, "traces", 3), on_result=bar.update,
+                           backend=getattr(ns, "backend", "mujoco"))
     bar.close()
     print(json.dumps(summary, indent=2))
     print(success_table(summary))

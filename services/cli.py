@@ -25,19 +25,30 @@ def _up(ns: argparse.Namespace) -> int:
         ROLES,
         Launch,
         available,
+        backend_args,
+        free_udp_port,
         rounds_arg,
         router_config,
         service_config,
         wait_port,
+        with_backend,
     )
     from services.throw_client import request_throw, result_line, wait_alive
 
     signal.signal(signal.SIGTERM, _interrupt)  # systemd stop = Ctrl-C: services in order
+    if ns.backend == "c4g" and ns.clock != "lockstep":
+        from services.errors import ConfigError
+
+        raise ConfigError("--backend c4g runs in lockstep only (the emulator's axes are the "
+                          "simulator's); drop --clock wall")
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
     services = [s for s in ROLES[ns.role] if available(s)]
     if ns.record is None:
         services = [s for s in services if s != "dashboard"]
+    services = with_backend(services, ns.backend)
+    everyone = with_backend(list(ROLES["all"]), ns.backend)  # lockstep across hosts
+    c4g_port = free_udp_port() if ns.backend == "c4g" else None
     endpoint = f"tcp/{ns.host}:{ns.port}"
     launch = Launch(run_dir)
     print(f"run folder: {run_dir}")
@@ -57,12 +68,12 @@ def _up(ns: argparse.Namespace) -> int:
                 return 1
         common = ["--connect", endpoint, "--clock", ns.clock, "--robot", ns.robot]
         for name in services:
-            argv = [_module(name), *common]
+            argv = [_module(name), *common, *backend_args(name, ns.backend, c4g_port)]
             conf = service_config(ns.secure, ns.role, name)
             if conf is not None:
                 argv += ["--config", str(conf)]
             if name == "sim":
-                argv += ["--participants", rounds_arg(list(ROLES["all"]) if ns.role != "all"
+                argv += ["--participants", rounds_arg(everyone if ns.role != "all"
                                                       else services)]
                 argv += [f"--set={s}" for s in ns.sim_set]
             if name == "dashboard" and ns.record is not None:
@@ -72,7 +83,7 @@ def _up(ns: argparse.Namespace) -> int:
         if ns.throws == 0:
             return _wait_forever(launch)
         # across hosts the throw needs every lockstep participant, not only this host's
-        expected = sorted(set(services) | (set(ROLES["all"]) if ns.role != "all" else set()))
+        expected = sorted(set(services) | (set(everyone) if ns.role != "all" else set()))
         return _inject(ns, launch, [s for s in expected if s != "dashboard" and available(s)],
                        endpoint, request_throw, result_line, wait_alive)
     except KeyboardInterrupt:
@@ -196,6 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "for every session and access control on the router")
     up.add_argument("--robot", default="smartsix")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
+    up.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
+                    help="robot backend of the bridge: c4g drives the simulated robot over "
+                    "C4G Open through the C4G emulator (free loopback UDP port, lockstep)")
     up.set_defaults(func=_up)
 
     th = sub.add_parser("throw", help="inject one throw into a running system")
@@ -219,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--in-process", action="store_true", help="all services in this process")
     ca.add_argument("--record", type=Path, default=None, help="write a Rerun recording")
     ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
+    ca.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
+                    help="robot backend of the bridge (c4g: over C4G Open via the emulator)")
     ca.set_defaults(func=lambda ns: __import__("services.campaign").campaign.main_campaign(ns))
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")

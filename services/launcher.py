@@ -24,6 +24,7 @@ SERVICE_MODULES: dict[str, str] = {
     "estimator": "estimator_service",
     "controller": "controller_service",
     "dashboard": "services.dashboard",
+    "c4g_emulator": "robot_bridge.c4g",
 }
 
 ROLES: dict[str, tuple[str, ...]] = {
@@ -34,7 +35,55 @@ ROLES: dict[str, tuple[str, ...]] = {
     "sim-host": ("sim",),
 }
 
-LOCKSTEP_ROUNDS = (("bridge", "vision", "estimator"), ("controller",), ("bridge",))
+LOCKSTEP_ROUNDS = (("c4g_emulator", "bridge", "vision", "estimator"), ("controller",),
+                   ("bridge",))
+"""Participants of each lockstep round; ``c4g_emulator`` runs only with ``--backend c4g``
+(listed before the bridge: in process it sends the step's C4G packet before the bridge
+waits for it)."""
+
+BACKENDS = ("mujoco", "c4g")
+
+
+def with_backend(services: list[str], backend: str) -> list[str]:
+    """The services of a run with robot ``backend``: ``c4g`` adds the C4G emulator.
+
+    The emulator's axes are the simulator's robot and it talks UDP to the bridge's
+    server on loopback, so both must run on this host.
+
+    Raises:
+        ConfigError: an unknown backend, or ``c4g`` without the simulator and the bridge.
+    """
+    from services.errors import ConfigError
+
+    if backend not in BACKENDS:
+        raise ConfigError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    if backend == "mujoco":
+        return list(services)
+    if not {"sim", "bridge"} <= set(services):
+        raise ConfigError("--backend c4g: the simulator and the bridge must run on this host "
+                          "(the C4G emulator links them over loopback UDP)")
+    out = list(services)
+    out.insert(out.index("sim") + 1, "c4g_emulator")
+    return out
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port free on ``host`` right now (the C4G Open link of one run)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def backend_args(name: str, backend: str, c4g_port: int | None) -> list[str]:
+    """Extra flags of service ``name`` for robot ``backend`` (C4G: server and emulator port)."""
+    if backend != "c4g" or c4g_port is None:
+        return []
+    if name == "bridge":
+        return ["--set", "backend=c4g", "--set", "c4g.host=127.0.0.1",
+                "--set", f"c4g.port={c4g_port}"]
+    if name == "c4g_emulator":
+        return ["--set", "server_host=127.0.0.1", "--set", f"server_port={c4g_port}"]
+    return []
 
 
 def available(name: str) -> bool:

@@ -4,6 +4,17 @@ Joint samples come from the newest C4G packet (converted to SI, order [track, j1
 through the init packet's axis map); :meth:`C4gBackend.send` stores the reference that the
 server answers the next C4G packet with (one cycle of transport latency, as on the robot).
 The hand is not on the C4G: hand commands go to ``sim_hand_ref`` when keys are given.
+
+In lockstep the bridge calls :meth:`C4gBackend.begin_cycle` in round 0 of every step: it
+waits (at most ``cycle_timeout_s``) for the C4G packet of the step, i.e. the first cycle
+answered since the previous step, and stamps its sample with the step's time (the
+emulator sends the simulator's encoder sample of the step). The count of cycles seen is
+taken again when the reference is sent (round 2): by then the lockstep has collected the
+emulator's round-0 acknowledgement, so a cycle that came after the deadline is counted
+as its own step's and the next step waits for its own packet. A cycle that does not come
+in time is counted (``missed_cycles``) and latched on the link as ``late_cycle``: every
+following answer is 505 (drive off), and :meth:`C4gBackend.fault` tells the bridge to
+stop, until a new handshake opens the link again.
 """
 
 from __future__ import annotations
@@ -11,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from robot_bridge.backend import Arr, JointSample, RobotBackend
-from robot_bridge.c4g.packets import C4gError
+from robot_bridge.c4g.packets import C4gError, C4gTimeoutError
 from robot_bridge.c4g.server import C4gServer, Cycle
 from schemas.base import Message
 from schemas.keys import Keys
@@ -23,7 +34,7 @@ class C4gBackend(RobotBackend):
     """Drives the Smart-Six through a :class:`~robot_bridge.c4g.server.C4gServer`."""
 
     def __init__(self, server: C4gServer, keys: Keys | None = None,
-                 first_step: int | None = None) -> None:
+                 first_step: int | None = None, cycle_timeout_s: float = 2.0) -> None:
         """Use a started (or to be started) server.
 
         Args:
@@ -31,10 +42,17 @@ class C4gBackend(RobotBackend):
             keys: when given, hand commands are forwarded on ``keys.sim_hand_ref``.
             first_step: lockstep step of the first running C4G cycle; None binds it to the
                 step of the first :meth:`wait_for_cycle` call.
+            cycle_timeout_s: [s] lockstep: longest wait for the cycle of a step.
         """
         self.server = server
         self.keys = keys
         self.first_step = first_step
+        self.cycle_timeout_s = cycle_timeout_s
+        self.missed_cycles = 0  # lockstep steps whose C4G cycle did not come in time
+        self.last_error: str | None = None  # why the last cycle was missed
+        self._seen = 0  # running cycles of the server already taken by a step
+        self._sample: JointSample | None = None  # lockstep: the sample of the current step
+        self._lockstep = False
 
     def subscriptions(self) -> list[Sub]:
         """None: the robot is reached over its own link."""
@@ -44,15 +62,48 @@ class C4gBackend(RobotBackend):
         """Nothing to take from the bus."""
 
     def latest_sample(self) -> JointSample | None:
-        """The joints of the newest C4G packet (None before the first running cycle)."""
+        """The joints of the newest C4G packet (None before the first running cycle).
+
+        In lockstep: the sample of the newest step whose cycle came, stamped with that
+        step's time.
+        """
+        if self._lockstep:
+            return self._sample
         cycle, stamp = self.server.latest()
         return None if cycle is None else _sample(cycle, stamp)
+
+    def begin_cycle(self, step: int, t: float, lockstep: bool) -> bool:
+        """Lockstep: wait for the C4G cycle of step ``step``; False when it did not come.
+
+        A missing cycle is counted and latched on the link as ``late_cycle`` (drive off).
+        In real time nothing is waited for (the server's newest cycle is the sample).
+        """
+        if not lockstep:
+            return True
+        self._lockstep = True
+        try:
+            cycle = self.server.wait_cycles(self._seen + 1, self.cycle_timeout_s)
+        except C4gTimeoutError as exc:
+            self.missed_cycles += 1
+            self.last_error = f"step {step}: {exc}"
+            if self.server.fault() is None:
+                self.server.raise_fault("late_cycle")
+            return False
+        self._seen = cycle.index + 1
+        self._sample = JointSample(t, np.array(cycle.q), np.array(cycle.qd))
+        return True
+
+    def fault(self) -> str | None:
+        """The fault latched on the link (e.g. ``late_cycle``), None while it runs."""
+        return self.server.fault()
 
     def send(
         self, out: Emitter, step: int, t: float, q_ref: Arr, qd_ref: Arr, hand_close: bool | None
     ) -> None:
         """Store the reference for the next answer; forward a hand command if keys are set."""
         self.server.set_reference(q_ref, qd_ref)
+        if self._lockstep:  # every cycle answered by now belongs to this step or earlier
+            self._seen = self.server.session_cycles()
         if hand_close is not None and self.keys is not None:
             out.emit(self.keys.sim_hand_ref, HandCommand, stamp=t, close=hand_close,
                      reason="forwarded by bridge (c4g)")
@@ -79,8 +130,12 @@ class C4gBackend(RobotBackend):
         return _sample(cycle, stamp)
 
     def counters(self) -> dict[str, int]:
-        """The session's cycle and fault counters."""
-        return self.server.counters()
+        """The session's cycle and fault counters, and the lockstep's missed cycles."""
+        return {**self.server.counters(), "missed_cycles": self.missed_cycles}
+
+    def close(self) -> None:
+        """Stop the server."""
+        self.server.stop()
 
 
 def _sample(cycle: Cycle, stamp: float) -> JointSample:

@@ -62,3 +62,6 @@ class EmulatorConfig(FrozenModel):
     servo_zeta: Annotated[float, Field(gt=0.0, le=5.0)] = 1.0  # servo damping ratio
     reply_timeout_s: Annotated[float, Field(gt=0.0, le=30.0)] = 2.0  # [s] wait for the PC
     late_delay_s: Annotated[float, Field(ge=0.0, le=10.0)] = 0.3  # [s] injected lateness
+    server_host: str = "127.0.0.1"  # the PC's C4G Open server (the bridge) ...
+    server_port: Annotated[int, Field(ge=1, le=65535)] = 1000  # ... and its UDP port
+    track_m_per_rev: Annotated[float, Field(gt=0.0, le=10.0)] = 0.2  # [m] per output rotation

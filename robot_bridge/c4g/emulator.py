@@ -61,6 +61,11 @@ N_JOINTS = 7
 PACKET_INDEX: tuple[int, ...] = (6, 0, 1, 2, 3, 4, 5)
 """Packet index of each joint [track, j1..j6]: j1..j6 are axes 1-6 of arm 1, the track 7."""
 
+SIM_FOLLOWING_ERROR: tuple[float, ...] = (0.08, 0.4, 0.4, 0.4, 0.4, 0.4, 0.4)
+"""Following-error bounds [m, rad x6] of the emulator backed by the simulator: its 25 Hz
+servo lags the bridge's reference by up to 0.029 m (track) and 0.25 rad (j3, seed 2) in
+normal catches with the MuJoCo backend (seeds 0-7), above the protocol defaults."""
+
 _POSITION_MODES = frozenset({Mode.POS_VEL_FFW, Mode.ABS_POSITION})
 _STOP_MODES = frozenset({Mode.DRIVE_OFF, Mode.FOLLOWING_ERROR})
 
@@ -129,14 +134,21 @@ class ServoAxes:
 
 
 class SimAxes:
-    """Axes backed by the simulator: actual values from its encoders, targets kept to publish."""
+    """Axes backed by the simulator: actual values from its encoders, targets kept to publish.
+
+    Targets are kept inside the robot's position and velocity limits, as the controller's
+    own drive limits would: this also absorbs the float32 rounding of the wire (a target
+    at exactly the velocity limit comes back a few 1e-8 above it).
+    """
 
     def __init__(self) -> None:
-        """No sample and no target yet."""
+        """No sample and no target yet; limits are the robot's (services.robot)."""
         self.q: Arr | None = None
         self.qd: Arr = np.zeros(N_JOINTS)
         self.target: Arr | None = None
         self.target_qd: Arr = np.zeros(N_JOINTS)
+        self.q_min, self.q_max, self.qd_max, _ = (
+            np.asarray(a, dtype=np.float64) for a in limits(RobotConfig()))
 
     def measure(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> None:
         """Take an encoder sample [m, rad], [m/s, rad/s]."""
@@ -154,9 +166,9 @@ class SimAxes:
         return self.q.copy(), self.qd.copy()
 
     def command(self, q: Arr, qd: Arr) -> None:
-        """Keep the target for the simulator."""
-        self.target = np.array(q, dtype=np.float64)
-        self.target_qd = np.array(qd, dtype=np.float64)
+        """Keep the target for the simulator (clipped into the limits)."""
+        self.target = np.clip(np.asarray(q, dtype=np.float64), self.q_min, self.q_max)
+        self.target_qd = np.clip(np.asarray(qd, dtype=np.float64), -self.qd_max, self.qd_max)
 
     def advance(self, dt: float) -> None:
         """Nothing: the simulator advances itself."""
@@ -344,6 +356,10 @@ class EmulatorHandler(ServiceHandler):
     Each tick sends the C4G packet of the step with the simulator's encoder sample and
     publishes the target the PC answered with on ``sim_joint_ref``. It must tick before
     the bridge waits for the cycle (an earlier round, or its own process in the same round).
+
+    Every episode after the first opens the link anew (client restart: 506, init, 2 sync)
+    at its first tick: the simulator put the robot back home, which no open-mode session
+    could follow, and a drive-off of the last episode is cleared on both sides.
     """
 
     name = "c4g_emulator"
@@ -355,6 +371,7 @@ class EmulatorHandler(ServiceHandler):
         self.keys = keys
         self.axes = SimAxes()
         self.emulator = C4gEmulator(cfg, server, self.axes, track_m_per_rev)
+        self.handshakes = 0
 
     def subscriptions(self) -> list[Sub]:
         """The simulator's encoder stream."""
@@ -365,12 +382,18 @@ class EmulatorHandler(ServiceHandler):
         if isinstance(msg, JointState):
             self.axes.measure(msg.q, msg.qd)
 
+    def reset(self, episode: int) -> None:
+        """A new episode: the link is opened again at the next tick (robot back home)."""
+        self.emulator.connected = False
+        self.axes.target = None
+
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Send this step's C4G packet and publish the answered target."""
         if self.axes.q is None:
             return
         if not self.emulator.connected:
-            self.emulator.handshake()
+            self.emulator.handshake(client_restart=self.handshakes > 0)
+            self.handshakes += 1
         self.emulator.step()
         target = self.axes.target
         if target is not None:
@@ -379,5 +402,9 @@ class EmulatorHandler(ServiceHandler):
                      qd_ref=tuple(float(x) for x in self.axes.target_qd))
 
     def counters(self) -> dict[str, int]:
-        """Whether the emulated drives are on."""
-        return {"drive_on": int(self.emulator.drive_on)}
+        """Whether the emulated drives are on, and how often the link was opened."""
+        return {"drive_on": int(self.emulator.drive_on), "handshakes": self.handshakes}
+
+    def close(self) -> None:
+        """Close the emulator's socket."""
+        self.emulator.close()

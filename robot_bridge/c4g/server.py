@@ -234,6 +234,20 @@ class C4gSession:
         self._ref_qd = qda.copy()
         self._ref_fresh = True
 
+    def raise_fault(self, reason: str) -> None:
+        """Latch fault ``reason`` (one of ``FAULTS``) from the PC side: drive off (505).
+
+        E.g. the bridge's lockstep deadline for a cycle passed (``late_cycle``). Counted
+        like a fault the session found itself; cleared by :meth:`clear_fault` or a new
+        handshake.
+
+        Raises:
+            C4gError: ``reason`` is not a known fault.
+        """
+        if reason not in FAULTS:
+            raise C4gError(f"unknown C4G fault {reason!r} (known: {', '.join(FAULTS)})")
+        self._raise_fault(reason)
+
     def _raise_fault(self, reason: str, mode: Mode = Mode.DRIVE_OFF) -> None:
         self.counters[reason] += 1
         self.counters["faults"] += 1
@@ -458,6 +472,21 @@ class C4gServer:
         """Reference [m, rad] for the answer to the next C4G packet."""
         with self._cond:
             self.session.set_reference(q, qd)
+
+    def raise_fault(self, reason: str) -> None:
+        """Latch a PC-side fault (:meth:`C4gSession.raise_fault`): answers drive off."""
+        with self._cond:
+            self.session.raise_fault(reason)
+
+    def session_cycles(self) -> int:
+        """Running cycles answered so far (over all handshakes)."""
+        with self._cond:
+            return self.session.cycles
+
+    def fault(self) -> str | None:
+        """The latched fault of the session, None when the link is fine."""
+        with self._cond:
+            return self.session.fault if self.session.faulted else None
 
     def counters(self) -> dict[str, int]:
         """A copy of the session's cycle and fault counters."""
