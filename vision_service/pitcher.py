@@ -68,6 +68,7 @@ class PitcherHandTracker:
         self._t_contact: float | None = None  # [s] last frame seen held
         self._release_time: float | None = None
         self._release_frame: int | None = None
+        self._moving_frame = -1  # frame of the last sample added to the moving-away run
 
     @property
     def state(self) -> ThrowState:
@@ -114,8 +115,10 @@ class PitcherHandTracker:
             and (not self._moving or disp > self._moving[-1][1])
         ):
             self._moving.append((t, disp))
-        elif disp is not None and disp > 0.5 * disp_min and self._moving:
-            pass  # noise while moving away: neither confirms nor breaks the run
+            self._moving_frame = frame_number
+        elif (disp is not None and disp > 0.5 * disp_min and self._moving
+              and frame_number - self._moving_frame <= 1):
+            pass  # one frame of noise while moving away: neither confirms nor breaks the run
         else:
             self._moving = []
             if gap <= margin:
