@@ -1,6 +1,6 @@
 """Configuration of the Comau C4G Open link: the PC server and the C4G emulator.
 
-Joint tuples are in the project's joint order [track, j1..j6] (CONTRACTS.md). Transmission
+Joint tuples are in the project's joint order [track, j1..j6] (docs/conventions.md). Transmission
 ratios and calibration constants of the real Smart-Six are not public: the defaults below
 are plausible values of our own, and on the real link the init packet's values are used.
 """
