@@ -20,7 +20,7 @@ DISTRACTOR_RGB: tuple[tuple[float, float, float], ...] = (
     (0.9, 0.8, 0.1),  # yellow
     (0.5, 0.3, 0.15),  # brown
 )
-"""Orange-ish distractors of CONTRACTS.md; none is the ball's colour."""
+"""Orange-ish distractors of docs/conventions.md; none is the ball's colour."""
 
 CLUTTER_RGB: tuple[tuple[float, float, float], ...] = (
     (0.2, 0.3, 0.7),
