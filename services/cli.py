@@ -17,6 +17,7 @@ from pathlib import Path
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
 from services.errors import BallCatchError
+from services.launcher import Launch
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zenoh_args_from
 
 
@@ -33,8 +34,6 @@ def _up(ns: argparse.Namespace) -> int:
         wait_port,
         with_backend,
     )
-    from services.throw_client import request_throw, result_line, wait_alive
-
     signal.signal(signal.SIGTERM, _interrupt)  # systemd stop = Ctrl-C: services in order
     if ns.backend == "c4g" and ns.clock != "lockstep":
         from services.errors import ConfigError
@@ -85,7 +84,7 @@ def _up(ns: argparse.Namespace) -> int:
         # across hosts the throw needs every lockstep participant, not only this host's
         expected = sorted(set(services) | (set(everyone) if ns.role != "all" else set()))
         return _inject(ns, launch, [s for s in expected if s != "dashboard" and available(s)],
-                       endpoint, request_throw, result_line, wait_alive)
+                       endpoint)
     except KeyboardInterrupt:
         return 0
     finally:
@@ -104,20 +103,22 @@ def _module(name: str) -> str:
     return SERVICE_MODULES[name]
 
 
-def _wait_forever(launch: object) -> int:
+def _wait_forever(launch: Launch) -> int:
     print("running; Ctrl-C stops everything")
     while True:
         time.sleep(0.5)
-        dead = launch.dead()  # type: ignore[attr-defined]
+        dead = launch.dead()
         if dead:
             print(f"service(s) exited: {dead}; stopping")
             return 1
 
 
-def _inject(ns, launch, services, endpoint, request_throw, result_line, wait_alive) -> int:  # type: ignore[no-untyped-def]
+def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoint: str) -> int:
+    """Inject ``ns.throws`` seeded throws into the running system and print each result."""
     import zenoh
 
     from services.launcher import service_config
+    from services.throw_client import request_throw, result_line, wait_alive
 
     keys = Keys(ns.robot)
     conf = build_config(ZenohArgs(mode="client", connect=(endpoint,),
