@@ -166,12 +166,7 @@ class ControllerCore:
         """Bind the configuration and the robot model; no state until the first step."""
         self.cfg = cfg
         self.kin = kin
-        self.lim = JointLimits(
-            q_min=np.asarray(kin.q_min, dtype=np.float64),
-            q_max=np.asarray(kin.q_max, dtype=np.float64),
-            qd_max=np.asarray(kin.qd_max, dtype=np.float64),
-            qdd_max=np.asarray(kin.qdd_max, dtype=np.float64),
-        )
+        self.lim = JointLimits.of(kin)
         self.home = np.asarray(kin.home_q, dtype=np.float64)
         self.g = np.asarray(cfg.gravity, dtype=np.float64)
         self.phase = Phase.IDLE

@@ -21,18 +21,9 @@ import numpy as np
 import numpy.typing as npt
 
 from controller_service.config import ControllerConfig
+from services.robot.limits import JointLimits
 
 Arr = npt.NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Joint limits, all (n,) arrays (track in m, arm joints in rad)."""
-
-    q_min: Arr
-    q_max: Arr
-    qd_max: Arr  # [m/s or rad/s] > 0
-    qdd_max: Arr  # [m/s^2 or rad/s^2] > 0
 
 
 @dataclass(frozen=True)

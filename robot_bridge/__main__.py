@@ -52,7 +52,7 @@ def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     """Build the bridge for the configured backend."""
     cfg = load_config(BridgeConfig, ns.service_config, ns.set)
     kin = RobotKinematics()
-    limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    limits = JointLimits.of(kin)
     backend = make_backend(cfg, keys, lockstep=ns.clock == "lockstep")
     return BridgeHandler(cfg, keys, limits, kin.home_q, backend)
 

@@ -21,18 +21,11 @@ import numpy.typing as npt
 
 from robot_bridge.config import BridgeConfig
 from schemas.base import N_JOINTS
+from services.robot.limits import JointLimits
+
+__all__ = ["BridgeCounters", "JointLimits", "LimitCore"]
 
 Arr = npt.NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Position, velocity and acceleration limits per joint (track first)."""
-
-    q_min: Arr
-    q_max: Arr
-    qd_max: Arr
-    qdd_max: Arr
 
 
 @dataclass

@@ -43,7 +43,7 @@ def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
     from vision_service.handler import VisionHandler
 
     kin = RobotKinematics()
-    limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    limits = JointLimits.of(kin)
     ctrl = paper_config() if profile == "paper" else best_config()
     est = EstimatorConfig(method="paper" if profile == "paper" else "best")
     bcfg = bridge_cfg if bridge_cfg is not None else BridgeConfig()

@@ -21,7 +21,7 @@ CFG = ControllerConfig()
 
 
 def _limits(kin: FakeKinematics | RobotKinematics) -> JointLimits:
-    return JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    return JointLimits.of(kin)
 
 
 @pytest.fixture(scope="module")

@@ -51,7 +51,7 @@ def test_bridge_acts_once_per_robot_sample_in_real_time() -> None:
     robot cycles, not wake-ups).
     """
     kin = RobotKinematics()
-    limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    limits = JointLimits.of(kin)
     h = BridgeHandler(BridgeConfig(), KEYS, limits, kin.home_q, MujocoBackend(KEYS))
     out = ListEmitter()
     h.on_message(KEYS.sim_joint_sensor, _joint(0, 10.0, kin.home_q), None)
@@ -72,7 +72,7 @@ def test_bridge_acts_once_per_robot_sample_in_real_time() -> None:
 def test_bridge_reset_acts_on_the_next_sample_again() -> None:
     """After an episode reset the same sample time is acted on (the world restarted)."""
     kin = RobotKinematics()
-    limits = JointLimits(kin.q_min, kin.q_max, kin.qd_max, kin.qdd_max)
+    limits = JointLimits.of(kin)
     h = BridgeHandler(BridgeConfig(), KEYS, limits, kin.home_q, MujocoBackend(KEYS))
     out = ListEmitter()
     h.on_message(KEYS.sim_joint_sensor, _joint(0, 5.0, kin.home_q), None)

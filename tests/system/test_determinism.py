@@ -44,8 +44,10 @@ def test_two_lockstep_runs_give_identical_ground_truth():
 
 
 def test_multi_process_runs_equal_in_process_runs(tmp_path: Path):
-    """Services as separate processes over Zenoh (lockstep) give the in-process results,
-    throw after throw (each throw also equals the same seed thrown alone)."""
+    """Separate processes over Zenoh (lockstep) give the in-process results, throw after throw.
+
+    Each throw also equals the same seed thrown alone.
+    """
     seeds = [SEED, 1]
     r_mp = list(multi_process_results(seeds, "best", None, tmp_path))
     for seed, mp in zip(seeds, r_mp, strict=True):
