@@ -49,3 +49,5 @@ class ThrowResult(Message):
     catch_point_error: Finite | None = None  # [m] last estimated catch point minus truth
     n_estimates: Annotated[int, Field(ge=0)] = 0
     joint_limit_violations: Annotated[int, Field(ge=0)] = 0
+    # what went wrong during the throw (a lost service, the servo watchdog), None: nothing
+    fault: Annotated[str, Field(max_length=2000)] | None = None

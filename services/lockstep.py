@@ -8,18 +8,40 @@ numbers on the streams it subscribes to, drains its inbox in a fixed order, runs
 handler, and acknowledges with the last sequence numbers of what it published. Delivery
 is therefore identical in every run (the pattern of CARLA's synchronous mode and Gazebo's
 lockstep), and a run can go slower or faster than real time.
+
+Faults. A participant that does not acknowledge a round within the master's timeout
+(``timeout_s``, 2 s by default) is *lost*: the master logs it with its cause (process gone
+or alive but silent), drops it from the rounds and keeps stepping, so that the rest of the
+system (the bridge's watchdog, the simulated servo's watchdog, the controller's stale-data
+stops) brings the robot to a defined stop. The watermarks of a lost participant's streams
+stay at the last acknowledged values (everything up to them was sent before the
+acknowledgement, on the same priority, so every subscriber has it); what it publishes
+after being dropped is never announced, so nobody waits on it. At the start of the next
+episode (:meth:`LockstepMaster.begin_episode`) every lost participant whose liveliness
+token is back rejoins.
+
+A participant that (re)starts joins at the start of an episode (its first tick: round 0 at
+simulated time 0, where every episode starts), never in the middle of one. Its first
+tick's watermarks name streams it may have missed (published before it subscribed), so it
+waits for them only briefly and never again; its own streams continue their sequence
+numbers from that tick's watermarks (plus a gap), so its subscribers do not take a
+restarted service's messages for replays. Messages stamped later than the current tick
+(left from an episode that ended) are never delivered.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
+from typing import Any, Protocol
 
+from schemas.base import Message
 from schemas.clock import ClockTick, LockstepAck
 from services.errors import LockstepError
-from services.handler import ServiceHandler, Sub
+from services.handler import M, ServiceHandler, Sub
 from services.log import log_event
-from services.node import ZenohNode
+from services.node import Inbox, ZenohEmitter, ZenohNode
 
 DEFAULT_ROUNDS: tuple[tuple[str, ...], ...] = (
     ("bridge", "vision", "estimator"),
@@ -27,31 +49,95 @@ DEFAULT_ROUNDS: tuple[tuple[str, ...], ...] = (
     ("bridge",),
 )
 
+DEFAULT_ACK_TIMEOUT_S = 2.0  # [s] wall clock: a participant silent this long is lost
+JOIN_WAIT_S = 0.5  # [s] a joining participant's wait for data announced by its first tick
+SEQ_RESUME_GAP = 100_000  # sequence numbers skipped by a restarted service on each stream
+STAMP_EPS = 1e-9  # [s]
+
+
+class Receiver(Protocol):
+    """Anything that takes messages: a service handler, the simulator's driver."""
+
+    def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
+        """Take one validated message."""
+        ...
+
 
 def deliver(
-    node: ZenohNode, handler: ServiceHandler, watermarks: dict[str, int] | None = None
+    node: ZenohNode, handler: Receiver, watermarks: dict[str, int] | None = None,
+    not_after: float | None = None,
 ) -> int:
-    """Hand waiting messages (up to the watermarks) to the handler in the fixed order."""
+    """Hand waiting messages (up to the watermarks) to the handler in the fixed order.
+
+    With ``not_after`` (lockstep: the current tick's time), a message stamped later is
+    dropped and counted (``lockstep_future_dropped``): nothing published in the current
+    episode can be stamped after its current time, so it is a leftover of an earlier one.
+    """
     batch = node.drain(watermarks)
+    n = 0
     for key, msg, payload in batch:
+        if not_after is not None and msg.stamp > not_after + STAMP_EPS:
+            node.counters["lockstep_future_dropped"] = (
+                node.counters.get("lockstep_future_dropped", 0) + 1)
+            continue
         handler.on_message(key, msg, payload)
-    return len(batch)
+        n += 1
+    return n
+
+
+class _ResumingEmitter:
+    """The node's emitter, continuing the sequence numbers of a previous life.
+
+    ``floors`` are the watermarks of the first tick this process served: a stream it
+    publishes that already has a watermark there was published by an earlier process of the
+    same service, so this one starts ``SEQ_RESUME_GAP`` above it (subscribers reject a
+    sequence number and a stamp both older than the last they accepted as a replay).
+    """
+
+    def __init__(self, inner: ZenohEmitter) -> None:
+        self.inner = inner
+        self.floors: dict[str, int] = {}
+
+    def emit(self, key: str, cls: type[M], payload: bytes | None = None, **fields: Any) -> M:
+        last = self.inner.last_seq
+        if key not in last and key in self.floors:
+            last[key] = self.floors[key] + SEQ_RESUME_GAP
+        return self.inner.emit(key, cls, payload, **fields)
+
+
+def _newer_episode_waiting(ticks: Inbox, episode: int) -> bool:
+    """Whether a tick of a later episode is already queued (the master has moved on)."""
+    items = ticks.items
+    if not items:
+        return False
+    try:
+        newest = items[-1][0]
+    except IndexError:  # emptied concurrently
+        return False
+    return isinstance(newest, ClockTick) and newest.episode > episode
 
 
 def run_participant(
-    node: ZenohNode, handler: ServiceHandler, stop: threading.Event, timeout_s: float = 30.0
+    node: ZenohNode, handler: ServiceHandler, stop: threading.Event, timeout_s: float = 30.0,
+    join_wait_s: float = JOIN_WAIT_S,
 ) -> None:
     """Serve lockstep ticks until ``stop`` is set.
 
-    Raises:
-        LockstepError: when data announced by a tick does not arrive within ``timeout_s``.
+    The participant joins at the first tick of an episode (round 0, time 0). Data announced
+    by a tick that does not arrive within ``timeout_s`` is logged and counted
+    (``lockstep_data_timeouts``) and the participant goes on with what it has (the master
+    has dropped it by then; it rejoins at the next episode). Ticks of an episode the master
+    has already left are handed their messages but not worked on nor acknowledged.
     """
     for sub in handler.subscriptions():
         node.subscribe(sub)
     ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick, sources=("sim",)))
     node.announce()
     ack_key = node.keys.clock_ack(handler.name)
+    out = _ResumingEmitter(node.emitter)
     episode = -1
+    joined = False
+    floor: dict[str, int] = {}  # watermarks of the first tick served: never waited on again
     last_tick = [0.0]
     node.now = lambda: last_tick[0]
     while not stop.is_set():
@@ -61,14 +147,41 @@ def run_participant(
         if not isinstance(tick, ClockTick):  # pragma: no cover - the inbox is typed
             raise LockstepError(f"{handler.name}: unexpected {type(tick).__name__}")
         last_tick[0] = tick.stamp
-        node.wait_for(tick.watermarks, timeout_s)
+        if tick.episode < episode:
+            continue  # a late tick of an episode already left behind
+        if _newer_episode_waiting(ticks, tick.episode):
+            if joined:  # keep the delivery order; the master no longer waits for this tick
+                deliver(node, handler, tick.watermarks, not_after=tick.stamp)
+            continue
+        if not joined:
+            if tick.rnd != 0 or tick.stamp > STAMP_EPS:
+                continue  # a throw in progress without us: join at the start of the next
+            joined = True
+            try:
+                node.wait_for(tick.watermarks, join_wait_s)
+            except LockstepError as exc:
+                log_event(node.log, logging.INFO, "joining: data published before this "
+                          "service subscribed is not waited for", detail=str(exc))
+            floor = dict(tick.watermarks)
+            out.floors = floor
+            log_event(node.log, logging.INFO, "lockstep joined", service=handler.name,
+                      episode=tick.episode)
+        else:
+            waits = {k: s for k, s in tick.watermarks.items() if s > floor.get(k, -1)}
+            try:
+                node.wait_for(waits, timeout_s)
+            except LockstepError as exc:
+                node.counters["lockstep_data_timeouts"] = (
+                    node.counters.get("lockstep_data_timeouts", 0) + 1)
+                log_event(node.log, logging.ERROR, "lockstep data missing; going on without it",
+                          step=tick.step, round=tick.rnd, episode=tick.episode, error=str(exc))
         if tick.episode != episode:
             episode = tick.episode
             handler.reset(episode)
-        deliver(node, handler, tick.watermarks)
+        deliver(node, handler, tick.watermarks, not_after=tick.stamp)
         if tick.rnd in handler.rounds:
-            handler.on_tick(tick.step, tick.stamp, tick.rnd, node.emitter)
-        node.emitter.emit(
+            handler.on_tick(tick.step, tick.stamp, tick.rnd, out)
+        out.emit(
             ack_key, LockstepAck, stamp=tick.stamp, step=tick.step, rnd=tick.rnd,
             published=dict(node.emitter.last_seq),
         )
@@ -76,14 +189,22 @@ def run_participant(
 
 
 class LockstepMaster:
-    """The simulator's side: publishes the rounds of each step and collects the acks."""
+    """The simulator's side: publishes the rounds of each step and collects the acks.
+
+    Args:
+        node: the simulator's node.
+        rounds: participant names per round.
+        dt: control period [s].
+        timeout_s: [s] wall clock; a participant that does not acknowledge a round (or whose
+            announced data does not reach the simulator) within it is declared lost.
+    """
 
     def __init__(
         self,
         node: ZenohNode,
         rounds: tuple[tuple[str, ...], ...] = DEFAULT_ROUNDS,
         dt: float = 0.002,
-        timeout_s: float = 30.0,
+        timeout_s: float = DEFAULT_ACK_TIMEOUT_S,
     ) -> None:
         """Subscribe to every participant's acknowledgements."""
         self.node = node
@@ -96,6 +217,20 @@ class LockstepMaster:
             for p in self.participants
         }
         self.watermarks: dict[str, int] = {}
+        self.active: set[str] = set(self.participants)
+        self.lost: dict[str, str] = {}  # name -> why it was dropped
+        self.faults: list[str] = []  # what went wrong in the current episode
+        self._owner: dict[str, str] = {}  # stream key -> the participant that publishes it
+
+    # ------------------------------------------------------------------ liveliness
+    def alive(self, timeout_s: float = 1.0) -> set[str]:
+        """Names of the services whose liveliness token is seen now."""
+        seen: set[str] = set()
+        for reply in self.node.session.liveliness().get(self.node.keys.alive_all,
+                                                         timeout=timeout_s):
+            if reply.ok is not None:
+                seen.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        return seen
 
     def wait_participants(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
         """Block until every participant's liveliness token is seen.
@@ -106,22 +241,48 @@ class LockstepMaster:
         waited = 0.0
         missing = set(self.participants)
         while missing and not stop.is_set():
-            seen = set()
-            for reply in self.node.session.liveliness().get(self.node.keys.alive_all, timeout=1.0):
-                if reply.ok is not None:
-                    seen.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-            missing = set(self.participants) - seen
+            missing = set(self.participants) - self.alive()
             if missing:
                 waited += 0.25
                 if waited > timeout_s:
                     raise LockstepError(f"lockstep participants not alive: {sorted(missing)}")
                 stop.wait(0.25)
 
-    def run_step(self, step: int, t: float, episode: int) -> None:
+    # -------------------------------------------------------------------- episodes
+    def begin_episode(self, episode: int) -> list[str]:
+        """Before the first step of an episode: lost participants that are alive rejoin.
+
+        Returns the names that rejoined. Acknowledgements still queued (late ones of the
+        episode before) are discarded: they must not answer the new episode's rounds.
+        """
+        self.faults = []
+        back: list[str] = []
+        if self.lost:
+            alive = self.alive()
+            for name in sorted(self.lost):
+                if name in alive:
+                    back.append(name)
+                    del self.lost[name]
+                    self.active.add(name)
+                    self.node.counters[f"lost:{name}"] = 0
+                    self.node.counters["lockstep_rejoined"] = (
+                        self.node.counters.get("lockstep_rejoined", 0) + 1)
+                    log_event(self.node.log, logging.INFO, "lockstep participant rejoined",
+                              participant=name, episode=episode)
+            if self.lost:
+                log_event(self.node.log, logging.WARNING, "episode starts without",
+                          participants=sorted(self.lost), episode=episode)
+        for inbox in self._acks.values():
+            while self.node.take(inbox, 0.0) is not None:
+                pass
+        return back
+
+    # ------------------------------------------------------------------------ steps
+    def run_step(self, step: int, t: float, episode: int = 0) -> None:
         """Run every round of step ``step``; on return all inputs of the step were received.
 
-        Raises:
-            LockstepError: a participant did not acknowledge within the timeout.
+        A participant that does not answer within ``timeout_s`` is declared lost
+        (:attr:`lost`, :attr:`faults`) and the step goes on without it.
         """
         emitter = self.node.emitter
         for rnd, names in enumerate(self.rounds):
@@ -131,20 +292,61 @@ class LockstepMaster:
                 episode=episode, dt=self.dt, watermarks=dict(self.watermarks),
             )
             for name in names:
-                self._await_ack(name, step, rnd)
-        self.node.wait_for(self.watermarks, self.timeout_s)
+                if name in self.active:
+                    self._await_ack(name, step, rnd, episode)
+        self._await_inputs(step, episode)
 
-    def _await_ack(self, name: str, step: int, rnd: int) -> None:
+    def _await_ack(self, name: str, step: int, rnd: int, episode: int) -> None:
         inbox = self._acks[name]
+        deadline = time.monotonic() + self.timeout_s
         while True:
-            ack = self.node.take(inbox, self.timeout_s)
+            ack = self.node.take(inbox, max(0.0, deadline - time.monotonic()))
             if ack is None:
-                raise LockstepError(
-                    f"no ack from {name!r} for step {step} round {rnd} within {self.timeout_s}s"
-                    " (is the service running and connected?)"
-                )
+                self._lose(name, f"no acknowledgement within {self.timeout_s:g} s",
+                           step, rnd, episode)
+                return
             if not isinstance(ack, LockstepAck):  # pragma: no cover - the inbox is typed
                 continue
             if (ack.step, ack.rnd) == (step, rnd):
                 self.watermarks.update(ack.published)
+                for key in ack.published:
+                    self._owner.setdefault(key, name)
                 return
+
+    def _await_inputs(self, step: int, episode: int) -> None:
+        """Wait for the simulator's own inputs of the step, per publishing participant."""
+        by_owner: dict[str, dict[str, int]] = {}
+        for key, s in self.watermarks.items():
+            owner = self._owner.get(key, "")
+            if owner not in self.lost:
+                by_owner.setdefault(owner, {})[key] = s
+        deadline = time.monotonic() + self.timeout_s
+        for owner, marks in sorted(by_owner.items()):
+            try:
+                self.node.wait_for(marks, max(0.0, deadline - time.monotonic()))
+            except LockstepError as exc:
+                if owner in self.active:
+                    self._lose(owner, f"announced data did not arrive: {exc}", step,
+                               len(self.rounds) - 1, episode)
+                else:
+                    raise
+
+    def _lose(self, name: str, cause: str, step: int, rnd: int, episode: int) -> None:
+        """Drop ``name`` from the rounds; log, count and remember why."""
+        try:
+            gone = name not in self.alive(timeout_s=0.5)
+        except Exception:  # the cause is a detail: finding it must not fail the step
+            gone = False
+        state = ("its process is gone (liveliness token lost)" if gone else
+                 "its liveliness token is present: frozen, overloaded, cut off, or already "
+                 "restarted")
+        self.active.discard(name)
+        self.lost[name] = f"{cause}; {state}"
+        self.faults.append(f"lockstep participant {name!r} lost at step {step} round {rnd}: "
+                           f"{cause}; {state}")
+        c = self.node.counters
+        c["lockstep_lost"] = c.get("lockstep_lost", 0) + 1
+        c[f"lost:{name}"] = 1
+        log_event(self.node.log, logging.ERROR, "lockstep participant lost", participant=name,
+                  step=step, round=rnd, episode=episode, cause=cause, state=state,
+                  remaining=sorted(self.active))

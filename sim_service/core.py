@@ -353,13 +353,17 @@ class SimCore:
         self._set_glove(*g.state(t))
 
     # ------------------------------------------------------------------ step
-    def step(self, q_ref: npt.ArrayLike, qd_ref: npt.ArrayLike, hand_close: bool) -> list[Frame]:
+    def step(self, q_ref: npt.ArrayLike, qd_ref: npt.ArrayLike, hand_close: bool,
+             brake: bool = False) -> list[Frame]:
         """Advance one control period.
 
         Args:
             q_ref: joint position reference (7) at the start of the period [m, rad].
             qd_ref: joint velocity reference (7) [m/s, rad/s] (feed-forward, extrapolation).
             hand_close: True closes the fingers, False opens them.
+            brake: the servo watchdog's defined stop (no fresh reference): the references
+                are ignored and every joint decelerates to rest at its own acceleration
+                limit (what the C4G does on missing cycles).
 
         Returns:
             The camera frames exposed during the period (usually 0 or 1).
@@ -373,15 +377,15 @@ class SimCore:
             raise SafetyError(f"references must have shape (7,), got {qr.shape}, {qdr.shape}")
         if not (np.all(np.isfinite(qr)) and np.all(np.isfinite(qdr))):
             raise SafetyError("references must be finite")
-        self._violation = bool(np.any(qr < self.q_min) or np.any(qr > self.q_max)
-                               or np.any(np.abs(qdr) > self.qd_max))
+        self._violation = not brake and bool(np.any(qr < self.q_min) or np.any(qr > self.q_max)
+                                             or np.any(np.abs(qdr) > self.qd_max))
         self._hand_close = bool(hand_close)
         r = self.cfg.robot
         self.data.ctrl[self._fing_act] = r.finger_closed if hand_close else r.finger_open
         frames: list[Frame] = []
         self._maybe_render(frames)
         for j in range(self.cfg.substeps):
-            self._substep(qr + qdr * (j * self.dt), qdr)
+            self._substep(qr + qdr * (j * self.dt), qdr, brake)
             self._maybe_render(frames)
         self._sync_kinematics()
         r_wc, c_w = self.camera_pose()
@@ -411,11 +415,22 @@ class SimCore:
         qd[low | high] = 0.0
         self._q, self._qd = q, qd
 
+    def _brake(self) -> None:
+        """One substep of the defined stop: each joint slows at its acceleration limit."""
+        dt = self.dt
+        speed = np.maximum(np.abs(self._qd) - self.qdd_max * dt, 0.0)
+        qd = np.sign(self._qd) * speed
+        q = self._q + 0.5 * (self._qd + qd) * dt
+        low, high = q < self.q_min, q > self.q_max
+        q = np.clip(q, self.q_min, self.q_max)
+        qd[low | high] = 0.0
+        self._q, self._qd = q, qd
+
     def _write_arm(self) -> None:
         self.data.qpos[self._arm_qadr] = self._q
         self.data.qvel[self._arm_vadr] = self._qd
 
-    def _substep(self, q_target: NDArrayF, qd_target: NDArrayF) -> None:
+    def _substep(self, q_target: NDArrayF, qd_target: NDArrayF, brake: bool = False) -> None:
         d = self.data
         self._write_arm()
         if self._released:
@@ -426,7 +441,10 @@ class SimCore:
             d.xfrc_applied[self._ball_body, :3] = 0.0
         mujoco.mj_step(self.model, d)
         self._k += 1
-        self._servo(q_target, qd_target)
+        if brake:
+            self._brake()
+        else:
+            self._servo(q_target, qd_target)
         t = self.time
         if self._glove is not None:
             if not self._released and t >= self._glove.release_time - 1e-12:

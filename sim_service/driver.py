@@ -53,6 +53,13 @@ class SimDriver:
     # [s] added to the simulator's time in every stamp: 0 in lockstep (simulated time is the
     # common time base); in real time the wall-clock time at which simulated time was 0
     t_offset: float = 0.0
+    # servo watchdog: after this many control periods without a fresh reference from the
+    # bridge every joint decelerates to rest at its acceleration limit (the C4G's reaction)
+    servo_watchdog_periods: int = 3
+    # [s] after a fault the episode goes on (past settle_s) until the robot is at rest, at
+    # most this long after the judge's decision
+    fault_rest_s: float = 3.0
+    rest_speed: float = 1e-3  # [rad/s, m/s] "at rest" below this on every joint
 
     def __post_init__(self) -> None:
         """Build the world."""
@@ -67,6 +74,11 @@ class SimDriver:
         self.result: ThrowResult | None = None
         self._emit_result = False
         self._outcome: Any = None
+        self._fresh_ref = False
+        self._missed_refs = 0
+        self.servo_braking = False  # the servo watchdog is stopping the robot
+        self.servo_watchdog_stops = 0
+        self._faults: list[str] = []
 
     # ------------------------------------------------------------------ inputs
     def subscriptions(self) -> list[Sub]:
@@ -84,6 +96,7 @@ class SimDriver:
         if isinstance(msg, JointCommand):
             self._q_ref = np.array(msg.q_ref)
             self._qd_ref = np.array(msg.qd_ref)
+            self._fresh_ref = True
         elif isinstance(msg, HandCommand):
             self._hand_close = msg.close
         elif isinstance(msg, RoiRequest):
@@ -112,12 +125,41 @@ class SimDriver:
         self._log = EpisodeLog()
         self._ends_at = None
         self.result = None
+        self._fresh_ref = False
+        self._missed_refs = 0
+        self.servo_braking = False
+        self._faults = []
         return self.throw_id
+
+    # ------------------------------------------------------------------- faults
+    def note_fault(self, text: str) -> None:
+        """Record what went wrong; the episode then lasts until the robot is at rest."""
+        self._faults.append(text)
+        if self.result is not None:
+            self.result = self.result.model_copy(update={"fault": self.fault})
+
+    @property
+    def fault(self) -> str | None:
+        """The faults of the current episode, joined; None when there was none."""
+        if not self._faults:
+            return None
+        text = "; ".join(self._faults)
+        return text if len(text) <= 2000 else text[:1997] + "..."
+
+    def at_rest(self) -> bool:
+        """Every joint slower than ``rest_speed``."""
+        return bool(np.max(np.abs(self.core.joint_state()[1])) < self.rest_speed)
 
     @property
     def active(self) -> bool:
         """An episode is running and has not ended."""
-        return self._spec is not None and (self._ends_at is None or self.core.time < self._ends_at)
+        if self._spec is None:
+            return False
+        if self._ends_at is None or self.core.time < self._ends_at:
+            return True
+        # after a fault: until the robot has come to rest (bounded)
+        return (bool(self._faults) and not self.at_rest()
+                and self.core.time < self._ends_at - self.settle_s + self.fault_rest_s)
 
     # -------------------------------------------------------------------- step
     def publish(self, out: Emitter) -> None:
@@ -154,7 +196,13 @@ class SimDriver:
     def advance(self) -> None:
         """Apply the inputs received for this step and advance the physics one period."""
         q_ref = self._q_ref if self._q_ref is not None else self.core.joint_state()[0]
-        self._frames = list(self.core.step(q_ref, self._qd_ref, self._hand_close))
+        self._missed_refs = 0 if self._fresh_ref else self._missed_refs + 1
+        self._fresh_ref = False
+        brake = self._q_ref is not None and self._missed_refs >= self.servo_watchdog_periods
+        if brake and not self.servo_braking:
+            self.servo_watchdog_stops += 1
+        self.servo_braking = brake
+        self._frames = list(self.core.step(q_ref, self._qd_ref, self._hand_close, brake=brake))
         self.step += 1
         self._log.limit_violations += int(self.core.limit_violation())
         if self.result is None:
@@ -191,6 +239,7 @@ class SimDriver:
             else float(np.linalg.norm(np.array(est.catch_point) - crossing)),
             n_estimates=self._log.n_estimates,
             joint_limit_violations=self._log.limit_violations,
+            fault=self.fault,
         )
 
 

@@ -18,13 +18,14 @@ import time
 import zenoh
 
 from schemas.clock import ClockTick
+from schemas.health import ServiceHealth
 from schemas.keys import Keys
 from schemas.throw import ThrowRequest, ThrowResult
 from services.app import ScaledWallClock, base_parser, install_stop
 from services.codec import decode, encode
 from services.config_io import load_config
 from services.errors import BallCatchError, MessageError
-from services.lockstep import DEFAULT_ROUNDS, LockstepMaster, deliver
+from services.lockstep import DEFAULT_ACK_TIMEOUT_S, DEFAULT_ROUNDS, LockstepMaster, deliver
 from services.log import log_event, setup_logging
 from services.node import ZenohNode
 from services.zenoh_config import zenoh_args_from
@@ -48,12 +49,20 @@ class SimNode:
     """Zenoh side of the simulator."""
 
     def __init__(self, node: ZenohNode, driver: SimDriver, gen: ThrowGenerator,
-                 rounds: tuple[tuple[str, ...], ...]) -> None:
-        """Declare the throw queryable and the driver's subscriptions."""
+                 rounds: tuple[tuple[str, ...], ...],
+                 ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S) -> None:
+        """Declare the throw queryable and the driver's subscriptions.
+
+        ``ack_timeout_s`` [s, wall clock]: in lockstep, a participant that does not
+        acknowledge a round within it is declared lost (logged, in the health report, in
+        the throw's ``fault``) and the simulation goes on without it until it is back.
+        """
         self.node = node
         self.driver = driver
         self.gen = gen
         self.rounds = rounds
+        self.ack_timeout_s = ack_timeout_s
+        self.master: LockstepMaster | None = None
         self.requests: queue.Queue[tuple[ThrowRequest, zenoh.Query]] = queue.Queue()
         for sub in driver.subscriptions():
             node.subscribe(sub)
@@ -74,7 +83,9 @@ class SimNode:
 
     def serve_lockstep(self, stop: threading.Event) -> None:
         """Run each requested throw in lockstep with the participants."""
-        master = LockstepMaster(self.node, self.rounds, dt=self.driver.cfg.control_period)
+        master = LockstepMaster(self.node, self.rounds, dt=self.driver.cfg.control_period,
+                                timeout_s=self.ack_timeout_s)
+        self.master = master
         master.wait_participants(stop)
         log_event(self.node.log, logging.INFO, "lockstep participants ready",
                   participants=master.participants)
@@ -97,14 +108,28 @@ class SimNode:
                   stop: threading.Event) -> ThrowResult | None:
         """One episode, step by step; None when stopped before the end."""
         d = self.driver
+        master.begin_episode(d.episode + 1)
         d.begin(spec)
+        noted = 0
         while d.active:
             if stop.is_set():
                 return None
             d.publish(self.node.emitter)
             master.run_step(d.step, d.core.time, d.episode)
-            deliver(self.node, d, master.watermarks)  # type: ignore[arg-type]
+            for fault in master.faults[noted:]:
+                d.note_fault(fault)
+            noted = len(master.faults)
+            deliver(self.node, d, master.watermarks, not_after=d.core.time)
+            braking = d.servo_braking
             d.advance()
+            if d.servo_braking and not braking:
+                text = (f"servo watchdog: no reference for {d.servo_watchdog_periods} control "
+                        f"periods at step {d.step - 1}; every joint decelerates at its "
+                        "acceleration limit")
+                log_event(self.node.log, logging.ERROR, "servo watchdog stop", step=d.step - 1,
+                          episode=d.episode, periods=d.servo_watchdog_periods)
+                d.note_fault(text)
+                self.node.counters["servo_watchdog_stops"] = d.servo_watchdog_stops
         # nothing is published after the last step: frames rendered by it would reach the
         # participants at the first tick of the next episode, after their reset
         log_event(self.node.log, logging.INFO, "throw done",
@@ -129,6 +154,8 @@ class SimNode:
         """
         d = self.driver
         period = d.cfg.control_period
+        # references travel through the OS scheduler here: tolerate its jitter (50 ms)
+        d.servo_watchdog_periods = max(d.servo_watchdog_periods, round(0.05 / period))
         clock = ScaledWallClock(time_scale)
         d.t_offset = clock.now() - d.core.time
         d.core.render_full()  # build the renderer now: the first frame costs ~0.3 s
@@ -157,7 +184,7 @@ class SimNode:
                 self._publish_episode()
             t_work = time.monotonic()
             d.publish(self.node.emitter)
-            deliver(self.node, d)  # type: ignore[arg-type]
+            deliver(self.node, d)
             d.advance()
             if not d.active and d.core.render_enabled:
                 d.core.render_enabled = False  # the throw is over: stop rendering
@@ -225,10 +252,17 @@ class _RealtimeHealth:
         self._t0, self._sim, self._lag_max, self._work = now, 0.0, 0.0, []
 
 
-def _health_loop(node: ZenohNode, stop: threading.Event) -> None:
+def _health_loop(node: ZenohNode, sim: SimNode, stop: threading.Event) -> None:
+    """Lockstep health: "degraded" with the lost participants named while any is lost."""
+    started = time.monotonic()
     while not stop.wait(1.0):
+        lost = dict(sim.master.lost) if sim.master is not None else {}
+        detail = "; ".join(f"lost {n}: {why}" for n, why in sorted(lost.items()))
         try:
-            node.publish_health(time.time(), "running", {})
+            node.emitter.emit(
+                node.keys.health(node.name), ServiceHealth, stamp=time.time(),
+                state="degraded" if lost else "running", uptime_s=time.monotonic() - started,
+                counters=node.inbox_counters() | node.counters, detail=detail[:500])
         except Exception:  # the session may be closing under us at shutdown
             return
 
@@ -238,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     p: argparse.ArgumentParser = base_parser("sim")
     p.add_argument("--participants", default="bridge,vision,estimator|controller|bridge",
                    help="lockstep rounds: names separated by ',' and rounds by '|'")
+    p.add_argument("--ack-timeout", type=float, default=DEFAULT_ACK_TIMEOUT_S, metavar="S",
+                   help="lockstep: seconds (wall clock) after which a participant that does "
+                   f"not acknowledge is declared lost (default {DEFAULT_ACK_TIMEOUT_S})")
     ns = p.parse_args(argv)
     log = setup_logging("sim", ns.log_level)
     stop = install_stop()
@@ -250,11 +287,17 @@ def main(argv: list[str] | None = None) -> int:
         log_event(log, logging.ERROR, "cannot start", error=str(exc))
         return 2
     driver = SimDriver(cfg, keys)
-    sim = SimNode(node, driver, ThrowGenerator(ThrowDistribution()), rounds or DEFAULT_ROUNDS)
+    if not 0.05 <= ns.ack_timeout <= 600.0:
+        log_event(log, logging.ERROR, "cannot start", error=f"--ack-timeout {ns.ack_timeout} "
+                  "outside [0.05, 600] s")
+        node.close()
+        return 2
+    sim = SimNode(node, driver, ThrowGenerator(ThrowDistribution()), rounds or DEFAULT_ROUNDS,
+                  ack_timeout_s=ns.ack_timeout)
     log_event(log, logging.INFO, "started", clock=ns.clock, time_scale=ns.time_scale)
     node.now = lambda: driver.core.time + driver.t_offset  # for the stamp-skew check
     if ns.clock == "lockstep":  # (real time reports its own health with the timing figures)
-        threading.Thread(target=_health_loop, args=(node, stop), daemon=True).start()
+        threading.Thread(target=_health_loop, args=(node, sim, stop), daemon=True).start()
     try:
         if ns.clock == "lockstep":
             sim.serve_lockstep(stop)
