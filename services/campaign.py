@@ -159,6 +159,7 @@ def result_record(r: ThrowResult) -> dict[str, Any]:
         "release_pos": r.release_pos, "release_vel": r.release_vel,
         "arrival_point": r.arrival_point, "flight_time_s": r.flight_time,
         "joint_limit_violations": r.joint_limit_violations,
+        "fault": r.fault,
     }
 
 

@@ -63,5 +63,5 @@ def result_line(r: ThrowResult) -> str:
         f"throw {r.throw_id:3d} seed={r.seed} {r.outcome:<11s} miss={r.miss_distance * 100:5.1f} cm"
         f" flight={r.flight_time:.3f} s arrival=({r.arrival_point[1]:+.2f}, "
         f"{r.arrival_point[2]:.2f}) m estimates={r.n_estimates} catch-point err={cpe}"
-        f" catch-time err={cte}"
+        f" catch-time err={cte}" + (f" FAULT: {r.fault}" if r.fault else "")
     )
