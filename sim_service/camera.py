@@ -51,6 +51,10 @@ def clamp_roi(roi: Roi, width: int, height: int) -> Roi:
     return (x0, y0, w, h)
 
 
+MAX_RENDERERS = 6
+"""Window sizes kept ready; the least recently used renderer is closed beyond this."""
+
+
 class PalmCamera:
     """Renders the ``palm_camera`` of a MuJoCo model with OpenCV intrinsics.
 
@@ -84,8 +88,12 @@ class PalmCamera:
 
     def _renderer(self, w: int, h: int) -> mujoco.Renderer:
         key = (w, h)
-        r = self._renderers.get(key)
-        if r is None:
+        r = self._renderers.pop(key, None)
+        if r is not None:
+            self._renderers[key] = r  # most recently used last
+        else:
+            while len(self._renderers) >= MAX_RENDERERS:  # each holds a GL context and buffers
+                self._renderers.pop(next(iter(self._renderers))).close()
             r = mujoco.Renderer(self.model, height=h, width=w)
             flags = r.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0

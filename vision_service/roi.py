@@ -183,7 +183,9 @@ class RoiTracker:
         u, v, r = predicted
         side = self.cfg.roi_size_px
         if math.isfinite(r):
-            side = max(side, math.ceil(self.cfg.roi_radius_factor * r))
+            grown = math.ceil(self.cfg.roi_radius_factor * r)
+            if grown > side:  # grow in steps of 25 px: a camera keeps few window sizes
+                side += 25 * math.ceil((grown - side) / 25)
         w, h = min(side, w_img), min(side, h_img)
         # pixels x0 .. x0 + w - 1 are centred on x0 + (w - 1) / 2 (OpenCV convention)
         x0 = _clamped_start(u, w, w_img)

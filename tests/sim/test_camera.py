@@ -81,3 +81,20 @@ def test_clamp_roi_keeps_windows_inside() -> None:
     assert clamp_roi((-20, 300, 150, 150), 500, 375) == (0, 225, 150, 150)
     assert clamp_roi((480, -5, 150, 150), 500, 375) == (350, 0, 150, 150)
     assert clamp_roi((0, 0, 900, 900), 500, 375) == (0, 0, 500, 375)
+
+
+def test_renderers_are_bounded_whatever_the_window_sizes() -> None:
+    """Many distinct window sizes keep at most MAX_RENDERERS renderers (GL memory bounded)."""
+    from sim_service.camera import MAX_RENDERERS
+    from sim_service.config import SimConfig
+    from sim_service.core import SimCore
+
+    core = SimCore(SimConfig())
+    core.reset()
+    for i in range(3 * MAX_RENDERERS):
+        side = 40 + 10 * i
+        img = core.render_window((0, 0, side, side), noise=False)
+        assert img.shape == (side, side, 3)
+    assert core._camera is not None
+    assert len(core._camera._renderers) <= MAX_RENDERERS
+    core.close()
