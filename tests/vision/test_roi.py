@@ -92,8 +92,11 @@ def test_fresh_external_prediction_takes_precedence() -> None:
 
 
 def test_window_grows_with_a_near_ball() -> None:
-    """A ball whose radius exceeds ROI / factor gets a larger window (up to the image)."""
+    """A ball whose radius exceeds ROI / factor gets a larger window (up to the image).
+
+    The window grows in 25 px steps (few distinct sizes for the camera): 3 x 80 px -> 250.
+    """
     d = RoiTracker().update(0, 0.0, seen(250.0, 187.5, 80.0))
-    assert d.roi.width == 240 and d.roi.height == 240
+    assert d.roi.width == 250 and d.roi.height == 250
     d = RoiTracker().update(0, 0.0, seen(250.0, 187.5, 200.0))
     assert (d.roi.width, d.roi.height) == (500, 375)
