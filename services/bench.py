@@ -126,13 +126,14 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
     dt = time.perf_counter() - t0
     full = []
     roi = []
-    for _ in range(100):
-        t = time.perf_counter()
-        core.render_window(None, noise=False)
-        full.append((time.perf_counter() - t) * 1e3)
-        t = time.perf_counter()
-        core.render_window((175, 112, 150, 150), noise=False)
-        roi.append((time.perf_counter() - t) * 1e3)
+    # one window size after the other, as in a throw (switching GL contexts every frame
+    # would measure the switch, not the render)
+    for window, out in ((None, full), ((175, 112, 150, 150), roi)):
+        core.render_window(window, noise=False)  # warm-up: creates the renderer
+        for _ in range(100):
+            t = time.perf_counter()
+            core.render_window(window, noise=False)
+            out.append((time.perf_counter() - t) * 1e3)
     return {
         "control_steps_per_s": steps / dt,
         "steps_per_s": steps * core.cfg.substeps / dt,
