@@ -103,7 +103,8 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
     keys = Keys("bench")
     args = ZenohArgs(mode="client", connect=(endpoint,))
     log = logging.getLogger("bench")
-    cam, vis = ZenohNode("camera", args, keys, log), ZenohNode("vision", args, keys, log)
+    # the frames come from the simulated camera: its node is "sim" (a source vision accepts)
+    cam, vis = ZenohNode("sim", args, keys, log), ZenohNode("vision", args, keys, log)
     stop = threading.Event()
     handler = VisionHandler(VisionConfig(), keys)
     th = threading.Thread(target=run_event_loop, args=(vis, handler, stop, time.time),
@@ -144,8 +145,12 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
 
 def bench_vision(n: int = 0) -> dict[str, Any]:
     """All figures of ``ballcatch bench vision`` (keys fixed by the issue)."""
+    from vision_service.bench_core import accuracy
+
     frames = mujoco_frames(n or 300)
-    out: dict[str, Any] = dict(bench_frames(frames))
+    with_ball = [f for f in frames if f.centre is not None]
+    out: dict[str, Any] = dict(bench_frames(with_ball))  # speed on frames with a ball
+    out.update(accuracy(frames))  # detections and false alarms over all frames
     out.update(zenoh_latency(frames))
     out.update(release_delays(30))
     out["frames"] = len(frames)
