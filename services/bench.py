@@ -124,8 +124,8 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
         core.step(q, qd, False)
         steps += 1
     dt = time.perf_counter() - t0
-    full = []
-    roi = []
+    full: list[float] = []
+    roi: list[float] = []
     # one window size after the other, as in a throw (switching GL contexts every frame
     # would measure the switch, not the render)
     for window, out in ((None, full), ((175, 112, 150, 150), roi)):
