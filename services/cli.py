@@ -24,7 +24,6 @@ from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zeno
 def _up(ns: argparse.Namespace) -> int:
     from services.launcher import (
         ROLES,
-        Launch,
         available,
         backend_args,
         free_udp_port,
