@@ -136,6 +136,11 @@ class Keys:
         """Health of one service."""
         return self._k(f"health/{service}")
 
+    @property
+    def health_all(self) -> str:
+        """Wildcard over all health reports."""
+        return self._k("health/*")
+
     def alive(self, service: str) -> str:
         """Liveliness token of one service."""
         return self._k(f"alive/{service}")

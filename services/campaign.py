@@ -167,12 +167,14 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
                  record: Path | None = None, progress: Callable[[str], None] | None = None,
                  sim_set: list[str] | None = None, trace_throws: int = 3,
                  on_result: Callable[[ThrowResult], None] | None = None,
-                 backend: str = "mujoco") -> dict[str, Any]:
+                 backend: str = "mujoco",
+                 on_start: Callable[[Any, Any], None] | None = None) -> dict[str, Any]:
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
     (:mod:`services.traces`) for the report; ``on_result`` sees each result as it comes.
-    ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``).
+    ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``). ``on_start(launch,
+    session)``: multi-process only, called once the services are alive (monitors).
     """
     from services.traces import TraceRecorder
 
@@ -182,7 +184,7 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)
     source = (in_process_results(seeds, profile, record, sim_set,
                                  [tracer] if trace_throws > 0 else None, backend) if in_process
-              else multi_process_results(seeds, profile, record, out, sim_set, backend))
+              else multi_process_results(seeds, profile, record, out, sim_set, backend, on_start))
     results: list[ThrowResult] = []
     t0 = time.monotonic()
     from services.throw_client import result_line
@@ -206,22 +208,23 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
 
 def multi_process_results(seeds: list[int], profile: str, record: Path | None, out: Path,
                           sim_set: list[str] | None = None,
-                          backend: str = "mujoco") -> Iterator[ThrowResult]:
+                          backend: str = "mujoco",
+                          on_start: Callable[[Any, Any], None] | None = None
+                          ) -> Iterator[ThrowResult]:
     """Start router + services as processes (lockstep) and inject the throws.
 
     ``backend="c4g"`` also starts the C4G emulator and links it to the bridge's C4G Open
-    server on a free loopback UDP port.
+    server on a free loopback UDP port. ``on_start(launch, session)`` runs once every
+    service is alive (the client session stays open for the whole campaign).
     """
     import zenoh
 
     from services.launcher import (
         ROLES,
-        Launch,
+        ServiceSpec,
         available,
-        backend_args,
         free_udp_port,
-        rounds_arg,
-        wait_port,
+        start_system,
         with_backend,
     )
     from services.netutil import free_port
@@ -229,35 +232,20 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
     from services.zenoh_config import ZenohArgs, build_config
 
     keys = Keys("smartsix")
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     run_dir = out / "logs"
     run_dir.mkdir(parents=True, exist_ok=True)
-    launch = Launch(run_dir)
     services = with_backend(
         [s for s in ROLES["all"] if available(s) and (s != "dashboard" or record)], backend)
-    c4g_port = free_udp_port() if backend == "c4g" else None
+    spec = ServiceSpec(endpoint, backend=backend, profile=profile, sim_set=sim_set or (),
+                       record=record,
+                       c4g_port=free_udp_port() if backend == "c4g" else None)
+    launch = start_system(run_dir, spec, services)
     try:
-        launch.start("router", ["services.router", "--listen", endpoint])
-        if not wait_port("127.0.0.1", port):
-            raise RuntimeError(f"router did not start; see {run_dir}")
-        from services.launcher import SERVICE_MODULES
-
-        for name in services:
-            argv = [SERVICE_MODULES[name], "--connect", endpoint, "--clock", "lockstep"]
-            argv += backend_args(name, backend, c4g_port)
-            if name == "sim":
-                argv += ["--participants", rounds_arg(services)]
-                argv += [f"--set={s}" for s in sim_set or []]
-            if name == "controller":
-                argv += ["--profile", profile]
-            if name == "estimator":
-                argv += ["--set", f"method={'paper' if profile == 'paper' else 'best'}"]
-            if name == "dashboard" and record is not None:
-                argv += ["--save", str(record)]
-            launch.start(name, argv, env={"MUJOCO_GL": "egl"})
         with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
             wait_alive(s, keys, [n for n in services if n != "dashboard"], timeout_s=120.0)
+            if on_start is not None:
+                on_start(launch, s)
             for seed in seeds:
                 dead = launch.dead()
                 if dead:

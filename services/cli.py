@@ -2,7 +2,8 @@
 
 Subcommands: ``up`` (start a router and the services, optionally inject throws), ``throw``
 (inject one throw into a running system), ``campaign`` (N seeded throws, results to a
-folder), ``bench`` (benchmarks printing figures and JSON), ``router``.
+folder), ``endurance`` (a long campaign watched for leaks and backlogs), ``bench``
+(benchmarks printing figures and JSON), ``router``.
 """
 
 from __future__ import annotations
@@ -236,6 +237,18 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
                     help="robot backend of the bridge (c4g: over C4G Open via the emulator)")
     ca.set_defaults(func=lambda ns: __import__("services.campaign").campaign.main_campaign(ns))
+
+    en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "
+                        "growth and message backlogs (endurance.json)")
+    en.add_argument("--throws", type=int, default=500)
+    en.add_argument("--seed", type=int, default=5000)
+    en.add_argument("--out", type=Path, default=Path("runs/endurance"))
+    en.add_argument("--profile", choices=("best", "paper"), default="best")
+    en.add_argument("--warmup", type=int, default=50, help="throws before memory is judged")
+    en.add_argument("--window", type=int, default=25, help="throws per median (start, end)")
+    en.add_argument("--max-growth-pct", type=float, default=10.0)
+    en.set_defaults(
+        func=lambda ns: __import__("services.endurance").endurance.main_endurance(ns))
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "estimator", "loop"))

@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -220,3 +221,90 @@ class Launch:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+ENV = {"MUJOCO_GL": "egl"}
+"""Environment added to every service (offscreen rendering on the CPU)."""
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """How the services of one run are started: one place for every launcher.
+
+    ``ballcatch up``, multi-process campaigns, the loop benchmark and the system tests all
+    build their command lines here, so a flag added to one is there for all.
+    """
+
+    endpoint: str  # the router every service connects to
+    clock: str = "lockstep"  # "lockstep" or "wall"
+    robot: str | None = None  # key prefix (None: the services' default)
+    backend: str = "mujoco"
+    c4g_port: int | None = None  # the C4G Open UDP port (backend c4g)
+    participants: Sequence[str] = ()  # lockstep participants (empty: the services started)
+    profile: str | None = None  # controller profile and estimator method ("best"/"paper")
+    sim_set: Sequence[str] = ()  # --set overrides of the simulator
+    record: Path | None = None  # the dashboard's --save file
+    configs: Mapping[str, Path] = field(default_factory=dict)  # per-service --config
+    extra: Mapping[str, Sequence[str]] = field(default_factory=dict)  # per-service flags
+
+    def argv(self, name: str, started: Sequence[str] = ()) -> list[str]:
+        """``python -m`` arguments of service ``name`` (``started``: the run's services)."""
+        argv = [SERVICE_MODULES[name], "--connect", self.endpoint, "--clock", self.clock]
+        if self.robot is not None:
+            argv += ["--robot", self.robot]
+        argv += backend_args(name, self.backend, self.c4g_port)
+        if name in self.configs:
+            argv += ["--config", str(self.configs[name])]
+        if name == "sim" and self.clock == "lockstep":
+            argv += ["--participants", rounds_arg(list(self.participants or started))]
+        if name == "sim":
+            argv += [f"--set={s}" for s in self.sim_set]
+        if name == "controller" and self.profile is not None:
+            argv += ["--profile", self.profile]
+        if name == "estimator" and self.profile is not None:
+            argv += ["--set", f"method={'paper' if self.profile == 'paper' else 'best'}"]
+        if name == "dashboard" and self.record is not None:
+            argv += ["--save", str(self.record)]
+        return argv + list(self.extra.get(name, ()))
+
+
+def start_router(launch: Launch, host: str, port: int, argv: Sequence[str] = (),
+                 listen: bool = True) -> None:
+    """Start the Zenoh router and wait until it accepts connections on host:port.
+
+    ``listen``: add ``--listen tcp/host:port`` (a lab config file brings its own).
+
+    Raises:
+        RuntimeError: the router did not come up (its log is in the run folder).
+    """
+    full = ["services.router", *argv]
+    if listen:
+        full += ["--listen", f"tcp/{host}:{port}"]
+    launch.start("router", full)
+    if not wait_port(host, port):
+        raise RuntimeError(f"router did not come up on tcp/{host}:{port}; "
+                           f"see {launch.run_dir}/router.log")
+
+
+def start_services(launch: Launch, spec: ServiceSpec, services: Sequence[str],
+                   env: Mapping[str, str] | None = None) -> None:
+    """Start each of ``services`` (in order) as its own process, as ``spec`` says."""
+    for name in services:
+        launch.start(name, spec.argv(name, services), env={**ENV, **(env or {})})
+
+
+def start_system(run_dir: Path, spec: ServiceSpec, services: Sequence[str],
+                 env: Mapping[str, str] | None = None) -> Launch:
+    """A loopback router on ``spec.endpoint`` and ``services``: the processes of one run.
+
+    On failure whatever was started is stopped before the error propagates.
+    """
+    host, port = spec.endpoint.split("/", 1)[1].rsplit(":", 1)
+    launch = Launch(run_dir)
+    try:
+        start_router(launch, host, int(port))
+        start_services(launch, spec, services, env)
+    except BaseException:
+        launch.stop()
+        raise
+    return launch

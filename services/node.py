@@ -238,9 +238,10 @@ class ZenohNode:
 
     # ---------------------------------------------------------------------- health
     def inbox_counters(self) -> dict[str, int]:
-        """Received / rejected / stale / dropped per subscribed key."""
+        """Received / rejected / stale / dropped per subscribed key; ``queued``: waiting now."""
         out: dict[str, int] = {}
         with self._cond:
+            out["queued"] = sum(len(ib.items) for ib in (self._inboxes | self._internal).values())
             for key, ib in (self._inboxes | self._internal).items():
                 tail = key.split("/", 2)[-1]
                 out[f"{tail}:received"] = ib.received
