@@ -32,7 +32,7 @@ def bench_loop(seconds: float = 60.0, time_scale: float | None = None) -> dict[s
     from schemas.keys import Keys
     from services.app import TIME_SCALE_ENV
     from services.codec import decode
-    from services.launcher import SERVICE_MODULES, Launch, wait_port
+    from services.launcher import ServiceSpec, start_system
     from services.netutil import free_port
     from services.throw_client import ThrowFailed, request_throw, wait_alive
     from services.zenoh_config import ZenohArgs, build_config
@@ -41,7 +41,6 @@ def bench_loop(seconds: float = 60.0, time_scale: float | None = None) -> dict[s
     stats_file = tmp / "loop.json"
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    launch = Launch(tmp)
     services = ["sim", "bridge", "vision", "estimator", "controller"]
     results: list[str] = []
     scale = float(os.environ.get(TIME_SCALE_ENV, "1.0")) if time_scale is None else time_scale
@@ -60,15 +59,12 @@ def bench_loop(seconds: float = 60.0, time_scale: float | None = None) -> dict[s
         if "rt_factor_permille" in h.counters:
             worst["rt_factor_permille_min"] = min(worst.get("rt_factor_permille_min", 10**6),
                                                   h.counters["rt_factor_permille"])
+    spec = ServiceSpec(endpoint, clock="wall",
+                       extra={name: ["--time-scale", str(scale)] for name in services}
+                       | {"controller": ["--time-scale", str(scale), "--stats-out",
+                                         str(stats_file)]})
+    launch = start_system(tmp, spec, services)
     try:
-        launch.start("router", ["services.router", "--listen", endpoint])
-        wait_port("127.0.0.1", port)
-        for name in services:
-            argv = [SERVICE_MODULES[name], "--connect", endpoint, "--clock", "wall",
-                    "--time-scale", str(scale)]
-            if name == "controller":
-                argv += ["--stats-out", str(stats_file)]
-            launch.start(name, argv, env={"MUJOCO_GL": "egl"})
         keys = Keys("smartsix")
         with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
             hsub = s.declare_subscriber(keys.health("sim"), on_health)

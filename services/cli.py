@@ -25,13 +25,13 @@ from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zeno
 def _up(ns: argparse.Namespace) -> int:
     from services.launcher import (
         ROLES,
+        ServiceSpec,
         available,
-        backend_args,
         free_udp_port,
-        rounds_arg,
         router_config,
         service_config,
-        wait_port,
+        start_router,
+        start_services,
         with_backend,
     )
     signal.signal(signal.SIGTERM, _interrupt)  # systemd stop = Ctrl-C: services in order
@@ -47,37 +47,30 @@ def _up(ns: argparse.Namespace) -> int:
         services = [s for s in services if s != "dashboard"]
     services = with_backend(services, ns.backend)
     everyone = with_backend(list(ROLES["all"]), ns.backend)  # lockstep across hosts
-    c4g_port = free_udp_port() if ns.backend == "c4g" else None
     endpoint = f"tcp/{ns.host}:{ns.port}"
+    configs = {name: conf for name in services
+               if (conf := service_config(ns.secure, ns.role, name)) is not None}
+    spec = ServiceSpec(endpoint, clock=ns.clock, robot=ns.robot, backend=ns.backend,
+                       c4g_port=free_udp_port() if ns.backend == "c4g" else None,
+                       participants=everyone if ns.role != "all" else (),
+                       sim_set=ns.sim_set, record=ns.record, configs=configs)
     launch = Launch(run_dir)
     print(f"run folder: {run_dir}")
     try:
         if not ns.no_router:
-            router_argv = ["services.router"]
+            router_argv: list[str] = []
             conf = router_config(run_dir, ns.role, ns.router_config, ns.secure)
             if conf is not None:
                 router_argv += ["--config", str(conf)]
-            if ns.router_config is None:  # a lab file brings its own listen endpoints
-                router_argv += ["--listen", endpoint]
             for e in ns.router_connect:
                 router_argv += ["--connect", e]
-            launch.start("router", router_argv)
-            if not wait_port(ns.host, ns.port):
-                print(f"router did not come up on {endpoint}; see {run_dir}/router.log")
+            try:  # a lab file brings its own listen endpoints
+                start_router(launch, ns.host, ns.port, router_argv,
+                             listen=ns.router_config is None)
+            except RuntimeError as exc:
+                print(exc)
                 return 1
-        common = ["--connect", endpoint, "--clock", ns.clock, "--robot", ns.robot]
-        for name in services:
-            argv = [_module(name), *common, *backend_args(name, ns.backend, c4g_port)]
-            conf = service_config(ns.secure, ns.role, name)
-            if conf is not None:
-                argv += ["--config", str(conf)]
-            if name == "sim":
-                argv += ["--participants", rounds_arg(everyone if ns.role != "all"
-                                                      else services)]
-                argv += [f"--set={s}" for s in ns.sim_set]
-            if name == "dashboard" and ns.record is not None:
-                argv += ["--save", str(ns.record)]
-            launch.start(name, argv, env={"MUJOCO_GL": "egl"})
+        start_services(launch, spec, services)
         print("started: " + ", ".join(services), flush=True)
         if ns.throws == 0:
             return _wait_forever(launch)
@@ -95,12 +88,6 @@ def _up(ns: argparse.Namespace) -> int:
 
 def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
-
-
-def _module(name: str) -> str:
-    from services.launcher import SERVICE_MODULES
-
-    return SERVICE_MODULES[name]
 
 
 def _wait_forever(launch: Launch) -> int:

@@ -255,9 +255,8 @@ class ServiceSpec:
         argv += backend_args(name, self.backend, self.c4g_port)
         if name in self.configs:
             argv += ["--config", str(self.configs[name])]
-        if name == "sim" and self.clock == "lockstep":
+        if name == "sim":  # (the simulator ignores the participants with --clock wall)
             argv += ["--participants", rounds_arg(list(self.participants or started))]
-        if name == "sim":
             argv += [f"--set={s}" for s in self.sim_set]
         if name == "controller" and self.profile is not None:
             argv += ["--profile", self.profile]

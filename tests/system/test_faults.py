@@ -30,7 +30,7 @@ from schemas.robot import JointState
 from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from services.codec import decode
-from services.launcher import SERVICE_MODULES, Launch, rounds_arg, wait_port
+from services.launcher import ENV, Launch, ServiceSpec, start_system
 from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
 from services.throw_client import request_throw, wait_alive
@@ -52,6 +52,12 @@ FAULT_AFTER = {"vision": 20, "estimator": 40, "controller": 20, "bridge": 20}
 # restarted at once (it then joins at the next throw, not during this one) or once the throw
 # is over
 RESTART_AT_ONCE = {"vision": True, "estimator": False, "controller": True, "bridge": False}
+
+
+def spec(endpoint: str) -> ServiceSpec:
+    """The fault tests' services: lockstep, profile best, a short acknowledgement timeout."""
+    return ServiceSpec(endpoint, robot=ROBOT, profile="best",
+                       extra={"sim": ["--ack-timeout", str(ACK_TIMEOUT_S)]})
 
 
 @dataclass
@@ -93,16 +99,7 @@ class System:
                 self.flight.set()
 
     def argv(self, name: str) -> list[str]:
-        argv = [SERVICE_MODULES[name], "--connect", self.endpoint, "--clock", "lockstep",
-                "--robot", ROBOT]
-        if name == "sim":
-            argv += ["--participants", rounds_arg(list(SERVICES)),
-                     "--ack-timeout", str(ACK_TIMEOUT_S)]
-        if name == "controller":
-            argv += ["--profile", "best"]
-        if name == "estimator":
-            argv += ["--set", "method=best"]
-        return argv
+        return spec(self.endpoint).argv(name, SERVICES)
 
     def pid(self, name: str) -> int:
         life = self._lives.get(name, 0)
@@ -112,7 +109,7 @@ class System:
         """Start the service again (no waiting)."""
         life = self._lives.get(name, 0) + 1
         self._lives[name] = life
-        self.launch.start(f"{name}-{life}", self.argv(name), env={"MUJOCO_GL": "egl"})
+        self.launch.start(f"{name}-{life}", self.argv(name), env=ENV)
 
     def wait_gone(self, name: str, timeout_s: float = 20.0) -> None:
         deadline = time.monotonic() + timeout_s
@@ -170,17 +167,12 @@ class System:
 def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
     """Router and the five services in lockstep, plus a client session."""
     run_dir = tmp_path_factory.mktemp("faults")
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    launch = Launch(run_dir)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    launch = start_system(run_dir, spec(endpoint), SERVICES)
     keys = Keys(ROBOT)
     try:
-        launch.start("router", ["services.router", "--listen", endpoint])
-        assert wait_port("127.0.0.1", port), "router did not start"
         session = zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,))))
         sys_ = System(launch, endpoint, session, keys, run_dir)
-        for name in SERVICES:
-            launch.start(name, sys_.argv(name), env={"MUJOCO_GL": "egl"})
         subs = [session.declare_subscriber(keys.sim_joint_sensor, sys_.on_sensor),
                 session.declare_subscriber(keys.truth, sys_.on_truth),
                 session.declare_subscriber(keys.controller_status, sys_.on_status),

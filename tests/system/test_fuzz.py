@@ -26,7 +26,7 @@ from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import decode, encode
-from services.launcher import SERVICE_MODULES, Launch, wait_port
+from services.launcher import ServiceSpec, start_system
 from services.netutil import free_port
 from services.throw_client import request_throw, wait_alive
 from services.zenoh_config import ZenohArgs, build_config
@@ -107,15 +107,11 @@ def test_malformed_payloads_are_counted_and_harmless(tmp_path: Path):
     keys = Keys(ROBOT)
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    launch = Launch(tmp_path)
     services = ["bridge", "vision", "estimator", "controller", "sim"]
     rng = random.Random(7)
+    launch = start_system(tmp_path, ServiceSpec(endpoint, robot=ROBOT), services,
+                          env={"PYTHONPATH": os.getcwd()})
     try:
-        launch.start("router", ["services.router", "--listen", endpoint])
-        assert wait_port("127.0.0.1", port)
-        for name in services:
-            argv = [SERVICE_MODULES[name], "--connect", endpoint, "--robot", ROBOT]
-            launch.start(name, argv, env={"MUJOCO_GL": "egl", "PYTHONPATH": os.getcwd()})
         with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
             wait_alive(s, keys, services, timeout_s=120.0)
             health, _sub = _health(s, keys)
