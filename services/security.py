@@ -27,7 +27,9 @@ Zenoh 1.10 semantics this relies on (checked by ``tests/deploy/test_acl.py``):
 Who may publish what (ingress on the router, put/delete unless said otherwise):
 
 - controller: ``robot/joint_cmd``, ``hand/cmd``, ``controller/status``
-- bridge: ``robot/joint_state``, ``sim/joint_ref``, ``sim/hand_ref``
+- bridge: ``robot/joint_state``, ``sim/joint_ref``, ``sim/hand_ref``; with ``--backend c4g``
+  the C4G emulator (identity ``c4g_emulator``, on the hosts that run both the simulator and
+  the bridge) publishes ``sim/joint_ref`` in the bridge's place
 - sim: ``sim/truth``, ``sim/joint_sensor``, ``sim/throw_result``, ``camera/frame``,
   ``hand/state``, ``clock/tick``; the ``sim/throw`` queryable and its replies
 - vision: ``vision/ball``, ``vision/pitcher``, ``camera/roi``; estimator:
@@ -55,6 +57,7 @@ from typing import Any
 from services.errors import ConfigError
 
 OPERATOR = "operator"
+C4G_EMULATOR = "c4g_emulator"
 PUBLISH = ("put", "delete")
 ALL_MESSAGES = (
     "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
@@ -65,9 +68,9 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 @dataclass(frozen=True)
 class Protected:
-    """Streams only ``owner`` may publish: ``messages`` on ``tails`` under ``bc/*/``."""
+    """Streams only ``owners`` may publish: ``messages`` on ``tails`` under ``bc/*/``."""
 
-    owner: str
+    owners: tuple[str, ...]
     messages: tuple[str, ...]
     tails: tuple[str, ...]
 
@@ -91,18 +94,20 @@ def _roles() -> dict[str, tuple[str, ...]]:
 def protected_streams(identities: Iterable[str]) -> list[Protected]:
     """The protected streams: the fixed owners, then each identity's own keys."""
     fixed = [
-        Protected("controller", PUBLISH, ("robot/joint_cmd", "hand/cmd", "controller/status")),
-        Protected("bridge", PUBLISH, ("robot/joint_state", "sim/joint_ref", "sim/hand_ref")),
-        Protected("sim", PUBLISH, ("sim/truth", "sim/joint_sensor", "sim/throw_result",
-                                   "camera/frame", "hand/state", "clock/tick")),
-        Protected("sim", ("declare_queryable", "reply"), ("sim/throw",)),
-        Protected("vision", PUBLISH, ("vision/ball", "vision/pitcher", "camera/roi")),
-        Protected("estimator", PUBLISH, ("estimator/estimate",)),
+        Protected(("controller",), PUBLISH,
+                  ("robot/joint_cmd", "hand/cmd", "controller/status")),
+        Protected(("bridge",), PUBLISH, ("robot/joint_state", "sim/hand_ref")),
+        Protected(("bridge", C4G_EMULATOR), PUBLISH, ("sim/joint_ref",)),
+        Protected(("sim",), PUBLISH, ("sim/truth", "sim/joint_sensor", "sim/throw_result",
+                                      "camera/frame", "hand/state", "clock/tick")),
+        Protected(("sim",), ("declare_queryable", "reply"), ("sim/throw",)),
+        Protected(("vision",), PUBLISH, ("vision/ball", "vision/pitcher", "camera/roi")),
+        Protected(("estimator",), PUBLISH, ("estimator/estimate",)),
     ]
     own = []
     for name in identities:
-        own.append(Protected(name, PUBLISH, (f"clock/ack/{name}", f"health/{name}")))
-        own.append(Protected(name, ("liveliness_token",), (f"alive/{name}",)))
+        own.append(Protected((name,), PUBLISH, (f"clock/ack/{name}", f"health/{name}")))
+        own.append(Protected((name,), ("liveliness_token",), (f"alive/{name}",)))
     return fixed + own
 
 
@@ -112,8 +117,15 @@ def router_user(role: str) -> str:
 
 
 def role_identities(role: str) -> list[str]:
-    """The client identities whose sessions connect to the router of ``role``."""
-    return [*_roles()[role], OPERATOR]
+    """The client identities whose sessions connect to the router of ``role``.
+
+    A role that runs both the simulator and the bridge may run them with ``--backend c4g``,
+    which adds the C4G emulator (:func:`services.launcher.with_backend`).
+    """
+    names = list(_roles()[role])
+    if {"sim", "bridge"} <= set(names):
+        names.append(C4G_EMULATOR)
+    return [*names, OPERATOR]
 
 
 @dataclass(frozen=True)
@@ -158,12 +170,12 @@ def access_control(role: str, sec: Secrets) -> dict[str, Any]:
     policies: list[dict[str, Any]] = [{"rules": ["allow-bc"],
                                        "subjects": [s["id"] for s in subjects]}]
     for i, p in enumerate(protected_streams([*_services(), OPERATOR])):
-        denied = [f"user-{n}" for n in local if n != p.owner]
-        if p.owner in local:
+        denied = [f"user-{n}" for n in local if n not in p.owners]
+        if set(p.owners) & set(local):
             denied += remote_subjects
         if not denied:  # zenoh refuses empty lists
             continue
-        rid = f"only-{p.owner}-{i}"
+        rid = f"only-{'-'.join(p.owners)}-{i}"
         rules.append({"id": rid, "permission": "deny", "flows": ["ingress"],
                       "messages": list(p.messages), "key_exprs": p.key_exprs()})
         policies.append({"rules": [rid], "subjects": denied})

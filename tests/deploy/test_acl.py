@@ -116,6 +116,8 @@ def test_session_without_valid_credentials_cannot_connect(secured: tuple[Path, s
     ("robot/joint_cmd", "controller", "operator"),
     ("hand/cmd", "controller", "bridge"),
     ("sim/joint_ref", "bridge", "controller"),
+    ("sim/joint_ref", "c4g_emulator", "vision"),
+    ("robot/joint_cmd", "controller", "c4g_emulator"),
     ("sim/truth", "sim", "estimator"),
     ("clock/ack/bridge", "bridge", "controller"),
 ])
