@@ -166,16 +166,21 @@ def run_endurance(throws: int, seed: int, out: Path, profile: str = "best",
     crashed: str | None = None
     t0 = time.monotonic()
 
+    last_line: list[str] = [""]
+
     def progress(line: str) -> None:
+        last_line[0] = line
+
+    def on_result(result: ThrowResult) -> None:
+        mon.on_result(result)
         n = len(mon.samples)
         if n % 10 == 0 or n <= 3:
-            last = mon.samples[-1] if mon.samples else {}
-            rss = sum(last.get("rss_kib", {}).values()) / 1024.0
-            print(f"{line}  rss total {rss:.0f} MiB", flush=True)
+            rss = sum(mon.samples[-1]["rss_kib"].values()) / 1024.0
+            print(f"{last_line[0]}  rss total {rss:.0f} MiB", flush=True)
 
     try:
         campaign = run_campaign(throws, seed, out, profile, in_process=False,
-                                progress=progress, on_result=mon.on_result,
+                                progress=progress, on_result=on_result,
                                 on_start=mon.attach)
     except RuntimeError as exc:  # a service exited: that is the finding
         crashed = str(exc)
