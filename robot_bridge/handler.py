@@ -11,7 +11,9 @@ Each round 0 first calls the backend's :meth:`~robot_bridge.backend.RobotBackend
 cycle that does not come publishes no joint state). When the backend reports a link fault
 (:meth:`~robot_bridge.backend.RobotBackend.fault`: the robot drives off) the limit core is
 halted: a defined stop at the acceleration limits, commands ignored, mode ``stopping`` then
-``stopped``, logged once with its cause, until the next episode finds the link running.
+``stopped``, logged once with its cause, until the link runs again (a new handshake: the
+bridge then holds the robot where it is, at rest, and takes fresh commands) or the next
+episode finds it running.
 """
 
 from __future__ import annotations
@@ -112,7 +114,11 @@ class BridgeHandler(ServiceHandler):
         fault = self.backend.fault()
         if fault == self._link_fault:
             return
-        self._link_fault = fault
+        was, self._link_fault = self._link_fault, fault
+        if fault is None and was is not None:  # the link was opened again (a new handshake)
+            self._synced = False  # hold where the robot is, at rest, until fresh commands
+            log_event(_log, logging.INFO, "robot link back: holding position", step=step,
+                      after=was)
         if fault is not None:
             self.link_faults += 1
             detail = getattr(self.backend, "last_error", None)

@@ -40,6 +40,11 @@ def _up(ns: argparse.Namespace) -> int:
 
         raise ConfigError("--backend c4g runs in lockstep only (the emulator's axes are the "
                           "simulator's); drop --clock wall")
+    if ns.backend == "c4g-robot" and ns.clock != "wall":
+        from services.errors import ConfigError
+
+        raise ConfigError("--backend c4g-robot drives a real C4G every 2 ms: use --clock wall")
+    service_configs = _service_configs(ns.service_config)
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
     services = [s for s in ROLES[ns.role] if available(s)]
@@ -53,7 +58,8 @@ def _up(ns: argparse.Namespace) -> int:
     spec = ServiceSpec(endpoint, clock=ns.clock, robot=ns.robot, backend=ns.backend,
                        c4g_port=free_udp_port() if ns.backend == "c4g" else None,
                        participants=everyone if ns.role != "all" else (),
-                       sim_set=ns.sim_set, record=ns.record, configs=configs)
+                       sim_set=ns.sim_set, record=ns.record, configs=configs,
+                       service_configs=service_configs)
     launch = Launch(run_dir)
     print(f"run folder: {run_dir}")
     try:
@@ -84,6 +90,27 @@ def _up(ns: argparse.Namespace) -> int:
         codes = launch.stop()
         bad = {n: c for n, c in codes.items() if c not in (0, None, -15)}
         print("stopped" + (f" (exit codes {bad})" if bad else ""), flush=True)
+
+
+def _service_configs(items: list[str]) -> dict[str, Path]:
+    """``NAME=FILE`` flags as a mapping; a bad name or a missing file fails at start.
+
+    Raises:
+        ConfigError: naming the flag at fault.
+    """
+    from services.errors import ConfigError
+    from services.launcher import SERVICE_MODULES
+
+    out: dict[str, Path] = {}
+    for item in items:
+        name, sep, file = item.partition("=")
+        if not sep or name not in SERVICE_MODULES:
+            raise ConfigError(f"--service-config {item!r}: expected NAME=FILE with NAME one "
+                              f"of {', '.join(SERVICE_MODULES)}")
+        if not Path(file).is_file():
+            raise ConfigError(f"--service-config {item!r}: no such file {file}")
+        out[name] = Path(file)
+    return out
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -195,9 +222,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "for every session and access control on the router")
     up.add_argument("--robot", default="smartsix")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
-    up.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
+    up.add_argument("--backend", choices=("mujoco", "c4g", "c4g-robot"), default="mujoco",
                     help="robot backend of the bridge: c4g drives the simulated robot over "
-                    "C4G Open through the C4G emulator (free loopback UDP port, lockstep)")
+                    "C4G Open through the C4G emulator (free loopback UDP port, lockstep); "
+                    "c4g-robot drives a real C4G in real time (--clock wall, the C4G's "
+                    "address in the bridge's --service-config, deploy/bridge-c4g.json5)")
+    up.add_argument("--service-config", action="append", default=[], metavar="NAME=FILE",
+                    help="a service's JSON5 config, e.g. bridge=deploy/bridge-c4g.json5")
     up.set_defaults(func=_up)
 
     th = sub.add_parser("throw", help="inject one throw into a running system")

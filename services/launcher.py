@@ -42,7 +42,10 @@ LOCKSTEP_ROUNDS = (("c4g_emulator", "bridge", "vision", "estimator"), ("controll
 (listed before the bridge: in process it sends the step's C4G packet before the bridge
 waits for it)."""
 
-BACKENDS = ("mujoco", "c4g")
+BACKENDS = ("mujoco", "c4g", "c4g-robot")
+"""Robot backends of the bridge: the simulator's robot over Zenoh; the C4G Open link to the
+C4G emulator backed by the simulator (lockstep); the C4G Open link to a real C4G (or the
+stand-alone emulator, :mod:`robot_bridge.c4g.standalone`) in real time."""
 
 
 def with_backend(services: list[str], backend: str) -> list[str]:
@@ -60,6 +63,11 @@ def with_backend(services: list[str], backend: str) -> list[str]:
         raise ConfigError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     if backend == "mujoco":
         return list(services)
+    if backend == "c4g-robot":
+        if "sim" in services:
+            raise ConfigError("--backend c4g-robot drives a real C4G: run a role without the "
+                              "simulator (e.g. control-pc-nosim)")
+        return list(services)
     if not {"sim", "bridge"} <= set(services):
         raise ConfigError("--backend c4g: the simulator and the bridge must run on this host "
                           "(the C4G emulator links them over loopback UDP)")
@@ -76,7 +84,14 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 
 
 def backend_args(name: str, backend: str, c4g_port: int | None) -> list[str]:
-    """Extra flags of service ``name`` for robot ``backend`` (C4G: server and emulator port)."""
+    """Extra flags of service ``name`` for robot ``backend`` (C4G: server and emulator port).
+
+    ``c4g-robot``: the bridge's C4G server address is the lab's, from its service config
+    (``c4g.host``, ``c4g.port``; ``deploy/bridge-c4g.json5``) unless ``c4g_port`` is given.
+    """
+    if backend == "c4g-robot" and name == "bridge":
+        port = [] if c4g_port is None else ["--set", f"c4g.port={c4g_port}"]
+        return ["--set", "backend=c4g", *port]
     if backend != "c4g" or c4g_port is None:
         return []
     if name == "bridge":
@@ -244,7 +259,8 @@ class ServiceSpec:
     profile: str | None = None  # controller profile and estimator method ("best"/"paper")
     sim_set: Sequence[str] = ()  # --set overrides of the simulator
     record: Path | None = None  # the dashboard's --save file
-    configs: Mapping[str, Path] = field(default_factory=dict)  # per-service --config
+    configs: Mapping[str, Path] = field(default_factory=dict)  # per-service --config (Zenoh)
+    service_configs: Mapping[str, Path] = field(default_factory=dict)  # --service-config
     extra: Mapping[str, Sequence[str]] = field(default_factory=dict)  # per-service flags
 
     def argv(self, name: str, started: Sequence[str] = ()) -> list[str]:
@@ -255,6 +271,8 @@ class ServiceSpec:
         argv += backend_args(name, self.backend, self.c4g_port)
         if name in self.configs:
             argv += ["--config", str(self.configs[name])]
+        if name in self.service_configs:
+            argv += ["--service-config", str(self.service_configs[name])]
         if name == "sim":  # (the simulator ignores the participants with --clock wall)
             argv += ["--participants", rounds_arg(list(self.participants or started))]
             argv += [f"--set={s}" for s in self.sim_set]

@@ -45,6 +45,7 @@ from robot_bridge.c4g.packets import (
     INIT_SIZE,
     MAX_OPEN_AXES,
     NOT_OPEN,
+    SEQ_MAX,
     SYNC_REPLY_SIZE,
     AxisIn,
     AxisOut,
@@ -320,6 +321,10 @@ class C4gSession:
         if _is_client_restart(data):
             self.phase, self._syncs = Phase.INIT, 0
             return echo(data)
+        if self._is_new_handshake(pkt):  # the C4G was restarted: its sync packets again
+            self.counters["restarts"] = self.counters.get("restarts", 0) + 1
+            self._restart()
+            return self._handshake(data)
         self._raised = None
         self._check_timing(pkt.header.seq, t)
         self._last_seq, self._last_t = pkt.header.seq, t
@@ -336,6 +341,15 @@ class C4gSession:
         self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised)
         self.counters["cycles"] += 1
         return reply.pack()
+
+    def _is_new_handshake(self, pkt: C4gPacket) -> bool:
+        """Sequence number 1, every axis in monitor mode, and not the wrap after 0x7FFF.
+
+        A restarted C4G (power cycle, its open-mode program restarted) begins the full
+        handshake again while this side is still running the old link.
+        """
+        return (pkt.header.seq == 1 and self._last_seq != SEQ_MAX
+                and all(a.mode == Mode.MONITOR for a in pkt.axes))
 
     def _check_timing(self, seq: int, t: float) -> None:
         if self._last_seq is None or self._last_t is None:
