@@ -9,6 +9,18 @@ round trip of typed messages (a Zenoh query to an echo queryable on the vision h
 runs a short lockstep campaign. The round-trip figures go to ``cross_host_latency.json``
 in the test's tmp folder. Needs root and iproute2 (``ip``); skipped otherwise.
 
+Then the link between the hosts is really cut (``ip link set <veth> down`` on the vision
+host's end, ``up`` again later) during a throw: once for 1 s, shorter than the simulator's
+lockstep acknowledgement timeout (2 s), and once for 3 s, longer than it. The long cut loses
+vision (logged by the simulator with its cause, the fault named in the result) and the
+robot comes to a defined stop (no joint limit crossed, every acceleration within its limit,
+at rest). The short one ends either way: TCP's retransmission backoff brings the link back
+either at once (lockstep only stalls, the throw is the uncut one exactly) or about 1 s
+after the veth is up, which makes the stall reach the timeout (vision lost, as above).
+Then the next throw, with nothing restarted, is caught again and equals the uncut one. The
+figures (stall, resumption after the link is back, liveliness changes, the TCP connection
+before and after) are printed and go to ``link_cuts.json``.
+
 This file is also the driver and the echo (``python -m tests.deploy.test_netns echo|drive``).
 """
 
@@ -16,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
+import itertools
 import json
 import os
 import re
@@ -24,8 +38,14 @@ import signal
 import statistics
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 ROBOT = "smartsix"
@@ -33,6 +53,10 @@ ECHO_KEY = f"bc/{ROBOT}/test/echo"
 SUBNET = ("10.231.0.1", "10.231.0.2")  # vision, control
 PORT = 7447
 PARTICIPANTS = ["sim", "bridge", "vision", "estimator", "controller"]
+ACK_TIMEOUT_S = 2.0  # [s] the simulator's default --ack-timeout
+CUTS_S = (1.0, 3.0)  # [s] link cuts: shorter, then longer than the timeout
+CUT_SEED = 0  # thrown during each cut and after the long one (caught uncut)
+CUT_AFTER = 20  # truth samples (10 ms apart) after the release before the cut
 
 
 # ----------------------------------------------------------------- run inside the hosts
@@ -72,8 +96,176 @@ def echo(config: Path) -> int:
     return 0
 
 
-def drive(config: Path, n_ping: int, throws: int, seed: int, out: Path) -> int:
-    """Wait for every service, measure the round trip, run the throws; JSON to ``out``."""
+class Watch:
+    """What the control host sees of one throw, each stamped with its arrival (monotonic).
+
+    The simulator's joint sensor, vision's lockstep acknowledgements (the only stream that
+    crosses the link from the vision host), the simulator's health, the controller's phases
+    and every liveliness change.
+    """
+
+    def __init__(self, session: Any, keys: Any) -> None:
+        from schemas.clock import LockstepAck
+        from schemas.health import ControllerStatus, ServiceHealth
+        from schemas.robot import JointState
+        from schemas.truth import GroundTruth
+        from services.codec import decode
+
+        self.lock = threading.Lock()
+        self.flight = threading.Event()
+        self.cut_after = CUT_AFTER
+        self.reset()
+
+        def on_sensor(sample: Any) -> None:
+            msg = decode(JointState, sample.payload.to_bytes())
+            with self.lock:
+                self.sensor.append((time.monotonic(), msg))
+
+        def on_ack(sample: Any) -> None:
+            decode(LockstepAck, sample.payload.to_bytes())
+            with self.lock:
+                self.acks.append(time.monotonic())
+
+        def on_health(sample: Any) -> None:
+            h = decode(ServiceHealth, sample.payload.to_bytes())
+            if h.state == "degraded":
+                with self.lock:
+                    self.degraded.append(h.detail)
+
+        def on_status(sample: Any) -> None:
+            with self.lock:
+                self.phases.add(decode(ControllerStatus, sample.payload.to_bytes()).phase)
+
+        def on_truth(sample: Any) -> None:
+            if decode(GroundTruth, sample.payload.to_bytes()).phase == "flight":
+                self.flight_n += 1
+                if self.flight_n >= self.cut_after:
+                    self.flight.set()
+
+        def on_alive(sample: Any) -> None:
+            with self.lock:
+                self.alive.append((time.monotonic(), str(sample.kind).rsplit(".", 1)[-1],
+                                   str(sample.key_expr).rsplit("/", 1)[-1]))
+
+        self.subs = [session.declare_subscriber(keys.sim_joint_sensor, on_sensor),
+                     session.declare_subscriber(keys.clock_ack("vision"), on_ack),
+                     session.declare_subscriber(keys.health("sim"), on_health),
+                     session.declare_subscriber(keys.controller_status, on_status),
+                     session.declare_subscriber(keys.truth, on_truth),
+                     session.liveliness().declare_subscriber(keys.alive_all, on_alive)]
+
+    def reset(self) -> None:
+        with self.lock:
+            self.sensor: list[tuple[float, Any]] = []
+            self.acks: list[float] = []
+            self.degraded: list[str] = []
+            self.phases: set[str] = set()
+            self.alive: list[tuple[float, str, str]] = []
+            self.flight_n = 0
+            self.flight.clear()
+
+
+def _gaps(times: list[float], n: int = 3) -> list[tuple[float, float]]:
+    """The ``n`` longest gaps between consecutive arrivals: (length [s], start), longest first."""
+    gaps = [(b - a, a) for a, b in itertools.pairwise(times)]
+    return sorted(gaps, reverse=True)[:n]
+
+
+def _gap_within(times: list[float], start: float, end: float) -> float:
+    """The longest gap between consecutive arrivals that began in [start, end] [s]."""
+    return max((b - a for a, b in itertools.pairwise(times) if start <= a <= end),
+               default=0.0)
+
+
+def _tcp_links(peer: str) -> list[str]:
+    """This host's established TCP connections to ``peer``: 'local peer' plus ss's retrans."""
+    if shutil.which("ss") is None:
+        return []
+    r = subprocess.run(["ss", "-tnHi", "state", "established", "dst", peer],
+                       capture_output=True, text=True, timeout=10)
+    out: list[str] = []
+    for line in r.stdout.splitlines():
+        f = line.split()
+        if not line[:1].isspace() and len(f) >= 4:
+            out.append(f"{f[-2]} {f[-1]}")
+        elif out:
+            m = re.search(r"\sretrans:(\S+)", line)  # now/total retransmitted segments
+            out[-1] += f" retrans:{m.group(1) if m else '0'}"
+    return out
+
+
+def cut_throw(session: Any, keys: Any, watch: Watch, seed: int, cut_s: float,
+              cut_ns: str, cut_dev: str) -> dict[str, Any]:
+    """One throw; ``cut_s`` > 0: the link is down that long from ``CUT_AFTER`` into the flight."""
+    from services.throw_client import request_throw
+
+    watch.reset()
+    times: dict[str, float] = {}
+
+    def cut() -> None:
+        if not watch.flight.wait(60.0):
+            return
+        times["down"] = time.monotonic()
+        _ip("-n", cut_ns, "link", "set", "dev", cut_dev, "down")
+        time.sleep(cut_s)  # the fault itself lasts this long (not a synchronisation)
+        _ip("-n", cut_ns, "link", "set", "dev", cut_dev, "up")
+        times["up"] = time.monotonic()
+
+    tcp_before = _tcp_links(SUBNET[0])
+    worker = threading.Thread(target=cut, daemon=True) if cut_s > 0 else None
+    if worker is not None:
+        worker.start()
+    t0 = time.monotonic()
+    r = request_throw(session, keys, seed=seed, timeout_s=120.0)
+    wall = time.monotonic() - t0
+    if worker is not None:
+        worker.join(timeout=30.0)
+    time.sleep(0.2)  # the throw's last sensor samples and health report
+    with watch.lock:
+        sensor = list(watch.sensor)
+        acks = list(watch.acks)
+        alive = list(watch.alive)
+        degraded = list(watch.degraded)
+        phases = sorted(watch.phases)
+    arrivals = [t for t, _ in sensor]
+    down, up = times.get("down"), times.get("up")
+    # the stall: the simulator's stepping (its joint sensor, one sample a step) paused by the
+    # cut: the longest pause that began while the link was down
+    stall = ack_gap = 0.0
+    if down is not None:
+        stall = _gap_within(arrivals, down - 0.1, up if up is not None else down + 60.0)
+        ack_gap = _gap_within(acks, down - 0.1, up if up is not None else down + 60.0)
+    rec: dict[str, Any] = {
+        "seed": r.seed, "cut_s": cut_s, "outcome": r.outcome, "miss_distance_m": r.miss_distance,
+        "fault": r.fault, "joint_limit_violations": r.joint_limit_violations, "wall_s": wall,
+        "sensor_stall_s": stall, "vision_ack_gap_s": ack_gap, "controller_phases": phases,
+        # the router link's TCP connection(s) to the vision host, before and after
+        "tcp_before": tcp_before, "tcp_after": _tcp_links(SUBNET[0]),
+        # the longest pauses of the whole throw, when they began (after the request) [s]
+        "longest_sensor_gaps": [(round(g, 3), round(a - t0, 3)) for g, a in _gaps(arrivals)],
+        "sim_degraded": sorted(set(degraded)),
+        "liveliness": [(round(t - t0, 3), kind, name) for t, kind, name in alive],
+        "samples": [{"step": m.step, "q": list(m.q), "qd": list(m.qd)} for _, m in sensor]}
+    if down is not None:
+        rec["down_at_s"] = down - t0
+        if up is not None:
+            rec["down_for_s"] = up - down
+            rec["first_vision_ack_after_up_s"] = next((t - up for t in acks if t >= up), None)
+            rec["first_sensor_after_up_s"] = next((t - up for t, _ in sensor if t >= up), None)
+        rec["cut_done"] = not (worker is not None and worker.is_alive()) and up is not None
+    print(f"throw seed={r.seed} cut={cut_s:g} s: {r.outcome} miss={r.miss_distance:.3f} m "
+          f"in {wall:.1f} s, sensor stall {stall:.2f} s, vision ack gap {ack_gap:.2f} s, "
+          f"fault: {r.fault}", flush=True)
+    return rec
+
+
+def drive(config: Path, n_ping: int, throws: int, seed: int, out: Path,
+          cuts: tuple[float, ...] = (), cut_ns: str = "", cut_dev: str = "") -> int:
+    """Wait for every service, measure the round trip, run the throws; JSON to ``out``.
+
+    With ``cuts``: then one throw of ``CUT_SEED`` with the link cut for each duration, and
+    one more after the last cut.
+    """
     from schemas.keys import Keys
     from schemas.robot import JointState
     from services.codec import decode, encode
@@ -104,7 +296,12 @@ def drive(config: Path, n_ping: int, throws: int, seed: int, out: Path) -> int:
             results.append({"seed": r.seed, "outcome": r.outcome,
                             "miss_distance_m": r.miss_distance})
             print(f"throw seed={r.seed} {r.outcome} miss={r.miss_distance:.3f} m", flush=True)
-    lat = {"samples": len(rtt_us)}
+        cut_runs: list[dict[str, Any]] = []
+        if cuts:
+            watch = Watch(s, keys)
+            for cut_s in (*cuts, 0.0):
+                cut_runs.append(cut_throw(s, keys, watch, CUT_SEED, cut_s, cut_ns, cut_dev))
+    lat: dict[str, float] = {"samples": len(rtt_us)}
     if rtt_us:
         rtt_us.sort()
         lat |= {"rtt_p50_us": statistics.median(rtt_us),
@@ -112,6 +309,8 @@ def drive(config: Path, n_ping: int, throws: int, seed: int, out: Path) -> int:
                 "rtt_max_us": rtt_us[-1],
                 "one_way_p50_us_est": statistics.median(rtt_us) / 2}
     out.write_text(json.dumps({"latency": lat, "throws": results}, indent=2) + "\n")
+    if cuts:
+        (out.parent / "link_cuts.json").write_text(json.dumps(cut_runs) + "\n")
     return 0
 
 
@@ -169,15 +368,70 @@ def _kill_leftovers(ns: str) -> None:
             os.kill(int(pid), signal.SIGKILL)
 
 
-def test_campaign_across_two_namespaced_hosts(tmp_path: Path):
-    """A 2-throw lockstep campaign is caught across the veth link; latency is reported."""
-    import pytest
+@dataclass
+class Hosts:
+    """The two namespaced hosts, their `ballcatch up` processes and the echo."""
 
+    tmp: Path
+    vis_ns: str
+    ctl_ns: str
+    veth: tuple[str, str]  # vision's end, control's end
+    secrets: Path
+    procs: list[subprocess.Popen[bytes]]
+
+    def drive(self, out: Path, *extra: str, timeout_s: float) -> subprocess.CompletedProcess[str]:
+        """Run the driver on the control host; fails the test with every log if it fails."""
+        import pytest
+
+        try:
+            driver = subprocess.run(
+                ["ip", "netns", "exec", self.ctl_ns, sys.executable, "-m",
+                 "tests.deploy.test_netns", "drive", "--config",
+                 str(self.secrets / "control-pc" / "operator.json5"), "--out", str(out),
+                 *extra],
+                cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
+                text=True, timeout=timeout_s)
+        except subprocess.TimeoutExpired as exc:
+            pytest.fail(f"driver ran past {timeout_s} s: {exc.stdout!r} {exc.stderr!r}"
+                        + self.logs())
+        assert driver.returncode == 0, driver.stdout + driver.stderr + self.logs()
+        return driver
+
+    def logs(self) -> str:
+        return "\n".join(f"--- {f.relative_to(self.tmp)}\n{f.read_text(errors='replace')[-3000:]}"
+                         for f in sorted(self.tmp.rglob("*.log")))
+
+    def events(self, role: str, service: str) -> list[dict[str, Any]]:
+        """The JSON log lines of one service of one host's run."""
+        out = []
+        for f in (self.tmp / role).glob(f"*/{service}.log"):
+            for line in f.read_text(errors="replace").splitlines():
+                with contextlib.suppress(json.JSONDecodeError):
+                    ev = json.loads(line)
+                    if isinstance(ev, dict):
+                        out.append(ev)
+        return out
+
+
+@functools.cache
+def _reference(seed: int) -> tuple[str, float]:
+    """The one-process lockstep result of ``seed``: (outcome, miss distance)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the vision camera renders headless
+    from services.campaign import in_process_results
+
+    (ref,) = list(in_process_results([seed], "best"))
+    return ref.outcome, ref.miss_distance
+
+
+@pytest.fixture(scope="module")
+def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hosts]:
+    """Both hosts up: the vision role in one namespace, the control role in the other."""
     reason = _skip_reason()
     if reason:
         pytest.skip(reason)
     from services.security import generate
 
+    tmp_path = tmp_path_factory.mktemp("netns")
     tag = str(os.getpid() % 100000)
     vis_ns, ctl_ns = f"bc-vis-{tag}", f"bc-ctl-{tag}"
     veth = (f"bcv{tag}", f"bcc{tag}")
@@ -212,34 +466,7 @@ def test_campaign_across_two_namespaced_hosts(tmp_path: Path):
         procs.append(_in_ns(vis_ns, ["-m", "tests.deploy.test_netns", "echo", "--config",
                                      str(secrets / "vision-pc" / "operator.json5")],
                             tmp_path / "echo.log"))
-        out = tmp_path / "cross_host_latency.json"
-        driver = subprocess.run(
-            ["ip", "netns", "exec", ctl_ns, sys.executable, "-m", "tests.deploy.test_netns",
-             "drive", "--config", str(secrets / "control-pc" / "operator.json5"),
-             "--throws", "2", "--out", str(out)],
-            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
-            text=True, timeout=150)
-        logs = "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
-                         for f in sorted(tmp_path.glob("*.log")))
-        assert driver.returncode == 0, driver.stdout + driver.stderr + logs
-        data = json.loads(out.read_text())
-        outcomes = [t["outcome"] for t in data["throws"]]
-        lat = data["latency"]
-        print(f"\ncross-host (veth, two secured routers) typed-query round trip: "
-              f"p50 {lat.get('rtt_p50_us', float('nan')):.0f} us, "
-              f"p90 {lat.get('rtt_p90_us', float('nan')):.0f} us over {lat['samples']} "
-              f"samples; outcomes {outcomes}; figures in {out}")
-        assert len(outcomes) == 2
-        assert sum(o in ("caught", "intercepted") for o in outcomes) >= 1, outcomes
-        # lockstep across the link: the first throw is exactly the one-process result
-        from services.campaign import in_process_results
-
-        (ref,) = list(in_process_results([0], "best"))
-        assert (data["throws"][0]["outcome"], data["throws"][0]["miss_distance_m"]) == (
-            ref.outcome, ref.miss_distance)
-        assert lat["samples"] >= 50
-        # the vision service really ran on the other host, its router linked to ours
-        assert re.search(r"started: vision", (tmp_path / "vision-up.log").read_text())
+        yield Hosts(tmp_path, vis_ns, ctl_ns, veth, secrets, procs)
     finally:
         for p in reversed(procs):
             _stop(p)
@@ -248,6 +475,120 @@ def test_campaign_across_two_namespaced_hosts(tmp_path: Path):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
         # deleting a namespace deletes the veth end inside it, and with it the peer
         subprocess.run(["ip", "link", "del", veth[0]], capture_output=True, timeout=10)
+
+
+def test_campaign_across_two_namespaced_hosts(hosts: Hosts) -> None:
+    """A 2-throw lockstep campaign is caught across the veth link; latency is reported."""
+    out = hosts.tmp / "cross_host_latency.json"
+    hosts.drive(out, "--throws", "2", timeout_s=150)
+    data = json.loads(out.read_text())
+    outcomes = [t["outcome"] for t in data["throws"]]
+    lat = data["latency"]
+    print(f"\ncross-host (veth, two secured routers) typed-query round trip: "
+          f"p50 {lat.get('rtt_p50_us', float('nan')):.0f} us, "
+          f"p90 {lat.get('rtt_p90_us', float('nan')):.0f} us over {lat['samples']} "
+          f"samples; outcomes {outcomes}; figures in {out}")
+    assert len(outcomes) == 2
+    assert sum(o in ("caught", "intercepted") for o in outcomes) >= 1, outcomes
+    # lockstep across the link: the first throw is exactly the one-process result
+    assert (data["throws"][0]["outcome"], data["throws"][0]["miss_distance_m"]) == (
+        _reference(0))
+    assert lat["samples"] >= 50
+    # the vision service really ran on the other host, its router linked to ours
+    assert re.search(r"started: vision", (hosts.tmp / "vision-up.log").read_text())
+
+
+def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
+    """The link between the hosts is cut during a throw: a defined end, then a catch again.
+
+    Seed ``CUT_SEED`` is thrown with the link down for 1 s, then for 3 s (the vision host's
+    end of the veth set down, then up; nothing else is touched), then once more with the link
+    back. Each cut throw ends with a judged result: either lockstep waited the cut out (the
+    throw is the uncut one exactly, nothing lost) or vision was lost: the simulator logs it
+    with its cause, the result names it, and the robot comes to a defined stop (no joint
+    limit crossed, every acceleration within its limit, at rest at the end). A 3 s cut is
+    longer than the acknowledgement timeout, so always the latter. The last throw, with no
+    process restarted on either host, is caught and equals the uncut throw.
+    """
+    from schemas.robot import JointState
+    from schemas.throw import ThrowResult
+    from tests.system.test_faults import check_defined_stop
+
+    extra = ["--ping", "0", "--throws", "0", "--cut-ns", hosts.vis_ns, "--cut-dev",
+             hosts.veth[0]]
+    for c in CUTS_S:
+        extra += ["--cut", str(c)]
+    lost_before = len(_events(hosts, "lockstep participant lost"))
+    rejoined_before = len(_events(hosts, "lockstep participant rejoined"))
+    t0 = time.monotonic()
+    hosts.drive(hosts.tmp / "cuts_latency.json", *extra, timeout_s=240)
+    runs = json.loads((hosts.tmp / "link_cuts.json").read_text())
+    print(f"\nlink cuts ({time.monotonic() - t0:.0f} s; details in "
+          f"{hosts.tmp / 'link_cuts.json'}):")
+    for r in runs:
+        print(f"  cut {r['cut_s']:g} s (down {r.get('down_for_s', 0.0):.2f} s): "
+              f"{r['outcome']} miss {r['miss_distance_m']:.3f} m in {r['wall_s']:.1f} s; "
+              f"stepping stalled {r['sensor_stall_s']:.2f} s, vision's acks silent "
+              f"{r['vision_ack_gap_s']:.2f} s, the first {_s(r.get('first_vision_ack_after_up_s'))}"
+              f" after the link was up; longest pauses {r['longest_sensor_gaps']} (s, at s); "
+              f"liveliness changes {r['liveliness']}; TCP to the vision host "
+              f"{r['tcp_before']} -> {r['tcp_after']}; fault: {r['fault']}")
+
+    def result(r: dict[str, Any]) -> ThrowResult:
+        return ThrowResult(stamp=0.0, seq=0, source="sim", throw_id=0, seed=r["seed"],
+                           outcome=r["outcome"], miss_distance=r["miss_distance_m"],
+                           release_pos=(0, 0, 0), release_vel=(0, 0, 0),
+                           arrival_point=(0, 0, 0), flight_time=0.0, arrival_time=0.0,
+                           joint_limit_violations=r["joint_limit_violations"], fault=r["fault"])
+
+    def samples(r: dict[str, Any]) -> list[JointState]:
+        return sorted((JointState(stamp=0.0, seq=i, source="sim", step=m["step"],
+                                  q=tuple(m["q"]), qd=tuple(m["qd"]))
+                       for i, m in enumerate(r["samples"])), key=lambda m: m.step)
+
+    ref = _reference(CUT_SEED)
+    *cut_runs, after = runs
+    assert [r["cut_s"] for r in cut_runs] == list(CUTS_S)
+    for r in runs:
+        check_defined_stop(result(r), samples(r))
+    faulted = 0
+    for r in cut_runs:
+        assert r["cut_done"] and r["down_for_s"] >= r["cut_s"], r["cut_s"]
+        # the cut really held the system up (the simulator waits for vision's acknowledgement)
+        assert r["sensor_stall_s"] >= 0.8 * min(r["cut_s"], ACK_TIMEOUT_S), r["sensor_stall_s"]
+        if r["fault"] is None:  # waited out: the throw is the uncut one
+            assert (r["outcome"], r["miss_distance_m"]) == ref
+            assert not r["sim_degraded"]
+        else:  # vision lost, the rest went on without it at the timeout: a defined stop
+            faulted += 1
+            assert "'vision'" in r["fault"] and "no acknowledgement" in r["fault"], r["fault"]
+            assert any("lost vision" in d for d in r["sim_degraded"]), r["sim_degraded"]
+            assert "stopped" in r["controller_phases"]  # its own stop on stale measurements
+            assert r["sensor_stall_s"] < ACK_TIMEOUT_S + 1.0
+    assert cut_runs[-1]["fault"] is not None  # longer than the timeout
+    # logged on the control host with its cause: no acknowledgement, the token still there
+    lost = _events(hosts, "lockstep participant lost")[lost_before:]
+    assert [e.get("participant") for e in lost] == ["vision"] * faulted, lost
+    for e in lost:
+        assert "no acknowledgement" in str(e["cause"]) and "present" in str(e["state"]), e
+    # the link back, nothing restarted: vision rejoined, the next throw is the uncut one
+    rejoined = _events(hosts, "lockstep participant rejoined")[rejoined_before:]
+    assert [e.get("participant") for e in rejoined] == ["vision"] * faulted, rejoined
+    assert (after["outcome"], after["miss_distance_m"]) == ref and after["fault"] is None
+    assert after["outcome"] in ("caught", "intercepted")
+    assert [p.poll() for p in hosts.procs] == [None] * len(hosts.procs), hosts.logs()
+    for role in ("control", "vision"):  # no service of either host was restarted or exited
+        up_log = (hosts.tmp / f"{role}-up.log").read_text()
+        assert "exited" not in up_log, up_log
+
+
+def _s(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.2f} s"
+
+
+def _events(hosts: Hosts, msg: str) -> list[dict[str, Any]]:
+    """The simulator's log lines ``msg`` (on the control host)."""
+    return [e for e in hosts.events("control", "sim") if e.get("msg") == msg]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -262,10 +603,15 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--throws", type=int, default=2)
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", type=Path, required=True)
+    d.add_argument("--cut", type=float, action="append", default=[], metavar="S",
+                   help="then cut the link this long during a throw (repeatable)")
+    d.add_argument("--cut-ns", default="", help="namespace of the veth end to cut")
+    d.add_argument("--cut-dev", default="", help="the veth end to cut")
     ns = p.parse_args(argv)
     if ns.cmd == "echo":
         return echo(ns.config)
-    return drive(ns.config, ns.ping, ns.throws, ns.seed, ns.out)
+    return drive(ns.config, ns.ping, ns.throws, ns.seed, ns.out, tuple(ns.cut), ns.cut_ns,
+                 ns.cut_dev)
 
 
 if __name__ == "__main__":
