@@ -163,4 +163,8 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         from controller_service.bench_loop import bench_loop
 
         return bench_loop(ns.seconds)
+    if what == "c4g":
+        from robot_bridge.bench_rt import bench_c4g
+
+        return bench_c4g(ns.seconds)
     raise ValueError(what)

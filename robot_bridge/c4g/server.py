@@ -163,6 +163,7 @@ class C4gSession:
         """Wait for the first sync packet (or, on a client restart, the init packet)."""
         self.cfg = cfg or C4gConfig()
         self.counters: dict[str, int] = {"cycles": 0, "faults": 0, "handshake_errors": 0,
+                                         "stale_reference": 0, "restarts": 0,
                                          **{f: 0 for f in FAULTS}}
         self.last_cycle: Cycle | None = None
         self._mode_request: int | None = None
@@ -322,7 +323,7 @@ class C4gSession:
             self.phase, self._syncs = Phase.INIT, 0
             return echo(data)
         if self._is_new_handshake(pkt):  # the C4G was restarted: its sync packets again
-            self.counters["restarts"] = self.counters.get("restarts", 0) + 1
+            self.counters["restarts"] += 1
             self._restart()
             return self._handshake(data)
         self._raised = None
@@ -333,8 +334,10 @@ class C4gSession:
         q, qd = setup.scales.to_si(pos), setup.scales.rate_to_si(vel)
         if self._hold is None:
             self._hold = np.array([a.actualPosition for a in pkt.axes])
-        if self._ref_q is not None and not self._ref_fresh and self.cfg.require_fresh_reference:
-            self._raise_fault("no_reference")
+        if self._ref_q is not None and not self._ref_fresh:
+            self.counters["stale_reference"] += 1  # answered with the previous cycle's
+            if self.cfg.require_fresh_reference:
+                self._raise_fault("no_reference")
         self._check_following(pkt, q)
         reply = self._reply(pkt)
         self._ref_fresh = False

@@ -238,3 +238,35 @@ def test_config_following_error_bound():
     assert s2.setup is not None
     np.testing.assert_allclose(s2.setup.following_error, (0.05, 0.15, 0.15, 0.15, 0.2, 0.2, 0.2),
                                rtol=1e-6)
+
+
+def test_restarted_c4g_is_taken_while_the_old_link_runs():
+    """Sync packets from seq 1 while running (a power-cycled C4G): a full new handshake."""
+    s = running_session()
+    s.handle(cycle_bytes(13), 0.0)
+    s.handle(cycle_bytes(13)[:-36], DT)  # a fault on the old link
+    assert s.faulted
+    running_session(s)  # 9 syncs from seq 1, init, 2 syncs
+    assert s.phase is Phase.RUNNING and not s.faulted and s.counters["restarts"] == 1
+    r = s.handle(cycle_bytes(13), 0.0)
+    assert len(r) == 264 and set(modes(r)) == {Mode.ABS_POSITION}
+
+
+def test_monitor_mode_wrap_to_1_is_not_a_restart():
+    """A C4G running in monitor mode wraps 0x7FFF -> 1: the link goes on."""
+    s = running_session()
+    s.handle(sync_bytes(0x7FFF), 0.0)
+    r = s.handle(sync_bytes(1), DT)
+    assert s.phase is Phase.RUNNING and s.counters["restarts"] == 0
+    assert len(r) == 264 and _seq(r) == 2
+
+
+def test_stale_reference_is_counted_even_when_allowed():
+    """A cycle answered with the previous cycle's reference is counted (the real-time bench)."""
+    s = C4gSession(C4gConfig(require_fresh_reference=False))
+    running_session(s)
+    s.handle(cycle_bytes(13), 0.0)
+    s.set_reference(Q0, np.zeros(7))
+    s.handle(cycle_bytes(14), DT)
+    s.handle(cycle_bytes(15), 2 * DT)  # no new reference in between
+    assert s.counters["stale_reference"] == 1 and not s.faulted
