@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -284,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ballcatch`` console script."""
     ns = build_parser().parse_args(argv)
+    # in-process runs render in this process: MuJoCo offscreen on the CPU unless told otherwise
+    os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         return int(ns.func(ns))
     except BallCatchError as exc:
