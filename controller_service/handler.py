@@ -20,7 +20,7 @@ import numpy as np
 from controller_service.config import ControllerConfig
 from controller_service.core import BallMeasurement as CoreBall
 from controller_service.core import ControllerCore, ControllerInput, Kinematics
-from estimator_service.ray_fit import drag_state_at
+from estimator_service.ray_fit import ballistic_state
 from schemas.base import Message
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus
@@ -34,7 +34,6 @@ from services.node import ZenohNode
 from services.rtloop import LoopStats, run_periodic, try_realtime
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
-PREDICT_STEP_S = 0.01  # [s] RK4 step of the drag model (same as the estimator's)
 
 
 class EstimateView:
@@ -52,12 +51,8 @@ class EstimateView:
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Ball position and velocity at ``t`` (drag model when the estimate has one)."""
-        tau = t - self.msg.t_ref
-        if self.msg.drag_k == 0.0:
-            p = self._x0[:3] + self._x0[3:] * tau + 0.5 * GRAVITY * tau * tau
-            return p, self._x0[3:] + GRAVITY * tau
-        x = drag_state_at(self._x0, self.msg.drag_k, GRAVITY, tau, PREDICT_STEP_S)
-        return x[:3], x[3:]
+        return ballistic_state(self._x0[:3], self._x0[3:], self.msg.drag_k, GRAVITY,
+                               t - self.msg.t_ref)
 
 
 class ControllerHandler(ServiceHandler):

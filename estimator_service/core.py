@@ -20,7 +20,7 @@ from estimator_service.paper import fit_paper
 from estimator_service.ray_fit import (
     BestFitter,
     _batch,
-    drag_state_at,
+    ballistic_state,
     ray_residuals,
     rk4_grid,
     vacuum_positions,
@@ -30,7 +30,6 @@ from estimator_service.rays import Observation, RayBuffer
 FloatArray = npt.NDArray[np.float64]
 
 _NAN3 = np.full(3, np.nan)
-_PREDICT_STEP = 0.01  # [s] RK4 step of EstimateResult.predict
 
 
 @dataclass(frozen=True)
@@ -61,14 +60,7 @@ class EstimateResult:
 
     def predict(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Ball position [m] and velocity [m/s] at time t from this estimate's model."""
-        tau = t - self.t_ref
-        if self.drag_k == 0.0:
-            p = self.p0 + self.v0 * tau + 0.5 * self.gravity * tau * tau
-            return p, self.v0 + self.gravity * tau
-        x = drag_state_at(
-            np.concatenate((self.p0, self.v0)), self.drag_k, self.gravity, tau, _PREDICT_STEP
-        )
-        return x[:3], x[3:]
+        return ballistic_state(self.p0, self.v0, self.drag_k, self.gravity, t - self.t_ref)
 
 
 @dataclass(frozen=True)

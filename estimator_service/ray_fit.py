@@ -167,6 +167,24 @@ def drag_state_at(x: FloatArray, k: float, g: FloatArray, tau: float, h: float) 
     return np.concatenate((P[0, -1], V[0, -1]))
 
 
+PREDICT_STEP_S = 0.01  # [s] RK4 step of `ballistic_state` (what an estimate's predict uses)
+
+
+def ballistic_state(
+    p0: FloatArray, v0: FloatArray, k: float, g: FloatArray, tau: float,
+    h: float = PREDICT_STEP_S,
+) -> tuple[FloatArray, FloatArray]:
+    """Ball position [m] and velocity [m/s] at tau [s] of the flight with (p0, v0) at 0.
+
+    Eq. (9) when the drag constant k [1/m] is 0, else the drag model a = g - k |v| v (RK4,
+    steps <= h): the model of a published estimate (``p0``, ``v0`` at ``t_ref``, ``drag_k``).
+    """
+    if k == 0.0:
+        return p0 + v0 * tau + 0.5 * g * tau * tau, v0 + g * tau
+    x = drag_state_at(np.concatenate((p0, v0)), k, g, tau, h)
+    return x[:3], x[3:]
+
+
 # ---------------------------------------------------------------------------------------------
 # residuals
 # ---------------------------------------------------------------------------------------------

@@ -2,10 +2,16 @@
 
 For each frame (in arrival order): the ball detector runs on the window the camera sent,
 with the tracker's prediction; the pitcher-hand tracker decides held / thrown; the ROI
-tracker plans the next window, which is requested from the camera. Each processed frame
-yields a :class:`~schemas.vision.BallMeasurement` stamped with the frame's exposure time,
-"not found" included. Frames of the wrong size, out of order or repeated are counted and
-skipped; the service keeps running.
+tracker plans the next window, which is requested from the camera. The newest trajectory
+estimate and measured joint state (from the estimator and the robot bridge) give the
+tracker its external prediction: the ball projected into the next exposure
+(:class:`~vision_service.feedback.EstimateProjector`). Each processed frame yields a
+:class:`~schemas.vision.BallMeasurement` stamped with the frame's exposure time, "not found"
+included. Frames of the wrong size, out of order or repeated are counted and skipped; the
+service keeps running.
+
+In lockstep the estimate and joint state used for a frame are those published before the
+current tick (the previous control step's at the latest), the same in one process or many.
 """
 
 from __future__ import annotations
@@ -16,15 +22,20 @@ from typing import Any
 
 import numpy as np
 
+from estimator_service.rays import CameraPoseModel
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader, Roi
+from schemas.estimate import TrajectoryEstimate
 from schemas.keys import Keys
+from schemas.robot import JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import Emitter, ServiceHandler, Sub
 from vision_service.config import VisionConfig
 from vision_service.detector import BallDetector, Detection, Prediction
+from vision_service.feedback import EstimateProjector
 from vision_service.intrinsics import normalise
 from vision_service.pitcher import PitcherHandTracker, ThrowState
+from vision_service.roi import Roi as RoiBox
 from vision_service.roi import RoiTracker
 
 
@@ -34,30 +45,51 @@ class VisionHandler(ServiceHandler):
     name = "vision"
     rounds = (0,)
 
-    def __init__(self, cfg: VisionConfig, keys: Keys, latest_only: bool = False) -> None:
-        """Build the detector, the ROI tracker and the pitcher-hand tracker."""
+    def __init__(self, cfg: VisionConfig, keys: Keys, latest_only: bool = False,
+                 kin: CameraPoseModel | None = None) -> None:
+        """Build the detector, the trackers and the estimate projector.
+
+        ``kin``: the camera pose model (default: a fresh
+        :class:`~services.robot.kinematics.RobotKinematics`, the estimator's).
+        """
         self.cfg = cfg
         self.keys = keys
         self.latest_only = latest_only
         self.detector = BallDetector(cfg)
         self.tracker = RoiTracker(cfg)
         self.pitcher = PitcherHandTracker(cfg)
+        if kin is None:
+            from services.robot.kinematics import RobotKinematics
+
+            kin = RobotKinematics()
+        self.projector = EstimateProjector(cfg, kin)
+        self._ext_window = False  # the window of the current frame is at the estimate
         self._frames: list[tuple[CameraFrameHeader, bytes]] = []
         self._last_frame = -1
         self._prediction: Prediction | None = None
         self._requested: tuple[int, int, int, int] | None = None
         self._pitcher_state = "unknown"
         self.counts = {"frames": 0, "found": 0, "bad_frames": 0, "out_of_order": 0,
-                       "dropped_frames": 0, "roi_requests": 0}
+                       "dropped_frames": 0, "roi_requests": 0, "estimate_predictions": 0,
+                       "roi_from_estimate": 0, "found_in_estimate_window": 0}
 
     def subscriptions(self) -> list[Sub]:
-        """Camera frames (pixels as payload)."""
-        return [Sub(self.keys.camera_frame, CameraFrameHeader, frames=True,
+        """Camera frames (pixels as payload), joint states, trajectory estimates."""
+        k = self.keys
+        subs = [Sub(k.camera_frame, CameraFrameHeader, frames=True,
                     latest_only=self.latest_only, sources=("sim", "vision"))]
+        if self.cfg.use_estimate:
+            subs += [Sub(k.joint_state, JointState, latest_only=self.latest_only,
+                         sources=("bridge",)),
+                     Sub(k.estimate, TrajectoryEstimate, latest_only=self.latest_only,
+                         sources=("estimator",))]
+        return subs
 
     def reset(self, episode: int) -> None:
-        """A new throw: forget the track, the throw decision and the frame numbering."""
-        self.tracker.reset()
+        """A new throw: forget the track, the estimate, the throw decision, the numbering."""
+        self.tracker.restart()
+        self.projector.reset()
+        self._ext_window = False
         self.pitcher.reset()
         self._frames = []
         self._last_frame = -1
@@ -66,9 +98,13 @@ class VisionHandler(ServiceHandler):
         self._pitcher_state = "unknown"
 
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
-        """Queue frames for processing."""
+        """Queue frames for processing; keep the newest estimate and joint state."""
         if isinstance(msg, CameraFrameHeader) and payload is not None:
             self._frames.append((msg, payload))
+        elif isinstance(msg, JointState):
+            self.projector.set_joint_state(msg)
+        elif isinstance(msg, TrajectoryEstimate):
+            self.projector.set_estimate(msg)
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Process the queued frames in order."""
@@ -91,9 +127,16 @@ class VisionHandler(ServiceHandler):
         img = np.frombuffer(payload, np.uint8).reshape(r.h, r.w, 3)
         det = self.detector.detect(img, (r.x0, r.y0), self._prediction)
         pstate = self.pitcher.update(h.frame_number, h.stamp, img, (r.x0, r.y0), det)
+        self._set_external(self.tracker.next_exposure(h.stamp))
         decision = self.tracker.update(h.frame_number, h.stamp, det)
         self._prediction = decision.prediction
         self.counts["frames"] += 1
+        if det.found and self._ext_window:
+            self.counts["found_in_estimate_window"] += 1
+        if decision.from_external:
+            self.counts["roi_from_estimate"] += 1
+        self._ext_window = decision.from_external and decision.roi != RoiBox.full(
+            self.cfg.image_size)
         fields = self._ball_fields(det)
         out.emit(self.keys.ball, BallMeasurement, stamp=h.stamp, frame_number=h.frame_number,
                  roi=r, processing_s=min(time.perf_counter() - t0, 10.0), **fields)
@@ -116,6 +159,15 @@ class VisionHandler(ServiceHandler):
                      roi=Roi(x0=roi.x0, y0=roi.y0, w=roi.width, h=roi.height),
                      from_frame=h.frame_number + 1)
 
+    def _set_external(self, t_next: float) -> None:
+        """Give the tracker the estimate's projection at ``t_next`` (or none)."""
+        pred = self.projector.predict(t_next) if self.cfg.use_estimate else None
+        if pred is None:
+            self.tracker.clear_external_prediction()
+            return
+        self.counts["estimate_predictions"] += 1
+        self.tracker.set_external_prediction(t_next, *pred)
+
     def _ball_fields(self, det: Detection) -> dict[str, Any]:
         if not det.found or not (math.isfinite(det.u) and math.isfinite(det.v)):
             return {"found": False}
@@ -126,7 +178,13 @@ class VisionHandler(ServiceHandler):
                 "confidence": float(min(max(det.confidence, 0.0), 1.0))}
 
     def counters(self) -> dict[str, int]:
-        """Frames processed, found, bad, out of order, dropped; ROI requests."""
+        """Frames processed, found, bad, out of order, dropped; ROI requests; estimate use.
+
+        ``estimate_predictions``: frames with the estimate's projection at hand;
+        ``roi_from_estimate``: next-frame predictions taken from it (the window, or the
+        detector's prior in a full-frame search); ``found_in_estimate_window``: detections
+        in a window centred on it.
+        """
         return dict(self.counts)
 
 

@@ -2,10 +2,15 @@
 
 `RoiTracker` keeps an alpha-beta (constant-velocity) track of the ball's image position and
 apparent radius (u, v, r), predicts them at the next exposure time and returns the next window,
-centred on the prediction and clamped inside the image. A fresh external prediction (the
-trajectory estimator's projection of the ball at the next exposure time, which knows the
-camera's own motion) takes precedence over the image-plane track. After a miss the window is
-the full frame; after `lost_after_frames` frames without a detection the track is LOST.
+centred on the prediction and clamped inside the image. An external prediction (the
+trajectory estimate projected into the next exposure, which knows the camera's own motion:
+`vision_service.feedback`) is used when it is fresh (for a time within `external_max_age_s`
+of the next exposure) and inside the image, and the image track is not established: no
+track, a track younger than `track_min_hits` detections in a row, or a miss in this frame.
+An established track is never overridden. After a miss the window is centred on a usable
+external prediction, except on every `full_search_every`-th miss in a row (a wrong estimate
+cannot hide the ball for long); without one it is the full frame. After `lost_after_frames`
+frames without a detection the track is LOST (the external prediction still steers).
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ class RoiDecision:
     predicted: tuple[float, float, float] | None  # (u, v, r) [px] at t_next, None if unknown
     state: TrackState
     t_next: float  # [s] exposure time the prediction is for
+    from_external: bool = False  # `predicted` is the external prediction
 
     @property
     def prediction(self) -> Prediction | None:
@@ -93,17 +99,25 @@ class RoiTracker:
         """Start with no track (SEARCHING, full frame)."""
         self.cfg = cfg if cfg is not None else VisionConfig()
         self._external: _External | None = None
+        self._misses = 0  # processed frames without the ball since the last detection
         self.reset()
 
     def reset(self) -> None:
-        """Drop the track (the external prediction is kept)."""
+        """Drop the track (the external prediction and the miss count are kept)."""
         self._pos: npt.NDArray[np.float64] | None = None  # (u, v, r) [px]
         self._vel = np.zeros(3)  # [px/s]
         self._t_last = 0.0  # [s] time of the last detection
         self._frame_last = 0  # frame number of the last detection
         self._n_hits = 0
+        self._streak = 0  # detections in a row
         self._lost = False
         self._state = TrackState.SEARCHING
+
+    def restart(self) -> None:
+        """A new throw: drop the track, the external prediction and the miss count."""
+        self.reset()
+        self._external = None
+        self._misses = 0
 
     @property
     def state(self) -> TrackState:
@@ -115,6 +129,14 @@ class RoiTracker:
     ) -> None:
         """Record the estimator's predicted ball pixel (u, v) [and radius] at time t [s]."""
         self._external = _External(t, u, v, radius_px)
+
+    def clear_external_prediction(self) -> None:
+        """Forget the external prediction (none for the coming frame)."""
+        self._external = None
+
+    def next_exposure(self, t: float) -> float:
+        """Exposure time [s] of the frame after the one exposed at t."""
+        return t + self.cfg.frame_period_s
 
     def predict(self, t: float) -> tuple[float, float, float] | None:
         """Image-plane track extrapolated to time t: (u, v, r) [px], or None without a track."""
@@ -128,21 +150,27 @@ class RoiTracker:
 
         Misses are counted in frames (frame-number differences), so dropped frames count.
         """
-        t_next = t + self.cfg.frame_period_s
+        t_next = self.next_exposure(t)
         if detection.found:
             self._measure(frame_number, t, detection)
-        elif (
-            self._pos is not None and frame_number - self._frame_last >= self.cfg.lost_after_frames
-        ):
-            self.reset()
-            self._lost = True
-        predicted = self._combined_prediction(t_next)
-        size = self.cfg.image_size
+            self._misses = 0
+        else:
+            self._misses += 1
+            self._streak = 0
+            if (
+                self._pos is not None
+                and frame_number - self._frame_last >= self.cfg.lost_after_frames
+            ):
+                self.reset()
+                self._lost = True
+        predicted, from_ext = self._combined_prediction(t_next, detection.found)
         if detection.found and predicted is not None:
             self._state = TrackState.TRACKING
-            return RoiDecision(self._window(predicted), predicted, self._state, t_next)
+            return RoiDecision(self._window(predicted), predicted, self._state, t_next, from_ext)
         self._state = TrackState.LOST if self._lost else TrackState.SEARCHING
-        return RoiDecision(Roi.full(size), predicted, self._state, t_next)
+        if predicted is not None and from_ext and self._misses % self.cfg.full_search_every:
+            return RoiDecision(self._window(predicted), predicted, self._state, t_next, True)
+        return RoiDecision(Roi.full(self.cfg.image_size), predicted, self._state, t_next, from_ext)
 
     def _measure(self, frame_number: int, t: float, d: Detection) -> None:
         z = np.array([d.u, d.v, d.radius_px], dtype=np.float64)
@@ -163,19 +191,32 @@ class RoiTracker:
         self._t_last = t
         self._frame_last = frame_number
         self._n_hits += 1
+        self._streak += 1
         self._lost = False
 
-    def _combined_prediction(self, t_next: float) -> tuple[float, float, float] | None:
+    def _combined_prediction(
+        self, t_next: float, found: bool
+    ) -> tuple[tuple[float, float, float] | None, bool]:
+        """(u, v, r) at t_next and whether it is the external prediction.
+
+        The external prediction is used when it is fresh and inside the image, unless the
+        image track is established (found in this frame, `track_min_hits` hits in a row).
+        """
         own = self.predict(t_next)
         ext = self._external
         if ext is None or abs(ext.t - t_next) > self.cfg.external_max_age_s:
-            return own
+            return own, False
+        if own is not None and found and self._streak >= self.cfg.track_min_hits:
+            return own, False  # an established track is not overridden
         if own is not None:  # move the external prediction to t_next with the track's velocity
             du, dv = self._vel[0] * (t_next - ext.t), self._vel[1] * (t_next - ext.t)
         else:
             du = dv = 0.0
+        u, v = ext.u + float(du), ext.v + float(dv)
+        if not Roi.full(self.cfg.image_size).contains(u, v):
+            return own, False  # off the image: nothing to window there
         r = ext.r if ext.r is not None else (own[2] if own is not None else math.nan)
-        return (ext.u + float(du), ext.v + float(dv), float(r))
+        return (u, v, float(r)), True
 
     def _window(self, predicted: tuple[float, float, float]) -> Roi:
         """Window of side max(roi_size, roi_radius_factor * r) centred on the prediction."""

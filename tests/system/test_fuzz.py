@@ -53,7 +53,7 @@ VALID = {  # one valid message per stream family (the one that is then replayed)
 # which service subscribes to what (sim is the lockstep master; no ticks run in this test)
 SUBSCRIBERS = {
     "bridge": ["sim/joint_sensor", "robot/joint_cmd", "hand/cmd", "clock/tick"],
-    "vision": ["camera/frame", "clock/tick"],
+    "vision": ["camera/frame", "robot/joint_state", "estimator/estimate", "clock/tick"],
     "estimator": ["robot/joint_state", "vision/ball", "vision/pitcher", "clock/tick"],
     "controller": ["robot/joint_state", "vision/ball", "vision/pitcher", "estimator/estimate",
                    "clock/tick"],

@@ -78,8 +78,8 @@ def test_dropped_frames_count_as_misses() -> None:
     assert tr.update(5, 5 * DT, MISS).state is TrackState.LOST
 
 
-def test_fresh_external_prediction_takes_precedence() -> None:
-    """A fresh external prediction centres the window; a stale one is ignored."""
+def test_fresh_external_prediction_leads_a_young_track() -> None:
+    """A fresh external prediction centres the window of a young track; a stale one is ignored."""
     tr = RoiTracker()
     tr.update(0, 0.0, seen(200.0, 200.0))
     tr.set_external_prediction(2 * DT, 300.0, 120.0, 9.0)
@@ -100,3 +100,76 @@ def test_window_grows_with_a_near_ball() -> None:
     assert d.roi.width == 250 and d.roi.height == 250
     d = RoiTracker().update(0, 0.0, seen(250.0, 187.5, 200.0))
     assert (d.roi.width, d.roi.height) == (500, 375)
+
+
+def _established(tr: RoiTracker, n: int = 4) -> None:
+    for k in range(n):
+        tr.update(k, k * DT, seen(200.0 + 3.0 * k, 200.0))
+
+
+def test_established_track_is_not_overridden() -> None:
+    """After track_min_hits detections in a row the image track wins over the estimate."""
+    tr = RoiTracker(VisionConfig(track_min_hits=3))
+    _established(tr)
+    tr.set_external_prediction(5 * DT, 320.0, 150.0, 9.0)
+    d = tr.update(4, 4 * DT, seen(212.0, 200.0))
+    assert not d.from_external
+    assert d.predicted is not None and d.predicted[0] == pytest.approx(215.0, abs=0.5)
+
+
+def test_external_prediction_windows_the_search_after_a_miss() -> None:
+    """After a miss the window follows the estimate; every n-th miss in a row is a full frame."""
+    tr = RoiTracker(VisionConfig(full_search_every=3, lost_after_frames=10))
+    _established(tr)
+    for k, full in ((4, False), (5, False), (6, True), (7, False), (8, False), (9, True)):
+        tr.set_external_prediction((k + 1) * DT, 300.0 + k, 150.0, 9.0)
+        d = tr.update(k, k * DT, MISS)
+        assert d.from_external and d.state is TrackState.SEARCHING
+        assert d.predicted == pytest.approx((300.0 + k, 150.0, 9.0))
+        assert (d.roi == Roi.full((500, 375))) is full
+        if not full:
+            assert d.roi.width == 150 and d.roi.contains(300.0 + k, 150.0)
+    d = tr.update(10, 10 * DT, seen(310.0, 151.0))  # found in the window: tracking again
+    assert d.state is TrackState.TRACKING
+
+
+def test_full_search_every_miss_when_configured() -> None:
+    """full_search_every=1: every miss searches the full frame (the estimate only as prior)."""
+    tr = RoiTracker(VisionConfig(full_search_every=1))
+    _established(tr)
+    tr.set_external_prediction(5 * DT, 300.0, 150.0, 9.0)
+    d = tr.update(4, 4 * DT, MISS)
+    assert d.from_external and d.roi == Roi.full((500, 375))
+    assert d.prediction is not None and d.prediction.u == pytest.approx(300.0)
+
+
+def test_external_prediction_carries_a_lost_track() -> None:
+    """LOST (image track dropped), the window is still centred on the estimate."""
+    tr = RoiTracker(VisionConfig(lost_after_frames=2))
+    _established(tr)
+    for k in (4, 5):
+        tr.set_external_prediction((k + 1) * DT, 280.0, 160.0)
+        d = tr.update(k, k * DT, MISS)
+    assert d.state is TrackState.LOST
+    assert d.from_external and d.roi.contains(280.0, 160.0) and d.roi.width == 150
+
+
+def test_external_prediction_off_the_image_is_ignored() -> None:
+    """An estimate projected outside the image gives no window (full frame, own prediction)."""
+    tr = RoiTracker()
+    _established(tr)
+    tr.set_external_prediction(5 * DT, 520.0, 150.0, 9.0)
+    d = tr.update(4, 4 * DT, MISS)
+    assert not d.from_external and d.roi == Roi.full((500, 375))
+    assert d.predicted is not None and d.predicted[0] == pytest.approx(215.0, abs=0.5)
+
+
+def test_cleared_external_prediction_is_not_reused() -> None:
+    """Cleared (no estimate for this frame) or after a restart, the old prediction is gone."""
+    tr = RoiTracker()
+    tr.set_external_prediction(DT, 300.0, 150.0)
+    tr.clear_external_prediction()
+    assert not tr.update(0, 0.0, MISS).from_external
+    tr.set_external_prediction(2 * DT, 300.0, 150.0)
+    tr.restart()
+    assert not tr.update(1, DT, MISS).from_external
