@@ -69,7 +69,12 @@ class SimConfig(FrozenModel):
     servo_damping: float = Field(1.0, gt=0.0, le=5.0)  # [-] servo damping ratio (1: critical)
     hold_time: float = Field(0.5, gt=0.0, le=10.0)  # [s] caught = still held this long after
     release_accel_time: float = Field(0.2, gt=0.0, le=5.0)  # [s] pitcher's final arm swing
-    glove_stop_time: float = Field(0.06, gt=0.0, le=5.0)  # [s] glove deceleration constant
+    # Follow-through of the pitcher's hand after release (sim_service.core.GlovePath): it goes
+    # on round an arc of radius glove_arc_radius, turning towards glove_turn_dir, while its
+    # speed decays as |v0| (1 + s / tau) exp(-s / tau), tau = glove_stop_time.
+    glove_stop_time: float = Field(0.06, gt=0.005, le=5.0)  # [s] tau, speed decay constant
+    glove_arc_radius: float = Field(0.65, ge=0.1, le=100.0)  # [m] shoulder-to-hand arc radius
+    glove_turn_dir: Vec3 = (0.0, 0.0, -1.0)  # [-] world direction the hand turns towards
     glove_rgba: Vec4 = (0.1, 0.6, 0.2, 1.0)  # pitcher's glove colour (green)
     pitcher_x: float = Field(7.8, gt=0.0, le=50.0)  # [m] where the pitcher's body stands
     distractors: bool = True  # orange-ish distractor objects in the background
@@ -79,6 +84,12 @@ class SimConfig(FrozenModel):
     hand: HandConfig = HandConfig()
     lighting: LightingConfig = LightingConfig()
     robot: RobotConfig = RobotConfig()
+
+    @model_validator(mode="after")
+    def _check_turn_dir(self) -> SimConfig:
+        if math.hypot(*self.glove_turn_dir) < 1e-6:
+            raise ValueError(f"glove_turn_dir {self.glove_turn_dir} must be a non-zero vector")
+        return self
 
     @model_validator(mode="after")
     def _check_periods(self) -> SimConfig:

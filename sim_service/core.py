@@ -106,28 +106,73 @@ def _poly(c: NDArrayF, s: float) -> tuple[NDArrayF, NDArrayF]:
 
 
 class GlovePath:
-    """The pitcher's glove path.
+    """The pitcher's glove (hand) path: wind-up, swing on the arm's arc, follow-through.
 
-    Rest -> hold point (wind-up), a swing that reaches the release point with the release
-    velocity exactly at release, then an exponential stop.
+    1. Wind-up: a quintic from rest at ``start`` to rest at the hold point.
+    2. Swing (``accel_time``): a quintic from rest at the hold point to the release state:
+       position and velocity exactly the throw's release state, and acceleration the
+       centripetal one of a hand moving on the arm's arc, ``a_c = |v0|^2 / R n``, where R is
+       ``arc_radius`` and n the unit vector of ``turn_dir`` made perpendicular to v0 (down,
+       for an overhand throw: the shoulder is below and behind the hand). The ball, held,
+       shares this acceleration; at release the hand stops pushing it and the ball's
+       acceleration jumps to g - k |v| v, while the hand's stays continuous.
+    3. Follow-through (s = t - release_time >= 0): the hand keeps going round the arc (a
+       circle of radius R in the plane of v0 and n, constant curvature 1 / R, so its velocity
+       turns towards n at the angular rate |v| / R) while it slows to rest with the speed
+       profile ``|v|(s) = |v0| (1 + s / tau) exp(-s / tau)``, tau = ``stop_time``. The speed
+       and its first derivative are continuous at release (|v| = |v0|, d|v|/ds = 0), so the
+       velocity and the acceleration of the hand are continuous there. The arc length
+       travelled is ``L(s) = |v0| tau (2 - (2 + s / tau) exp(-s / tau))`` (2 |v0| tau in
+       all), the angle turned ``L / R``.
+
+    Accelerations this implies (|v0| = 8.1-10.1 m/s for the standard throws, R = 0.65 m,
+    tau = 0.06 s): normal |v|^2 / R = 101-157 m/s^2 at release (the largest of the whole
+    path, swing included), decreasing as the hand slows; tangential (braking)
+    |v0| / tau x exp(-x), x = s / tau, at most |v0| / (e tau) = 50-62 m/s^2 at s = tau. The
+    follow-through takes about 0.2 s (|v| < 0.16 |v0|) over 2 |v0| tau = 1.0-1.2 m of arc
+    (an 86-107 deg turn). (The straight-line stop it replaces braked at |v0| / tau =
+    135-168 m/s^2 from the release on, along the ball's own line, so the ball left the
+    glove almost straight along the camera's axis.) A wrist flick, which would move the
+    hand faster still relative to the ball, is not modelled: the conservative choice for
+    the vision's held / thrown test.
     """
 
     def __init__(self, start: NDArrayF, t0: float, release_time: float, release_pos: NDArrayF,
-                 release_vel: NDArrayF, accel_time: float, stop_time: float) -> None:
-        """Plan the path from ``start`` (at rest at t0) to the release state at release_time."""
+                 release_vel: NDArrayF, accel_time: float, stop_time: float,
+                 arc_radius: float = 0.65,
+                 turn_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)) -> None:
+        """Plan the path from ``start`` (at rest at t0) to the release state at release_time.
+
+        Args:
+            start: glove position at t0 [m], at rest.
+            t0: start of the wind-up [s].
+            release_time: [s].
+            release_pos: ball (= glove) position at release [m].
+            release_vel: ball (= glove) velocity at release [m/s].
+            accel_time: duration of the final swing [s].
+            stop_time: time constant tau of the follow-through's speed decay [s].
+            arc_radius: radius R of the hand's arc at and after release [m].
+            turn_dir: direction the hand's velocity turns towards after release (world; only
+                its part perpendicular to the release velocity counts).
+        """
         z = np.zeros(3)
         self.t0 = t0
         self.release_time = release_time
         self.release_pos = release_pos
         self.release_vel = release_vel
         self.stop_time = stop_time
+        self.arc_radius = arc_radius
+        self.speed0 = float(np.linalg.norm(release_vel))  # [m/s]
+        self.tangent, self.normal = _arc_frame(release_vel, np.asarray(turn_dir, dtype=float))
+        self.release_acc = self.speed0**2 / arc_radius * self.normal  # [m/s^2] centripetal
         self.accel_time = min(accel_time, release_time - t0)
         self.swing_start = release_time - self.accel_time
         hold = release_pos - release_vel * self.accel_time / 2.0
         self.hold = hold if self.accel_time > 0 else release_pos
         self._windup = (quintic(start, z, z, self.hold, z, z, self.swing_start - t0)
                         if self.swing_start - t0 > 1e-9 else None)
-        self._swing = (quintic(self.hold, z, z, release_pos, release_vel, z, self.accel_time)
+        self._swing = (quintic(self.hold, z, z, release_pos, release_vel, self.release_acc,
+                               self.accel_time)
                        if self.accel_time > 1e-9 else None)
 
     def state(self, t: float) -> tuple[NDArrayF, NDArrayF]:
@@ -138,10 +183,49 @@ class GlovePath:
             return _poly(self._windup, max(t - self.t0, 0.0))
         if t <= self.release_time and self._swing is not None:
             return _poly(self._swing, t - self.swing_start)
-        s = t - self.release_time
-        e = math.exp(-s / self.stop_time)
-        return (self.release_pos + self.release_vel * self.stop_time * (1.0 - e),
-                self.release_vel * e)
+        x = (t - self.release_time) / self.stop_time
+        e = math.exp(-x)
+        speed = self.speed0 * (1.0 + x) * e  # [m/s]
+        length = self.speed0 * self.stop_time * (2.0 - (2.0 + x) * e)  # [m] arc travelled
+        r = self.arc_radius
+        th = length / r  # [rad] angle turned
+        pos = self.release_pos + r * (math.sin(th) * self.tangent
+                                      + (1.0 - math.cos(th)) * self.normal)
+        return pos, speed * (math.cos(th) * self.tangent + math.sin(th) * self.normal)
+
+    def acceleration(self, t: float) -> NDArrayF:
+        """Glove acceleration [m/s^2] at time t (analytic; for checks and tests)."""
+        if t <= self.swing_start:
+            if self._windup is None:
+                return np.zeros(3)
+            return _poly_acc(self._windup, max(t - self.t0, 0.0))
+        if t <= self.release_time and self._swing is not None:
+            return _poly_acc(self._swing, t - self.swing_start)
+        x = (t - self.release_time) / self.stop_time
+        e = math.exp(-x)
+        speed = self.speed0 * (1.0 + x) * e
+        length = self.speed0 * self.stop_time * (2.0 - (2.0 + x) * e)
+        th = length / self.arc_radius
+        u_t = math.cos(th) * self.tangent + math.sin(th) * self.normal  # along the velocity
+        u_n = -math.sin(th) * self.tangent + math.cos(th) * self.normal  # towards the centre
+        a_t = -self.speed0 / self.stop_time * x * e  # [m/s^2] d|v|/dt
+        return np.asarray(a_t * u_t + speed**2 / self.arc_radius * u_n, dtype=np.float64)
+
+
+def _arc_frame(v: NDArrayF, turn_dir: NDArrayF) -> tuple[NDArrayF, NDArrayF]:
+    """Unit tangent (along v) and unit normal (turn_dir made perpendicular to it)."""
+    speed = float(np.linalg.norm(v))
+    t = v / speed if speed > 1e-12 else np.array([1.0, 0.0, 0.0])
+    n = turn_dir - float(turn_dir @ t) * t
+    if float(np.linalg.norm(n)) < 1e-6:  # turn_dir along v: any perpendicular will do
+        axis = np.eye(3)[int(np.argmin(np.abs(t)))]
+        n = axis - float(axis @ t) * t
+    return t, n / float(np.linalg.norm(n))
+
+
+def _poly_acc(c: NDArrayF, s: float) -> NDArrayF:
+    ddpowers = np.array([0.0, 0.0, 2.0, 6 * s, 12 * s**2, 20 * s**3])
+    return np.asarray(ddpowers @ c, dtype=np.float64)
 
 
 class SimCore:
@@ -307,8 +391,10 @@ class SimCore:
         rel_pos = np.array(spec.release_pos, dtype=np.float64)
         rel_vel = np.array(spec.release_vel, dtype=np.float64)
         start = np.array(self.data.mocap_pos[self._glove_mocap])
+        c = self.cfg
         self._glove = GlovePath(start, t0, t0 + float(spec.windup_s), rel_pos, rel_vel,
-                                self.cfg.release_accel_time, self.cfg.glove_stop_time)
+                                c.release_accel_time, c.glove_stop_time, c.glove_arc_radius,
+                                c.glove_turn_dir)
         self._released = False
         self._release_time = None
         hold = self._glove.hold

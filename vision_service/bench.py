@@ -143,8 +143,13 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
             "received": inbox.received}
 
 
-def bench_vision(n: int = 0) -> dict[str, Any]:
-    """All figures of ``ballcatch bench vision`` (keys fixed by the issue)."""
+def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
+    """All figures of ``ballcatch bench vision`` (keys fixed by the issue).
+
+    Args:
+        n: labelled frames with a ball (0: 300).
+        n_throws: simulated throws for the held / thrown figures (:func:`release_delays`).
+    """
     from vision_service.bench_core import accuracy
 
     frames = mujoco_frames(n or 300)
@@ -152,18 +157,22 @@ def bench_vision(n: int = 0) -> dict[str, Any]:
     out: dict[str, Any] = dict(bench_frames(with_ball))  # speed on frames with a ball
     out.update(accuracy(frames))  # detections and false alarms over all frames
     out.update(zenoh_latency(frames))
-    out.update(release_delays(30))
+    out.update(release_delays(n_throws))
     out["frames"] = len(frames)
     out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
     return out
 
 
-def release_delays(n_throws: int = 50, cfg: Any = None) -> dict[str, float]:
+def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = False,
+                   first_seed: int = 0) -> dict[str, float]:
     """How many frames after the real release the pitcher tracker declares the throw.
 
-    Each seeded standard throw is simulated with the robot still at home, frames through the
-    vision handler (ROI tracking included); the delay is (exposure of the deciding frame -
-    true release time) in frame periods.
+    Each seeded standard throw (seeds ``first_seed`` ...) is simulated with the robot still
+    at home, frames through the vision handler (ROI tracking included); the delay is
+    (exposure of the deciding frame - true release time) in frame periods, the release error
+    (published release time - true release time) likewise. The standard wind-up (0.4 s)
+    puts every release 0.2 frame periods before an exposure; ``phase_jitter`` adds a seeded
+    uniform 0-1 frame period to each wind-up, so releases fall anywhere between exposures.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     from schemas.keys import Keys
@@ -180,19 +189,25 @@ def release_delays(n_throws: int = 50, cfg: Any = None) -> dict[str, float]:
     gen = ThrowGenerator()
     period = 1.0 / driver.cfg.camera.fps
     delays: list[float] = []
+    errors: list[float] = []
     early = 0
-    for seed in range(n_throws):
-        decided: list[float] = []
+    for seed in range(first_seed, first_seed + n_throws):
+        decided: list[tuple[float, float | None]] = []
 
-        def tap(key: str, msg: object, payload: bytes | None, out: list[float] = decided) -> None:
+        def tap(key: str, msg: object, payload: bytes | None,
+                out: list[tuple[float, float | None]] = decided) -> None:
             if isinstance(msg, PitcherHandState) and msg.state == "thrown" and not out:
-                out.append(msg.stamp)
+                out.append((msg.stamp, msg.release_time))
 
         bus = InProcessBus(driver, [VisionHandler(cfg or VisionConfig(), keys)])
         bus.taps.append(tap)
-        driver.begin(gen.sample(seed))
+        spec = gen.sample(seed)
+        if phase_jitter:
+            jitter = float(np.random.default_rng([seed, 7]).uniform(0.0, period))
+            spec = spec.model_copy(update={"windup_s": spec.windup_s + jitter})
+        driver.begin(spec)
         bus.handlers[0].reset(driver.episode)
-        while driver.core.time < gen.dist.windup_s + 0.15:  # release + 0.15 s
+        while driver.core.time < spec.windup_s + 0.15:  # release + 0.15 s
             driver.publish(bus.emitters["sim"])
             for i in range(1, 2):
                 bus.deliver(i)
@@ -203,12 +218,18 @@ def release_delays(n_throws: int = 50, cfg: Any = None) -> dict[str, float]:
         if not decided or release is None:
             delays.append(float("inf"))
             continue
-        d = (decided[0] - release) / period
+        d = (decided[0][0] - release) / period
         early += int(d < 0)
         delays.append(d)
+        if decided[0][1] is not None:
+            errors.append((decided[0][1] - release) / period)
     arr = np.asarray(delays)
+    err = np.abs(np.asarray(errors)) if errors else np.asarray([np.nan])
     return {"release_throws": n_throws,
             "release_delay_frames_p50": float(np.percentile(arr, 50)),
             "release_delay_frames_p95": float(np.percentile(arr, 95)),
             "release_within_2_frames_rate": float(np.mean((arr >= 0) & (arr <= 2.0))),
-            "release_early": early}
+            "release_within_3_frames_rate": float(np.mean((arr >= 0) & (arr <= 3.0))),
+            "release_early": early,
+            "release_time_err_frames_p50": float(np.percentile(err, 50)),
+            "release_time_err_frames_p95": float(np.percentile(err, 95))}

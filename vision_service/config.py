@@ -17,7 +17,7 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from schemas.base import FrozenModel
+from schemas.base import FrozenModel, Vec3
 
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 HueDeg = Annotated[float, Field(ge=0.0, lt=360.0)]
@@ -65,6 +65,14 @@ class VisionConfig(FrozenModel):
     track_alpha: Annotated[float, Field(gt=0.0, le=1.0)] = 0.85  # alpha-beta position gain
     track_beta: Annotated[float, Field(ge=0.0, le=2.0)] = 0.5  # alpha-beta velocity gain
     external_max_age_s: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [s] ext. pred. freshness
+    # --- the estimator's prediction as the ROI's external prediction ---
+    use_estimate: bool = True  # project the trajectory estimate into the next frame
+    track_min_hits: Annotated[int, Field(ge=1, le=1000)] = 3  # hits in a row: track beats estimate
+    full_search_every: Annotated[int, Field(ge=1, le=1000)] = 4  # n-th miss: full frame anyway
+    estimate_max_age_s: Annotated[float, Field(gt=0.0, le=5.0)] = 0.25  # [s] newest sample's age
+    joint_state_max_age_s: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05  # [s] extrapolation span
+    ball_radius_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.06  # [m] for the predicted radius
+    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world frame (the estimator's)
     # --- camera ---
     intrinsics: CameraIntrinsics = CameraIntrinsics()  # pinhole + distortion of the palm camera
     # --- pitcher's glove (green (0.1, 0.6, 0.2)) ---
@@ -77,6 +85,14 @@ class VisionConfig(FrozenModel):
     throw_margin_radii: Annotated[float, Field(ge=0.0, le=100.0)] = 0.3  # gap min, in ball radii
     throw_disp_radii: Annotated[float, Field(ge=0.0, le=100.0)] = 0.2  # throw: off held offset
     throw_confirm_frames: Annotated[int, Field(ge=1, le=100)] = 2  # consecutive separated frames
+    # departure test (vision_service.pitcher): the sub-pixel ball-glove offset against a
+    # quadratic fitted to its recent held history
+    throw_fit_frames: Annotated[int, Field(ge=4, le=200)] = 20  # offsets in the held fit
+    throw_fit_min_frames: Annotated[int, Field(ge=3, le=200)] = 12  # fewer: no departure test
+    throw_depart_min_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.2  # [px] 1-frame min
+    throw_depart_sigmas: Annotated[float, Field(gt=0.0, le=100.0)] = 4.5  # 1-frame, in std errs
+    throw_noise_floor_px: Annotated[float, Field(gt=0.0, le=10.0)] = 0.04  # [px] min offset noise
+    throw_weak_ratio: Annotated[float, Field(gt=0.0, le=1.0)] = 0.7  # 2-frame test / 1-frame
 
     @model_validator(mode="after")
     def _check_ranges(self) -> VisionConfig:
@@ -89,6 +105,8 @@ class VisionConfig(FrozenModel):
             raise ValueError("glove_s_min must be < glove_s_max")
         if self.min_blob_area_px >= self.max_blob_area_px:
             raise ValueError("min_blob_area_px must be < max_blob_area_px")
+        if self.throw_fit_min_frames > self.throw_fit_frames:
+            raise ValueError("throw_fit_min_frames must not exceed throw_fit_frames")
         if self.hue_hist is not None and len(self.hue_hist) < 8:
             raise ValueError("hue_hist needs at least 8 bins")
         intr = self.intrinsics

@@ -1,27 +1,56 @@
 """Held or thrown? The detector tuned to the pitcher's green glove (paper 3.1).
 
 While the ball is near the glove, or not visible at all (fully hidden by the glove), it is
-HELD. It is THROWN once, for `throw_confirm_frames` consecutive frames, it has been seen either
-separated from the glove's silhouette by more than a margin, or displaced from its held offset
-to the glove's centroid by more than `throw_disp_radii` ball radii and still moving away (the
-ball may leave the hand in front of the glove, where no silhouette gap opens at first). The
-release time is estimated by fitting a line to that displacement (or, when the ball was never
-seen held, to the gap) over the moving frames and extrapolating it back to zero. THROWN is
-latched: after the throw the ROI follows the ball and the glove may leave the window, which
-must not flip the state back; `reset()` starts a new throw.
+HELD. At release the ball stops sharing the hand's acceleration: it flies on under gravity
+while the hand goes on round its arc and slows, so the ball's image drifts away from where it
+would be if still held, quadratically in time (zero relative velocity at release). Three tests
+decide THROWN; each looks at the ball-glove offset o = ball - glove (image, px) measured with
+sub-pixel precision (see `_fine`):
+
+1. **Departure, one frame** (the early test). While held, o changes smoothly (the hand's
+   swing, perspective, looming): a quadratic in time fitted to the last
+   ``throw_fit_frames`` offsets (at least ``throw_fit_min_frames``) predicts the offset of
+   the new frame. The residual's component along the held offset's direction (glove ->
+   ball: the ball leaves the hand on the side it was held, away from the palm) is the
+   departure d. THROWN when ``d > max(throw_depart_min_px, throw_depart_sigmas * s)``, s
+   the standard error of the prediction (the fit's residual scatter, floored at
+   ``throw_noise_floor_px``, times sqrt(1 + leverage), so a short or stale history asks for
+   more). One-sided: a ball pushed into the glove is not a throw.
+2. **Departure, two frames** (the weaker test, for a slow release): d over
+   ``throw_weak_ratio`` times that threshold in two consecutive frames, and growing.
+3. **Displacement or separation** (for a ball that leaves sideways, or was never seen held
+   long enough to fit): for ``throw_confirm_frames`` consecutive frames, the offset off
+   its prediction (off the median offset, on a short history) by more than
+   ``throw_disp_radii`` ball radii, ``throw_margin_px`` and sqrt(2) times test 1's
+   threshold, and growing; or the ball separated from the glove's silhouette by more than
+   ``max(throw_margin_px, throw_margin_radii * r)``.
+
+Frames where the glove or the ball's neighbourhood touch the window's border are not
+measured (cut blobs have biased centroids); frames without the ball (hidden) break the runs.
+
+The release time is estimated from the departure's quadratic growth (sqrt(d) is linear in
+t - t_release) through the departing frames, or, for test 3, by a line through the
+displacement or the gap extrapolated back to zero. THROWN is latched: after the throw the
+ROI follows the ball and the glove may leave the window, which must not flip the state back;
+`reset()` starts a new throw.
 """
 
 from __future__ import annotations
 
+import colorsys
 import enum
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
 from vision_service.config import VisionConfig
 from vision_service.detector import ColourSegmenter, Detection, hue_weights
+
+_WEIGHT_FLOOR = 8.0  # [grey levels] chroma below this is background / sensor noise
+_PAD_PX = 2.0  # [px] the ball's disc, for its centroid and the glove's occlusion, is r + this
 
 
 class ThrowState(enum.Enum):
@@ -40,6 +69,20 @@ class PitcherState:
     release_time: float | None  # [s] estimated release (set once THROWN)
     release_frame: int | None = None  # frame at which THROWN was decided
     gap_px: float | None = None  # [px] ball-to-glove surface gap in this frame, if measured
+    departure_px: float | None = None  # [px] offset residual along the held direction
+
+
+@dataclass(frozen=True)
+class _Obs:
+    """One frame's sub-pixel ball-glove offset."""
+
+    frame: int
+    t: float  # [s]
+    offset: tuple[float, float]  # [px] ball - glove
+    departure: float | None  # [px] its residual along the held direction (None: no fit yet)
+    threshold: float | None  # [px] the one-frame threshold it was tested against
+    resid: float | None  # [px] the residual's magnitude (None: no history yet)
+    resid_threshold: float  # [px] test 3's threshold on it
 
 
 class PitcherHandTracker:
@@ -57,18 +100,21 @@ class PitcherHandTracker:
             c.morph_kernel_px,
             (c.glove_min_area_px, c.max_blob_area_px),
         )
+        self._ball_dir = _chroma_direction(c.ball_hue_deg)
+        self._glove_dir = _chroma_direction(c.glove_hue_deg)
+        self._kernel = np.ones((3, 3), np.uint8)
+        self._gbox = (0, 0, 0, 0)  # glove's extent in the window, set by `_measure`
         self.reset()
 
     def reset(self) -> None:
         """Back to HELD, forgetting any throw."""
         self._state = ThrowState.HELD
         self._run: list[tuple[float, float]] = []  # (t [s], gap [px]) of consecutive separations
-        self._held: list[tuple[float, float]] = []  # ball - glove offsets [px] seen while held
-        self._moving: list[tuple[float, float]] = []  # (t, displacement [px]) moving away
-        self._t_contact: float | None = None  # [s] last frame seen held
+        self._obs: list[_Obs] = []  # sub-pixel offsets, the departure tests' history
+        self._radii: list[float] = []  # [px] recent detected ball radii
+        self._t_contact: float | None = None  # [s] last frame seen touching the glove
         self._release_time: float | None = None
         self._release_frame: int | None = None
-        self._moving_frame = -1  # frame of the last sample added to the moving-away run
 
     @property
     def state(self) -> ThrowState:
@@ -94,87 +140,242 @@ class PitcherHandTracker:
         """
         if self._state is ThrowState.THROWN:
             return self._out(None, None)
-        glove, gap = self._measure(image, origin, ball)
+        mask = self.segmenter.mask(image)
+        glove, gap, gmask = self._measure(mask, origin, ball)
+        if gap is None or glove is None or gmask is None:
+            if not ball.found:  # hidden (by the glove) or out of view: held, runs broken
+                self._run = []
+            return self._out(glove, gap)
         r_ball = _radius(ball)
         margin = max(self.cfg.throw_margin_px, self.cfg.throw_margin_radii * r_ball)
-        if gap is None or glove is None:
-            if not ball.found:  # hidden (by the glove) or out of view: held, runs broken
-                self._run, self._moving = [], []
-            return self._out(glove, gap)
-        offset = (ball.u - glove[0], ball.v - glove[1])
-        disp = self._displacement(offset)
         if gap > margin:
             self._run.append((t, gap))
         else:
             self._run = []
             self._t_contact = t
-        disp_min = max(self.cfg.throw_margin_px, self.cfg.throw_disp_radii * r_ball)
-        if (
-            disp is not None
-            and disp > disp_min
-            and (not self._moving or disp > self._moving[-1][1])
-        ):
-            self._moving.append((t, disp))
-            self._moving_frame = frame_number
-        elif (disp is not None and disp > 0.5 * disp_min and self._moving
-              and frame_number - self._moving_frame <= 1):
-            pass  # one frame of noise while moving away: neither confirms nor breaks the run
-        else:
-            self._moving = []
-            if gap <= margin:
-                self._held = ([*self._held, offset])[-self._held_window :]
-        k = self.cfg.throw_confirm_frames
-        if len(self._run) >= k or len(self._moving) >= k:
-            self._state = ThrowState.THROWN
-            self._release_frame = frame_number
-            self._release_time = self._estimate_release()
-        return self._out(glove, gap)
+        obs = self._departure(frame_number, t, image, origin, ball, gmask)
+        dep = None if obs is None else obs.departure
+        how = None if obs is None else self._departed(obs)
+        if how == "departure" and obs is not None:
+            return self._decide(frame_number, self._estimate_departure_release(obs), glove,
+                                gap, dep)
+        if how == "displacement":
+            return self._decide(frame_number, self._estimate_displacement_release(), glove,
+                                gap, dep)
+        if len(self._run) >= self.cfg.throw_confirm_frames:
+            return self._decide(frame_number, self._estimate_gap_release(), glove, gap, dep)
+        return self._out(glove, gap, dep)
 
-    _held_window = 8  # held offsets kept (the reference is their median)
+    def _decide(self, frame_number: int, release: float, glove: tuple[float, float],
+                gap: float, departure: float | None) -> PitcherState:
+        self._state = ThrowState.THROWN
+        self._release_frame = frame_number
+        self._release_time = release
+        return self._out(glove, gap, departure)
 
-    def _displacement(self, offset: tuple[float, float]) -> float | None:
-        """Distance [px] of the ball-glove offset from its median while held."""
-        if len(self._held) < 2:
+    # ------------------------------------------------------------ departure test
+    def _departure(
+        self, frame_number: int, t: float, image: npt.NDArray[np.uint8],
+        origin: tuple[int, int], ball: Detection, gmask: npt.NDArray[np.uint8],
+    ) -> _Obs | None:
+        """Measure this frame's sub-pixel offset and its residuals against the held history."""
+        c = self.cfg
+        r_ball = _radius(ball)
+        self._radii = [*self._radii, r_ball][-c.throw_fit_frames :]
+        r_ref = float(np.median(self._radii))  # steadier than one frame's radius
+        ref = [o for o in self._obs if frame_number - o.frame <= 2 * c.throw_fit_frames]
+        ref = ref[-c.throw_fit_frames :]
+        fit = _fit_offsets(ref) if len(ref) >= c.throw_fit_min_frames else None
+        fine = self._fine(image, origin, ball, r_ref, gmask,
+                          None if fit is None else fit.predict(t))
+        if fine is None:
             return None
-        ref = np.median(np.asarray(self._held), axis=0)
-        return math.hypot(offset[0] - float(ref[0]), offset[1] - float(ref[1]))
+        (bu, bv), (gu, gv) = fine
+        offset = (bu - gu, bv - gv)
+        disp_min = max(c.throw_margin_px, c.throw_disp_radii * r_ball)
+        if fit is None:  # a short history: the displacement from its median only
+            obs = _Obs(frame_number, t, offset, None, None, None, disp_min)
+            if len(ref) >= 2:
+                med = np.median(np.array([o.offset for o in ref]), axis=0)
+                obs = _Obs(frame_number, t, offset, None, None,
+                           math.hypot(offset[0] - float(med[0]), offset[1] - float(med[1])),
+                           disp_min)
+        else:
+            pred = fit.predict(t)
+            res = (offset[0] - pred[0], offset[1] - pred[1])
+            ref_u, ref_v = fit.mean
+            n = math.hypot(ref_u, ref_v)
+            # the ball leaves the hand on the side it is held (away from the palm); over the
+            # glove's centre there is no such side and the magnitude is tested instead
+            d = ((res[0] * ref_u + res[1] * ref_v) / n if n > 0.5 * r_ref
+                 else math.hypot(*res) / math.sqrt(2.0))
+            s = max(fit.sigma, c.throw_noise_floor_px) * math.sqrt(1.0 + fit.leverage(t))
+            thr = max(c.throw_depart_min_px, c.throw_depart_sigmas * s)
+            obs = _Obs(frame_number, t, offset, d, thr, math.hypot(*res),
+                       max(disp_min, math.sqrt(2.0) * thr))
+        self._obs = [*self._obs, obs][-2 * c.throw_fit_frames :]
+        return obs
 
-    def _out(self, glove: tuple[float, float] | None, gap: float | None) -> PitcherState:
-        return PitcherState(self._state, glove, self._release_time, self._release_frame, gap)
+    def _departed(self, obs: _Obs) -> str | None:
+        """Which test, if any, says THROWN: "departure" (1, 2) or "displacement" (3)."""
+        if obs.departure is not None and obs.threshold is not None:
+            if obs.departure > obs.threshold:
+                return "departure"
+            prev = self._obs[-2] if len(self._obs) >= 2 else None
+            w = self.cfg.throw_weak_ratio
+            if (prev is not None and prev.departure is not None and prev.threshold is not None
+                    and obs.frame - prev.frame == 1 and prev.departure > w * prev.threshold
+                    and obs.departure > w * obs.threshold and obs.departure > prev.departure):
+                return "departure"
+        last = self._moving_run()
+        return "displacement" if len(last) >= self.cfg.throw_confirm_frames else None
+
+    def _moving_run(self) -> list[_Obs]:
+        """The consecutive frames up to now displaced beyond their threshold, growing."""
+        run: list[_Obs] = []
+        for o in reversed(self._obs):
+            if (o.resid is None or o.resid <= o.resid_threshold
+                    or (run and (run[0].frame - o.frame != 1
+                                 or o.resid >= (run[0].resid or 0.0)))):
+                break
+            run.insert(0, o)
+        return run
+
+    def _estimate_displacement_release(self) -> float:
+        """Release for test 3: a line through the displacements, back to zero (as the gap)."""
+        run = self._moving_run()
+        ts = np.array([o.t for o in run])
+        ys = np.array([o.resid or 0.0 for o in run])
+        if len(ts) >= 2 and ts[-1] > ts[0]:
+            slope, icpt = np.polyfit(ts, ys, 1)
+            if slope > 0.0:
+                return float(min(-icpt / slope, ts[0]))
+        return float(ts[0]) if len(ts) else self._t_contact or 0.0
+
+    def _estimate_departure_release(self, obs: _Obs) -> float:
+        """Release time from the departure's quadratic growth, d ~ (t - t_r)^2.
+
+        sqrt(d) is linear in t and zero at the release: a line through sqrt(d) of the
+        departing frames (the consecutive frames up to this one whose departure passes the
+        two-frame test's threshold and grows, at most 3), or, when only this frame has left,
+        through it and the frame before (its departure clipped at 0). The result is kept within one
+        frame period before the last frame that did not depart (that first frame after the
+        release can look held) and the first departing frame.
+        """
+        hist = [o for o in self._obs if o.departure is not None and o.threshold is not None]
+        w = self.cfg.throw_weak_ratio
+        run = [obs]
+        for o in reversed(hist[:-1]):
+            if (run[0].frame - o.frame != 1 or o.departure is None or o.threshold is None
+                    or o.departure <= w * o.threshold or o.departure >= (run[0].departure or 0)):
+                break
+            run.insert(0, o)
+        run = run[-3:]
+        before = [o for o in hist if o.frame < run[0].frame]
+        prev = before[-1] if before else None
+        t_prev = prev.t if prev is not None else run[0].t - self.cfg.frame_period_s
+        pts = [(o.t, math.sqrt(max(o.departure or 0.0, 0.0))) for o in run]
+        if len(run) == 1 and prev is not None:
+            pts.insert(0, (prev.t, math.sqrt(max(prev.departure or 0.0, 0.0))))
+        if len(pts) >= 2 and pts[-1][0] > pts[0][0]:
+            ts = np.array([p[0] for p in pts])
+            ys = np.array([p[1] for p in pts])
+            slope, icpt = np.polyfit(ts, ys, 1)
+            if slope > 0.0:
+                lo = t_prev - (run[0].t - t_prev)
+                return float(np.clip(-icpt / slope, lo, run[0].t))
+        return t_prev
+
+    def _fine(
+        self, image: npt.NDArray[np.uint8], origin: tuple[int, int], ball: Detection,
+        r_ref: float, gmask: npt.NDArray[np.uint8], held_at: tuple[float, float] | None,
+    ) -> tuple[tuple[float, float], tuple[float, float]] | None:
+        """Sub-pixel (ball, glove) centres [px, full frame] from chroma-weighted centroids.
+
+        Weights are the pixel's chroma along the ball's (glove's) hue, linear in the fraction
+        of the pixel the object covers, so the centroids move smoothly with sub-pixel motion.
+        The ball's uses the disc of radius r_ref + pad around it (anti-aliased). The glove's
+        leaves out, softly, that disc and the disc where the ball would be if still held
+        (``held_at``: the predicted offset from the glove): the glove pixels the ball
+        uncovers as it leaves would otherwise drag the glove's centroid after it. None when
+        the glove or the ball's disc touches the window's border.
+        """
+        x0, y0 = origin
+        h, w = gmask.shape
+        gx0, gx1, gy0, gy1 = self._gbox
+        rad = r_ref + _PAD_PX
+        bu, bv = ball.u - x0, ball.v - y0
+        if (gx0 == 0 or gy0 == 0 or gx1 == w - 1 or gy1 == h - 1 or min(bu, bv) < rad
+                or bu > w - 1 - rad or bv > h - 1 - rad):
+            return None  # the glove or the ball's disc cut by the window: centroids biased
+        lo_x = max(int(min(gx0, bu - rad)) - 2, 0)
+        hi_x = min(int(max(gx1, bu + rad)) + 3, w)
+        lo_y = max(int(min(gy0, bv - rad)) - 2, 0)
+        hi_y = min(int(max(gy1, bv + rad)) + 3, h)
+        crop = image[lo_y:hi_y, lo_x:hi_x].astype(np.float32)
+        chroma = crop - crop.mean(axis=2, keepdims=True)
+        wb_all = np.clip(chroma @ self._ball_dir - _WEIGHT_FLOOR, 0.0, None)
+        near = cv2.dilate(gmask[lo_y:hi_y, lo_x:hi_x], self._kernel) > 0
+        wg_all = np.where(near, np.clip(chroma @ self._glove_dir - _WEIGHT_FLOOR, 0.0, None), 0.0)
+        gx = np.arange(lo_x, hi_x, dtype=np.float32)[None, :]  # broadcast: pixel centres
+        gy = np.arange(lo_y, hi_y, dtype=np.float32)[:, None]
+        cb: tuple[float, float] = (bu, bv)
+        for _ in range(2):  # recentre the disc on the weighted centre once
+            got = _centroid(_disc(gx, gy, cb, rad) * wb_all, gx, gy)
+            if got is None:
+                return None
+            cb = got
+        keep = 1.0 - _disc(gx, gy, cb, rad)
+        if held_at is not None:
+            g0 = _centroid(keep * wg_all, gx, gy)
+            if g0 is not None:  # where the ball would be, held: its disc stays out
+                keep = keep * (1.0 - _disc(gx, gy, (g0[0] + held_at[0], g0[1] + held_at[1]), rad))
+        cg = _centroid(keep * wg_all, gx, gy)
+        if cg is None:
+            return None
+        return (cb[0] + x0, cb[1] + y0), (cg[0] + x0, cg[1] + y0)
+
+    # ------------------------------------------------------------ separation test
+    def _out(self, glove: tuple[float, float] | None, gap: float | None,
+             departure: float | None = None) -> PitcherState:
+        return PitcherState(self._state, glove, self._release_time, self._release_frame, gap,
+                            departure)
 
     def _measure(
-        self, image: npt.NDArray[np.uint8], origin: tuple[int, int], ball: Detection
-    ) -> tuple[tuple[float, float] | None, float | None]:
-        """Glove centroid (full frame) and the ball-glove surface gap [px] (None if unseen)."""
-        mask = self.segmenter.mask(image)
+        self, mask: npt.NDArray[np.uint8], origin: tuple[int, int], ball: Detection
+    ) -> tuple[tuple[float, float] | None, float | None, npt.NDArray[np.uint8] | None]:
+        """Glove centroid (full frame), ball-glove surface gap [px] and the glove's mask."""
         labels, (ox, oy), blobs = self.segmenter.label_window(mask)
         if not blobs:
-            return None, None
+            return None, None, None
         x0, y0 = origin
         area = float(sum(b.area_px for b in blobs))
         gu = sum(b.centroid[0] * b.area_px for b in blobs) / area + x0
         gv = sum(b.centroid[1] * b.area_px for b in blobs) / area + y0
         if not ball.found:
-            return (gu, gv), None
-        ys, xs = np.nonzero(np.isin(labels, [b.label for b in blobs]))
+            return (gu, gv), None, None
+        lut = np.zeros(int(labels.max()) + 1, dtype=bool)
+        lut[[b.label for b in blobs]] = True
+        sel = lut[labels]
+        ys, xs = np.nonzero(sel)
         bx = ball.u - x0 - ox  # ball centre in label-window index coordinates
         by = ball.v - y0 - oy
         d_min = math.sqrt(float(np.min((xs - bx) ** 2 + (ys - by) ** 2)))  # [px]
+        gmask = np.zeros(mask.shape, np.uint8)
+        gmask[oy : oy + sel.shape[0], ox : ox + sel.shape[1]] = sel
+        self._gbox = (int(xs.min()) + ox, int(xs.max()) + ox, int(ys.min()) + oy,
+                      int(ys.max()) + oy)  # glove's extent in window pixels (inclusive)
         # glove pixel centres lie half a pixel inside the glove's edge
-        return (gu, gv), d_min - 0.5 - _radius(ball)
+        return (gu, gv), d_min - 0.5 - _radius(ball), gmask
 
-    def _estimate_release(self) -> float:
-        """Time the ball started to move away: a line through the moving samples, backwards."""
-        samples = self._moving if len(self._moving) >= 2 or not self._run else self._run
-        if not self._held and self._run:
-            samples = self._run
+    def _estimate_gap_release(self) -> float:
+        """Time the gap opened: a line through the separated samples, back to zero."""
+        samples = self._run
         if not samples:  # pragma: no cover - THROWN is only decided on a non-empty run
             return self._t_contact if self._t_contact is not None else 0.0
         ts = np.array([s[0] for s in samples])
         ys = np.array([s[1] for s in samples])
         lo = self._t_contact if self._t_contact is not None else float(ts[0]) - 1.0
-        if samples is self._moving:
-            lo = -math.inf  # held-looking frames may already be after the release
         if len(ts) >= 2 and ts[-1] > ts[0]:
             slope, icpt = np.polyfit(ts, ys, 1)
             if slope > 0.0:
@@ -182,6 +383,65 @@ class PitcherHandTracker:
         if self._t_contact is not None and self._t_contact < ts[0]:
             return 0.5 * (self._t_contact + float(ts[0]))
         return float(ts[0])
+
+
+class _OffsetFit:
+    """Least-squares quadratic (linear on few samples) of the offsets against time."""
+
+    def __init__(self, ts: npt.NDArray[np.float64], offs: npt.NDArray[np.float64]) -> None:
+        self.t0 = float(ts[-1])
+        self.span = max(float(ts[-1] - ts[0]), 1e-6)
+        deg = 2 if len(ts) >= 7 else 1
+        a = self._design(ts, deg)
+        self.deg = deg
+        self._inv = np.linalg.pinv(a.T @ a)  # (deg+1)^2: cheap
+        self.coef = self._inv @ (a.T @ offs)
+        res = offs - a @ self.coef
+        dof = max(len(ts) - deg - 1, 1)
+        self.sigma = math.sqrt(float(np.sum(res**2)) / (2 * dof))  # [px] per coordinate
+        self.mean = (float(np.mean(offs[:, 0])), float(np.mean(offs[:, 1])))
+
+    def _design(self, ts: npt.NDArray[np.float64], deg: int) -> npt.NDArray[np.float64]:
+        x = (np.asarray(ts, dtype=np.float64) - self.t0) / self.span
+        return np.stack([x**i for i in range(deg + 1)], axis=-1)
+
+    def predict(self, t: float) -> tuple[float, float]:
+        row = self._design(np.array([t]), self.deg)[0]
+        p = row @ self.coef
+        return float(p[0]), float(p[1])
+
+    def leverage(self, t: float) -> float:
+        """x^T (A^T A)^-1 x at t: the prediction's variance over the noise's."""
+        row = self._design(np.array([t]), self.deg)[0]
+        return float(row @ self._inv @ row)
+
+
+def _fit_offsets(ref: list[_Obs]) -> _OffsetFit:
+    ts = np.array([o.t for o in ref], dtype=np.float64)
+    offs = np.array([o.offset for o in ref], dtype=np.float64)
+    return _OffsetFit(ts, offs)
+
+
+def _chroma_direction(hue_deg: float) -> npt.NDArray[np.float32]:
+    """Unit RGB chroma vector (grey removed) of the fully saturated colour of this hue."""
+    rgb = np.array(colorsys.hsv_to_rgb((hue_deg % 360.0) / 360.0, 1.0, 1.0), dtype=np.float64)
+    c = rgb - rgb.mean()
+    return np.asarray(c / np.linalg.norm(c), dtype=np.float32)
+
+
+def _disc(gx: npt.NDArray[np.float32], gy: npt.NDArray[np.float32], c: tuple[float, float],
+          rad: float) -> npt.NDArray[np.float32]:
+    """Fraction of each pixel inside the disc (anti-aliased over one pixel)."""
+    d = np.sqrt((gx - np.float32(c[0])) ** 2 + (gy - np.float32(c[1])) ** 2)
+    return np.clip(np.float32(rad + 0.5) - d, 0.0, 1.0)
+
+
+def _centroid(wt: npt.NDArray[np.float32], gx: npt.NDArray[np.float32],
+              gy: npt.NDArray[np.float32]) -> tuple[float, float] | None:
+    s = float(wt.sum())
+    if s <= 1e-6:
+        return None
+    return float((wt * gx).sum() / s), float((wt * gy).sum() / s)
 
 
 def _radius(ball: Detection) -> float:

@@ -37,13 +37,19 @@ def glove_scene(
     ball_r: float = 6.0,
     seed: int = 0,
     ball_in_front: bool = True,
+    glove_scale: float = 1.0,
 ) -> npt.NDArray[np.uint8]:
-    """A plain grey frame with the green glove (ellipse 16x11 px) and optionally the ball."""
+    """A plain grey frame with the green glove and optionally the ball.
+
+    The glove is an ellipse of 16x11 px semi-axes times `glove_scale`; positions have 1/16 px
+    precision.
+    """
     rng = np.random.default_rng(seed)
     img = np.full((375, 500, 3), 0.45)
     g = (round(glove[0] * 16), round(glove[1] * 16))
+    axes = (round(16 * 16 * glove_scale), round(11 * 16 * glove_scale))
     draw_glove = lambda: cv2.ellipse(  # noqa: E731
-        img, g, (16 * 16, 11 * 16), 15.0, 0, 360, GLOVE_RGB, -1, cv2.LINE_AA, 4
+        img, g, axes, 15.0, 0, 360, GLOVE_RGB, -1, cv2.LINE_AA, 4
     )
     if not ball_in_front:
         if ball is not None:
