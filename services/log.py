@@ -6,6 +6,7 @@ import json
 import logging
 import sys
 import time
+from pathlib import Path
 
 
 class JsonFormatter(logging.Formatter):
@@ -41,3 +42,16 @@ def setup_logging(service: str, level: str = "INFO") -> logging.Logger:
 def log_event(logger: logging.Logger, level: int, msg: str, **fields: object) -> None:
     """Log ``msg`` with structured ``fields``."""
     logger.log(level, msg, extra={"fields": fields})
+
+
+def read_events(path: Path) -> list[dict[str, object]]:
+    """The JSON events of a service's log file (lines that are not JSON are skipped)."""
+    out: list[dict[str, object]] = []
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            ev = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(ev, dict):
+            out.append(ev)
+    return out

@@ -16,7 +16,6 @@ checks what the bridge does on a fault, not how fast this machine is.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import threading
@@ -33,6 +32,7 @@ from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from services.codec import decode, encode
 from services.launcher import Launch, ServiceSpec, free_udp_port, start_system
+from services.log import read_events
 from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
 from services.throw_client import wait_alive
@@ -71,13 +71,7 @@ class Rig:
         return name
 
     def events(self, name: str) -> list[dict[str, object]]:
-        out = []
-        for line in (self.run_dir / f"{name}.log").read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-        return out
+        return read_events(self.run_dir / f"{name}.log")
 
 
 def wait_until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:

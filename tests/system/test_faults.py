@@ -11,7 +11,6 @@ of a seed that is normally caught must be caught again, with the rest never rest
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import threading
@@ -31,6 +30,7 @@ from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from services.codec import decode
 from services.launcher import ENV, Launch, ServiceSpec, start_system
+from services.log import read_events
 from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
 from services.throw_client import request_throw, wait_alive
@@ -154,13 +154,7 @@ class System:
         return result, samples, wall
 
     def log_events(self, name: str) -> list[dict[str, object]]:
-        out = []
-        for line in (self.run_dir / f"{name}.log").read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-        return out
+        return read_events(self.run_dir / f"{name}.log")
 
 
 @pytest.fixture(scope="module")
