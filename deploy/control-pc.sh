@@ -10,18 +10,6 @@
 # Examples:
 #   deploy/control-pc.sh --throws 5     # wait for the vision PC, inject 5 throws, stop
 #   deploy/control-pc.sh                # run until Ctrl-C
+# The body is deploy/lab-host.sh, shared with deploy/vision-pc.sh.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-bash scripts/bootstrap.sh
-export MUJOCO_GL=${MUJOCO_GL:-egl}
-role=${BALLCATCH_ROLE:-control-pc}
-args=(--role "$role" --router-config "${BALLCATCH_ROUTER_CONFIG:-deploy/control-pc.json5}")
-secure=${BALLCATCH_SECURE-secrets}
-if [ -n "$secure" ]; then
-  if [ -d "$secure/$role" ]; then
-    args+=(--secure "$secure")
-  else
-    echo "control-pc.sh: no $secure/$role/: running WITHOUT authentication" >&2
-  fi
-fi
-exec .venv/bin/ballcatch up "${args[@]}" "$@"
+exec bash "$(dirname "$0")/lab-host.sh" "${BALLCATCH_ROLE:-control-pc}" deploy/control-pc.json5 "$@"

@@ -6,18 +6,6 @@
 # (made by `python -m services.security`; BALLCATCH_SECURE names another folder, empty
 # turns it off), every session authenticates and the router enforces access control.
 # Logs go to runs/<time>/; Ctrl-C stops everything. Steps: docs/two_pcs.md.
+# The body is deploy/lab-host.sh, shared with deploy/control-pc.sh.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-bash scripts/bootstrap.sh
-export MUJOCO_GL=${MUJOCO_GL:-egl}
-role=vision-pc
-args=(--role "$role" --router-config "${BALLCATCH_ROUTER_CONFIG:-deploy/$role.json5}")
-secure=${BALLCATCH_SECURE-secrets}
-if [ -n "$secure" ]; then
-  if [ -d "$secure/$role" ]; then
-    args+=(--secure "$secure")
-  else
-    echo "vision-pc.sh: no $secure/$role/: running WITHOUT authentication" >&2
-  fi
-fi
-exec .venv/bin/ballcatch up "${args[@]}" "$@"
+exec bash "$(dirname "$0")/lab-host.sh" vision-pc deploy/vision-pc.json5 "$@"
