@@ -59,10 +59,8 @@ def bench_loop(seconds: float = 60.0, time_scale: float | None = None) -> dict[s
         if "rt_factor_permille" in h.counters:
             worst["rt_factor_permille_min"] = min(worst.get("rt_factor_permille_min", 10**6),
                                                   h.counters["rt_factor_permille"])
-    spec = ServiceSpec(endpoint, clock="wall",
-                       extra={name: ["--time-scale", str(scale)] for name in services}
-                       | {"controller": ["--time-scale", str(scale), "--stats-out",
-                                         str(stats_file)]})
+    spec = ServiceSpec(endpoint, clock="wall", time_scale=scale,
+                       extra={"controller": ["--stats-out", str(stats_file)]})
     launch = start_system(tmp, spec, services)
     try:
         keys = Keys("smartsix")

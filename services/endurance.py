@@ -39,7 +39,7 @@ def rss_kib(pid: int) -> int | None:
             for line in f:
                 if line.startswith("VmRSS:"):
                     return int(line.split()[1])
-    except (FileNotFoundError, ProcessLookupError, PermissionError):
+    except (FileNotFoundError, PermissionError):
         return None
     return None
 
@@ -55,7 +55,6 @@ class EnduranceMonitor:
         self._sub: Any = None
         self._lock = threading.Lock()
         self._queued: dict[str, int] = {}  # service -> max queued since the last throw
-        self._health_seen: dict[str, int] = {}
         self._t_last = time.monotonic()
         self._file = open(out / "endurance.jsonl", "w")  # noqa: SIM115 - closed by close()
 
@@ -75,7 +74,6 @@ class EnduranceMonitor:
         with self._lock:
             q = h.counters.get("queued", 0)
             self._queued[h.source] = max(self._queued.get(h.source, 0), q)
-            self._health_seen[h.source] = self._health_seen.get(h.source, 0) + 1
 
     def on_result(self, result: ThrowResult) -> None:
         """One throw ended: take a sample."""

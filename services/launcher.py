@@ -253,6 +253,7 @@ class ServiceSpec:
     endpoint: str  # the router every service connects to
     clock: str = "lockstep"  # "lockstep" or "wall"
     robot: str | None = None  # key prefix (None: the services' default)
+    time_scale: float | None = None  # --time-scale of every service (None: their default)
     backend: str = "mujoco"
     c4g_port: int | None = None  # the C4G Open UDP port (backend c4g)
     participants: Sequence[str] = ()  # lockstep participants (empty: the services started)
@@ -268,6 +269,8 @@ class ServiceSpec:
         argv = [SERVICE_MODULES[name], "--connect", self.endpoint, "--clock", self.clock]
         if self.robot is not None:
             argv += ["--robot", self.robot]
+        if self.time_scale is not None:
+            argv += ["--time-scale", str(self.time_scale)]
         argv += backend_args(name, self.backend, self.c4g_port)
         if name in self.configs:
             argv += ["--config", str(self.configs[name])]
