@@ -109,7 +109,7 @@ def bench_transport(n: int = 2000) -> dict[str, Any]:
 def bench_sim(n: int = 2000) -> dict[str, Any]:
     """Physics steps per second of SimCore and render time per frame (full and 150x150)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from sim_service.config import SimConfig
+    from sim_service.config import CameraConfig, SimConfig
     from sim_service.core import SimCore
     from sim_service.throws import ThrowGenerator
 
@@ -124,6 +124,27 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
         core.step(q, qd, False)
         steps += 1
     dt = time.perf_counter() - t0
+    full, roi = _render_times(core)
+    plain = SimCore(SimConfig(camera=CameraConfig(supersample=1)))  # the renderer's MSAA only
+    plain.reset()
+    plain.start_throw(ThrowGenerator().sample(1))
+    full_1, roi_1 = _render_times(plain)
+    plain.close()
+    return {
+        "control_steps_per_s": steps / dt,
+        "steps_per_s": steps * core.cfg.substeps / dt,
+        "note": "steps_per_s counts physics substeps (0.5 ms); control_steps_per_s counts "
+                "2 ms control steps including rendering of the frames due (112 fps); "
+                f"renders at supersample {core.cfg.camera.supersample} (the default), "
+                "*_ss1 without supersampling",
+        "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
+        "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
+        "render_full_ms_p50_ss1": _pct(full_1, 50), "render_roi_ms_p50_ss1": _pct(roi_1, 50),
+    }
+
+
+def _render_times(core: Any) -> tuple[list[float], list[float]]:
+    """[ms] 100 full-frame renders, then 100 renders of a 150x150 window, of ``core``."""
     full: list[float] = []
     roi: list[float] = []
     # one window size after the other, as in a throw (switching GL contexts every frame
@@ -134,14 +155,7 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
             t = time.perf_counter()
             core.render_window(window, noise=False)
             out.append((time.perf_counter() - t) * 1e3)
-    return {
-        "control_steps_per_s": steps / dt,
-        "steps_per_s": steps * core.cfg.substeps / dt,
-        "note": "steps_per_s counts physics substeps (0.5 ms); control_steps_per_s counts "
-                "2 ms control steps including rendering of the frames due (112 fps)",
-        "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
-        "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
-    }
+    return full, roi
 
 
 def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:

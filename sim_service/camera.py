@@ -9,6 +9,13 @@ axis lies (s/2 - p) from the image's left edge and from its top edge (checked by
 In OpenCV pixel convention (pixel centres at integers) the optical axis of a window whose
 top-left pixel is (x0, y0) lies at the pixel-edge coordinate (cx - x0 + 0.5, cy - y0 + 0.5),
 which gives p = pitch * (w/2 - (cx - x0) - 0.5) and likewise for y.
+
+Supersampling (``CameraConfig.supersample`` = k): the window is rendered at k times its
+resolution over the same sensor area, then each k x k block is averaged, so a pixel holds
+the light integrated over its area, as a sensor's pixel does. The renderer's own 4x MSAA
+alone gives an edge's coverage of a pixel in quarters, and a blob's centroid then moves in
+jumps of a few hundredths of a pixel as the blob slides across the pixel grid; the pitcher's
+held / thrown test measures offsets of tenths of a pixel (vision_service.pitcher).
 """
 
 from __future__ import annotations
@@ -103,11 +110,16 @@ class PalmCamera:
         return r
 
     def set_window(self, roi: Roi) -> None:
-        """Set the MuJoCo camera's intrinsics so its frustum is exactly the window ``roi``."""
+        """Set the MuJoCo camera's intrinsics so its frustum is exactly the window ``roi``.
+
+        The rendered resolution is ``supersample`` times the window's in each direction (the
+        sensor's size, hence the intrinsics, stay those of the window).
+        """
         c = self.cfg
         x0, y0, w, h = roi
         i = self.cam_id
-        self.model.cam_resolution[i] = (w, h)
+        k = c.supersample
+        self.model.cam_resolution[i] = (w * k, h * k)
         self.model.cam_sensorsize[i] = (w * PIXEL_PITCH, h * PIXEL_PITCH)
         px = PIXEL_PITCH * (w / 2.0 - (c.cx - x0) - 0.5)
         py = PIXEL_PITCH * (h / 2.0 - (c.cy - y0) - 0.5)
@@ -135,9 +147,13 @@ class PalmCamera:
         if w < 1 or h < 1 or not inside:
             raise CameraError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
         self.set_window((x0, y0, w, h))
-        r = self._renderer(w, h)
+        k = self.cfg.supersample
+        r = self._renderer(w * k, h * k)
         r.update_scene(self.data, camera=self.cam_id, scene_option=self._option)
         img = r.render()
+        if k > 1:  # each pixel integrates the light over its area, as a sensor's does
+            img = img.reshape(h, k, w, k, 3).mean(axis=(1, 3), dtype=np.float32)
+            img = (img + np.float32(0.5)).astype(np.uint8)
         sigma = self.cfg.pixel_noise_sigma
         if rng is not None and sigma > 0.0:
             noise = rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sigma)

@@ -23,6 +23,10 @@ class CameraConfig(FrozenModel):
     roi_size: int = Field(150, ge=8, le=4096)  # [px] default side of the square ROI
     pixel_noise_sigma: float = Field(2.0, ge=0.0, le=100.0)  # [grey levels] Gaussian noise, 0: off
     znear: float = Field(0.01, gt=0.0, le=1.0)  # [m] near clipping distance
+    # [-] each pixel is rendered as k x k sub-pixels and box-averaged, as a sensor integrates
+    # the light over each pixel's area: with the renderer's 4x MSAA alone, an edge's coverage
+    # of a pixel comes in quarters and a sub-pixel motion moves centroids in jumps
+    supersample: int = Field(2, ge=1, le=4)
 
 
 class BallConfig(FrozenModel):

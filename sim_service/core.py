@@ -578,6 +578,11 @@ class SimCore:
         self._released = True
         self._sync_kinematics()
 
+    def place_glove(self, p: npt.ArrayLike) -> None:
+        """Put the pitcher's glove (its hold point) at ``p`` (world; benches, tests)."""
+        self._set_glove(np.asarray(p, dtype=float), np.zeros(3))
+        self._sync_kinematics()
+
     def render_window(self, roi: Roi | None, light_scale: float = 1.0,
                       noise: bool = True) -> npt.NDArray[np.uint8]:
         """Render one frame now with all varying lights scaled by ``light_scale``."""

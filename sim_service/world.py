@@ -166,6 +166,7 @@ def build_world_mjcf(cfg: SimConfig | None = None) -> str:
     """
     cfg = cfg or SimConfig()
     c = cfg.camera
+    k = c.supersample  # the offscreen buffer holds a supersampled full frame
     cam_attrs = (
         f'resolution="{c.width} {c.height}" sensorsize="{c.width * 1e-3!r} {c.height * 1e-3!r}"'
         f' focal="{c.fx * 1e-3!r} {c.fy * 1e-3!r}" principal="0 0"'
@@ -185,7 +186,7 @@ def build_world_mjcf(cfg: SimConfig | None = None) -> str:
           density="0" viscosity="0"/>
   <statistic extent="10" center="3 0 1"/>
   <visual>
-    <global offwidth="{max(c.width, 640)}" offheight="{max(c.height, 480)}"/>
+    <global offwidth="{max(c.width * k, 640)}" offheight="{max(c.height * k, 480)}"/>
     <headlight active="1" ambient="0.15 0.15 0.15" diffuse="0 0 0" specular="0 0 0"/>
     <map znear="{c.znear / 10.0!r}" zfar="10"/>
     <quality shadowsize="0"/>

@@ -148,7 +148,9 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
 
     Args:
         n: labelled frames with a ball (0: 300).
-        n_throws: simulated throws for the held / thrown figures (:func:`release_delays`).
+        n_throws: simulated throws for the held / thrown figures (:func:`release_delays`),
+            once with the standard release phase, once (``release_jitter_*``) at random
+            phases.
     """
     from vision_service.bench_core import accuracy
 
@@ -158,6 +160,8 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
     out.update(accuracy(frames))  # detections and false alarms over all frames
     out.update(zenoh_latency(frames))
     out.update(release_delays(n_throws))
+    jitter = release_delays(n_throws, phase_jitter=True)  # releases at any phase
+    out.update({k.replace("release_", "release_jitter_", 1): v for k, v in jitter.items()})
     out["frames"] = len(frames)
     out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
     return out

@@ -98,3 +98,45 @@ def test_renderers_are_bounded_whatever_the_window_sizes() -> None:
     assert core._camera is not None
     assert len(core._camera._renderers) <= MAX_RENDERERS
     core.close()
+
+
+def _subpixel_track_error(supersample: int) -> float:
+    """Mean over four places of the largest error of a small ball's chroma centroid [px].
+
+    The ball slides by tenths of a pixel, 6 m away (radius about 5 px), noise off.
+    """
+    cfg = SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0, supersample=supersample))
+    m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg))
+    d = mujoco.MjData(m)
+    d.qpos[:7] = cfg.robot.home_q
+    mujoco.mj_forward(m, d)
+    cam, c = PalmCamera(m, d, cfg), cfg.camera
+    orange = np.array([0.75, 0.0, -0.75], np.float32)  # chroma direction, grey removed
+    ys, xs = np.mgrid[0:40, 0:40]
+    worst = []
+    z = 6.0
+    for x, y in [(0.3, 0.1), (-0.5, 0.2), (0.0, -0.3), (0.7, 0.4)]:
+        u0 = int(c.fx * x / z + c.cx) - 20
+        v0 = int(c.fy * y / z + c.cy) - 20
+        track = []
+        for i in range(11):
+            px = x + 0.1 * i * z / c.fx  # 0.1 px steps along u
+            _place_ball(m, d, np.array([px, y, z]))
+            img = cam.render((u0, v0, 40, 40)).astype(np.float32)
+            w = np.clip((img - img.mean(axis=2, keepdims=True)) @ orange - 8.0, 0.0, None)
+            uc, vc = c.fx * px / z + c.cx - u0, c.fy * y / z + c.cy - v0
+            w = w * (np.hypot(xs - uc, ys - vc) < 9.0)
+            track.append(float((w * xs).sum() / w.sum()))
+        moved = np.array(track) - track[0]
+        worst.append(float(np.max(np.abs(moved - 0.1 * np.arange(11)))))
+    return float(np.mean(worst))
+
+
+def test_supersampled_pixels_track_sub_pixel_motion_more_linearly() -> None:
+    """With 2 x 2 supersampling (the default) a centroid follows 0.1 px steps better.
+
+    Under 0.7 times the error of the renderer's 4x MSAA alone (0.03 against 0.07 px, measured).
+    """
+    plain, fine = _subpixel_track_error(1), _subpixel_track_error(2)
+    assert SimConfig().camera.supersample == 2
+    assert fine < 0.7 * plain and fine < 0.05, (fine, plain)
