@@ -93,10 +93,6 @@ class VisionConfig(FrozenModel):
     throw_depart_sigmas: Annotated[float, Field(gt=0.0, le=100.0)] = 4.5  # 1-frame, in std errs
     throw_noise_floor_px: Annotated[float, Field(gt=0.0, le=10.0)] = 0.04  # [px] min offset noise
     throw_weak_ratio: Annotated[float, Field(gt=0.0, le=1.0)] = 0.7  # 2-frame test / 1-frame
-    # [px] the glove's centroid leaves out a disc this much wider than the ball's where the
-    # held ball would be: wider, a departure is measured closer to its size (0.75 -> 0.9 at
-    # 0.5 px) but the offset is noisier, which costs more (vision_service.pitcher)
-    throw_exclude_margin_px: Annotated[float, Field(ge=0.0, le=20.0)] = 0.0
 
     @model_validator(mode="after")
     def _check_ranges(self) -> VisionConfig:

@@ -7,16 +7,6 @@ would be if still held, quadratically in time (zero relative velocity at release
 decide THROWN; each looks at the ball-glove offset o = ball - glove (image, px) measured with
 sub-pixel precision (see `_fine`):
 
-The offset's two ends: the ball's chroma-weighted centroid in a disc around it, and the
-glove's chroma-weighted centroid without the ball's disc and without the disc where the
-ball would be if still held, placed relative to the glove itself (`_glove_centre`), so
-that the glove pixels a departing ball uncovers count less. The glove's centroid still
-follows a departing ball a little (the measured departure is about 0.75 of the real one on
-the simulator's throws); widening the held disc (``throw_exclude_margin_px``) brings that
-to about 0.9 but makes the offset noisier, and the noise, not the bias, limits the test.
-The discs' radius is smoothed over frames (`_disc_radius`): each frame's detected radius
-steps by hundredths of a pixel, and so would the glove's centroid.
-
 1. **Departure, one frame** (the early test). While held, o changes smoothly (the hand's
    swing, perspective, looming): a quadratic in time fitted to the last
    ``throw_fit_frames`` offsets (at least ``throw_fit_min_frames``) predicts the offset of
@@ -61,11 +51,6 @@ from vision_service.detector import ColourSegmenter, Detection, hue_weights
 
 _WEIGHT_FLOOR = 8.0  # [grey levels] chroma below this is background / sensor noise
 _PAD_PX = 2.0  # [px] the ball's disc, for its centroid and the glove's occlusion, is r + this
-_GLOVE_ITERATIONS = 12  # at most, for the glove's centroid (`_glove_centre`)
-_GLOVE_TOL_PX = 1e-3  # [px] its convergence
-_HELD_AT_MIN_FRAMES = 3  # offsets that place the glove's disc by a fit (fewer: on the ball)
-_RADIUS_SETTLE = 5  # ball detections whose median starts the discs' radius (`_disc_radius`)
-_RADIUS_SMOOTHING = 0.1  # [1/frame] then its exponential smoother's gain
 
 
 class ThrowState(enum.Enum):
@@ -126,8 +111,7 @@ class PitcherHandTracker:
         self._state = ThrowState.HELD
         self._run: list[tuple[float, float]] = []  # (t [s], gap [px]) of consecutive separations
         self._obs: list[_Obs] = []  # sub-pixel offsets, the departure tests' history
-        self._radii: list[float] = []  # [px] the first detected ball radii
-        self._r_disc = 0.0  # [px] the ball's radius the centroids' discs use (smoothed)
+        self._radii: list[float] = []  # [px] recent detected ball radii
         self._t_contact: float | None = None  # [s] last frame seen touching the glove
         self._release_time: float | None = None
         self._release_frame: int | None = None
@@ -197,19 +181,13 @@ class PitcherHandTracker:
         """Measure this frame's sub-pixel offset and its residuals against the held history."""
         c = self.cfg
         r_ball = _radius(ball)
-        r_ref = self._disc_radius(r_ball)
+        self._radii = [*self._radii, r_ball][-c.throw_fit_frames :]
+        r_ref = float(np.median(self._radii))  # steadier than one frame's radius
         ref = [o for o in self._obs if frame_number - o.frame <= 2 * c.throw_fit_frames]
         ref = ref[-c.throw_fit_frames :]
         fit = _fit_offsets(ref) if len(ref) >= c.throw_fit_min_frames else None
-        # where the ball would be, held, relative to the glove: the fit's prediction, also on
-        # a history too young for the departure test (so that nearly every offset of the
-        # history is measured with the glove's disc placed relative to the glove)
-        held_at: tuple[float, float] | None = None
-        if fit is not None:
-            held_at = fit.predict(t)
-        elif len(ref) >= _HELD_AT_MIN_FRAMES:
-            held_at = _fit_offsets(ref).predict(t)
-        fine = self._fine(image, origin, ball, r_ref, gmask, held_at)
+        fine = self._fine(image, origin, ball, r_ref, gmask,
+                          None if fit is None else fit.predict(t))
         if fine is None:
             return None
         (bu, bv), (gu, gv) = fine
@@ -317,11 +295,10 @@ class PitcherHandTracker:
         Weights are the pixel's chroma along the ball's (glove's) hue, linear in the fraction
         of the pixel the object covers, so the centroids move smoothly with sub-pixel motion.
         The ball's uses the disc of radius r_ref + pad around it (anti-aliased). The glove's
-        leaves out, softly, that disc and a disc ``throw_exclude_margin_px`` wider where the
-        ball would be if still held (``held_at``: the predicted offset from the glove; see
-        `_glove_centre`): the glove pixels the ball uncovers as it leaves would otherwise drag
-        the glove's centroid after it. None when the glove or the ball's disc touches the
-        window's border.
+        leaves out, softly, that disc and the disc where the ball would be if still held
+        (``held_at``: the predicted offset from the glove): the glove pixels the ball
+        uncovers as it leaves would otherwise drag the glove's centroid after it. None when
+        the glove or the ball's disc touches the window's border.
         """
         x0, y0 = origin
         h, w = gmask.shape
@@ -348,58 +325,15 @@ class PitcherHandTracker:
             if got is None:
                 return None
             cb = got
-        wg = (1.0 - _disc(gx, gy, cb, rad)) * wg_all  # the ball covers what it covers
-        cg = self._glove_centre(wg, gx, gy, cb, rad + self.cfg.throw_exclude_margin_px, held_at)
+        keep = 1.0 - _disc(gx, gy, cb, rad)
+        if held_at is not None:
+            g0 = _centroid(keep * wg_all, gx, gy)
+            if g0 is not None:  # where the ball would be, held: its disc stays out
+                keep = keep * (1.0 - _disc(gx, gy, (g0[0] + held_at[0], g0[1] + held_at[1]), rad))
+        cg = _centroid(keep * wg_all, gx, gy)
         if cg is None:
             return None
         return (cb[0] + x0, cb[1] + y0), (cg[0] + x0, cg[1] + y0)
-
-    def _disc_radius(self, r_ball: float) -> float:
-        """The ball's radius [px] for the centroids' discs: smooth, not this frame's.
-
-        The glove's centroid leaves out a disc of this radius (plus pads), so a radius that
-        changed with every frame's detection (hundredths of a pixel) would move it. The
-        radius starts as the median of the first ``_RADIUS_SETTLE`` detections, then follows
-        the detections through an exponential smoother (``_RADIUS_SMOOTHING`` per frame): a
-        smooth change, which the offsets' quadratic absorbs like the rest of the looming.
-        Its lag behind a looming ball (a few hundredths of a pixel per frame, times 1 /
-        smoothing) stays well inside the disc's pad.
-        """
-        if len(self._radii) < _RADIUS_SETTLE:
-            self._radii.append(r_ball)
-            self._r_disc = float(np.median(self._radii))
-        else:
-            self._r_disc += _RADIUS_SMOOTHING * (r_ball - self._r_disc)
-        return self._r_disc
-
-    @staticmethod
-    def _glove_centre(
-        wg: npt.NDArray[np.float32], gx: npt.NDArray[np.float32], gy: npt.NDArray[np.float32],
-        ball: tuple[float, float], rad: float, held_at: tuple[float, float] | None,
-    ) -> tuple[float, float] | None:
-        """The glove's weighted centroid without the disc of radius ``rad`` where the ball is held.
-
-        The disc sits at c + ``held_at`` (the predicted held offset from the glove's centre
-        c), so it moves with the glove, not with the ball: the pixels a departing ball
-        uncovers lie inside it (for departures under the margin). c solves
-        c = centroid(without the disc at c + held_at), a fixed point found by damped
-        iteration from the disc at the ball (the map's slope is negative, about -0.7 with a
-        margin of 1 px: undamped it would converge slowly, oscillating). Without a
-        prediction (the first frames of a history) the disc is centred on the ball itself.
-        """
-        cg = _centroid(wg * (1.0 - _disc(gx, gy, ball, rad)), gx, gy)
-        if held_at is None or cg is None:
-            return cg
-        for _ in range(_GLOVE_ITERATIONS):
-            at = (cg[0] + held_at[0], cg[1] + held_at[1])
-            nxt = _centroid(wg * (1.0 - _disc(gx, gy, at, rad)), gx, gy)
-            if nxt is None:
-                return None
-            step = (0.5 * (nxt[0] - cg[0]), 0.5 * (nxt[1] - cg[1]))
-            cg = (cg[0] + step[0], cg[1] + step[1])
-            if abs(step[0]) + abs(step[1]) < _GLOVE_TOL_PX:
-                break
-        return cg
 
     # ------------------------------------------------------------ separation test
     def _out(self, glove: tuple[float, float] | None, gap: float | None,
