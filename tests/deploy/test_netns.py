@@ -498,6 +498,16 @@ def test_campaign_across_two_namespaced_hosts(hosts: Hosts) -> None:
     assert re.search(r"started: vision", (hosts.tmp / "vision-up.log").read_text())
 
 
+def _lost_at_timeout(cause: str) -> bool:
+    """A lockstep loss from the cut: either of the two timeouts that catch a silent peer.
+
+    The simulator waits for vision's acknowledgement of a round, then for the data that
+    acknowledgement announced (an ROI request); which one the cut falls into depends on where
+    in the round the link went down (services.lockstep).
+    """
+    return "no acknowledgement" in cause or "announced data did not arrive" in cause
+
+
 def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
     """The link between the hosts is cut during a throw: a defined end, then a catch again.
 
@@ -505,7 +515,8 @@ def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
     end of the veth set down, then up; nothing else is touched), then once more with the link
     back. Each cut throw ends with a judged result: either lockstep waited the cut out (the
     throw is the uncut one exactly, nothing lost) or vision was lost: the simulator logs it
-    with its cause, the result names it, and the robot comes to a defined stop (no joint
+    with its cause (one of the lockstep timeouts), the result names it, and the robot comes
+    to a defined stop (no joint
     limit crossed, every acceleration within its limit, at rest at the end). A 3 s cut is
     longer than the acknowledgement timeout, so always the latter. The last throw, with no
     process restarted on either host, is caught and equals the uncut throw.
@@ -561,16 +572,16 @@ def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
             assert not r["sim_degraded"]
         else:  # vision lost, the rest went on without it at the timeout: a defined stop
             faulted += 1
-            assert "'vision'" in r["fault"] and "no acknowledgement" in r["fault"], r["fault"]
+            assert "'vision'" in r["fault"] and _lost_at_timeout(r["fault"]), r["fault"]
             assert any("lost vision" in d for d in r["sim_degraded"]), r["sim_degraded"]
             assert "stopped" in r["controller_phases"]  # its own stop on stale measurements
             assert r["sensor_stall_s"] < ACK_TIMEOUT_S + 1.0
     assert cut_runs[-1]["fault"] is not None  # longer than the timeout
-    # logged on the control host with its cause: no acknowledgement, the token still there
+    # logged on the control host with its cause (a timeout), the token still there
     lost = _events(hosts, "lockstep participant lost")[lost_before:]
     assert [e.get("participant") for e in lost] == ["vision"] * faulted, lost
     for e in lost:
-        assert "no acknowledgement" in str(e["cause"]) and "present" in str(e["state"]), e
+        assert _lost_at_timeout(str(e["cause"])) and "present" in str(e["state"]), e
     # the link back, nothing restarted: vision rejoined, the next throw is the uncut one
     rejoined = _events(hosts, "lockstep participant rejoined")[rejoined_before:]
     assert [e.get("participant") for e in rejoined] == ["vision"] * faulted, rejoined
