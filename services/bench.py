@@ -113,9 +113,14 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
     from sim_service.core import SimCore
     from sim_service.throws import ThrowGenerator
 
-    core = SimCore(SimConfig())
-    core.reset()
-    core.start_throw(ThrowGenerator().sample(1))
+    def throwing(cfg: SimConfig) -> SimCore:
+        """A simulator in the middle of throw 1 (pitcher, ball and glove in the scene)."""
+        core = SimCore(cfg)
+        core.reset()
+        core.start_throw(ThrowGenerator().sample(1))
+        return core
+
+    core = throwing(SimConfig())
     q, _ = core.joint_state()
     qd = np.zeros(7)
     t0 = time.perf_counter()
@@ -125,9 +130,7 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
         steps += 1
     dt = time.perf_counter() - t0
     full, roi = _render_times(core)
-    plain = SimCore(SimConfig(camera=CameraConfig(supersample=1)))  # the renderer's MSAA only
-    plain.reset()
-    plain.start_throw(ThrowGenerator().sample(1))
+    plain = throwing(SimConfig(camera=CameraConfig(supersample=1)))  # the renderer's MSAA only
     full_1, roi_1 = _render_times(plain)
     plain.close()
     return {

@@ -516,8 +516,8 @@ def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
     back. Each cut throw ends with a judged result: either lockstep waited the cut out (the
     throw is the uncut one exactly, nothing lost) or vision was lost: the simulator logs it
     with its cause (one of the lockstep timeouts), the result names it, and the robot comes
-    to a defined stop (no joint
-    limit crossed, every acceleration within its limit, at rest at the end). A 3 s cut is
+    to a defined stop (no joint limit crossed, every acceleration within its limit, at rest
+    at the end). A 3 s cut is
     longer than the acknowledgement timeout, so always the latter. The last throw, with no
     process restarted on either host, is caught and equals the uncut throw.
     """

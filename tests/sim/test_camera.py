@@ -13,15 +13,19 @@ from sim_service.config import CameraConfig, SimConfig
 from sim_service.world import build_world_mjcf
 
 
-@pytest.fixture(scope="module")
-def scene() -> tuple[mujoco.MjModel, mujoco.MjData, PalmCamera, SimConfig]:
-    """The world at home, noise-free camera."""
-    cfg = SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0))
+def _world(cfg: SimConfig) -> tuple[mujoco.MjModel, mujoco.MjData, PalmCamera, SimConfig]:
+    """The world of ``cfg`` with the robot at home, and its palm camera."""
     m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg))
     d = mujoco.MjData(m)
     d.qpos[:7] = cfg.robot.home_q
     mujoco.mj_forward(m, d)
     return m, d, PalmCamera(m, d, cfg), cfg
+
+
+@pytest.fixture(scope="module")
+def scene() -> tuple[mujoco.MjModel, mujoco.MjData, PalmCamera, SimConfig]:
+    """The world at home, noise-free camera."""
+    return _world(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0)))
 
 
 def _place_ball(m: mujoco.MjModel, d: mujoco.MjData, p_cam: np.ndarray) -> None:
@@ -105,12 +109,9 @@ def _subpixel_track_error(supersample: int) -> float:
 
     The ball slides by tenths of a pixel, 6 m away (radius about 5 px), noise off.
     """
-    cfg = SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0, supersample=supersample))
-    m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg))
-    d = mujoco.MjData(m)
-    d.qpos[:7] = cfg.robot.home_q
-    mujoco.mj_forward(m, d)
-    cam, c = PalmCamera(m, d, cfg), cfg.camera
+    m, d, cam, cfg = _world(
+        SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0, supersample=supersample)))
+    c = cfg.camera
     orange = np.array([0.75, 0.0, -0.75], np.float32)  # chroma direction, grey removed
     ys, xs = np.mgrid[0:40, 0:40]
     worst = []
