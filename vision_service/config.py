@@ -93,6 +93,7 @@ class VisionConfig(FrozenModel):
     throw_depart_sigmas: Annotated[float, Field(gt=0.0, le=100.0)] = 4.5  # 1-frame, in std errs
     throw_noise_floor_px: Annotated[float, Field(gt=0.0, le=10.0)] = 0.04  # [px] min offset noise
     throw_weak_ratio: Annotated[float, Field(gt=0.0, le=1.0)] = 0.7  # 2-frame test / 1-frame
+    throw_weak_growth: Annotated[float, Field(ge=1.0, le=10.0)] = 1.2  # 2-frame: min growth of d
 
     @model_validator(mode="after")
     def _check_ranges(self) -> VisionConfig:

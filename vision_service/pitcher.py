@@ -17,7 +17,11 @@ sub-pixel precision (see `_fine`):
    ``throw_noise_floor_px``, times sqrt(1 + leverage), so a short or stale history asks for
    more). One-sided: a ball pushed into the glove is not a throw.
 2. **Departure, two frames** (the weaker test, for a slow release): d over
-   ``throw_weak_ratio`` times that threshold in two consecutive frames, and growing.
+   ``throw_weak_ratio`` times that threshold in two consecutive frames, and growing by the
+   factor ``throw_weak_growth`` at least. A departure from the hand grows as the square of
+   the time since the release, by (k + 1)^2 / k^2 from frame k to k + 1: 1.2 or more up
+   to about 10 frames after it. An offset that steps once and stays (a centroid moving
+   over background clutter) does not grow, and is not a throw.
 3. **Displacement or separation** (for a ball that leaves sideways, or was never seen held
    long enough to fit): for ``throw_confirm_frames`` consecutive frames, the offset off
    its prediction (off the median offset, on a short history) by more than
@@ -50,7 +54,10 @@ from vision_service.config import VisionConfig
 from vision_service.detector import ColourSegmenter, Detection, hue_weights
 
 _WEIGHT_FLOOR = 8.0  # [grey levels] chroma below this is background / sensor noise
-_PAD_PX = 2.0  # [px] the ball's disc, for its centroid and the glove's occlusion, is r + this
+_BALL_PAD_PX = 1.0  # [px] the ball's centroid is taken over the disc of radius r + this
+_OCCLUDE_PAD_PX = 2.0  # [px] glove pixels within r + this of the ball are left out (occluded)
+_HELD_PAD_PX = 2.5  # [px] ... and within r + this of where the ball is held (a wider disc)
+_HELD_ITERATIONS = 4  # fixed-point steps placing the held disc relative to the glove
 
 
 class ThrowState(enum.Enum):
@@ -182,7 +189,7 @@ class PitcherHandTracker:
         c = self.cfg
         r_ball = _radius(ball)
         self._radii = [*self._radii, r_ball][-c.throw_fit_frames :]
-        r_ref = float(np.median(self._radii))  # steadier than one frame's radius
+        r_ref = float(np.mean(self._radii))  # steadier than one frame's radius
         ref = [o for o in self._obs if frame_number - o.frame <= 2 * c.throw_fit_frames]
         ref = ref[-c.throw_fit_frames :]
         fit = _fit_offsets(ref) if len(ref) >= c.throw_fit_min_frames else None
@@ -225,7 +232,8 @@ class PitcherHandTracker:
             w = self.cfg.throw_weak_ratio
             if (prev is not None and prev.departure is not None and prev.threshold is not None
                     and obs.frame - prev.frame == 1 and prev.departure > w * prev.threshold
-                    and obs.departure > w * obs.threshold and obs.departure > prev.departure):
+                    and obs.departure > w * obs.threshold
+                    and obs.departure > self.cfg.throw_weak_growth * prev.departure):
                 return "departure"
         last = self._moving_run()
         return "displacement" if len(last) >= self.cfg.throw_confirm_frames else None
@@ -294,24 +302,34 @@ class PitcherHandTracker:
 
         Weights are the pixel's chroma along the ball's (glove's) hue, linear in the fraction
         of the pixel the object covers, so the centroids move smoothly with sub-pixel motion.
-        The ball's uses the disc of radius r_ref + pad around it (anti-aliased). The glove's
-        leaves out, softly, that disc and the disc where the ball would be if still held
-        (``held_at``: the predicted offset from the glove): the glove pixels the ball
-        uncovers as it leaves would otherwise drag the glove's centroid after it. None when
-        the glove or the ball's disc touches the window's border.
+
+        - The ball's centroid is taken over the disc of radius r_ref + ``_BALL_PAD_PX`` around
+          it (anti-aliased), recentred once: wide enough for its anti-aliased edge, narrow
+          enough to leave out most of a background of a similar hue (a brown wall).
+        - The glove's leaves out, softly, the ball's disc (r_ref + ``_OCCLUDE_PAD_PX``) and
+          the wider disc (r_ref + ``_HELD_PAD_PX``) where the ball is when held: the glove
+          centroid g plus the held offset predicted from the history (``held_at``). The held
+          disc is placed relative to g itself (a fixed point, found in a few steps: moving the
+          disc by x moves g by about 0.4 x), not relative to the ball. Placed relative to the
+          ball, the cut through the glove pixels round the ball moves with a leaving ball, and
+          the glove's centroid follows it by a fifth to a third of its departure. Without a
+          history the wider disc is centred on the ball.
+
+        None when the glove or the wider disc touches the window's border.
         """
         x0, y0 = origin
         h, w = gmask.shape
         gx0, gx1, gy0, gy1 = self._gbox
-        rad = r_ref + _PAD_PX
+        rad = r_ref + _OCCLUDE_PAD_PX
+        wide = r_ref + _HELD_PAD_PX
         bu, bv = ball.u - x0, ball.v - y0
-        if (gx0 == 0 or gy0 == 0 or gx1 == w - 1 or gy1 == h - 1 or min(bu, bv) < rad
-                or bu > w - 1 - rad or bv > h - 1 - rad):
+        if (gx0 == 0 or gy0 == 0 or gx1 == w - 1 or gy1 == h - 1 or min(bu, bv) < wide
+                or bu > w - 1 - wide or bv > h - 1 - wide):
             return None  # the glove or the ball's disc cut by the window: centroids biased
-        lo_x = max(int(min(gx0, bu - rad)) - 2, 0)
-        hi_x = min(int(max(gx1, bu + rad)) + 3, w)
-        lo_y = max(int(min(gy0, bv - rad)) - 2, 0)
-        hi_y = min(int(max(gy1, bv + rad)) + 3, h)
+        lo_x = max(int(min(gx0, bu - wide)) - 2, 0)
+        hi_x = min(int(max(gx1, bu + wide)) + 3, w)
+        lo_y = max(int(min(gy0, bv - wide)) - 2, 0)
+        hi_y = min(int(max(gy1, bv + wide)) + 3, h)
         crop = image[lo_y:hi_y, lo_x:hi_x].astype(np.float32)
         chroma = crop - crop.mean(axis=2, keepdims=True)
         wb_all = np.clip(chroma @ self._ball_dir - _WEIGHT_FLOOR, 0.0, None)
@@ -321,16 +339,20 @@ class PitcherHandTracker:
         gy = np.arange(lo_y, hi_y, dtype=np.float32)[:, None]
         cb: tuple[float, float] = (bu, bv)
         for _ in range(2):  # recentre the disc on the weighted centre once
-            got = _centroid(_disc(gx, gy, cb, rad) * wb_all, gx, gy)
+            got = _centroid(_disc(gx, gy, cb, r_ref + _BALL_PAD_PX) * wb_all, gx, gy)
             if got is None:
                 return None
             cb = got
-        keep = 1.0 - _disc(gx, gy, cb, rad)
-        if held_at is not None:
-            g0 = _centroid(keep * wg_all, gx, gy)
-            if g0 is not None:  # where the ball would be, held: its disc stays out
-                keep = keep * (1.0 - _disc(gx, gy, (g0[0] + held_at[0], g0[1] + held_at[1]), rad))
-        cg = _centroid(keep * wg_all, gx, gy)
+        if held_at is None:
+            cg = _centroid((1.0 - _disc(gx, gy, cb, wide)) * wg_all, gx, gy)
+        else:
+            keep = 1.0 - _disc(gx, gy, cb, rad)
+            cg = _centroid(keep * wg_all, gx, gy)
+            for _ in range(_HELD_ITERATIONS):
+                if cg is None:
+                    break
+                held = (cg[0] + held_at[0], cg[1] + held_at[1])
+                cg = _centroid(keep * (1.0 - _disc(gx, gy, held, wide)) * wg_all, gx, gy)
         if cg is None:
             return None
         return (cb[0] + x0, cb[1] + y0), (cg[0] + x0, cg[1] + y0)

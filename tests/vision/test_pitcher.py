@@ -188,6 +188,30 @@ def test_departure_towards_the_glove_is_not_a_throw() -> None:
     assert all(s is ThrowState.HELD for _, s, _, _ in seq)
 
 
+@pytest.mark.parametrize("d0, d1, growth, thrown", [
+    (0.17, 0.18, 1.0, True),  # any growth passes
+    (0.17, 0.18, None, False),  # default: an offset that stepped and stays (clutter)
+    (0.17, 0.21, None, True),  # grows as a departure from the hand does (x1.24)
+    (0.12, 0.18, None, False),  # the first frame under 0.7 x its threshold
+])
+def test_two_frame_test_asks_the_departure_to_grow(d0: float, d1: float, growth: float | None,
+                                                   thrown: bool) -> None:
+    """Test 2: two consecutive departures over 0.7 x the threshold, growing 1.2x at least.
+
+    A departure from the hand grows as s^2 (x1.21 a frame still 10 frames after the
+    release); a centroid that steps once over background clutter of the ball's hue and stays
+    does not.
+    """
+    from vision_service.pitcher import _Obs
+
+    cfg = VisionConfig() if growth is None else VisionConfig(throw_weak_growth=growth)
+    tr = PitcherHandTracker(cfg)
+    prev = _Obs(40, 40 * DT, (0.0, -14.0), d0, 0.224, None, 1.0)
+    obs = _Obs(41, 41 * DT, (0.0, -14.0), d1, 0.224, None, 1.0)
+    tr._obs = [prev, obs]
+    assert (tr._departed(obs) == "departure") is thrown
+
+
 def test_departure_threshold_rises_with_a_short_history() -> None:
     """Fewer held frames give a less certain prediction: the threshold is higher."""
     cfg = VisionConfig(throw_fit_min_frames=8)

@@ -70,8 +70,9 @@ def test_rendered_release_is_seen_at_the_second_frame(core: SimCore) -> None:
     """HELD on the held path; THROWN at the second frame after the release, never before.
 
     The release time is found within 0.75 frame, and the departure measured at the deciding
-    frame is the ball's (0.5 to 1.2 times the real one on average: about 0.7, as the glove's
-    centroid follows a leaving ball a little through the glove pixels it uncovers).
+    frame is the ball's: 0.75 to 1.2 times the real one on average (0.88 measured). The
+    glove's centroid follows a leaving ball only a little (it did by about 0.3 of the
+    departure when the disc left out of the glove was placed on the ball, not on the glove).
     """
     ratios = []
     for seed in range(4):
@@ -81,4 +82,4 @@ def test_rendered_release_is_seen_at_the_second_frame(core: SimCore) -> None:
         assert measured is not None and true_dep > 0.0 and release is not None
         assert abs(release / DT - K_REL) < 0.75, (seed, release / DT - K_REL)
         ratios.append(measured / true_dep)
-    assert 0.5 < float(np.mean(ratios)) < 1.2, ratios
+    assert 0.75 < float(np.mean(ratios)) < 1.2, ratios
