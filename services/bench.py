@@ -172,6 +172,10 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         from vision_service.bench import bench_vision
 
         return bench_vision(n or 0)
+    if what == "release":
+        from vision_service.bench import release_figures
+
+        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)))
     if what == "estimator":
         from estimator_service.bench_core import run_estimator_bench
 

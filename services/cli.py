@@ -270,10 +270,13 @@ def build_parser() -> argparse.ArgumentParser:
         func=lambda ns: __import__("services.endurance").endurance.main_endurance(ns))
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
-    be.add_argument("what", choices=("transport", "sim", "vision", "estimator", "loop", "c4g"))
+    be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
+                                     "c4g"))
     be.add_argument("--json", action="store_true", help="one line of JSON")
     be.add_argument("--n", type=int, default=0, help="samples / throws (0: default)")
     be.add_argument("--seconds", type=float, default=10.0)
+    be.add_argument("--first-seed", type=int, default=0,
+                    help="release: first throw seed (0-99 are the ones `bench vision` uses)")
     be.set_defaults(func=_bench)
 
     ro = sub.add_parser("router", help="run a Zenoh router")

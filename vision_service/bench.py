@@ -159,11 +159,22 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
     out: dict[str, Any] = dict(bench_frames(with_ball))  # speed on frames with a ball
     out.update(accuracy(frames))  # detections and false alarms over all frames
     out.update(zenoh_latency(frames))
-    out.update(release_delays(n_throws))
-    jitter = release_delays(n_throws, phase_jitter=True)  # releases at any phase
-    out.update({k.replace("release_", "release_jitter_", 1): v for k, v in jitter.items()})
+    out.update(release_figures(n_throws))
     out["frames"] = len(frames)
     out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
+    return out
+
+
+def release_figures(n_throws: int = 100, first_seed: int = 0) -> dict[str, float]:
+    """The held / thrown figures (``ballcatch bench release``) on seeds ``first_seed`` ....
+
+    :func:`release_delays` at the standard release phase (``release_*`` keys) and at random
+    phases (``release_jitter_*``).
+    """
+    out = release_delays(n_throws, first_seed=first_seed)
+    jitter = release_delays(n_throws, phase_jitter=True, first_seed=first_seed)
+    out.update({k.replace("release_", "release_jitter_", 1): v for k, v in jitter.items()})
+    out["release_first_seed"] = first_seed
     return out
 
 

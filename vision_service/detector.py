@@ -354,14 +354,17 @@ def _fit_blob(
         return _Fit(blob.centroid[0], blob.centroid[1], r, 1.0, 1.0)
     pts = contour.reshape(-1, 2).astype(np.float64)  # boundary pixel centres, bbox coords
     width, height = size
-    on_border = (
-        (pts[:, 0] <= -x)
-        | (pts[:, 1] <= -y)
-        | (pts[:, 0] >= width - 1 - x)
-        | (pts[:, 1] >= height - 1 - y)
-    )
-    truncated = bool(on_border.any())
-    usable = pts[~on_border] if truncated else pts
+    truncated = False
+    usable = pts
+    if x <= 0 or y <= 0 or x + w >= width or y + h >= height:  # the box touches the border
+        on_border = (
+            (pts[:, 0] <= -x)
+            | (pts[:, 1] <= -y)
+            | (pts[:, 0] >= width - 1 - x)
+            | (pts[:, 1] >= height - 1 - y)
+        )
+        truncated = bool(on_border.any())
+        usable = pts[~on_border] if truncated else pts
     if len(usable) < 5:
         return None
     circ = _kasa(usable)
@@ -386,10 +389,10 @@ def _kasa(pts: npt.NDArray[np.float64]) -> tuple[float, float, float] | None:
     mx, my = pts.mean(axis=0)
     a = pts[:, 0] - mx
     b = pts[:, 1] - my
-    aa, bb = a * a, b * b
-    suu, svv, suv = float(aa.sum()), float(bb.sum()), float((a * b).sum())
-    r1 = 0.5 * float((a * (aa + bb)).sum())
-    r2 = 0.5 * float((b * (aa + bb)).sum())
+    q = a * a + b * b
+    suu, svv, suv = float(a @ a), float(b @ b), float(a @ b)
+    r1 = 0.5 * float(a @ q)
+    r2 = 0.5 * float(b @ q)
     det = suu * svv - suv * suv
     if abs(det) < 1e-9:
         return None
@@ -418,10 +421,11 @@ def _robust_circle(
     distance refine the circle on the inliers.
     """
     cx, cy, r = init
+    px, py = pts[:, 0], pts[:, 1]
     keep = np.ones(len(pts), dtype=bool)
     for _ in range(5):
-        res = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r  # [px]
-        thr = max(0.9, 2.5 * float(np.median(np.abs(res[keep]))))
+        res = np.hypot(px - cx, py - cy) - r  # [px]
+        thr = max(0.9, 2.5 * _median(np.abs(res[keep])))
         new_keep = (res > -thr) & (res < 2.0 * thr)
         if np.count_nonzero(new_keep) < 5 or np.array_equal(new_keep, keep):
             break
@@ -431,12 +435,22 @@ def _robust_circle(
             return None
         cx, cy, r = fit
     inl = pts[keep]
+    jac = np.empty((3, len(inl)))
+    jac[2] = -1.0
     for _ in range(3):  # Gauss-Newton on sum (|p - c| - r)^2
         dx, dy = inl[:, 0] - cx, inl[:, 1] - cy
         d = np.maximum(np.hypot(dx, dy), 1e-9)
-        jac = np.column_stack([-dx / d, -dy / d, -np.ones(len(d))])
-        step = np.linalg.solve(jac.T @ jac + 1e-9 * np.eye(3), -jac.T @ (d - r))
+        np.divide(-dx, d, out=jac[0])
+        np.divide(-dy, d, out=jac[1])
+        step = np.linalg.solve(jac @ jac.T + 1e-9 * np.eye(3), -(jac @ (d - r)))
         cx, cy, r = cx + float(step[0]), cy + float(step[1]), r + float(step[2])
     if not (math.isfinite(cx) and math.isfinite(cy) and r > 0.0):
         return None
     return cx, cy, r, _inlier_fraction(pts, (cx, cy, r))
+
+
+def _median(x: npt.NDArray[np.float64]) -> float:
+    """np.median of a short 1-D array, without its generality's overhead."""
+    s = np.sort(x)
+    n = len(s)
+    return float(0.5 * (s[(n - 1) // 2] + s[n // 2]))
