@@ -442,11 +442,33 @@ def _robust_circle(
         d = np.maximum(np.hypot(dx, dy), 1e-9)
         np.divide(-dx, d, out=jac[0])
         np.divide(-dy, d, out=jac[1])
-        step = np.linalg.solve(jac @ jac.T + 1e-9 * np.eye(3), -(jac @ (d - r)))
-        cx, cy, r = cx + float(step[0]), cy + float(step[1]), r + float(step[2])
+        step = _solve3(jac @ jac.T, -(jac @ (d - r)))
+        if step is None:
+            return None
+        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
     if not (math.isfinite(cx) and math.isfinite(cy) and r > 0.0):
         return None
     return cx, cy, r, _inlier_fraction(pts, (cx, cy, r))
+
+
+def _solve3(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]
+            ) -> tuple[float, float, float] | None:
+    """(a + 1e-9 I) x = b for a symmetric 3x3 a, by Cramer's rule (None: singular)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
+    a00, a11, a22 = a00 + 1e-9, a11 + 1e-9, a22 + 1e-9
+    b0, b1, b2 = b.tolist()
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not math.isfinite(det) or abs(det) < 1e-300:
+        return None
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    return ((c00 * b0 + c01 * b1 + c02 * b2) / det,
+            (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det)
 
 
 def _median(x: npt.NDArray[np.float64]) -> float:
