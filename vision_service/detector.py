@@ -386,7 +386,7 @@ def _fit_blob(
 
 def _kasa(pts: npt.NDArray[np.float64]) -> tuple[float, float, float] | None:
     """Algebraic (Kasa) circle fit in closed form: centre and radius, or None when degenerate."""
-    mx, my = pts.mean(axis=0)
+    mx, my = (np.add.reduce(pts, axis=0) / len(pts)).tolist()  # the mean, without its overhead
     a = pts[:, 0] - mx
     b = pts[:, 1] - my
     q = a * a + b * b
