@@ -312,7 +312,7 @@ class PitcherHandTracker:
           disc is placed relative to g itself (a fixed point, found in a few steps: moving the
           disc by x moves g by about 0.4 x), not relative to the ball. Placed relative to the
           ball, the cut through the glove pixels round the ball moves with a leaving ball, and
-          the glove's centroid follows it by a fifth to a third of its departure. Without a
+          the glove's centroid follows it by a tenth to a third of its departure. Without a
           history the wider disc is centred on the ball.
 
         None when the glove or the wider disc touches the window's border.
