@@ -193,8 +193,8 @@ class PitcherHandTracker:
         ref = [o for o in self._obs if frame_number - o.frame <= 2 * c.throw_fit_frames]
         ref = ref[-c.throw_fit_frames :]
         fit = _fit_offsets(ref) if len(ref) >= c.throw_fit_min_frames else None
-        fine = self._fine(image, origin, ball, r_ref, gmask,
-                          None if fit is None else fit.predict(t))
+        pred = None if fit is None else fit.predict(t)  # the held offset expected now
+        fine = self._fine(image, origin, ball, r_ref, gmask, pred)
         if fine is None:
             return None
         (bu, bv), (gu, gv) = fine
@@ -208,7 +208,7 @@ class PitcherHandTracker:
                            math.hypot(offset[0] - float(med[0]), offset[1] - float(med[1])),
                            disp_min)
         else:
-            pred = fit.predict(t)
+            assert pred is not None
             res = (offset[0] - pred[0], offset[1] - pred[1])
             ref_u, ref_v = fit.mean
             n = math.hypot(ref_u, ref_v)
