@@ -62,6 +62,18 @@ class RobotBackend(ABC):
         """Why the robot link is down (the robot is driving off), or None when it is fine."""
         return None
 
+    def fault_detail(self) -> str | None:
+        """What the current fault is about (a field and its value, a timing), if known."""
+        return None
+
+    def link_epoch(self) -> int:
+        """Changes whenever the robot's link (re-)engages at its measured pose.
+
+        The bridge then holds the robot where it is (its limit core restarts from the
+        sample), as after a fault. Constant (0) for a bus-fed backend.
+        """
+        return 0
+
     def counters(self) -> dict[str, int]:
         """Backend counters for the health report (none by default)."""
         return {}

@@ -55,6 +55,7 @@ class BridgeHandler(ServiceHandler):
         self._synced = False
         self._last_sample_t: float | None = None  # real time: the sample last acted on
         self._link_fault: str | None = None  # the robot link's fault being acted on
+        self._epoch = backend.link_epoch()  # the robot link's engagement being followed
         self.link_faults = 0  # link faults that stopped the robot
         self.events: list[dict[str, object]] = []  # link faults: step, cause, detail
 
@@ -111,6 +112,12 @@ class BridgeHandler(ServiceHandler):
 
     def _check_link(self, step: int) -> None:
         """Follow the backend's link fault (the core is halted while one is set); log it."""
+        epoch = self.backend.link_epoch()
+        if epoch != self._epoch:  # the link re-engaged at the measured pose: follow it
+            self._epoch = epoch
+            self._synced = False
+            log_event(_log, logging.INFO, "robot link engaged: holding position", step=step,
+                      link=epoch)
         fault = self.backend.fault()
         if fault == self._link_fault:
             return
@@ -121,7 +128,7 @@ class BridgeHandler(ServiceHandler):
                       after=was)
         if fault is not None:
             self.link_faults += 1
-            detail = getattr(self.backend, "last_error", None)
+            detail = self.backend.fault_detail()
             event: dict[str, object] = {"step": step, "cause": fault, "detail": detail}
             self.events.append(event)
             log_event(_log, logging.WARNING, "robot link fault: defined stop", **event)

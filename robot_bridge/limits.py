@@ -6,7 +6,9 @@ acceleration limits, whatever the controller sent:
 - a command that jumps further than ``refuse_jump`` in one cycle is refused and counted;
 - otherwise velocity and acceleration are clamped per joint and the position step is kept
   consistent with the velocity actually allowed (clamped, counted);
-- near a position limit the joint is slowed so it can stop inside the limit;
+- near a position limit the joint is slowed so it can stop inside the limit; a joint that
+  starts outside the soft range is brought back within its velocity and acceleration
+  limits (never clipped in one step);
 - with no fresh command for ``watchdog_cycles`` cycles, every joint decelerates to rest at
   its own acceleration limit (a defined stop) and the bridge reports ``stopping`` then
   ``stopped``. A fresh command resumes motion from where the robot is.
@@ -21,7 +23,7 @@ import numpy.typing as npt
 
 from robot_bridge.config import BridgeConfig
 from schemas.base import N_JOINTS
-from services.robot.limits import JointLimits
+from services.robot.limits import JointLimits, slew
 
 __all__ = ["BridgeCounters", "JointLimits", "LimitCore"]
 
@@ -59,8 +61,13 @@ class LimitCore:
     _halted: bool = False
 
     def reset(self, q: Arr) -> None:
-        """Hold position ``q`` at rest (start-up or a new episode); clears a halt."""
-        self.q_ref = np.clip(np.asarray(q, dtype=float), self.limits.q_min, self.limits.q_max)
+        """Hold position ``q`` at rest (start-up or a new episode); clears a halt.
+
+        ``q`` is taken as it is, even at or beyond a limit: the robot is held where it
+        stands, and a joint outside the soft range is brought back within the velocity and
+        acceleration limits by the next commands, never clipped in one step.
+        """
+        self.q_ref = np.asarray(q, dtype=float).copy()
         self.qd_ref = np.zeros(N_JOINTS)
         self._pending = None
         self._stale = 0
@@ -129,7 +136,7 @@ class LimitCore:
         dv = lim.qdd_max * dt
         qd = np.clip(qd, self.qd_ref - dv, self.qd_ref + dv)
         step_max = np.maximum(np.abs(qd), np.abs(self.qd_ref)) * dt * self.cfg.velocity_tolerance
-        step_max = np.maximum(step_max, 0.5 * lim.qdd_max * dt * dt)
+        step_max = np.minimum(np.maximum(step_max, 0.5 * lim.qdd_max * dt * dt), lim.qd_max * dt)
         q = self.q_ref + np.clip(q_cmd - self.q_ref, -step_max, step_max)
         q, qd = self._keep_inside(q, qd)
         if not (np.allclose(q, q_cmd, atol=1e-12) and np.allclose(qd, qd_cmd, atol=1e-12)):
@@ -137,7 +144,13 @@ class LimitCore:
         self.q_ref, self.qd_ref = q, qd
 
     def _keep_inside(self, q: Arr, qd: Arr) -> tuple[Arr, Arr]:
-        """Slow joints whose stopping distance would cross a limit; clip positions."""
+        """Keep joints inside the soft range (the limits less ``limit_margin``).
+
+        A joint inside is slowed so that it can stop before a soft limit (and its position
+        clipped to the range: that shortens a step, never lengthens it). A joint that stands
+        outside (a start at a limit) is brought back within the velocity and acceleration
+        limits (:func:`services.robot.limits.slew`), never in one step.
+        """
         lim = self.limits
         lo = lim.q_min + self.cfg.limit_margin
         hi = lim.q_max - self.cfg.limit_margin
@@ -146,7 +159,13 @@ class LimitCore:
         v_up = np.sqrt(2.0 * lim.qdd_max * room_up)
         v_dn = np.sqrt(2.0 * lim.qdd_max * room_dn)
         qd = np.clip(qd, -v_dn, v_up)
-        return np.clip(q, lo, hi), qd
+        inside = (self.q_ref >= lo) & (self.q_ref <= hi)
+        q = np.where(inside, np.clip(q, lo, hi), q)
+        if not np.all(inside):
+            q_in, qd_in = slew(self.q_ref, self.qd_ref, np.clip(q, lo, hi), np.zeros_like(q),
+                               self.cfg.period_s, lim)
+            q, qd = np.where(inside, q, q_in), np.where(inside, qd, qd_in)
+        return q, qd
 
     def _integrate(self, qd: Arr) -> None:
         q, qd = self._keep_inside(self.q_ref + qd * self.cfg.period_s, qd)
@@ -157,7 +176,8 @@ class LimitCore:
         dv = self.limits.qdd_max * self.cfg.period_s
         speed = np.maximum(np.abs(self.qd_ref) - dv, 0.0)
         qd = np.sign(self.qd_ref) * speed
+        # no position clip here: a moving joint was already slowed to stop inside its limits
+        # (_keep_inside), and clipping a joint that stands beyond one would be a step
         self.q_ref = self.q_ref + 0.5 * (self.qd_ref + qd) * self.cfg.period_s
-        self.q_ref = np.clip(self.q_ref, self.limits.q_min, self.limits.q_max)
         self.qd_ref = qd
         self.mode = "stopping" if np.any(speed > 0.0) else "stopped"

@@ -12,16 +12,22 @@ A C4G that stops sending is not a fault the PC can act on (the controller drives
 itself when the PC stops answering; here the PC keeps answering, the robot is silent): the
 loop logs the silence once with its length, keeps serving the bus, and picks the link up
 again when cycles come back (a new handshake, after the C4G was restarted, included).
+
+No exception leaves a cycle: one raised by the bridge (a bug, a value the schemas refuse)
+latches ``internal_error`` on the link (505 on every axis: a defined stop), is counted
+(``cycle_errors``) and logged (rate-limited), and the loop goes on answering.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 
 from robot_bridge.c4g.backend import C4gBackend
 from robot_bridge.c4g.packets import C4gTimeoutError
+from robot_bridge.c4g.server import C4gServer, RateLimitedLog
 from robot_bridge.handler import BridgeHandler
 from services.lockstep import deliver
 from services.log import log_event
@@ -49,6 +55,7 @@ def run_c4g_loop(node: ZenohNode, handler: BridgeHandler, stop: threading.Event,
         node.subscribe(sub)
     node.announce()
     seen = server.session_cycles()
+    errors = RateLimitedLog(node.log)
     silent_since: float | None = None
     logged = False
     step = 0
@@ -71,6 +78,19 @@ def run_c4g_loop(node: ZenohNode, handler: BridgeHandler, stop: threading.Event,
                       silent_s=round(now() - silent_since, 3))
         silent_since, logged = None, False
         seen = server.session_cycles()
-        deliver(node, handler)
-        handler.on_tick(step, now(), -1, node.emitter)
+        try:
+            deliver(node, handler)
+            handler.on_tick(step, now(), -1, node.emitter)
+        except Exception as exc:  # a bug or a bad value must stop the robot, not the bridge
+            _stop_on_error(node, server, step, exc, errors)
         step += 1
+
+
+def _stop_on_error(node: ZenohNode, server: C4gServer, step: int, exc: Exception,
+                   errors: RateLimitedLog) -> None:
+    """A defined stop for an exception in the 2 ms path: drive off (505), count, log."""
+    node.counters["cycle_errors"] = node.counters.get("cycle_errors", 0) + 1
+    detail = f"step {step}: {type(exc).__name__}: {exc}"
+    if server.fault() is None:
+        server.raise_fault("internal_error", detail)
+    errors.emit("bridge cycle error", f"{detail}: drive off", time.monotonic(), logging.ERROR)

@@ -52,7 +52,10 @@ def _up(ns: argparse.Namespace) -> int:
     if ns.record is None:
         services = [s for s in services if s != "dashboard"]
     services = with_backend(services, ns.backend)
-    everyone = with_backend(list(ROLES["all"]), ns.backend)  # lockstep across hosts
+    # lockstep across hosts: every participant of the whole system (a real C4G has no
+    # simulator, and runs on the wall clock, where nobody waits for anyone)
+    everyone = with_backend([s for s in ROLES["all"] if ns.backend != "c4g-robot" or s != "sim"],
+                            ns.backend)
     endpoint = f"tcp/{ns.host}:{ns.port}"
     configs = {name: conf for name in services
                if (conf := service_config(ns.secure, ns.role, name)) is not None}

@@ -52,6 +52,7 @@ class C4gBackend(RobotBackend):
         self.last_error: str | None = None  # why the last cycle was missed
         self._seen = 0  # running cycles of the server already taken by a step
         self._sample: JointSample | None = None  # lockstep: the sample of the current step
+        self._step_cycle: Cycle | None = None  # lockstep: the C4G cycle of the current step
         self._lockstep = False
 
     def subscriptions(self) -> list[Sub]:
@@ -90,18 +91,36 @@ class C4gBackend(RobotBackend):
                 self.server.raise_fault("late_cycle")
             return False
         self._seen = cycle.index + 1
+        self._step_cycle = cycle
         self._sample = JointSample(t, np.array(cycle.q), np.array(cycle.qd))
         return True
+
+    def _cycle(self) -> Cycle | None:
+        return self._step_cycle
 
     def fault(self) -> str | None:
         """The fault latched on the link (e.g. ``late_cycle``), None while it runs."""
         return self.server.fault()
 
+    def fault_detail(self) -> str | None:
+        """What the latched fault was about (field and value, timing), None if none."""
+        return self.server.fault_detail() or (self.last_error if self.fault() else None)
+
+    def link_epoch(self) -> int:
+        """The link of the newest cycle (it changes at every safe re-entry)."""
+        cycle = self._cycle() if self._lockstep else self.server.latest()[0]
+        return 0 if cycle is None else cycle.link
+
     def send(
         self, out: Emitter, step: int, t: float, q_ref: Arr, qd_ref: Arr, hand_close: bool | None
     ) -> None:
-        """Store the reference for the next answer; forward a hand command if keys are set."""
-        self.server.set_reference(q_ref, qd_ref)
+        """Store the reference for the next answer; forward a hand command if keys are set.
+
+        The reference is tagged with the link of the cycle it was computed from: if the
+        robot re-entered since, the server drops it (and holds the measured pose).
+        """
+        cycle = self._cycle() if self._lockstep else self.server.latest()[0]
+        self.server.set_reference(q_ref, qd_ref, None if cycle is None else cycle.link)
         if self._lockstep:  # every cycle answered by now belongs to this step or earlier
             self._seen = self.server.session_cycles()
         if hand_close is not None and self.keys is not None:

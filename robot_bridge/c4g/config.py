@@ -38,7 +38,8 @@ class C4gConfig(FrozenModel):
     sample_time_ms: Annotated[int, Field(ge=1, le=100)] = 2  # expected C4G cycle [ms]
     late_cycle_ms: Annotated[float, Field(gt=0.0, le=10000.0)] | None = 4.0
     # [ms] a packet later than this after the previous one is a fault (None: no check, lockstep)
-    check_sequence: bool = True  # a gap in the C4G's sequence numbers is a missed cycle
+    check_sequence: bool = False  # a gap in the C4G's sequence numbers is a fault
+    # (off: nothing public says the C4G counts up by one per cycle; gaps are counted anyway)
     require_fresh_reference: bool = True  # after the first reference, one is due every cycle
     following_error: PositiveJointTuple = FOLLOWING_ERROR_DEFAULT  # [m, rad] |actual - target|
     use_init_following_error: bool = True  # prefer the init packet's non-zero bounds
@@ -48,6 +49,12 @@ class C4gConfig(FrozenModel):
     arm: Annotated[int, Field(ge=1, le=4)] = 1  # arm (1-based) that carries the 7 joints
     track_axis: Annotated[int, Field(ge=7, le=10)] = 7  # logical axis (1-based) of the track
     recv_timeout_s: Annotated[float, Field(gt=0.0, le=5.0)] = 0.05  # socket poll (stop check)
+    peer_timeout_s: Annotated[float, Field(gt=0.0, le=60.0)] = 1.0
+    # [s] while the running link's C4G was heard this recently, other senders are dropped
+    sample_margin: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
+    # [m, rad] an actual position further than this outside the joint limits is a bad sample
+    sample_speed_factor: Annotated[float, Field(ge=1.0, le=10.0)] = 2.0
+    # an actual velocity above this x the joint's velocity limit is a bad sample
 
 
 class EmulatorConfig(FrozenModel):

@@ -1,7 +1,8 @@
 """A C4G emulator: the controller's side of C4G Open as a UDP client.
 
 It performs the handshake (9 sync packets, the init packet with seq 10 and its constants,
-2 sync packets; or, after a client restart, a 506 packet and the init packet directly),
+2 sync packets; or, after a client restart, a 506 packet and the init packet directly,
+then the cycles), speaking the public packet layout (DESIGN.md section 4),
 then sends one packet per :meth:`C4gEmulator.step` with its axes' actual positions and
 applies the PC's absolute-position targets. Its axes are a joint model of its own
 (:class:`ServoAxes`, a second-order servo with velocity and acceleration limits) or the
@@ -175,23 +176,35 @@ class SimAxes:
 
 
 def emulator_init(cfg: EmulatorConfig, scales: JointScales) -> InitPacket:
-    """The init packet (seq 10) of a 7-axis arm 1: j1..j6 = axes 1-6, the track axis 7."""
+    """The init packet (seq 10) of a 7-axis arm 1: j1..j6 = axes 1-6, the track axis 7.
+
+    Every other axis of every arm is not open (open mode -1, axis map 0xFF).
+    """
+    def grid(fill: float) -> list[list[float]]:
+        return [[fill] * MAX_AXES_PER_ARM for _ in range(MAX_ARMS)]
+
     amap = [[NOT_OPEN] * MAX_AXES_PER_ARM for _ in range(MAX_ARMS)]
-    tx = [0.0] * MAX_AXES_PER_ARM
-    cal = [0.0] * MAX_AXES_PER_ARM
-    fe = [0.0] * MAX_AXES_PER_ARM
+    omode = [[-1] * MAX_AXES_PER_ARM for _ in range(MAX_ARMS)]
+    tx, cal, fe, cur = grid(0.0), grid(0.0), grid(0.0), grid(0.0)
     fe_rot = scales.rate_to_motor(cfg.following_error)  # [motor rot]
     for j, idx in enumerate(PACKET_INDEX):
         ax = idx  # logical axis (0-based) equals the packet index for this arm
-        amap[0][ax] = idx
-        tx[ax], cal[ax], fe[ax] = cfg.tx_rate[j], cfg.calibration[j], float(fe_rot[j])
+        amap[0][ax], omode[0][ax] = idx, cfg.mode
+        tx[0][ax], cal[0][ax], fe[0][ax] = cfg.tx_rate[j], cfg.calibration[j], float(fe_rot[j])
+        cur[0][ax] = 10.0
+
+    def frozen(g: list[list[float]]) -> tuple[tuple[float, ...], ...]:
+        return tuple(tuple(r) for r in g)
+
     return InitPacket(
         seq=10, n_fields_per_packet=3 + FIELDS_PER_AXIS * N_JOINTS,
         n_fields_per_axis=FIELDS_PER_AXIS, n_axes_open=N_JOINTS,
-        open_modes=(cfg.mode, 0, 0, 0), axis_map=tuple(tuple(r) for r in amap),
-        field_types=(FIELD_INT32,) + (FIELD_FLOAT32,) * 8, sample_time_ms=cfg.sample_time_ms,
-        calibration=tuple(cal), current_limit=(10.0,) * MAX_AXES_PER_ARM, version=(1, 0),
-        kin_infl_coeff=(0.0,) * MAX_AXES_PER_ARM, tx_rate=tuple(tx), following_error=tuple(fe),
+        open_mode=tuple(tuple(r) for r in omode),
+        field_types=(FIELD_INT32, FIELD_INT32, FIELD_INT32, FIELD_INT32)
+        + (FIELD_FLOAT32,) * 8,
+        sample_time_ms=cfg.sample_time_ms, axis_map=tuple(tuple(r) for r in amap),
+        calibration=frozen(cal), current_limit=frozen(cur), version=(1, 0, 0),
+        kin_infl_coeff=frozen(grid(0.0)), tx_rate=frozen(tx), following_error=frozen(fe),
     )
 
 
@@ -249,7 +262,7 @@ class C4gEmulator:
         return C4gPacket(Header(seq, (status, 0, 0, 0)), tuple(axes))
 
     def handshake(self, client_restart: bool = False) -> None:
-        """Open the link: 9 sync, init (seq 10), 2 sync; or 506, init, 2 sync.
+        """Open the link: 9 sync, init (seq 10), 2 sync; or (client restart) 506, init.
 
         Raises:
             C4gTimeoutError: the PC does not answer.
@@ -266,9 +279,11 @@ class C4gEmulator:
             for s in range(1, 10):
                 self._exchange(self._packet(s, Mode.MONITOR, DRIVE_ON).pack(), SYNC_REPLY_SIZE)
         self._exchange(self.init.pack(), INIT_SIZE)
-        for s in (11, 12):
-            self._exchange(self._packet(s, Mode.MONITOR, DRIVE_ON).pack(), SYNC_REPLY_SIZE)
-        self.seq = 12
+        self.seq = 10
+        if not client_restart:  # after a client restart the cycles follow the init at once
+            for s in (11, 12):
+                self._exchange(self._packet(s, Mode.MONITOR, DRIVE_ON).pack(), SYNC_REPLY_SIZE)
+            self.seq = 12
         self.connected = True
         self.drive_on = True
 

@@ -7,7 +7,7 @@ Facts from DESIGN.md section 4 (``long`` = int32, ``float`` = float32):
   per open axis (int32 ``mode`` + 8 float32), in both directions; 7 axes give 264 bytes;
 - sync packets of the handshake are answered at the size of the full outgoing structure,
   12 + 20 x 36 = 732 bytes;
-- the init packet is 1200 bytes (layout: :data:`INIT_LAYOUT`);
+- the init packet is exactly 1200 bytes, its fields at the offsets of :data:`INIT_LAYOUT`;
 - a reply carries the received sequence number plus one, wrapping past 0x7FFF back to 1.
 
 A packet of the wrong length raises :class:`PacketLengthError`.
@@ -29,7 +29,7 @@ NOT_OPEN = 0xFF  # axis map entry of an axis that is not in open mode
 DRIVE_ON = 5  # inward status byte: the arm's drives are on
 EXIT_FROM_OPEN = 1  # outward status byte: the PC asks the arm to leave open mode
 FIELDS_PER_AXIS = 9  # mode + 8 floats
-FIELD_INT32 = 0  # field-type descriptor codes of the init packet (our numbering)
+FIELD_INT32 = 0  # field-type descriptor codes our emulator sends (not public: never checked)
 FIELD_FLOAT32 = 1
 
 
@@ -85,40 +85,45 @@ HEADER_SIZE = HEADER.size  # 12
 AXIS_SIZE = AXIS.size  # 36
 SYNC_REPLY_SIZE = HEADER_SIZE + MAX_OPEN_AXES * AXIS_SIZE  # 732
 
-INIT_LAYOUT: tuple[tuple[str, str], ...] = (
-    ("seqNumber", "i"),
-    ("numberOfFieldsPerPacket", "i"),
-    ("numberOfFieldsPerAxis", "i"),
-    ("numberOfAxesInOpenMode", "i"),
-    ("openMode", "4i"),  # per arm
-    ("axisMap", "40B"),  # [arm][logical axis] -> index in the packet, 0xFF: not open
-    ("fieldType", "16i"),  # descriptor per field of an axis (FIELD_INT32 / FIELD_FLOAT32)
-    ("sampleTime", "i"),  # [ms]
-    ("CalibrationConstant", "10f"),  # [motor rot] per logical axis of the arm
-    ("CurrentLimit", "10f"),
-    ("version", "2i"),  # major, minor
-    ("KinInflCoeff", "10f"),
-    ("TxRate", "10f"),  # motor rotations per output rotation
-    ("FollowingError", "10f"),  # [motor rot]
-    ("reserved", "852x"),
+Grid = tuple[tuple[int, ...], ...]  # [4 arms][10 axes] of int32
+FloatGrid = tuple[tuple[float, ...], ...]  # [4 arms][10 axes] of float32
+
+INIT_LAYOUT: tuple[tuple[str, int, str], ...] = (
+    ("seqNumber", 0, "i"),
+    ("numberOfFieldsPerPacket", 4, "i"),
+    ("numberOfFieldsPerAxis", 8, "i"),
+    ("numberOfAxesInOpenMode", 12, "i"),
+    ("openMode", 16, "40i"),  # [arm][axis], -1: not open
+    ("fieldType", 176, "12i"),  # 3 header fields, then the 9 axis fields
+    ("sampleTime", 224, "i"),  # [ms]
+    ("axisMap", 228, "40i"),  # [arm][axis] -> index in the cycle packet, 0xFF: not open
+    ("CalibrationConstant", 388, "40f"),  # [motor rot]
+    ("CurrentLimit", 548, "40f"),
+    ("version", 708, "3i"),  # major, minor, build
+    ("KinInflCoeff", 720, "40f"),
+    ("TxRate", 880, "40f"),  # motor rotations per output rotation
+    ("FollowingError", 1040, "40f"),  # [motor rot]
 )
-"""Our order of the init packet's fields (the vendor struct's exact order is not public
-here): 348 bytes of fields, then a reserved area padding it to exactly 1200 bytes."""
+"""The init packet, field by field: (name, byte offset, struct format), exactly the offset
+table of DESIGN.md section 4 (every array [4 arms][10 axes], arm-major)."""
 
-INIT = struct.Struct("<" + "".join(f for _, f in INIT_LAYOUT))
+INIT = struct.Struct("<" + "".join(f for _, _, f in INIT_LAYOUT))
 INIT_SIZE = INIT.size  # 1200
+INIT_OFFSETS: dict[str, int] = {name: off for name, off, _ in INIT_LAYOUT}
+"""Byte offset of every init field (e.g. ``TxRate`` at 880)."""
 
 
-def _offsets() -> dict[str, int]:
-    off, out = 0, {}
-    for name, fmt in INIT_LAYOUT:
-        out[name] = off
+def _check_layout() -> None:
+    off = 0
+    for name, at, fmt in INIT_LAYOUT:
+        if at != off:  # pragma: no cover - a typo in the table above
+            raise RuntimeError(f"init field {name} at {at}, the layout puts it at {off}")
         off += struct.calcsize("<" + fmt)
-    return out
+    if off != 1200:  # pragma: no cover
+        raise RuntimeError(f"init layout is {off} bytes, not 1200")
 
 
-INIT_OFFSETS: dict[str, int] = _offsets()
-"""Byte offset of every init field (e.g. ``TxRate`` at 268)."""
+_check_layout()
 
 
 def next_seq(seq: int) -> int:
@@ -277,52 +282,61 @@ def _check_axes(data: bytes, n_axes: int | None) -> int:
     return n_axes
 
 
-def _f10(values: tuple[float, ...]) -> tuple[float, ...]:
-    if len(values) > MAX_AXES_PER_ARM:
-        raise InitPacketError(f"{len(values)} values for {MAX_AXES_PER_ARM} axes")
-    return tuple(values) + (0.0,) * (MAX_AXES_PER_ARM - len(values))
+def _grid(values: tuple[float, ...]) -> FloatGrid:
+    return tuple(tuple(values[a * MAX_AXES_PER_ARM:(a + 1) * MAX_AXES_PER_ARM])
+                 for a in range(MAX_ARMS))
+
+
+def _igrid(values: tuple[int, ...]) -> Grid:
+    return tuple(tuple(int(v) for v in values[a * MAX_AXES_PER_ARM:(a + 1) * MAX_AXES_PER_ARM])
+                 for a in range(MAX_ARMS))
+
+
+def _flat(grid: FloatGrid | Grid, name: str) -> list[float]:
+    if len(grid) != MAX_ARMS or any(len(row) != MAX_AXES_PER_ARM for row in grid):
+        raise InitPacketError(f"init field {name} must be {MAX_ARMS} x {MAX_AXES_PER_ARM}")
+    return [v for row in grid for v in row]
 
 
 @dataclass(frozen=True)
 class InitPacket:
-    """The 1200-byte init packet (field order: :data:`INIT_LAYOUT`).
+    """The 1200-byte init packet (layout: :data:`INIT_LAYOUT`).
 
-    ``axis_map[arm][axis]`` is the packet index of a logical axis (both 0-based here),
-    :data:`NOT_OPEN` when it is not in open mode. Per-axis constants are per logical axis
-    of an arm (10 entries).
+    Every per-axis array is ``[arm][axis]`` (4 x 10, both 0-based here).
+    ``axis_map[arm][axis]`` is the index of that logical axis in the cycle packet,
+    :data:`NOT_OPEN` (0xFF) when it is not in open mode.
     """
 
     seq: int
     n_fields_per_packet: int
     n_fields_per_axis: int
     n_axes_open: int
-    open_modes: tuple[int, ...]  # (4,) per arm
-    axis_map: tuple[tuple[int, ...], ...]  # (4, 10)
-    field_types: tuple[int, ...]  # (16,)
+    open_mode: Grid  # -1: not open
+    field_types: tuple[int, ...]  # (12,) 3 header fields, then 9 axis fields
     sample_time_ms: int
-    calibration: tuple[float, ...]  # (10,) [motor rot]
-    current_limit: tuple[float, ...]  # (10,)
-    version: tuple[int, int]
-    kin_infl_coeff: tuple[float, ...]  # (10,)
-    tx_rate: tuple[float, ...]  # (10,)
-    following_error: tuple[float, ...]  # (10,) [motor rot]
+    axis_map: Grid
+    calibration: FloatGrid  # [motor rot]
+    current_limit: FloatGrid
+    version: tuple[int, int, int]  # major, minor, build
+    kin_infl_coeff: FloatGrid
+    tx_rate: FloatGrid  # motor rotations per output rotation
+    following_error: FloatGrid  # [motor rot]
 
     def pack(self) -> bytes:
-        """The packet's 1200 bytes (reserved area zero).
+        """The packet's 1200 bytes.
 
         Raises:
-            InitPacketError: an array has more entries than its field holds.
+            InitPacketError: an array does not have the size of its field.
         """
-        if len(self.open_modes) != MAX_ARMS or len(self.axis_map) != MAX_ARMS or any(
-                len(r) != MAX_AXES_PER_ARM for r in self.axis_map) or len(self.field_types) > 16:
-            raise InitPacketError("open_modes/axis_map must be 4 and 4 x 10, field_types <= 16")
-        ft = tuple(self.field_types) + (0,) * (16 - len(self.field_types))
+        if len(self.field_types) != 12 or len(self.version) != 3:
+            raise InitPacketError("field_types must have 12 entries and version 3")
         return INIT.pack(
             self.seq, self.n_fields_per_packet, self.n_fields_per_axis, self.n_axes_open,
-            *self.open_modes, *(b for row in self.axis_map for b in row), *ft,
-            self.sample_time_ms, *_f10(self.calibration), *_f10(self.current_limit),
-            *self.version, *_f10(self.kin_infl_coeff), *_f10(self.tx_rate),
-            *_f10(self.following_error),
+            *_flat(self.open_mode, "openMode"), *self.field_types, self.sample_time_ms,
+            *_flat(self.axis_map, "axisMap"), *_flat(self.calibration, "CalibrationConstant"),
+            *_flat(self.current_limit, "CurrentLimit"), *self.version,
+            *_flat(self.kin_infl_coeff, "KinInflCoeff"), *_flat(self.tx_rate, "TxRate"),
+            *_flat(self.following_error, "FollowingError"),
         )
 
     @staticmethod
@@ -335,13 +349,13 @@ class InitPacket:
         if len(data) != INIT_SIZE:
             raise PacketLengthError(f"init packet of {len(data)} bytes, expected {INIT_SIZE}")
         v = INIT.unpack(data)
-        amap = tuple(tuple(v[8 + a * 10: 18 + a * 10]) for a in range(MAX_ARMS))
         return InitPacket(
             seq=v[0], n_fields_per_packet=v[1], n_fields_per_axis=v[2], n_axes_open=v[3],
-            open_modes=tuple(v[4:8]), axis_map=amap, field_types=tuple(v[48:64]),
-            sample_time_ms=v[64], calibration=tuple(v[65:75]), current_limit=tuple(v[75:85]),
-            version=(v[85], v[86]), kin_infl_coeff=tuple(v[87:97]), tx_rate=tuple(v[97:107]),
-            following_error=tuple(v[107:117]),
+            open_mode=_igrid(v[4:44]), field_types=tuple(v[44:56]), sample_time_ms=v[56],
+            axis_map=_igrid(v[57:97]), calibration=_grid(v[97:137]),
+            current_limit=_grid(v[137:177]), version=(v[177], v[178], v[179]),
+            kin_infl_coeff=_grid(v[180:220]), tx_rate=_grid(v[220:260]),
+            following_error=_grid(v[260:300]),
         )
 
     def with_seq(self, seq: int) -> InitPacket:

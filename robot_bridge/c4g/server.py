@@ -1,31 +1,55 @@
 """The PC side of C4G Open: a pure protocol state machine and a thin UDP server around it.
 
 :class:`C4gSession` takes each packet's bytes (and its receive time) and returns the reply's
-bytes; it does no I/O and reads no clock. Its phases (DESIGN.md section 4):
+bytes, or None when a datagram gets no reply; it does no I/O and reads no clock. Its phases
+(DESIGN.md section 4):
 
 1. ``SYNC``: after a C4G restart, 9 sync packets are each echoed (seq + 1) at 732 bytes;
-   an init packet as the very first packet is the client-restart path (mode 506), where the
-   init packet comes directly;
-2. ``INIT``: the init packet must carry sequence number 10; it is echoed (seq + 1);
-3. ``POST_SYNC``: 2 more sync packets are echoed at 732 bytes;
+2. ``INIT``: the init packet must carry sequence number 10; it is echoed (seq + 1). It
+   comes directly after a client restart (a packet with every axis in mode 506, echoed),
+   or as the very first packet;
+3. ``POST_SYNC``: after the full handshake only, 2 more sync packets are echoed at 732
+   bytes; after a direct init the cycles follow at once;
 4. ``RUNNING``: every cycle packet is answered with seq + 1, each axis in the mode it came in
-   (unless the PC requests one); absolute-position targets come from the latest reference.
-   A packet whose axes are all in mode 506 (client restart) goes back to ``INIT``.
+   (unless the PC requests one).
 
-Faults in ``RUNNING`` are counted and latched until :meth:`C4gSession.clear_fault` (or a new
-handshake): from then on every axis is answered with 505 (drive off), or 508 when the fault
-was a following error (on every axis too). Faults: ``wrong_length``, ``missed_cycle`` (a gap
-in the C4G's sequence numbers, our assumption that it counts up by one per cycle),
-``late_cycle`` (more than ``late_cycle_ms`` after the previous packet), ``no_reference`` (no
-new reference since the previous answer, once the first one arrived), ``bad_reference``
-(not 7 finite values) and ``following_error`` (|actual - last target| above the bound on an
-axis in mode 1 or 4 while the arm's status is DRIVE_ON). Before the first reference the
-joints hold the position of the first cycle. Handshake violations raise (and restart the
-handshake) since there is nothing to drive off yet.
+Only what the public facts fix is checked: the init's sequence number, the packet lengths
+and the reply's own sequence number. The C4G's cycle sequence numbers may progress in any
+way (gaps are counted, a fault only with ``check_sequence``), sync packets may carry any
+mode, and a packet with sequence number 1 (other than the wrap after 0x7FFF) begins a new
+handshake in any phase, its counts afresh. An init packet while running opens a new link
+directly. A datagram whose length is not 12 + 36 n (or, while running, not this link's
+cycle length) gets no reply: it is counted (``dropped_datagrams``) and reported.
+
+**Safe re-entry.** The link is *engaged* while the arm's status is DRIVE_ON and every joint
+is answered in a position mode (1 or 4, or their standby variants). Whenever it becomes
+engaged (the first cycle after any handshake, a drive-on, a switch into a position mode,
+a fault cleared) the command is the measured actual position of every axis, references
+stored before are dropped (and so are references computed for an earlier link,
+:attr:`C4gSession.link`), and the robot is held there until the next fresh reference.
+While not engaged the command follows the measured position.
+
+**Slew gate.** In every cycle the commanded position of each joint moves from the previous
+command at most by what its velocity and acceleration limits allow
+(:func:`services.robot.limits.slew`, over the init packet's sample time): a reference that
+jumps, starts beyond a limit or comes from a stale pose becomes a ramp at the limits.
+
+**Faults** are counted and latched: every axis is answered with 505 (drive off), or 508 on
+a following error. Faults: ``missed_cycle`` (a sequence gap, only with ``check_sequence``),
+``late_cycle`` (a cycle later than the watchdog bound, ``late_cycle_ms`` scaled by the init's
+sample time), ``no_reference`` (no fresh reference since the previous answer, once the first
+one arrived), ``bad_reference`` (not 7 finite values), ``following_error`` (|actual - last
+target| above the init packet's bound on an axis in mode 1 or 4 while DRIVE_ON),
+``bad_sample`` (a non-finite, out-of-range or unknown value from the C4G, reported once with
+its field and value) and ``internal_error`` (an exception on the PC side). A latched fault is
+cleared by a new handshake, by a drive-on of the arm after it drove off, or by
+:meth:`C4gSession.clear_fault`; the link then re-enters safely (above).
 """
 
 from __future__ import annotations
 
+import logging
+import math
 import socket
 import threading
 import time
@@ -41,10 +65,8 @@ from robot_bridge.c4g.config import C4gConfig
 from robot_bridge.c4g.packets import (
     DRIVE_ON,
     EXIT_FROM_OPEN,
-    FIELDS_PER_AXIS,
     INIT_SIZE,
     MAX_OPEN_AXES,
-    NOT_OPEN,
     SEQ_MAX,
     SYNC_REPLY_SIZE,
     AxisIn,
@@ -60,24 +82,32 @@ from robot_bridge.c4g.packets import (
     PacketLengthError,
     PcPacket,
     axes_in,
+    cycle_size,
     echo,
     next_seq,
     peek_seq,
 )
 from robot_bridge.c4g.units import JointScales
+from services.log import log_event
+from services.robot.description import RobotConfig, limits
+from services.robot.limits import JointLimits, slew
 
 Arr = npt.NDArray[np.float64]
 
 N_JOINTS = 7
+JOINT_NAMES = ("track", "j1", "j2", "j3", "j4", "j5", "j6")
 SYNC_BEFORE_INIT = 9
 SYNC_AFTER_INIT = 2
 INIT_SEQ = 10
 POSITION_MODES = frozenset({Mode.POS_VEL_FFW, Mode.ABS_POSITION,
                             Mode.STANDBY_POS_VEL_FFW, Mode.STANDBY_ABS_POSITION})
 CHECKED_MODES = frozenset({Mode.POS_VEL_FFW, Mode.ABS_POSITION})
-FAULTS = ("wrong_length", "missed_cycle", "late_cycle", "no_reference", "bad_reference",
-          "following_error")
+KNOWN_MODES = frozenset(int(m) for m in Mode)
+FAULTS = ("missed_cycle", "late_cycle", "no_reference", "bad_reference", "following_error",
+          "bad_sample", "internal_error")
 _MAX_MOTOR = 1.0e7  # [rot] beyond this a float32 target is meaningless
+
+_log = logging.getLogger("bridge.c4g")
 
 
 class Phase(Enum):
@@ -89,6 +119,11 @@ class Phase(Enum):
     RUNNING = "running"
 
 
+def is_open(index: int) -> bool:
+    """An axis-map entry that names a packet slot (0xFF, or anything outside 0..19: not open)."""
+    return 0 <= index < MAX_OPEN_AXES
+
+
 @dataclass(frozen=True)
 class LinkSetup:
     """What the init packet fixed for the session."""
@@ -98,6 +133,7 @@ class LinkSetup:
     scales: JointScales  # per joint
     following_error: Arr  # [m, rad] per joint
     sample_time_ms: int
+    late_ms: float | None  # [ms] cycle watchdog bound (None: off)
 
 
 def logical_axes(cfg: C4gConfig) -> tuple[int, ...]:
@@ -106,89 +142,129 @@ def logical_axes(cfg: C4gConfig) -> tuple[int, ...]:
 
 
 def setup_from_init(init: InitPacket, cfg: C4gConfig) -> LinkSetup:
-    """Check the init packet and derive the joint map, scales and bounds.
+    """Derive the joint map, scales, bounds and cycle watchdog from the init packet.
 
-    TxRate and calibration come from the init packet; where its TxRate is 0 the config's
-    pair is used. Following-error bounds [motor rot] in the init packet are used where
-    non-zero and ``cfg.use_init_following_error``; otherwise the config's bounds.
+    The axis map of ``cfg.arm`` gives each joint's slot in the cycle packet. TxRate and
+    calibration come from the init packet; where its TxRate is 0 or not finite the config's
+    pair is used. Following-error bounds [motor rot] are the init packet's where positive
+    and finite (and ``cfg.use_init_following_error``), else the config's. The watchdog bound
+    is ``late_cycle_ms`` for a cycle of ``sample_time_ms``, scaled to the init's sampleTime.
 
     Raises:
-        InitPacketError: inconsistent counts or axis map, a joint not in open mode, or a
-            sample time other than the configured one.
+        InitPacketError: a joint is not in open mode, a slot outside the packet or used
+            twice, no open axis, or a sample time outside 1..100 ms.
     """
     n = init.n_axes_open
-    if init.n_fields_per_axis != FIELDS_PER_AXIS:
-        raise InitPacketError(f"{init.n_fields_per_axis} fields per axis, expected 9")
     if not 0 < n <= MAX_OPEN_AXES:
-        raise InitPacketError(f"{n} axes in open mode, expected 1..{MAX_OPEN_AXES}")
-    used = [i for row in init.axis_map for i in row if i != NOT_OPEN]
-    if sorted(used) != list(range(n)):
-        raise InitPacketError(f"axis map uses packet indices {sorted(used)}, expected 0..{n - 1}")
-    if init.sample_time_ms != cfg.sample_time_ms:
-        raise InitPacketError(
-            f"sampleTime {init.sample_time_ms} ms, configured {cfg.sample_time_ms} ms")
-    row = init.axis_map[cfg.arm - 1]
+        raise InitPacketError(f"numberOfAxesInOpenMode {n}, expected 1..{MAX_OPEN_AXES}")
+    if not 1 <= init.sample_time_ms <= 100:
+        raise InitPacketError(f"sampleTime {init.sample_time_ms} ms, expected 1..100 ms")
+    arm = cfg.arm - 1
+    row = init.axis_map[arm]
     axes = logical_axes(cfg)
-    missing = [ax + 1 for ax in axes if row[ax] == NOT_OPEN]
+    missing = [f"{JOINT_NAMES[j]} (axis {ax + 1})" for j, ax in enumerate(axes)
+               if not is_open(row[ax])]
     if missing:
-        raise InitPacketError(f"arm {cfg.arm} logical axes {missing} are not in open mode")
-    tx = [init.tx_rate[ax] if init.tx_rate[ax] != 0.0 else cfg.tx_rate[i]
-          for i, ax in enumerate(axes)]
-    cal = [init.calibration[ax] if init.tx_rate[ax] != 0.0 else cfg.calibration[i]
+        raise InitPacketError(f"arm {cfg.arm}: {', '.join(missing)} not in open mode "
+                              f"(axis map {list(row)})")
+    index = tuple(row[ax] for ax in axes)
+    if len(set(index)) != N_JOINTS or max(index) >= n:
+        raise InitPacketError(f"arm {cfg.arm}: joint slots {list(index)} must be distinct "
+                              f"and below numberOfAxesInOpenMode {n}")
+
+    def usable(v: float) -> bool:
+        return math.isfinite(v) and v > 0.0
+
+    txr, cal_row, fe_row = init.tx_rate[arm], init.calibration[arm], init.following_error[arm]
+    tx = [txr[ax] if usable(txr[ax]) else cfg.tx_rate[i] for i, ax in enumerate(axes)]
+    cal = [cal_row[ax] if usable(txr[ax]) and math.isfinite(cal_row[ax]) else cfg.calibration[i]
            for i, ax in enumerate(axes)]
     scales = JointScales.build(tx, cal, [True] + [False] * 6, cfg.track_m_per_rev)
-    fe_init = scales.rate_to_si(np.abs([init.following_error[ax] for ax in axes]))
+    fe_rot = np.array([fe_row[ax] if usable(fe_row[ax]) else 0.0 for ax in axes])
+    fe_init = scales.rate_to_si(fe_rot)
     fe = np.where(cfg.use_init_following_error & (fe_init > 0.0), fe_init,
                   np.asarray(cfg.following_error, dtype=np.float64))
-    return LinkSetup(n, tuple(row[ax] for ax in axes), scales, fe, init.sample_time_ms)
+    late = None if cfg.late_cycle_ms is None else \
+        cfg.late_cycle_ms * init.sample_time_ms / cfg.sample_time_ms
+    return LinkSetup(n, index, scales, fe, init.sample_time_ms, late)
 
 
 @dataclass(frozen=True)
 class Cycle:
     """One answered cycle packet."""
 
-    index: int  # running cycles answered before this one
+    index: int  # running cycles answered before this one (over all links)
     t: float  # [s] receive time (the caller's clock)
     packet: C4gPacket
-    q: Arr  # [m, rad] actual positions, order [track, j1..j6]
-    qd: Arr  # [m/s, rad/s] actual velocities
+    q: Arr  # [m, rad] actual positions, order [track, j1..j6] (last valid on a bad sample)
+    qd: Arr  # [m/s, rad/s] actual velocities (zero on a bad sample)
     reply: PcPacket
     fault: str | None  # fault raised by this cycle, None if none
+    link: int  # the link (handshake, then each engagement) this cycle belongs to
+    engaged: bool  # answered with position targets (see the module doc)
+
+
+def default_limits() -> JointLimits:
+    """The robot's joint limits (services.robot.description)."""
+    return JointLimits(*(np.asarray(a, dtype=np.float64) for a in limits(RobotConfig())))
 
 
 class C4gSession:
     """The protocol of one C4G link, bytes in, bytes out (no I/O, no clock)."""
 
-    def __init__(self, cfg: C4gConfig | None = None) -> None:
-        """Wait for the first sync packet (or, on a client restart, the init packet)."""
+    def __init__(self, cfg: C4gConfig | None = None, lim: JointLimits | None = None) -> None:
+        """Wait for the first sync packet (or, on a client restart, the init packet).
+
+        Args:
+            cfg: the link's configuration.
+            lim: joint limits of the slew gate and of the sample check (default: the
+                robot's).
+        """
         self.cfg = cfg or C4gConfig()
-        self.counters: dict[str, int] = {"cycles": 0, "faults": 0, "handshake_errors": 0,
-                                         "stale_reference": 0, "restarts": 0,
-                                         **{f: 0 for f in FAULTS}}
+        self.limits = lim or default_limits()
+        self.counters: dict[str, int] = {
+            "cycles": 0, "faults": 0, "handshake_errors": 0, "stale_reference": 0,
+            "restarts": 0, "links": 0, "dropped_datagrams": 0, "seq_gaps": 0,
+            "stale_link_references": 0, "gate_limited": 0, **{f: 0 for f in FAULTS}}
+        self.notes: list[tuple[str, str]] = []  # (kind, text) for the server to log
         self.last_cycle: Cycle | None = None
+        self.link = 0  # incremented at every handshake and whenever the link (re-)engages
+        self.init: InitPacket | None = None
+        self.setup: LinkSetup | None = None
+        self.fault: str | None = None
+        self.fault_detail: str | None = None
         self._mode_request: int | None = None
         self._exit = False
         self._raised: str | None = None  # fault raised during the current cycle
+        self._new_link()
         self._restart()
 
     # ----------------------------------------------------------------- state
-    def _restart(self) -> None:
+    def _restart(self, first_sync: bool = False) -> None:
+        """Back to the start of a handshake (``first_sync``: this packet is its sync 1)."""
         self.phase = Phase.SYNC
-        self.init: InitPacket | None = None
-        self.setup: LinkSetup | None = None
-        self._syncs = 0
-        self._new_link()
+        self._syncs = 1 if first_sync else 0
+        self._direct = False  # the init comes directly (client restart)
 
     def _new_link(self) -> None:
-        self.fault: str | None = None
+        self.fault = None
+        self.fault_detail = None
         self._fault_mode: Mode | None = None
         self._last_seq: int | None = None
         self._last_t: float | None = None
+        self._status: int | None = None  # the arm's status byte of the previous cycle
+        self._engaged = False
+        self._drop_reference()
+        self._hold: Arr | None = None  # [motor rot] per packet index, at engagement
+        self._cmd_q: Arr | None = None  # [m, rad] joint command of the last answer
+        self._cmd_v: Arr = np.zeros(N_JOINTS)  # [m/s, rad/s] its rate
+        self._last_target: Arr | None = None  # [m, rad] targets of the last engaged answer
+        self._q_valid: Arr | None = None  # [m, rad] the last valid sample
+
+    def _drop_reference(self) -> None:
         self._ref_q: Arr | None = None
         self._ref_qd: Arr = np.zeros(N_JOINTS)
         self._ref_fresh = False
-        self._hold: Arr | None = None  # [motor rot] per packet index, first running cycle
-        self._last_target: Arr | None = None  # [m, rad] joint targets of the last answer
 
     @property
     def faulted(self) -> bool:
@@ -196,18 +272,22 @@ class C4gSession:
         return self._fault_mode is not None
 
     @property
+    def engaged(self) -> bool:
+        """The last answer carried position targets (see the module doc)."""
+        return self._engaged
+
+    @property
     def cycles(self) -> int:
         """Running cycles answered so far (over all handshakes)."""
         return self.counters["cycles"]
 
     def clear_fault(self) -> None:
-        """Unlatch the fault; the reference must be sent anew (the robot holds until then)."""
+        """Unlatch the fault; the link re-engages at the measured position (safe re-entry)."""
         self.fault = None
+        self.fault_detail = None
         self._fault_mode = None
-        self._ref_q = None
-        self._ref_fresh = False
-        self._last_target = None
-        self._hold = None
+        self._engaged = False
+        self._drop_reference()
 
     def request_mode(self, mode: int | None) -> None:
         """Answer every axis in ``mode`` (None: in the mode each axis came in)."""
@@ -217,12 +297,21 @@ class C4gSession:
         """Set EXIT_FROM_OPEN in the arm's status byte of every following answer."""
         self._exit = True
 
-    def set_reference(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> None:
-        """The joint reference [m, rad], [m/s, rad/s] the next answer targets.
+    def set_reference(self, q: npt.ArrayLike, qd: npt.ArrayLike, link: int | None = None) -> None:
+        """The joint reference [m, rad], [m/s, rad/s] the next answer moves towards.
+
+        Args:
+            q: joint positions, order [track, j1..j6].
+            qd: joint rates.
+            link: the :attr:`link` the reference was computed for; a reference for an
+                earlier link (the robot re-entered meanwhile) is dropped and counted.
 
         A reference that is not 7 finite values, or beyond the float32 motor range, is a
         PC-side error: the fault ``bad_reference`` is latched.
         """
+        if link is not None and link != self.link:
+            self.counters["stale_link_references"] += 1
+            return
         qa = np.asarray(q, dtype=np.float64)
         qda = np.asarray(qd, dtype=np.float64)
         ok = qa.shape == (N_JOINTS,) and qda.shape == (N_JOINTS,) and bool(
@@ -230,175 +319,285 @@ class C4gSession:
         if ok and self.setup is not None:
             ok = bool(np.all(np.abs(self.setup.scales.to_motor(qa)) < _MAX_MOTOR))
         if not ok:
-            self._raise_fault("bad_reference")
+            self._raise_fault("bad_reference", detail=f"reference {qa.tolist()}")
             return
         self._ref_q = qa.copy()
         self._ref_qd = qda.copy()
         self._ref_fresh = True
 
-    def raise_fault(self, reason: str) -> None:
+    def raise_fault(self, reason: str, detail: str | None = None) -> None:
         """Latch fault ``reason`` (one of ``FAULTS``) from the PC side: drive off (505).
 
         E.g. the bridge's lockstep deadline for a cycle passed (``late_cycle``). Counted
-        like a fault the session found itself; cleared by :meth:`clear_fault` or a new
-        handshake.
+        like a fault the session found itself.
 
         Raises:
             C4gError: ``reason`` is not a known fault.
         """
         if reason not in FAULTS:
             raise C4gError(f"unknown C4G fault {reason!r} (known: {', '.join(FAULTS)})")
-        self._raise_fault(reason)
+        self._raise_fault(reason, detail=detail)
 
-    def _raise_fault(self, reason: str, mode: Mode = Mode.DRIVE_OFF) -> None:
+    def _raise_fault(self, reason: str, mode: Mode = Mode.DRIVE_OFF,
+                     detail: str | None = None) -> None:
         self.counters[reason] += 1
         self.counters["faults"] += 1
         self._raised = reason
         if self._fault_mode is None:
             self.fault = reason
+            self.fault_detail = detail
             self._fault_mode = mode
+            self.notes.append(("fault", f"{reason}: drive off ({int(mode)})"
+                               + (f": {detail}" if detail else "")))
+
+    def _note(self, kind: str, text: str) -> None:
+        self.notes.append((kind, text))
 
     # ------------------------------------------------------------- protocol
-    def handle(self, data: bytes, t: float) -> bytes:
-        """Answer one packet received at time ``t`` [s].
+    def handle(self, data: bytes, t: float) -> bytes | None:
+        """Answer one datagram received at time ``t`` [s]; None: it gets no reply.
 
         Raises:
             HandshakeError: the handshake is out of order (e.g. init seq not 10).
-            PacketLengthError: a handshake packet has the wrong length.
+            PacketLengthError: a datagram has a length no packet has (no reply).
             InitPacketError: the init packet does not fit this robot or config.
         """
-        if self.phase is Phase.RUNNING:
-            return self._cycle(data, t)
         try:
+            if self.phase is Phase.RUNNING:
+                return self._running(data, t)
             return self._handshake(data)
+        except PacketLengthError:
+            self.counters["dropped_datagrams"] += 1
+            raise
         except C4gError:
             self.counters["handshake_errors"] += 1
-            self._restart()
             raise
+
+    def _starts_handshake(self, data: bytes) -> bool:
+        """Sequence number 1, not the wrap after 0x7FFF: a restarted C4G's first sync."""
+        return peek_seq(data) == 1 and self._prev_seq() != SEQ_MAX
+
+    def _prev_seq(self) -> int | None:
+        return self._last_seq if self.phase is Phase.RUNNING else None
 
     def _handshake(self, data: bytes) -> bytes:
         if len(data) == INIT_SIZE:
-            if self.phase is Phase.SYNC and self._syncs == 0:  # client restart: init directly
-                self.phase = Phase.INIT
-            if self.phase is not Phase.INIT:
-                raise HandshakeError(
-                    f"init packet in phase {self.phase.value} after {self._syncs} sync packets"
-                    f" (expected after {SYNC_BEFORE_INIT})")
             return self._init(data)
-        if self.phase is Phase.INIT:
-            raise PacketLengthError(f"expected the {INIT_SIZE}-byte init packet, got {len(data)}")
-        axes_in(data)  # length check
+        axes_in(data)  # length check: 12 + 36 n, n <= 20
         if _is_client_restart(data):
-            self.phase, self._syncs = Phase.INIT, 0
+            self._restart()
+            self.phase, self._direct = Phase.INIT, True
+            self._note("handshake", "client restart (506): waiting for the init packet")
             return echo(data)
+        if peek_seq(data) == 1:  # a (new) handshake begins: its counts afresh
+            self._restart(first_sync=True)
+            return echo(data, SYNC_REPLY_SIZE)
+        if self.phase is Phase.INIT:
+            self._restart()
+            raise HandshakeError(f"expected the {INIT_SIZE}-byte init packet after "
+                                 f"{SYNC_BEFORE_INIT} syncs, got {len(data)} bytes (seq "
+                                 f"{peek_seq(data)}): waiting for a new handshake")
         self._syncs += 1
-        if self.phase is Phase.SYNC and self._syncs == SYNC_BEFORE_INIT:
+        if self.phase is Phase.SYNC and self._syncs >= SYNC_BEFORE_INIT:
             self.phase = Phase.INIT
-        elif self.phase is Phase.POST_SYNC and self._syncs == SYNC_AFTER_INIT:
-            self.phase = Phase.RUNNING
+        elif self.phase is Phase.POST_SYNC and self._syncs >= SYNC_AFTER_INIT:
+            self._open_link()
         return echo(data, SYNC_REPLY_SIZE)
 
     def _init(self, data: bytes) -> bytes:
         init = InitPacket.unpack(data)
         if init.seq != INIT_SEQ:
             raise HandshakeError(f"init packet with sequence number {init.seq}, expected 10")
-        self.setup = setup_from_init(init, self.cfg)
-        self.init = init
-        self._new_link()
-        self.phase, self._syncs = Phase.POST_SYNC, 0
+        setup = setup_from_init(init, self.cfg)
+        direct = self._direct or self._syncs == 0 or self.phase is Phase.RUNNING
+        self.setup, self.init = setup, init
+        if setup.sample_time_ms != self.cfg.sample_time_ms:
+            self._note("init", f"sampleTime {setup.sample_time_ms} ms, configured "
+                       f"{self.cfg.sample_time_ms} ms: the C4G's is used")
+        self._note("init", f"init packet: {setup.n_axes} open axes, joint slots "
+                   f"{list(setup.index)}, sampleTime {setup.sample_time_ms} ms, version "
+                   f"{'.'.join(map(str, init.version))}, open modes "
+                   f"{list(init.open_mode[self.cfg.arm - 1])}, "
+                   f"{'client restart' if direct else 'full handshake'}")
+        if direct:  # client restart: the cycles follow at once
+            self._open_link()
+        else:
+            self.phase, self._syncs = Phase.POST_SYNC, 0
         return echo(data)
 
-    def _cycle(self, data: bytes, t: float) -> bytes:
+    def _open_link(self) -> None:
+        self._new_link()
+        self.phase = Phase.RUNNING
+        self.counters["links"] += 1
+        self.link += 1  # references computed for the old link are stale from here
+
+    def _running(self, data: bytes, t: float) -> bytes | None:
         setup = self.setup
         if setup is None:  # pragma: no cover - RUNNING implies an init packet
             raise HandshakeError("running without an init packet")
-        try:
-            pkt = C4gPacket.unpack(data, setup.n_axes)
-        except PacketLengthError:
-            self._raise_fault("wrong_length")
-            seq = peek_seq(data)
-            seq = seq if seq is not None else (self._last_seq or 0)
-            return self._drive_off_reply(seq, setup.n_axes)
-        if _is_client_restart(data):
-            self.phase, self._syncs = Phase.INIT, 0
-            return echo(data)
-        if self._is_new_handshake(pkt):  # the C4G was restarted: its sync packets again
+        if len(data) == INIT_SIZE:  # a new link, directly
             self.counters["restarts"] += 1
-            self._restart()
+            return self._init(data)
+        if len(data) != cycle_size(setup.n_axes):
+            axes_in(data)  # not 12 + 36 n at all: PacketLengthError
+            if not (_is_client_restart(data) or self._starts_handshake(data)):
+                raise PacketLengthError(f"cycle packet of {len(data)} bytes, expected "
+                                        f"{cycle_size(setup.n_axes)} ({setup.n_axes} axes)")
+        if _is_client_restart(data) or self._starts_handshake(data):
+            self.counters["restarts"] += 1
             return self._handshake(data)
+        return self._cycle(C4gPacket.unpack(data, setup.n_axes), t, setup)
+
+    def _cycle(self, pkt: C4gPacket, t: float, setup: LinkSetup) -> bytes:
         self._raised = None
         self._check_timing(pkt.header.seq, t)
         self._last_seq, self._last_t = pkt.header.seq, t
-        pos = np.array([pkt.axes[i].actualPosition for i in setup.index])
-        vel = np.array([pkt.axes[i].actualVelocity for i in setup.index])
-        q, qd = setup.scales.to_si(pos), setup.scales.rate_to_si(vel)
-        if self._hold is None:
-            self._hold = np.array([a.actualPosition for a in pkt.axes])
-        if self._ref_q is not None and not self._ref_fresh:
+        status = pkt.header.status[self.cfg.arm - 1]
+        drive_on_edge = status == DRIVE_ON and self._status is not None \
+            and self._status != DRIVE_ON
+        self._status = status
+        if drive_on_edge and self.faulted:
+            self._note("link", f"drive on after {self.fault}: fault cleared")
+            self.clear_fault()
+        q, qd, bad = self._sample(pkt, setup)
+        if bad is not None:
+            self._raise_fault("bad_sample", detail=bad)
+        if self._ref_q is not None and not self._ref_fresh and self._engaged:
             self.counters["stale_reference"] += 1  # answered with the previous cycle's
             if self.cfg.require_fresh_reference:
-                self._raise_fault("no_reference")
-        self._check_following(pkt, q)
-        reply = self._reply(pkt)
+                self._raise_fault("no_reference", detail="no new reference since the "
+                                  "previous cycle")
+        self._check_following(pkt, q, status)
+        reply = self._reply(pkt, q, status)
         self._ref_fresh = False
-        self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised)
+        self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised, self.link,
+                                self._engaged)
         self.counters["cycles"] += 1
         return reply.pack()
 
-    def _is_new_handshake(self, pkt: C4gPacket) -> bool:
-        """Sequence number 1, every axis in monitor mode, and not the wrap after 0x7FFF.
-
-        A restarted C4G (power cycle, its open-mode program restarted) begins the full
-        handshake again while this side is still running the old link.
-        """
-        return (pkt.header.seq == 1 and self._last_seq != SEQ_MAX
-                and all(a.mode == Mode.MONITOR for a in pkt.axes))
+    def _sample(self, pkt: C4gPacket, setup: LinkSetup) -> tuple[Arr, Arr, str | None]:
+        """Joint positions and rates of a packet, and what is wrong with it (None: fine)."""
+        pos = np.array([pkt.axes[i].actualPosition for i in setup.index])
+        vel = np.array([pkt.axes[i].actualVelocity for i in setup.index])
+        with np.errstate(all="ignore"):
+            q, qd = setup.scales.to_si(pos), setup.scales.rate_to_si(vel)
+        lim, tol = self.limits, self.cfg.sample_margin
+        bad: str | None = None
+        for j, i in enumerate(setup.index):
+            a = pkt.axes[i]
+            name = f"{JOINT_NAMES[j]} (slot {i})"
+            if a.mode not in KNOWN_MODES:
+                bad = f"{name} mode={a.mode}: not a C4G Open mode"
+            elif not math.isfinite(a.actualPosition) or not (
+                    lim.q_min[j] - tol <= q[j] <= lim.q_max[j] + tol):
+                bad = (f"{name} actualPosition={a.actualPosition!r} rot ({q[j]:.6g} SI), "
+                       f"outside [{lim.q_min[j] - tol:.4g}, {lim.q_max[j] + tol:.4g}]")
+            elif not math.isfinite(a.actualVelocity) or \
+                    abs(qd[j]) > self.cfg.sample_speed_factor * lim.qd_max[j]:
+                bad = (f"{name} actualVelocity={a.actualVelocity!r} rot/s ({qd[j]:.6g} SI), "
+                       f"beyond {self.cfg.sample_speed_factor} x {lim.qd_max[j]:.4g}")
+            if bad is not None:
+                break
+        if bad is not None:
+            last = self._q_valid if self._q_valid is not None else self._cmd_q
+            q_out = last.copy() if last is not None else np.clip(
+                np.nan_to_num(q), lim.q_min, lim.q_max)
+            return q_out, np.zeros(N_JOINTS), bad
+        self._q_valid = q.copy()
+        return q, qd, None
 
     def _check_timing(self, seq: int, t: float) -> None:
-        if self._last_seq is None or self._last_t is None:
+        if self._last_seq is None or self._last_t is None or self.setup is None:
             return
-        if self.cfg.check_sequence and seq != next_seq(self._last_seq):
-            self._raise_fault("missed_cycle")
-        late = self.cfg.late_cycle_ms
-        if late is not None and (t - self._last_t) * 1000.0 > late:
-            self._raise_fault("late_cycle")
+        if seq != next_seq(self._last_seq):
+            self.counters["seq_gaps"] += 1
+            if self.cfg.check_sequence:
+                self._raise_fault("missed_cycle", detail=f"seq {seq} after {self._last_seq}")
+        late = self.setup.late_ms
+        gap_ms = (t - self._last_t) * 1000.0
+        if late is not None and gap_ms > late:
+            self._raise_fault("late_cycle", detail=f"{gap_ms:.1f} ms after the previous "
+                              f"cycle (bound {late:g} ms)")
 
-    def _check_following(self, pkt: C4gPacket, q: Arr) -> None:
+    def _check_following(self, pkt: C4gPacket, q: Arr, status: int) -> None:
         setup = self.setup
-        if self.faulted or self._last_target is None or setup is None:
-            return
-        if pkt.header.status[self.cfg.arm - 1] != DRIVE_ON:
+        if self.faulted or self._last_target is None or setup is None or status != DRIVE_ON:
             return
         checked = np.array([pkt.axes[i].mode in CHECKED_MODES for i in setup.index])
         err = np.abs(q - self._last_target)
-        if np.any(checked & (err > setup.following_error)):
-            self._raise_fault("following_error", Mode.FOLLOWING_ERROR)
+        over = checked & (err > setup.following_error)
+        if np.any(over):
+            j = int(np.argmax(over))
+            self._raise_fault("following_error", Mode.FOLLOWING_ERROR,
+                              detail=f"{JOINT_NAMES[j]} |actual - target| = {err[j]:.4g} > "
+                              f"{setup.following_error[j]:.4g}")
 
-    def _reply(self, pkt: C4gPacket) -> PcPacket:
+    def _reply(self, pkt: C4gPacket, q: Arr, status: int) -> PcPacket:
         setup = self.setup
-        hold = self._hold
-        if setup is None or hold is None:  # pragma: no cover - set by _cycle
+        if setup is None:  # pragma: no cover - set by the init
             raise HandshakeError("no link setup")
         header = self._header(pkt.header.seq, pkt.header.functionality)
+        if self._cmd_q is None:
+            self._cmd_q = q.copy()
         if self._fault_mode is not None:
+            return self._fault_reply(header, setup.n_axes)
+        modes = [a.mode if self._mode_request is None else self._mode_request
+                 for a in pkt.axes]
+        engaged = status == DRIVE_ON and all(modes[i] in POSITION_MODES for i in setup.index)
+        if not engaged:  # the command follows the robot: nothing to re-enter from
+            self._engaged = False
+            self._cmd_q, self._cmd_v = q.copy(), np.zeros(N_JOINTS)
             self._last_target = None
-            return PcPacket(header, tuple(AxisOut(int(self._fault_mode), float(hold[i]))
-                                          for i in range(setup.n_axes)))
+            self._drop_reference()
+        elif not self._engaged:  # (re-)entry: hold the measured pose, drop older references
+            self._engaged = True
+            self.link += 1
+            self._cmd_q, self._cmd_v = q.copy(), np.zeros(N_JOINTS)
+            self._hold = np.array([a.actualPosition for a in pkt.axes], dtype=np.float64)
+            self._drop_reference()
+            self._note("link", f"link {self.link} engaged: holding the measured position "
+                       f"{np.round(q, 5).tolist()}")
+        else:
+            self._gate(setup)
+        hold = self._hold if self._hold is not None else np.array(
+            [a.actualPosition for a in pkt.axes], dtype=np.float64)
         target = hold.copy()  # [motor rot] per packet index
         rate = np.zeros(setup.n_axes)  # [motor rot/s]
-        if self._ref_q is not None:
-            target[list(setup.index)] = setup.scales.to_motor(self._ref_q)
-            rate[list(setup.index)] = setup.scales.rate_to_motor(self._ref_qd)
-        axes = tuple(self._axis_out(a, float(target[i]), float(rate[i]))
-                     for i, a in enumerate(pkt.axes))
-        self._last_target = setup.scales.to_si(target[list(setup.index)])
+        idx = list(setup.index)
+        target[idx] = setup.scales.to_motor(self._cmd_q)
+        rate[idx] = setup.scales.rate_to_motor(self._cmd_v)
+        axes = tuple(self._axis_out(a, m, float(target[i]), float(rate[i]))
+                     for i, (a, m) in enumerate(zip(pkt.axes, modes, strict=True)))
+        self._last_target = self._cmd_q.copy() if engaged else None
         return PcPacket(header, axes)
 
-    def _axis_out(self, a: AxisIn, target: float, rate: float) -> AxisOut:
-        mode = a.mode if self._mode_request is None else self._mode_request
+    def _gate(self, setup: LinkSetup) -> None:
+        """Move the command towards the reference within the limits (module doc)."""
+        if self._cmd_q is None:  # pragma: no cover - set in _reply
+            return
+        q_des = self._cmd_q if self._ref_q is None else self._ref_q
+        v_des = self._cmd_v * 0.0 if self._ref_q is None else self._ref_qd
+        dt = setup.sample_time_ms / 1000.0
+        q, v = slew(self._cmd_q, self._cmd_v, q_des, v_des, dt, self.limits)
+        if self._ref_q is not None and not np.allclose(q, self._ref_q, rtol=0.0, atol=1e-9):
+            self.counters["gate_limited"] += 1
+        self._cmd_q, self._cmd_v = q, v
+
+    def _fault_reply(self, header: Header, n_axes: int) -> PcPacket:
+        self._engaged = False
+        self._last_target = None
+        hold = self._hold if self._hold is not None else np.zeros(n_axes)
+        setup = self.setup
+        target = hold.copy()
+        if setup is not None and self._cmd_q is not None:
+            target[list(setup.index)] = setup.scales.to_motor(self._cmd_q)
+        mode = int(self._fault_mode or Mode.DRIVE_OFF)
+        return PcPacket(header, tuple(AxisOut(mode, float(target[i])) for i in range(n_axes)))
+
+    def _axis_out(self, a: AxisIn, mode: int, target: float, rate: float) -> AxisOut:
         if mode == Mode.MONITOR_DEBUG:
             return AxisOut(mode, *a.floats())
-        if mode in POSITION_MODES:
+        if mode in POSITION_MODES and self._engaged:
             return AxisOut(mode, target, rate)
         return AxisOut(mode)
 
@@ -409,12 +608,14 @@ class C4gSession:
         return Header(next_seq(seq), (status[0], status[1], status[2], status[3]),
                       functionality)
 
-    def _drive_off_reply(self, seq: int, n_axes: int) -> bytes:
-        hold = self._hold if self._hold is not None else np.zeros(n_axes)
-        mode = int(self._fault_mode or Mode.DRIVE_OFF)
-        header = self._header(seq, (0, 0, 0, 0))
-        return PcPacket(header, tuple(AxisOut(mode, float(hold[i]))
-                                      for i in range(n_axes))).pack()
+    def drive_off_reply(self, data: bytes) -> bytes | None:
+        """505 on every axis of a cycle packet of this link (after a PC-side exception)."""
+        setup = self.setup
+        seq = peek_seq(data)
+        if setup is None or seq is None or len(data) != cycle_size(setup.n_axes):
+            return None
+        header = Header(next_seq(seq), (0, 0, 0, 0), (0, 0, 0, 0))
+        return self._fault_reply(header, setup.n_axes).pack()
 
 
 def _is_client_restart(data: bytes) -> bool:
@@ -422,24 +623,65 @@ def _is_client_restart(data: bytes) -> bool:
     return bool(pkt.axes) and all(a.mode == Mode.CLIENT_RESTART for a in pkt.axes)
 
 
+class RateLimitedLog:
+    """At most ``burst`` log lines of a kind every ``period_s``; lines held back are counted."""
+
+    def __init__(self, log: logging.Logger, period_s: float = 1.0, burst: int = 5) -> None:
+        """Log to ``log``."""
+        self.log = log
+        self.period_s = period_s
+        self.burst = burst
+        self._window: dict[str, tuple[float, int]] = {}  # kind -> (window start, lines)
+        self._held: dict[str, int] = {}
+
+    def emit(self, kind: str, text: str, now: float, level: int = logging.WARNING) -> None:
+        """Log ``text`` unless ``burst`` lines of ``kind`` were logged in this window."""
+        start, n = self._window.get(kind, (-math.inf, 0))
+        if now - start >= self.period_s:
+            start, n = now, 0
+        if n >= self.burst:
+            self._held[kind] = self._held.get(kind, 0) + 1
+            self._window[kind] = (start, n)
+            return
+        self._window[kind] = (start, n + 1)
+        held = self._held.pop(kind, 0)
+        log_event(self.log, level, f"C4G {kind}: {text}",
+                  **({"suppressed_before": held} if held else {}))
+
+
+_NOTE_LEVEL = {"fault": logging.WARNING, "error": logging.WARNING, "dropped": logging.WARNING,
+               "internal": logging.ERROR}
+
+
 class C4gServer:
     """The UDP server around a :class:`C4gSession`: one thread answers every packet.
 
     Thread-safe: the socket thread and the callers share the session under one lock; a
-    condition is notified on every answered packet.
+    condition is notified on every answered packet. While a link runs and its C4G was heard
+    within ``cfg.peer_timeout_s``, datagrams from any other address are dropped and counted
+    (``foreign_datagrams``). Every handshake or packet error, fault and link event is logged
+    with its reason (at most one line of a kind a second). No exception leaves the socket
+    thread: an unexpected one latches ``internal_error`` (505 on every axis) and the server
+    keeps answering.
     """
 
     def __init__(
         self, cfg: C4gConfig | None = None, clock: Callable[[], float] = time.monotonic,
-        stamp_clock: Callable[[], float] = time.time,
+        stamp_clock: Callable[[], float] = time.time, lim: JointLimits | None = None,
+        log: logging.Logger | None = None,
     ) -> None:
         """Build the session; ``clock`` times the cycles, ``stamp_clock`` stamps the samples."""
         self.cfg = cfg or C4gConfig()
-        self.session = C4gSession(self.cfg)
+        self.session = C4gSession(self.cfg, lim)
         self.clock = clock
         self.stamp_clock = stamp_clock
-        self.errors: list[str] = []  # handshake errors, newest last
+        self.errors: list[str] = []  # handshake and packet errors, newest last (at most 100)
         self.last_stamp = 0.0  # [s] stamp_clock at the newest running cycle
+        self.foreign = 0  # datagrams dropped because they came from another address
+        self.internal_errors = 0
+        self._logs = RateLimitedLog(log or _log)
+        self._peer: tuple[str, int] | None = None
+        self._peer_t = -math.inf
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
@@ -485,15 +727,18 @@ class C4gServer:
                  tb: TracebackType | None) -> None:
         self.stop()
 
-    def set_reference(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> None:
-        """Reference [m, rad] for the answer to the next C4G packet."""
+    def set_reference(self, q: npt.ArrayLike, qd: npt.ArrayLike, link: int | None = None) -> None:
+        """Reference [m, rad] for the answer to the next C4G packet (of link ``link``)."""
         with self._cond:
-            self.session.set_reference(q, qd)
+            self.session.set_reference(q, qd, link)
 
-    def raise_fault(self, reason: str) -> None:
+    def raise_fault(self, reason: str, detail: str | None = None) -> None:
         """Latch a PC-side fault (:meth:`C4gSession.raise_fault`): answers drive off."""
         with self._cond:
-            self.session.raise_fault(reason)
+            self.session.raise_fault(reason, detail)
+            notes, self.session.notes = self.session.notes, []
+        for kind, text in notes:
+            self._logs.emit(kind, text, self.clock(), _NOTE_LEVEL.get(kind, logging.INFO))
 
     def session_cycles(self) -> int:
         """Running cycles answered so far (over all handshakes)."""
@@ -506,9 +751,15 @@ class C4gServer:
             return self.session.fault if self.session.faulted else None
 
     def counters(self) -> dict[str, int]:
-        """A copy of the session's cycle and fault counters."""
+        """A copy of the session's cycle and fault counters, and the server's own."""
         with self._cond:
-            return dict(self.session.counters)
+            return {**self.session.counters, "foreign_datagrams": self.foreign,
+                    "internal_errors": self.internal_errors}
+
+    def fault_detail(self) -> str | None:
+        """What the latched fault was about (field and value, timing), None if none."""
+        with self._cond:
+            return self.session.fault_detail if self.session.faulted else None
 
     def latest(self) -> tuple[Cycle | None, float]:
         """The newest running cycle and its stamp [s]."""
@@ -542,16 +793,49 @@ class C4gServer:
                 continue
             except OSError:  # closed under us
                 break
-            t = self.clock()
-            reply: bytes | None = None
-            with self._cond:
-                before = self.session.cycles
-                try:
-                    reply = self.session.handle(data, t)
-                except C4gError as e:
-                    self.errors.append(str(e))
-                if self.session.cycles > before:
-                    self.last_stamp = self.stamp_clock()
-                self._cond.notify_all()
+            reply = self._answer(data, addr)
             if reply is not None:
-                sock.sendto(reply, addr)
+                try:
+                    sock.sendto(reply, addr)
+                except OSError as exc:  # e.g. the C4G's address unreachable for a moment
+                    self._logs.emit("send", f"cannot answer {addr}: {exc}", self.clock())
+
+    def _answer(self, data: bytes, addr: tuple[str, int]) -> bytes | None:
+        """The reply to one datagram (None: none), under the lock; logs what it noted."""
+        t = self.clock()
+        reply: bytes | None = None
+        with self._cond:
+            session = self.session
+            if (addr != self._peer and session.phase is Phase.RUNNING
+                    and t - self._peer_t < self.cfg.peer_timeout_s):
+                self.foreign += 1
+                session.notes.append(("dropped", f"{len(data)} bytes from {addr[0]}:{addr[1]}"
+                                      f", not the C4G of the running link"))
+            else:
+                before = session.cycles
+                try:
+                    reply = session.handle(data, t)
+                    self._peer, self._peer_t = addr, t
+                except PacketLengthError as exc:
+                    session.notes.append(("dropped", f"{exc} (no reply)"))
+                    self._error(str(exc))
+                except C4gError as exc:
+                    session.notes.append(("error", f"{exc}"))
+                    self._error(str(exc))
+                except Exception as exc:  # a bug in the PC side must stop the robot, not the link
+                    self.internal_errors += 1
+                    session.notes.append(("internal", f"{type(exc).__name__}: {exc}"))
+                    if session.phase is Phase.RUNNING:
+                        session.raise_fault("internal_error", f"{type(exc).__name__}: {exc}")
+                        reply = session.drive_off_reply(data)
+                if session.cycles > before:
+                    self.last_stamp = self.stamp_clock()
+            notes, session.notes = session.notes, []
+            self._cond.notify_all()
+        for kind, text in notes:
+            self._logs.emit(kind, text, t, _NOTE_LEVEL.get(kind, logging.INFO))
+        return reply
+
+    def _error(self, text: str) -> None:
+        self.errors.append(text)
+        del self.errors[:-100]

@@ -1,54 +1,57 @@
-"""Byte-level helpers playing the C4G side for the pure session tests."""
+"""Byte-level helpers playing the C4G side for the pure session tests.
+
+Every packet comes from :mod:`tests.c4g.peer`, written from the public layout alone (not
+from ``robot_bridge/c4g/packets.py``): its scrambled axis map and its own TxRate and
+calibration constants are what the session must read from the init packet.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from robot_bridge.c4g.config import EmulatorConfig
-from robot_bridge.c4g.emulator import PACKET_INDEX, emulator_init
-from robot_bridge.c4g.packets import DRIVE_ON, AxisIn, C4gPacket, Header, Mode, PcPacket
 from robot_bridge.c4g.server import C4gSession
-from robot_bridge.c4g.units import JointScales
+from tests.c4g import peer
 
-ECFG = EmulatorConfig()
-SCALES = JointScales.build(ECFG.tx_rate, ECFG.calibration, [True] + [False] * 6, 0.2)
-INIT = emulator_init(ECFG, SCALES)
 Q0 = np.array([0.1, 0.2, 0.3, -1.0, 0.0, -0.5, 0.1])
 DT = 0.002
+INIT_BYTES = peer.init_packet()
 
 
-def cycle_bytes(seq: int, q=Q0, mode: int = Mode.ABS_POSITION, status: int = DRIVE_ON,
-                n: int = 7) -> bytes:
+def cycle_bytes(seq: int, q: np.ndarray = Q0, mode: int = peer.MODE_ABS,
+                status: int = peer.DRIVE_ON, qd: np.ndarray | None = None) -> bytes:
     """A C4G packet with actual positions ``q`` [m, rad] on every axis in ``mode``."""
-    pos = SCALES.to_motor(q)
-    axes = [AxisIn(mode)] * n
-    for j, idx in enumerate(PACKET_INDEX):
-        axes[idx] = AxisIn(mode, actualPosition=float(pos[j]))
-    return C4gPacket(Header(seq, (status, 0, 0, 0)), tuple(axes)).pack()
+    return peer.cycle_packet(seq, q, qd, mode=mode, status=status)
 
 
-def sync_bytes(seq: int) -> bytes:
-    """A handshake sync packet (7 axes in monitor mode)."""
-    return cycle_bytes(seq, mode=Mode.MONITOR)
+def sync_bytes(seq: int, q: np.ndarray = Q0, mode: int = peer.MODE_MONITOR) -> bytes:
+    """A handshake sync packet (7 axes, monitor mode unless said otherwise)."""
+    return peer.cycle_packet(seq, q, mode=mode)
 
 
-def running_session(session: C4gSession | None = None) -> C4gSession:
-    """A session taken through the restart handshake (seq 1..12)."""
+def running_session(session: C4gSession | None = None, sync_mode: int = peer.MODE_MONITOR,
+                    q: np.ndarray = Q0) -> C4gSession:
+    """A session taken through the full handshake (seq 1..12)."""
     s = session or C4gSession()
     for seq in range(1, 10):
-        s.handle(sync_bytes(seq), 0.0)
-    s.handle(INIT.pack(), 0.0)
+        s.handle(sync_bytes(seq, q, sync_mode), 0.0)
+    s.handle(INIT_BYTES, 0.0)
     for seq in (11, 12):
-        s.handle(sync_bytes(seq), 0.0)
+        s.handle(sync_bytes(seq, q, sync_mode), 0.0)
     return s
 
 
-def targets(reply: bytes) -> np.ndarray:
+def reply_of(data: bytes | None, actual: np.ndarray = Q0) -> peer.Reply:
+    """A PC answer decoded with the public layout."""
+    if data is None:
+        raise AssertionError("no answer")
+    return peer.read_reply(data, actual)
+
+
+def targets(data: bytes | None) -> np.ndarray:
     """Joint targets [m, rad] of a PC answer, order [track, j1..j6]."""
-    pkt = PcPacket.unpack(reply, 7)
-    return SCALES.to_si([pkt.axes[i].targetPosition for i in PACKET_INDEX])
+    return reply_of(data).target
 
 
-def modes(reply: bytes) -> list[int]:
-    """The mode of every axis of a PC answer."""
-    return [a.mode for a in PcPacket.unpack(reply, 7).axes]
+def modes(data: bytes | None) -> set[int]:
+    """The set of modes of the joints' axes in a PC answer."""
+    return set(reply_of(data).modes)

@@ -9,14 +9,14 @@ import pytest
 
 from robot_bridge.c4g.config import C4gConfig, EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, EmulatorHandler, Fault, ServoAxes
-from robot_bridge.c4g.packets import C4gError
+from robot_bridge.c4g.packets import C4gError, C4gTimeoutError
 from robot_bridge.c4g.server import C4gServer, Phase
 from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from services.handler import M, SeqEmitterBase
 
 Q0 = np.array([0.1, 0.2, 0.3, -1.0, 0.0, -0.5, 0.1])
-ECFG = EmulatorConfig(late_delay_s=0.1)
+ECFG = EmulatorConfig(late_delay_s=0.1, reply_timeout_s=0.3)
 
 
 class ListEmitter(SeqEmitterBase):
@@ -65,23 +65,24 @@ def _modes(emu: C4gEmulator) -> set[int]:
     return {a.mode for a in emu.last_reply.axes}
 
 
-def test_corrupt_packet_gets_drive_off(running):
-    """A packet one byte short is answered 505 on every axis; the emulator drives off."""
+def test_corrupt_packet_gets_no_answer(running):
+    """A packet one byte short gets no reply (counted); the emulator drives off on silence."""
     server, emu = running
     emu.inject(Fault.CORRUPT)
-    emu.step()
-    assert _modes(emu) == {505} and not emu.drive_on
-    assert server.counters()["wrong_length"] == 1
+    with pytest.raises(C4gTimeoutError):
+        emu.step()
+    assert server.counters()["dropped_datagrams"] == 1
+    assert not server.session.faulted
 
 
-def test_missing_cycle_is_a_fault(running):
-    """A dropped cycle (sequence gap) is counted and answered with 505."""
+def test_missing_cycle_is_counted_not_a_fault(running):
+    """A dropped cycle (a sequence gap) is counted; nothing public says seq counts by one."""
     server, emu = running
     emu.inject(Fault.MISSING)
     assert emu.step() is None
     emu.step()
-    assert _modes(emu) == {505}
-    assert server.counters()["missed_cycle"] == 1
+    assert _modes(emu) == {4}
+    assert server.counters()["seq_gaps"] == 1 and server.counters()["missed_cycle"] == 0
 
 
 def test_following_error_gets_508(running):
@@ -112,8 +113,10 @@ def test_late_cycle_is_a_fault():
 def test_client_restart_path_over_udp(running):
     """After a 506 packet the init comes directly and the link runs again, fault cleared."""
     server, emu = running
-    emu.inject(Fault.CORRUPT)
+    emu.inject(Fault.FOLLOWING_ERROR, joint=3)
     emu.step()
+    assert _modes(emu) == {508}
+    emu.clear_following_error()
     emu.handshake(client_restart=True)
     assert server.session.phase is Phase.RUNNING
     emu.step()
@@ -140,8 +143,8 @@ def test_handler_publishes_answered_targets():
         assert [s.key for s in h.subscriptions()] == [keys.sim_joint_sensor]
         h.on_tick(0, 0.0, 0, out)  # no sample yet: nothing
         assert out.sent == []
-        ref = Q0 + 0.01
-        for k in range(3):
+        ref = Q0 + 0.002
+        for k in range(60):
             h.on_message(keys.sim_joint_sensor, JointState(
                 stamp=k * 0.002, seq=k, source="sim", step=k, q=tuple(Q0), qd=(0.0,) * 7), None)
             h.on_tick(k, k * 0.002, 0, out)
@@ -149,9 +152,9 @@ def test_handler_publishes_answered_targets():
         assert server.session.phase is Phase.RUNNING
         cmds = [m for key, m in out.sent
                 if key == keys.sim_joint_ref and isinstance(m, JointCommand)]
-        assert len(cmds) == len(out.sent) == 3
+        assert len(cmds) == len(out.sent) == 60
         np.testing.assert_allclose(np.array(cmds[0].q_ref), Q0, atol=1e-5)  # held: no ref yet
-        np.testing.assert_allclose(np.array(cmds[-1].q_ref), ref, atol=1e-5)
+        np.testing.assert_allclose(np.array(cmds[-1].q_ref), ref, atol=1e-5)  # ramped there
     finally:
         h.emulator.close()
         server.stop()

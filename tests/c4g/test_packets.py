@@ -24,7 +24,7 @@ from robot_bridge.c4g.packets import (
     next_seq,
 )
 from services.errors import BallCatchError
-from tests.c4g.fakes import INIT
+from tests.c4g import peer
 
 
 def test_sizes():
@@ -34,7 +34,7 @@ def test_sizes():
     assert cycle_size(7) == 264
     assert SYNC_REPLY_SIZE == 12 + 20 * 36 == 732
     assert INIT_SIZE == 1200
-    assert len(INIT.pack()) == 1200
+    assert len(InitPacket.unpack(peer.init_packet()).pack()) == 1200
 
 
 def test_header_bytes_one_per_arm():
@@ -68,23 +68,32 @@ def test_pc_axis_field_offsets():
     assert PcPacket.unpack(raw, 1).axes[0].ffwCurrent == 5.5
 
 
-def test_init_offsets_and_round_trip():
-    """The init fields lie at the documented offsets and survive a round trip."""
-    raw = INIT.pack()
-    assert INIT_OFFSETS["TxRate"] == 268
-    assert INIT_OFFSETS["reserved"] == 348
-    assert struct.unpack_from("<i", raw, INIT_OFFSETS["seqNumber"])[0] == 10
-    assert struct.unpack_from("<i", raw, INIT_OFFSETS["sampleTime"])[0] == 2
-    assert struct.unpack_from("<i", raw, INIT_OFFSETS["numberOfAxesInOpenMode"])[0] == 7
-    assert raw[INIT_OFFSETS["axisMap"]: INIT_OFFSETS["axisMap"] + 10] == bytes(
-        [0, 1, 2, 3, 4, 5, 6, 0xFF, 0xFF, 0xFF])
-    tx1 = struct.unpack_from("<f", raw, INIT_OFFSETS["TxRate"] + 4)[0]
-    assert tx1 == pytest.approx(INIT.tx_rate[1])
-    assert raw[348:] == bytes(852)
-    back = InitPacket.unpack(raw)
-    assert back.axis_map == INIT.axis_map
-    assert back.sample_time_ms == 2 and back.seq == 10
-    assert back.tx_rate == pytest.approx(INIT.tx_rate)
+def test_init_offsets_are_the_public_table():
+    """Every init field lies at the byte offset of DESIGN.md section 4's table."""
+    table = {"seqNumber": 0, "numberOfFieldsPerPacket": 4, "numberOfFieldsPerAxis": 8,
+             "numberOfAxesInOpenMode": 12, "openMode": 16, "fieldType": 176,
+             "sampleTime": 224, "axisMap": 228, "CalibrationConstant": 388,
+             "CurrentLimit": 548, "version": 708, "KinInflCoeff": 720, "TxRate": 880,
+             "FollowingError": 1040}
+    assert table == INIT_OFFSETS and INIT_SIZE == 1200
+
+
+def test_init_read_from_the_peer_and_written_back():
+    """The peer's init (written with struct from the table) reads as the peer meant it."""
+    raw = peer.init_packet(sample_time_ms=3)
+    init = InitPacket.unpack(raw)
+    assert init.seq == 10 and init.n_axes_open == 7 and init.n_fields_per_axis == 9
+    assert init.sample_time_ms == 3 and init.version == (4, 2, 17)
+    for j, ax in enumerate(peer.LOGICAL):
+        assert init.axis_map[0][ax] == peer.SLOT[j]
+        assert init.open_mode[0][ax] == 4
+        assert init.tx_rate[0][ax] == pytest.approx(peer.TX[j])
+        assert init.calibration[0][ax] == pytest.approx(peer.CAL[j])
+        assert init.current_limit[0][ax] == pytest.approx(8.0)
+    assert init.axis_map[0][7:] == (0xFF, 0xFF, 0xFF)
+    assert all(v == 0xFF for row in init.axis_map[1:] for v in row)
+    assert all(v == -1 for row in init.open_mode[1:] for v in row)
+    assert init.pack() == raw
 
 
 @pytest.mark.parametrize("size", [0, 11, 263, 265, 300, 12 + 21 * 36])

@@ -96,7 +96,7 @@ def test_missing_cycle_drives_off_then_next_throw_works(system, caplog):
     assert backend.missed_cycles == 1
     assert backend.fault() == "late_cycle"
     c = backend.counters()
-    assert c["late_cycle"] == 1 and c["missed_cycle"] == 1  # deadline, then the seq gap
+    assert c["late_cycle"] == 1 and c["seq_gaps"] == 1  # the deadline; the gap is counted
     assert emu.emulator.last_reply is not None
     assert {a.mode for a in emu.emulator.last_reply.axes} == {505}
     assert not emu.emulator.drive_on
