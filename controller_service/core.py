@@ -258,6 +258,13 @@ class ControllerCore:
 
     def _enter(self, phase: Phase, t: float, inp: ControllerInput | None = None) -> None:
         """On-entry actions of a phase."""
+        if (phase is Phase.RETURN and self.phase is Phase.STOPPED and inp is not None
+                and inp.q is not None):
+            # the joint states stopped and came back: the robot may have been moved (a C4G
+            # re-entering open mode after a jog) and the bridge holds it where it stands:
+            # plan from the measured pose, not from the last command
+            self.q_ref = np.asarray(inp.q, dtype=np.float64).copy()
+            self.qd_ref = np.zeros_like(self.q_ref)
         self.phase = phase
         self._t_phase = t
         if phase is Phase.INTERCEPT:

@@ -482,22 +482,21 @@ class C4gSession:
         with np.errstate(all="ignore"):
             q, qd = setup.scales.to_si(pos), setup.scales.rate_to_si(vel)
         lim, tol = self.limits, self.cfg.sample_margin
-        bad: str | None = None
+        wrong: list[str] = []
         for j, i in enumerate(setup.index):
             a = pkt.axes[i]
             name = f"{JOINT_NAMES[j]} (slot {i})"
             if a.mode not in KNOWN_MODES:
-                bad = f"{name} mode={a.mode}: not a C4G Open mode"
-            elif not math.isfinite(a.actualPosition) or not (
+                wrong.append(f"{name} mode={a.mode}: not a C4G Open mode")
+            if not math.isfinite(a.actualPosition) or not (
                     lim.q_min[j] - tol <= q[j] <= lim.q_max[j] + tol):
-                bad = (f"{name} actualPosition={a.actualPosition!r} rot ({q[j]:.6g} SI), "
-                       f"outside [{lim.q_min[j] - tol:.4g}, {lim.q_max[j] + tol:.4g}]")
-            elif not math.isfinite(a.actualVelocity) or \
+                wrong.append(f"{name} actualPosition={a.actualPosition!r} rot ({q[j]:.6g} SI),"
+                             f" outside [{lim.q_min[j] - tol:.4g}, {lim.q_max[j] + tol:.4g}]")
+            if not math.isfinite(a.actualVelocity) or \
                     abs(qd[j]) > self.cfg.sample_speed_factor * lim.qd_max[j]:
-                bad = (f"{name} actualVelocity={a.actualVelocity!r} rot/s ({qd[j]:.6g} SI), "
-                       f"beyond {self.cfg.sample_speed_factor} x {lim.qd_max[j]:.4g}")
-            if bad is not None:
-                break
+                wrong.append(f"{name} actualVelocity={a.actualVelocity!r} rot/s ({qd[j]:.6g} "
+                             f"SI), beyond {self.cfg.sample_speed_factor} x {lim.qd_max[j]:.4g}")
+        bad = "; ".join(wrong) if wrong else None
         if bad is not None:
             last = self._q_valid if self._q_valid is not None else self._cmd_q
             q_out = last.copy() if last is not None else np.clip(

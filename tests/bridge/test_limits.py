@@ -117,9 +117,12 @@ def test_resumes_after_stop_with_fresh_commands():
 
 @pytest.mark.parametrize("start", [1.0, 0.995, 1.02])
 def test_start_at_or_beyond_a_limit_is_brought_back_within_the_limits(start):
-    """A joint starting at its limit, inside the margin or beyond the limit (a robot that
-    stands there) is held there and brought back inside the soft range at its velocity and
-    acceleration limits: never clipped in one step (issue 13: J3 0 -> -0.573 deg)."""
+    """A joint starting at, near or beyond a limit is brought back within the limits.
+
+    At the limit, inside the margin or beyond the limit (a robot that stands there), it is
+    held and brought back inside the soft range at its velocity and acceleration limits:
+    never clipped in one step (issue 13: J3 0 -> -0.573 deg).
+    """
     core = LimitCore(BridgeConfig(), LIM)
     q0 = np.zeros(N)
     q0[3] = start
@@ -127,7 +130,7 @@ def test_start_at_or_beyond_a_limit_is_brought_back_within_the_limits(start):
     q_prev, v_prev = q0.copy(), np.zeros(N)
     for _ in range(400):
         core.command(q0.copy(), np.zeros(N))  # the controller asks to stay where it is
-        q, qd, _ = core.cycle()
+        q, _qd, _ = core.cycle()
         assert np.all(np.abs(q - q_prev) <= LIM.qd_max * DT + 1e-12)
         assert np.all(np.abs((q - q_prev) / DT - v_prev) <= LIM.qdd_max * DT + 1e-9)
         v_prev, q_prev = (q - q_prev) / DT, q

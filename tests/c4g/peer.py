@@ -149,10 +149,13 @@ class Peer:
     def exchange(self, data: bytes, timeout_s: float | None = None) -> bytes | None:
         """Send one datagram and wait for the answer (None: none came)."""
         self.sock.settimeout(self.timeout_s if timeout_s is None else timeout_s)
-        self.sock.send(data)
         try:
+            self.sock.send(data)
             return self.sock.recv(4096)
         except TimeoutError:
+            return None
+        except ConnectionRefusedError:  # nothing bound there (yet): the ICMP answer
+            time.sleep(self.timeout_s if timeout_s is None else timeout_s)
             return None
 
     def expect(self, data: bytes, size: int) -> bytes:

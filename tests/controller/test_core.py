@@ -138,3 +138,29 @@ def test_start_away_from_home_returns_first() -> None:
         phases.append(out.phase)
     assert phases[0] is Phase.RETURN and phases[-1] is Phase.IDLE
     np.testing.assert_allclose(q, kin.home_q, atol=1e-9)
+
+
+def test_after_stale_joints_the_return_starts_from_the_measured_pose() -> None:
+    """After stale joint states the return is planned from the measured pose.
+
+    Joint states stop (STOPPED), then come back from a robot moved meanwhile (a C4G that
+    re-entered open mode after a jog): the first command is where the robot stands (the
+    bridge would refuse a jump back to the old one).
+    """
+    cfg = best_config()
+    kin = FakeKinematics()
+    core = ControllerCore(cfg, kin)
+    q0 = np.array(kin.home_q, dtype=float)
+    t = 0.0
+    for _ in range(5):
+        core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=t))
+        t += cfg.dt
+    for _ in range(int(2 * cfg.joint_state_timeout / cfg.dt) + 5):  # no fresh joint state
+        core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=0.0))
+        t += cfg.dt
+    assert core.phase is Phase.STOPPED
+    moved = q0.copy()
+    moved[3] -= 0.35
+    out = core.step(ControllerInput(t=t, q=moved, qd=np.zeros(7), joint_stamp=t))
+    assert core.phase is Phase.RETURN
+    assert float(np.max(np.abs(out.q_ref - moved))) < 1e-3
