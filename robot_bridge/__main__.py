@@ -30,8 +30,12 @@ from services.robot.kinematics import RobotKinematics
 from services.timesync import serve_time
 
 
-def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool) -> RobotBackend:
+def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool,
+                 limits: JointLimits | None = None) -> RobotBackend:
     """The configured backend; for ``c4g`` its server is started (port bound) here.
+
+    ``limits``: the joints' limits of the C4G session's slew gate and sample check (the
+    robot's by default).
 
     Raises:
         ConfigError: the C4G server's port cannot be bound.
@@ -42,9 +46,9 @@ def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool) -> RobotBackend:
     from robot_bridge.c4g.server import C4gServer
 
     c4g = cfg.c4g.model_copy(update={"late_cycle_ms": None}) if lockstep else cfg.c4g
-    server = C4gServer(c4g)
+    server = C4gServer(c4g, lim=limits)
     try:
-        server.start()
+        server.start(realtime=not lockstep)
     except OSError as exc:
         raise ConfigError(f"BridgeConfig.c4g: cannot bind UDP {c4g.host}:{c4g.port}: {exc}") \
             from exc
@@ -59,7 +63,7 @@ def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
                           f"--time-scale {ns.time_scale} is for the simulator only")
     kin = RobotKinematics()
     limits = JointLimits.of(kin)
-    backend = make_backend(cfg, keys, lockstep=ns.clock == "lockstep")
+    backend = make_backend(cfg, keys, lockstep=ns.clock == "lockstep", limits=limits)
     return BridgeHandler(cfg, keys, limits, kin.home_q, backend)
 
 

@@ -13,7 +13,9 @@ and sets a reference every cycle). The timing faults are switched off for the me
   the bridge had not run since the previous packet, each of which drives the robot off with
   ``require_fresh_reference`` (the production setting);
 - ``unpublished_cycles``: cycles the server answered that got no joint state (two packets
-  came before the bridge ran once; counted over the health reports' window, approximate).
+  came before the bridge ran once; counted over the health reports' window, approximate);
+- ``gate_limited``: answers whose command the C4G session's slew gate had to limit (the
+  bridge's reference asked for more than the velocity or acceleration limits allow).
 """
 
 from __future__ import annotations
@@ -94,6 +96,7 @@ def bench_c4g(seconds: float = 20.0) -> dict[str, Any]:
     gaps = np.diff(st) * 1000.0
     cycles = h1.get("cycles", 0) - h0.get("cycles", 0)
     stale = h1.get("stale_reference", 0) - h0.get("stale_reference", 0)
+    gated = h1.get("gate_limited", 0) - h0.get("gate_limited", 0)
     return {
         "seconds": seconds,
         "cycles": len(st),
@@ -106,6 +109,7 @@ def bench_c4g(seconds: float = 20.0) -> dict[str, Any]:
         "stale_reference_rate": float(stale / cycles) if cycles > 0 else None,
         "stale_references": int(stale),
         "server_cycles": int(cycles),
+        "gate_limited": int(gated),
         "unpublished_cycles": int(max(cycles - len(st), 0)),
         "note": "bridge + stand-alone C4G emulator as processes on this machine, timing "
                 "faults off and counted; late = gap over the production bound of "

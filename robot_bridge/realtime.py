@@ -32,6 +32,7 @@ from robot_bridge.handler import BridgeHandler
 from services.lockstep import deliver
 from services.log import log_event
 from services.node import ZenohNode
+from services.rtloop import try_realtime
 
 SILENCE_LOG_S = 0.5  # [s] a C4G silent this long is logged (once per silence)
 
@@ -51,6 +52,8 @@ def run_c4g_loop(node: ZenohNode, handler: BridgeHandler, stop: threading.Event,
     if not isinstance(backend, C4gBackend):
         raise TypeError("run_c4g_loop needs the C4G backend")
     server = backend.server
+    if server.cfg.realtime_priority is not None:
+        try_realtime(node.log, priority=server.cfg.realtime_priority)
     for sub in handler.subscriptions():
         node.subscribe(sub)
     node.announce()

@@ -49,6 +49,9 @@ class C4gConfig(FrozenModel):
     arm: Annotated[int, Field(ge=1, le=4)] = 1  # arm (1-based) that carries the 7 joints
     track_axis: Annotated[int, Field(ge=7, le=10)] = 7  # logical axis (1-based) of the track
     recv_timeout_s: Annotated[float, Field(gt=0.0, le=5.0)] = 0.05  # socket poll (stop check)
+    realtime_priority: Annotated[int, Field(ge=1, le=99)] | None = 80
+    # SCHED_FIFO priority of the server's thread and the bridge's loop in real time (None:
+    # the normal scheduler); refused without the privilege, which is logged
     peer_timeout_s: Annotated[float, Field(gt=0.0, le=60.0)] = 1.0
     # [s] while the running link's C4G was heard this recently, other senders are dropped
     sample_margin: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1

@@ -51,6 +51,7 @@ from __future__ import annotations
 import logging
 import math
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -91,6 +92,7 @@ from robot_bridge.c4g.units import JointScales
 from services.log import log_event
 from services.robot.description import RobotConfig, limits
 from services.robot.limits import JointLimits, slew
+from services.rtloop import try_realtime
 
 Arr = npt.NDArray[np.float64]
 
@@ -482,20 +484,22 @@ class C4gSession:
         with np.errstate(all="ignore"):
             q, qd = setup.scales.to_si(pos), setup.scales.rate_to_si(vel)
         lim, tol = self.limits, self.cfg.sample_margin
+        modes = [pkt.axes[i].mode for i in setup.index]
+        with np.errstate(invalid="ignore"):
+            pos_ok = np.isfinite(pos) & (q >= lim.q_min - tol) & (q <= lim.q_max + tol)
+            vel_ok = np.isfinite(vel) & (np.abs(qd) <= self.cfg.sample_speed_factor * lim.qd_max)
         wrong: list[str] = []
-        for j, i in enumerate(setup.index):
-            a = pkt.axes[i]
-            name = f"{JOINT_NAMES[j]} (slot {i})"
-            if a.mode not in KNOWN_MODES:
-                wrong.append(f"{name} mode={a.mode}: not a C4G Open mode")
-            if not math.isfinite(a.actualPosition) or not (
-                    lim.q_min[j] - tol <= q[j] <= lim.q_max[j] + tol):
-                wrong.append(f"{name} actualPosition={a.actualPosition!r} rot ({q[j]:.6g} SI),"
-                             f" outside [{lim.q_min[j] - tol:.4g}, {lim.q_max[j] + tol:.4g}]")
-            if not math.isfinite(a.actualVelocity) or \
-                    abs(qd[j]) > self.cfg.sample_speed_factor * lim.qd_max[j]:
-                wrong.append(f"{name} actualVelocity={a.actualVelocity!r} rot/s ({qd[j]:.6g} "
-                             f"SI), beyond {self.cfg.sample_speed_factor} x {lim.qd_max[j]:.4g}")
+        if not (pos_ok.all() and vel_ok.all() and all(m in KNOWN_MODES for m in modes)):
+            for j, i in enumerate(setup.index):  # say what is wrong, field by field
+                name = f"{JOINT_NAMES[j]} (slot {i})"
+                if modes[j] not in KNOWN_MODES:
+                    wrong.append(f"{name} mode={modes[j]}: not a C4G Open mode")
+                if not pos_ok[j]:
+                    wrong.append(f"{name} actualPosition={float(pos[j])!r} rot ({q[j]:.6g} SI), "
+                                 f"outside [{lim.q_min[j] - tol:.4g}, {lim.q_max[j] + tol:.4g}]")
+                if not vel_ok[j]:
+                    wrong.append(f"{name} actualVelocity={float(vel[j])!r} rot/s ({qd[j]:.6g} SI), "
+                                 f"beyond {self.cfg.sample_speed_factor} x {lim.qd_max[j]:.4g}")
         bad = "; ".join(wrong) if wrong else None
         if bad is not None:
             last = self._q_valid if self._q_valid is not None else self._cmd_q
@@ -578,7 +582,7 @@ class C4gSession:
         v_des = self._cmd_v * 0.0 if self._ref_q is None else self._ref_qd
         dt = setup.sample_time_ms / 1000.0
         q, v = slew(self._cmd_q, self._cmd_v, q_des, v_des, dt, self.limits)
-        if self._ref_q is not None and not np.allclose(q, self._ref_q, rtol=0.0, atol=1e-9):
+        if self._ref_q is not None and float(np.max(np.abs(q - self._ref_q))) > 1e-9:
             self.counters["gate_limited"] += 1
         self._cmd_q, self._cmd_v = q, v
 
@@ -618,8 +622,10 @@ class C4gSession:
 
 
 def _is_client_restart(data: bytes) -> bool:
-    pkt = C4gPacket.unpack(data)
-    return bool(pkt.axes) and all(a.mode == Mode.CLIENT_RESTART for a in pkt.axes)
+    """Every axis of a 12 + 36 n packet in mode 506 (read without parsing the floats)."""
+    n = axes_in(data)
+    return n > 0 and all(struct.unpack_from("<i", data, 12 + 36 * i)[0] == Mode.CLIENT_RESTART
+                         for i in range(n))
 
 
 class RateLimitedLog:
@@ -681,6 +687,7 @@ class C4gServer:
         self._logs = RateLimitedLog(log or _log)
         self._peer: tuple[str, int] | None = None
         self._peer_t = -math.inf
+        self._realtime = False
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
@@ -698,8 +705,13 @@ class C4gServer:
         host, port = self._sock.getsockname()[:2]
         return str(host), int(port)
 
-    def start(self) -> tuple[str, int]:
-        """Bind the port and start answering; returns the bound address."""
+    def start(self, realtime: bool = False) -> tuple[str, int]:
+        """Bind the port and start answering; returns the bound address.
+
+        ``realtime``: the answering thread asks for SCHED_FIFO at ``cfg.realtime_priority``
+        (the real robot; not in lockstep or in tests of the session).
+        """
+        self._realtime = realtime
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind((self.cfg.host, self.cfg.port))
         sock.settimeout(self.cfg.recv_timeout_s)
@@ -785,6 +797,8 @@ class C4gServer:
         sock = self._sock
         if sock is None:  # pragma: no cover - started by start()
             return
+        if self._realtime and self.cfg.realtime_priority is not None:
+            try_realtime(self._logs.log, priority=self.cfg.realtime_priority)
         while not self._stop.is_set():
             try:
                 data, addr = sock.recvfrom(4096)

@@ -270,3 +270,48 @@ def test_extreme_values_in_one_sample(pc: Pc) -> None:
         assert pc.alive()
     finally:
         p.close()
+
+
+def test_control_pc_script_runs_the_real_robot_command(tmp_path: Path) -> None:
+    """``BALLCATCH_C4G=<bridge JSON5> deploy/control-pc.sh``: the same PC side, answering."""
+    udp, port = _free_udp(), free_port()
+    cfg = tmp_path / "bridge.json5"
+    cfg.write_text(json.dumps({"backend": "c4g", "c4g": {
+        "host": "127.0.0.1", "port": udp, "late_cycle_ms": 300.0,
+        "require_fresh_reference": False}}))
+    router = tmp_path / "router.json5"  # the lab file, moved to loopback
+    router.write_text(json.dumps({"mode": "router",
+                                  "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                                  "connect": {"endpoints": []},
+                                  "scouting": {"multicast": {"enabled": False}}}))
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "BALLCATCH_C4G": str(cfg), "BALLCATCH_ROUTER_CONFIG": str(router),
+           "BALLCATCH_SECURE": ""}
+    proc = subprocess.Popen(["bash", str(root / "deploy/control-pc.sh"), "--port", str(port),
+                             "--run-dir", str(tmp_path / "runs")], cwd=root, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    pc = Pc(proc, udp, tmp_path / "runs")
+    try:
+        p = _connect(pc, HOME_LIKE)
+        try:
+            for s in range(2, 10):
+                p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
+            p.expect(peer.init_packet(), peer.INIT_LEN)
+            for s in (11, 12):
+                p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
+            p.seq = 12
+            replies = p.run(1.0)
+            assert all(r is not None and set(r.modes) == {peer.MODE_ABS} for r in replies)
+            _check("control_pc_script", replies)
+        finally:
+            p.close()
+        logs = {f.name for f in pc.run_dir.glob("*/*.log")}
+        assert {"bridge.log", "estimator.log", "controller.log"} <= logs
+        assert "sim.log" not in logs
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
