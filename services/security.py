@@ -1,50 +1,47 @@
-"""Credentials and access control for the routers (``python -m services.security``).
+"""Credentials, certificates and access control for the routers (``python -m services.security``).
 
 Every service is an *identity* (its service name: ``sim``, ``bridge``, ``vision``,
-``estimator``, ``controller``, ``dashboard``, plus ``operator`` for ``ballcatch throw`` and
-the launcher's throw injection) with its own user name and password; every host's router
-is an identity too (``router-<role>``). ``generate`` writes one folder per role of
-:data:`services.launcher.ROLES`::
+``estimator``, ``controller``, ``dashboard``, ``c4g_emulator``, plus ``operator`` for
+``ballcatch throw`` and the launcher's throw injection) with its own user name and password;
+every host's router is an identity too (``router-<role>``), with a certificate of that
+common name. ``generate`` writes one folder per role of :data:`services.launcher.ROLES`::
 
     OUT/<role>/credentials.txt   the router's user:password dictionary (mode 0600)
-    OUT/<role>/router.json5      the router: usrpwd + access_control (endpoints from flags
-                                 or from a lab file, see services.launcher.router_config)
-    OUT/<role>/<identity>.json5  one client config per service of that role (+ operator)
+    OUT/<role>/router.json5      the router: usrpwd, TLS (mutual) and access_control
+    OUT/<role>/<identity>.json5  one client config per identity of that role
+    OUT/<role>/ca.pem            the lab's CA certificate (its key is never written)
+    OUT/<role>/router-cert.pem   this host's router certificate: CN router-<role>, valid for
+    OUT/<role>/router-key.pem    localhost, 127.0.0.1 and the host's lab address
 
-Copy ``OUT/<role>/`` to the host that runs that role (and nothing else: a host's folder
-holds the passwords of its own services and of the routers only).
+Copy ``OUT/<role>/`` to the host that runs that role, and nothing else.
 
-Zenoh 1.10 semantics this relies on (checked by ``tests/deploy/test_acl.py``):
+**Least privilege by construction.** The access control is ``default_permission: deny``
+with, for each identity, allow rules for exactly the keys of :data:`schemas.streams.STREAMS`
+it writes or reads (put/delete, declare_subscriber and the puts delivered to it, query and
+reply, declare_queryable, liveliness token and liveliness query). Zenoh 1.10 applies a rule
+to a message only when the rule's key expression *includes* the message's, so a wildcard
+put (``bc/smartsix/robot/*``, ``bc/**``, ``joint_c$*``) is allowed only where one of the
+identity's own keys covers every key it can reach; anything else is denied at the router
+(``tests/deploy/test_attacks.py`` tries it all). A local identity is a subject only on the
+loopback interface (a stolen password is of no use from another host).
 
-- a router with a ``dictionary_file`` refuses a session without valid credentials;
-- user/password authenticates the side that *opens* the link only: on the router that
-  connects out, the accepting router's face has no user name. Each router therefore has a
-  fixed Zenoh id, and the remote routers are subjects both by user name and by id;
-- ``default_permission: deny``, one allow rule over ``bc/**`` for every known subject, and
-  deny rules for publishing the protected streams; a deny that matches wins over the allow,
-  so a face that matches several subjects gets the union of their denials.
+**Remote routers** are subjects by user name, certificate common name and Zenoh id together
+where they connect to us, and by common name and Zenoh id where we connect to them (Zenoh's
+user/password authenticates only the side that opens the link). A remote router may bring
+in exactly the streams whose writers run behind it and whose readers run on this side, and
+take out the converse (:data:`DEPLOYMENTS` says which hosts sit behind which router); an
+operator's rights stay on its own host, except on the hub (the control PC).
 
-Who may publish what (ingress on the router, put/delete unless said otherwise):
-
-- controller: ``robot/joint_cmd``, ``hand/cmd``, ``controller/status``
-- bridge: ``robot/joint_state``, ``sim/joint_ref``, ``sim/hand_ref``; with ``--backend c4g``
-  the C4G emulator (identity ``c4g_emulator``, on the hosts that run both the simulator and
-  the bridge) publishes ``sim/joint_ref`` in the bridge's place
-- sim: ``sim/truth``, ``sim/joint_sensor``, ``sim/throw_result``, ``camera/frame``,
-  ``hand/state``, ``clock/tick``; the ``sim/throw`` queryable and its replies
-- vision: ``vision/ball``, ``vision/pitcher``, ``camera/roi``; estimator:
-  ``estimator/estimate``
-- each identity: its own ``clock/ack/<name>``, ``health/<name>`` and liveliness token
-  ``alive/<name>``.
-
-A remote router is denied a protected stream when its owner runs on this router's host
-(nothing legitimate can come from outside); otherwise it may forward it, the owner's own
-router having checked the publisher.
+**TLS.** Lab endpoints are ``tls/``: the routers present their host certificate both ways
+(``enable_mtls``) and verify the other's name; a session without a certificate signed by
+the lab's CA is refused. Loopback stays ``tcp/`` (user/password, interface ``lo``).
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
+import ipaddress
 import json
 import os
 import secrets
@@ -54,35 +51,35 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from schemas.streams import (
+    C4G_EMULATOR,
+    OPERATOR,
+    PUBSUB,
+    QUERY,
+    STREAMS,
+    Stream,
+)
 from services.errors import ConfigError
 
-OPERATOR = "operator"
-C4G_EMULATOR = "c4g_emulator"
-PUBLISH = ("put", "delete")
-ALL_MESSAGES = (
-    "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-    "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
-)
+__all__ = ["C4G_EMULATOR", "OPERATOR"]
+
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEPLOYMENTS: tuple[tuple[str, ...], ...] = (
+    ("control-pc", "vision-pc"),
+    ("control-pc-nosim", "vision-pc", "sim-host"),
+)
+"""Roles deployed together; the first is the hub, to which the others' routers connect."""
+LAB_ADDRESSES: dict[str, tuple[str, ...]] = {
+    "control-pc": ("192.168.10.12",), "control-pc-nosim": ("192.168.10.12",),
+    "vision-pc": ("192.168.10.11",),
+}
+"""Lab addresses in the certificates by default (``deploy/*.json5``; ``--address``)."""
+LEAF_OPERATOR_STREAMS = ("test/echo",)
+"""Streams an operator on a leaf host (not the hub) may use across the link."""
+LOCAL_INTERFACES = ("lo",)
+TLS_FILES = ("ca.pem", "router-cert.pem", "router-key.pem")
 
-
-@dataclass(frozen=True)
-class Protected:
-    """Streams only ``owners`` may publish: ``messages`` on ``tails`` under ``bc/*/``."""
-
-    owners: tuple[str, ...]
-    messages: tuple[str, ...]
-    tails: tuple[str, ...]
-
-    def key_exprs(self) -> list[str]:
-        """The key expressions of the rule (any robot name)."""
-        return [f"bc/*/{t}" for t in self.tails]
-
-
-def _services() -> tuple[str, ...]:
-    from services.launcher import SERVICE_MODULES
-
-    return tuple(SERVICE_MODULES)
+Grant = tuple[str, str, str]  # (flow, message, key expression)
 
 
 def _roles() -> dict[str, tuple[str, ...]]:
@@ -91,28 +88,8 @@ def _roles() -> dict[str, tuple[str, ...]]:
     return dict(ROLES)
 
 
-def protected_streams(identities: Iterable[str]) -> list[Protected]:
-    """The protected streams: the fixed owners, then each identity's own keys."""
-    fixed = [
-        Protected(("controller",), PUBLISH,
-                  ("robot/joint_cmd", "hand/cmd", "controller/status")),
-        Protected(("bridge",), PUBLISH, ("robot/joint_state", "sim/hand_ref")),
-        Protected(("bridge", C4G_EMULATOR), PUBLISH, ("sim/joint_ref",)),
-        Protected(("sim",), PUBLISH, ("sim/truth", "sim/joint_sensor", "sim/throw_result",
-                                      "camera/frame", "hand/state", "clock/tick")),
-        Protected(("sim",), ("declare_queryable", "reply"), ("sim/throw",)),
-        Protected(("vision",), PUBLISH, ("vision/ball", "vision/pitcher", "camera/roi")),
-        Protected(("estimator",), PUBLISH, ("estimator/estimate",)),
-    ]
-    own = []
-    for name in identities:
-        own.append(Protected((name,), PUBLISH, (f"clock/ack/{name}", f"health/{name}")))
-        own.append(Protected((name,), ("liveliness_token",), (f"alive/{name}",)))
-    return fixed + own
-
-
 def router_user(role: str) -> str:
-    """User name of the router of a role."""
+    """User name (and certificate common name) of the router of a role."""
     return f"router-{role}"
 
 
@@ -128,6 +105,88 @@ def role_identities(role: str) -> list[str]:
     return [*names, OPERATOR]
 
 
+# --------------------------------------------------------------------------- grants
+def _own_grants(name: str, s: Stream) -> list[Grant]:
+    """What identity ``name`` may do on its own router for stream ``s``."""
+    out: list[Grant] = []
+    if name in s.writers:
+        if s.kind == PUBSUB:
+            out += [("ingress", m, s.key()) for m in ("put", "delete")]
+        elif s.kind == QUERY:
+            out += [("ingress", "declare_queryable", s.key()), ("ingress", "reply", s.key()),
+                    ("egress", "query", s.key())]
+        else:
+            out += [("ingress", "liveliness_token", s.key())]
+    if name in s.readers:
+        out += _reader_grants(s, "ingress", "egress")
+    return out
+
+
+def _reader_grants(s: Stream, toward: str, back: str) -> list[Grant]:
+    """A reader's declarations (``toward`` the router) and what comes ``back`` to it."""
+    r = s.read_key()
+    if s.kind == PUBSUB:
+        return [(toward, "declare_subscriber", r), (back, "put", s.key()),
+                (back, "delete", s.key())]
+    if s.kind == QUERY:
+        return [(toward, "query", r), (back, "reply", s.key()),
+                (back, "declare_queryable", s.key())]
+    return [(toward, "liveliness_query", r), (toward, "declare_liveliness_subscriber", r),
+            (back, "liveliness_token", s.key())]
+
+
+def _writer_grants(s: Stream, toward: str, back: str) -> list[Grant]:
+    """A writer's traffic (``toward`` the router) and what it is sent ``back``."""
+    if s.kind == PUBSUB:
+        return [(toward, "put", s.key()), (toward, "delete", s.key()),
+                (back, "declare_subscriber", s.read_key())]
+    if s.kind == QUERY:
+        return [(toward, "declare_queryable", s.key()), (toward, "reply", s.key()),
+                (back, "query", s.read_key())]
+    return [(toward, "liveliness_token", s.key()), (back, "liveliness_query", s.read_key()),
+            (back, "declare_liveliness_subscriber", s.read_key())]
+
+
+def crosses(role: str, hub: str, name: str, s: Stream) -> bool:
+    """Whether identity ``name`` of host ``role`` uses stream ``s`` across the link."""
+    return name != OPERATOR or role == hub or s.tail in LEAF_OPERATOR_STREAMS
+
+
+def _peer_grants(role: str, peer: str, s: Stream) -> list[Grant]:
+    """What the router of ``peer`` may do on the router of ``role`` for stream ``s``."""
+    out: list[Grant] = []
+    for dep in DEPLOYMENTS:
+        if role not in dep or peer not in dep:
+            continue
+        hub = dep[0]
+        behind = [r for r in dep if r != role] if peer == hub else [peer]
+        far: set[str] = set()
+        near: set[str] = set()
+        for r in dep:
+            for n in role_identities(r):
+                if crosses(r, hub, n, s):
+                    (far if r in behind else near).add(n)
+        if far & set(s.writers) and near & set(s.readers):
+            out += _writer_grants(s, "ingress", "egress")
+        if far & set(s.readers) and near & set(s.writers):
+            out += _reader_grants(s, "ingress", "egress")
+    return out
+
+
+def peers(role: str) -> list[str]:
+    """The roles whose routers link to the router of ``role`` (:data:`DEPLOYMENTS`).
+
+    The hub links to every other role of its deployments; another role to the hub only.
+    """
+    out: set[str] = set()
+    for dep in DEPLOYMENTS:
+        if role == dep[0]:
+            out |= set(dep[1:])
+        elif role in dep:
+            out.add(dep[0])
+    return sorted(out)
+
+
 @dataclass(frozen=True)
 class Secrets:
     """Passwords of every identity and the Zenoh id of every router."""
@@ -138,13 +197,34 @@ class Secrets:
     @staticmethod
     def fresh(roles: Iterable[str]) -> Secrets:
         """New random passwords (32 url-safe bytes) and router ids."""
+        from services.launcher import SERVICE_MODULES
+
         roles = list(roles)
-        names = [*_services(), OPERATOR, *(router_user(r) for r in roles)]
+        names = [*SERVICE_MODULES, OPERATOR, *(router_user(r) for r in roles)]
         return Secrets(
             passwords={n: secrets.token_urlsafe(32) for n in names},
             # 128 bits, top bit set: zenoh refuses ids written with a leading 0
             zids={r: format(secrets.randbits(127) | 1 << 127, "032x") for r in roles},
         )
+
+
+def _rules_of(subject: str, grants: Iterable[Grant]) -> list[dict[str, Any]]:
+    """Allow rules for one subject: one rule per (flow, message), its keys sorted."""
+    by: dict[tuple[str, str], set[str]] = {}
+    for flow, msg, key in grants:
+        by.setdefault((flow, msg), set()).add(key)
+    return [{"id": f"{subject}:{flow}:{msg}", "permission": "allow", "flows": [flow],
+             "messages": [msg], "key_exprs": sorted(keys)}
+            for (flow, msg), keys in sorted(by.items())]
+
+
+def grants_of(role: str, subject: str) -> list[Grant]:
+    """Every grant of an identity (``user-<name>``) or a peer (``router-<role>``) on ``role``."""
+    if subject.startswith("user-"):
+        name = subject[len("user-"):]
+        return [g for s in STREAMS for g in _own_grants(name, s)]
+    peer = subject[len("router-"):]
+    return [g for s in STREAMS for g in _peer_grants(role, peer, s)]
 
 
 def access_control(role: str, sec: Secrets) -> dict[str, Any]:
@@ -156,43 +236,130 @@ def access_control(role: str, sec: Secrets) -> dict[str, Any]:
     roles = _roles()
     if role not in roles:
         raise ConfigError(f"role {role!r}: expected one of {sorted(roles)}")
-    local = role_identities(role)
-    remote = [r for r in sec.zids if r != role]
-    subjects: list[dict[str, Any]] = [{"id": f"user-{n}", "usernames": [n]} for n in local]
-    for r in remote:
-        subjects.append({"id": f"router-user-{r}", "usernames": [router_user(r)]})
-        subjects.append({"id": f"router-zid-{r}", "zids": [sec.zids[r]]})
-    remote_subjects = [s["id"] for s in subjects if s["id"].startswith("router-")]
-    rules: list[dict[str, Any]] = [{
-        "id": "allow-bc", "permission": "allow", "flows": ["ingress", "egress"],
-        "messages": list(ALL_MESSAGES), "key_exprs": ["bc/**"],
-    }]
-    policies: list[dict[str, Any]] = [{"rules": ["allow-bc"],
-                                       "subjects": [s["id"] for s in subjects]}]
-    for i, p in enumerate(protected_streams([*_services(), OPERATOR])):
-        denied = [f"user-{n}" for n in local if n not in p.owners]
-        if set(p.owners) & set(local):
-            denied += remote_subjects
-        if not denied:  # zenoh refuses empty lists
+    subjects: list[dict[str, Any]] = [
+        {"id": f"user-{n}", "usernames": [n], "interfaces": list(LOCAL_INTERFACES)}
+        for n in role_identities(role)]
+    for p in peers(role):
+        if p not in sec.zids:
             continue
-        rid = f"only-{'-'.join(p.owners)}-{i}"
-        rules.append({"id": rid, "permission": "deny", "flows": ["ingress"],
-                      "messages": list(p.messages), "key_exprs": p.key_exprs()})
-        policies.append({"rules": [rid], "subjects": denied})
+        subject: dict[str, Any] = {"id": f"router-{p}", "cert_common_names": [router_user(p)],
+                                   "zids": [sec.zids[p]]}
+        if not _is_hub_of(p, role):  # it connects to us: it also logs in
+            subject["usernames"] = [router_user(p)]
+        subjects.append(subject)
+    rules: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for subj in subjects:
+        mine = _rules_of(subj["id"], grants_of(role, subj["id"]))
+        if not mine:  # zenoh refuses empty lists
+            continue
+        rules += mine
+        policies.append({"id": f"policy-{subj['id']}", "rules": [r["id"] for r in mine],
+                         "subjects": [subj["id"]]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
 
+def _is_hub_of(peer: str, role: str) -> bool:
+    """Whether ``peer`` is the hub ``role`` connects to (it never logs in to ``role``)."""
+    return any(dep[0] == peer and role in dep for dep in DEPLOYMENTS)
+
+
 def dictionary(role: str, sec: Secrets) -> str:
-    """The router's ``dictionary_file``: its clients and every router, ``user:password``."""
-    names = [*role_identities(role), *(router_user(r) for r in sec.zids)]
+    """The router's ``dictionary_file``: its clients and the routers that connect to it."""
+    names = [*role_identities(role),
+             *(router_user(p) for p in peers(role) if p in sec.zids and not _is_hub_of(p, role))]
     return "".join(f"{n}:{sec.passwords[n]}\n" for n in names)
 
 
-def router_config(role: str, sec: Secrets, dictionary_file: Path,
+# ----------------------------------------------------------------------- certificates
+@dataclass(frozen=True)
+class Pki:
+    """The lab's CA certificate and one certificate + key per router (PEM bytes)."""
+
+    ca_pem: bytes
+    certs: Mapping[str, tuple[bytes, bytes]]  # role -> (certificate, private key)
+
+    @staticmethod
+    def fresh(roles: Iterable[str], addresses: Mapping[str, Iterable[str]],
+              days: int = 3650) -> Pki:
+        """A new CA (its key is dropped) and router certificates signed by it.
+
+        Each certificate (CN ``router-<role>``) is valid for ``localhost``, ``127.0.0.1``,
+        ``::1`` and the role's ``addresses``, for both TLS server and client use.
+
+        Raises:
+            ConfigError: an address is not an IP address.
+        """
+        from cryptography import x509
+        from cryptography.hazmat.primitives import hashes, serialization
+        from cryptography.hazmat.primitives.asymmetric import ec
+        from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+        now = dt.datetime.now(dt.UTC) - dt.timedelta(minutes=5)
+        until = now + dt.timedelta(days=days)
+        ca_key = ec.generate_private_key(ec.SECP256R1())
+        ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "ballcatch lab CA")])
+        ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name)
+              .public_key(ca_key.public_key()).serial_number(x509.random_serial_number())
+              .not_valid_before(now).not_valid_after(until)
+              .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+              .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True,
+                                           crl_sign=True, content_commitment=False,
+                                           key_encipherment=False, data_encipherment=False,
+                                           key_agreement=False, encipher_only=False,
+                                           decipher_only=False), critical=True)
+              .sign(ca_key, hashes.SHA256()))
+        certs: dict[str, tuple[bytes, bytes]] = {}
+        for role in roles:
+            key = ec.generate_private_key(ec.SECP256R1())
+            alt: list[x509.GeneralName] = [x509.DNSName("localhost")]
+            for a in ("127.0.0.1", "::1", *addresses.get(role, ())):
+                try:
+                    alt.append(x509.IPAddress(ipaddress.ip_address(a)))
+                except ValueError as exc:
+                    raise ConfigError(f"--address {role}={a}: not an IP address") from exc
+            cert = (x509.CertificateBuilder()
+                    .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME,
+                                                                router_user(role))]))
+                    .issuer_name(ca_name).public_key(key.public_key())
+                    .serial_number(x509.random_serial_number())
+                    .not_valid_before(now).not_valid_after(until)
+                    .add_extension(x509.SubjectAlternativeName(alt), critical=False)
+                    .add_extension(x509.BasicConstraints(ca=False, path_length=None),
+                                   critical=True)
+                    .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
+                                                          ExtendedKeyUsageOID.CLIENT_AUTH]),
+                                   critical=False)
+                    .sign(ca_key, hashes.SHA256()))
+            certs[role] = (
+                cert.public_bytes(serialization.Encoding.PEM),
+                key.private_bytes(serialization.Encoding.PEM,
+                                  serialization.PrivateFormat.PKCS8,
+                                  serialization.NoEncryption()))
+        return Pki(ca.public_bytes(serialization.Encoding.PEM), certs)
+
+
+def tls_config(folder: Path) -> dict[str, Any]:
+    """The router's ``transport.link.tls`` block: mutual TLS with the files in ``folder``."""
+    return {
+        "root_ca_certificate": str(folder / "ca.pem"),
+        "listen_certificate": str(folder / "router-cert.pem"),
+        "listen_private_key": str(folder / "router-key.pem"),
+        "connect_certificate": str(folder / "router-cert.pem"),
+        "connect_private_key": str(folder / "router-key.pem"),
+        "enable_mtls": True,
+        "verify_name_on_connect": True,
+    }
+
+
+def router_config(role: str, sec: Secrets, folder: Path,
                   listen: Iterable[str] = (DEFAULT_LISTEN,),
                   connect: Iterable[str] = ()) -> dict[str, Any]:
-    """The router of ``role`` as a JSON-compatible dict (plain JSON is valid JSON5)."""
+    """The router of ``role`` as a JSON-compatible dict (plain JSON is valid JSON5).
+
+    ``folder`` holds its dictionary and TLS files (:func:`generate`).
+    """
     user = router_user(role)
     return {
         "id": sec.zids[role],
@@ -200,12 +367,21 @@ def router_config(role: str, sec: Secrets, dictionary_file: Path,
         "listen": {"endpoints": list(listen)},
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {
-            "user": user, "password": sec.passwords[user],
-            "dictionary_file": str(dictionary_file),
-        }}},
+        "transport": {
+            "auth": {"usrpwd": {"user": user, "password": sec.passwords[user],
+                                "dictionary_file": str(folder / "credentials.txt")}},
+            "link": {"tls": tls_config(folder)},
+        },
         "access_control": access_control(role, sec),
     }
+
+
+def relocate(conf: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """A generated router config with its files' paths pointing into ``folder``."""
+    conf["transport"]["auth"]["usrpwd"]["dictionary_file"] = str(folder / "credentials.txt")
+    if "link" in conf["transport"]:
+        conf["transport"]["link"]["tls"] = tls_config(folder)
+    return conf
 
 
 def client_config(name: str, sec: Secrets, connect: str = DEFAULT_LISTEN) -> dict[str, Any]:
@@ -218,22 +394,27 @@ def client_config(name: str, sec: Secrets, connect: str = DEFAULT_LISTEN) -> dic
     }
 
 
-def _write_secret(path: Path, text: str) -> None:
+def write_secret(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to ``path`` readable by its owner only (mode 0600)."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data.encode() if isinstance(data, str) else data)
     os.chmod(path, 0o600)
 
 
-def generate(out: Path, roles: Iterable[str] | None = None,
-             sec: Secrets | None = None) -> dict[str, Path]:
+def generate(out: Path, roles: Iterable[str] | None = None, sec: Secrets | None = None,
+             addresses: Mapping[str, Iterable[str]] | None = None) -> dict[str, Path]:
     """Write the credential folders of ``roles`` (default: every role) under ``out``.
+
+    ``addresses``: lab addresses per role for the certificates (default
+    :data:`LAB_ADDRESSES`).
 
     Returns:
         role -> its folder.
     """
     roles = list(roles or _roles())
     sec = sec or Secrets.fresh(roles)
+    pki = Pki.fresh(roles, LAB_ADDRESSES if addresses is None else addresses)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     folders: dict[str, Path] = {}
@@ -241,31 +422,63 @@ def generate(out: Path, roles: Iterable[str] | None = None,
         d = (out / role).resolve()
         d.mkdir(exist_ok=True)
         os.chmod(d, 0o700)
-        _write_secret(d / "credentials.txt", dictionary(role, sec))
-        conf = router_config(role, sec, d / "credentials.txt")
-        _write_secret(d / "router.json5", json.dumps(conf, indent=2) + "\n")
+        write_secret(d / "credentials.txt", dictionary(role, sec))
+        write_secret(d / "ca.pem", pki.ca_pem)
+        write_secret(d / "router-cert.pem", pki.certs[role][0])
+        write_secret(d / "router-key.pem", pki.certs[role][1])
+        conf = router_config(role, sec, d)
+        write_secret(d / "router.json5", json.dumps(conf, indent=2) + "\n")
         for name in role_identities(role):
-            _write_secret(d / f"{name}.json5", json.dumps(client_config(name, sec), indent=2)
-                          + "\n")
+            write_secret(d / f"{name}.json5", json.dumps(client_config(name, sec), indent=2)
+                         + "\n")
         folders[role] = d
     return folders
 
 
+def _addresses(items: list[str]) -> dict[str, tuple[str, ...]]:
+    """``ROLE=IP`` flags over the defaults (a role named replaces its default)."""
+    out: dict[str, tuple[str, ...]] = {}
+    for item in items:
+        role, sep, ip = item.partition("=")
+        if not sep or role not in _roles():
+            raise ConfigError(f"--address {item!r}: expected ROLE=IP with ROLE one of "
+                              f"{', '.join(sorted(_roles()))}")
+        out[role] = (*out.get(role, ()), ip)
+    merged = dict(LAB_ADDRESSES)
+    if "control-pc" in out and "control-pc-nosim" not in out:
+        out["control-pc-nosim"] = out["control-pc"]
+    merged.update(out)
+    return merged
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m services.security --out secrets [--role vision-pc ...]``."""
+    """``python -m services.security --out secrets [--role vision-pc ...] [--address R=IP]``."""
     p = argparse.ArgumentParser(prog="ballcatch-credentials", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("secrets"), help="output folder")
     p.add_argument("--role", action="append", choices=sorted(_roles()), default=None,
                    help="only these roles (default: all); one generation for all hosts, "
-                   "since the routers' passwords must agree")
+                   "since the routers' passwords, ids and CA must agree")
+    p.add_argument("--address", action="append", default=[], metavar="ROLE=IP",
+                   help="a lab address of ROLE's host for its certificate (default: "
+                   + ", ".join(f"{r}={a[0]}" for r, a in LAB_ADDRESSES.items()) + ")")
     p.add_argument("--force", action="store_true", help="overwrite an existing folder")
     ns = p.parse_args(argv)
+    try:
+        addresses = _addresses(ns.address)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     if ns.out.exists() and any(ns.out.iterdir()) and not ns.force:
         print(f"{ns.out} exists and is not empty; --force replaces every password",
               file=sys.stderr)
         return 2
-    for role, d in generate(ns.out, ns.role).items():
+    try:
+        folders = generate(ns.out, ns.role, addresses=addresses)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    for role, d in folders.items():
         print(f"{role}: {d}")
     return 0
 
