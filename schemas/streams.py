@@ -23,7 +23,10 @@ CONTROLLER, DASHBOARD, C4G_EMULATOR = "controller", "dashboard", "c4g_emulator"
 OPERATOR = "operator"
 
 IDENTITIES = (SIM, BRIDGE, VISION, ESTIMATOR, CONTROLLER, DASHBOARD, C4G_EMULATOR, OPERATOR)
-"""Every identity: the services, plus ``operator`` (``ballcatch throw``, throw injection)."""
+"""Every identity: the services, plus ``operator``: the person at the lab, who starts throws
+(``ballcatch throw``, the launcher's injection) and watches the run (health, acks, the
+simulator's sensors and truth, the controller's status: what ``tests/deploy/test_netns.py``
+and ``ballcatch endurance`` observe). It writes no stream the robot obeys."""
 
 PARTICIPANTS = (BRIDGE, VISION, ESTIMATOR, CONTROLLER, C4G_EMULATOR)
 """Lockstep participants: they read the ticks and acknowledge each round."""
@@ -70,11 +73,11 @@ def _data() -> list[Stream]:
         Stream("robot/joint_cmd", (CONTROLLER,), (BRIDGE,)),
         Stream("hand/cmd", (CONTROLLER,), (BRIDGE,)),
         Stream("hand/state", (SIM,), ()),
-        Stream("controller/status", (CONTROLLER,), (DASHBOARD,)),
-        Stream("sim/joint_sensor", (SIM,), (BRIDGE, C4G_EMULATOR)),
+        Stream("controller/status", (CONTROLLER,), (DASHBOARD, OPERATOR)),
+        Stream("sim/joint_sensor", (SIM,), (BRIDGE, C4G_EMULATOR, OPERATOR)),
         Stream("sim/joint_ref", (BRIDGE, C4G_EMULATOR), (SIM,)),
         Stream("sim/hand_ref", (BRIDGE,), (SIM,)),
-        Stream("sim/truth", (SIM,), (DASHBOARD,)),
+        Stream("sim/truth", (SIM,), (DASHBOARD, OPERATOR)),
         Stream("sim/throw_result", (SIM,), (DASHBOARD, OPERATOR)),
         Stream("sim/throw", (SIM,), (OPERATOR,), QUERY),
         # the link's round trip, measured by tests/deploy/test_netns.py between two hosts
@@ -85,7 +88,7 @@ def _data() -> list[Stream]:
 def _own() -> list[Stream]:
     out: list[Stream] = []
     for p in PARTICIPANTS:
-        out.append(Stream(f"clock/ack/{p}", (p,), (SIM,)))
+        out.append(Stream(f"clock/ack/{p}", (p,), (SIM, OPERATOR)))
     for n in NODES:
         out.append(Stream(f"health/{n}", (n,), (OPERATOR,), read_tail="health/*"))
         out.append(Stream(f"time/sync/{n}", (n,), (VISION,), QUERY))

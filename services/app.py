@@ -168,7 +168,7 @@ def service_main(
     keys = Keys(ns.robot)
     try:
         handler = make(ns, keys)
-        node = ZenohNode(name, zenoh_args_from(ns), keys, log)
+        node = ZenohNode(name, zenoh_args_from(ns), keys, log, table_sources=True)
     except BallCatchError as exc:
         log_event(log, logging.ERROR, "cannot start", error=str(exc))
         return 2

@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     keys = Keys(ns.robot)
     rec = open_recording(ns.save, ns.spawn, ns.serve, log)
     recorder = DashboardRecorder(keys, rec)
-    node = ZenohNode("dashboard", zenoh_args_from(ns), keys, log)
+    node = ZenohNode("dashboard", zenoh_args_from(ns), keys, log, table_sources=True)
     for s in recorder.subscriptions():
         node.subscribe(s)
     node.announce()

@@ -166,9 +166,9 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
     """The router's config file: the lab file's endpoints, with the role's credentials.
 
     Without ``secure_dir`` this is ``lab_config`` itself (or None). With it, the role's
-    ``router.json5`` gets the absolute path of its dictionary and, when ``lab_config`` is
-    given, that file's listen and connect endpoints; the result is written into the run
-    folder (mode 0600: it holds the router's password).
+    ``router.json5`` gets the absolute paths of its dictionary and TLS files and, when
+    ``lab_config`` is given, that file's listen and connect endpoints; the result is
+    written into the run folder (mode 0600: it holds the router's password).
 
     Raises:
         ConfigError: a file is missing or unreadable.
@@ -179,9 +179,10 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
         raise ConfigError(f"--router-config {lab_config}: no such file")
     if secure_dir is None:
         return lab_config
+    from services.security import relocate
+
     folder = secure_folder(secure_dir, role).resolve()
-    conf = json.loads((folder / "router.json5").read_text())
-    conf["transport"]["auth"]["usrpwd"]["dictionary_file"] = str(folder / "credentials.txt")
+    conf = relocate(json.loads((folder / "router.json5").read_text()), folder)
     if lab_config is not None:
         import zenoh
 

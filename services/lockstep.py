@@ -27,6 +27,12 @@ waits for them only briefly and never again; its own streams continue their sequ
 numbers from that tick's watermarks (plus a gap), so its subscribers do not take a
 restarted service's messages for replays. Messages stamped later than the current tick
 (left from an episode that ended) are never delivered.
+
+Rejected input never stalls a round: a watermark is checked against what each stream's
+authorised publisher sent (:class:`services.node.ZenohNode`: wildcard puts, foreign
+sources, malformed payloads and, in lockstep, any older sequence number are rejected and
+change nothing), so a stray message can neither make a participant wait for data that
+will never come nor stand in for data that has not come yet.
 """
 
 from __future__ import annotations
@@ -129,6 +135,7 @@ def run_participant(
     has dropped it by then; it rejoins at the next episode). Ticks of an episode the master
     has already left are handed their messages but not worked on nor acknowledged.
     """
+    node.strict_seq = True
     for sub in handler.subscriptions():
         node.subscribe(sub)
     ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick, sources=("sim",)))
@@ -208,6 +215,7 @@ class LockstepMaster:
     ) -> None:
         """Subscribe to every participant's acknowledgements."""
         self.node = node
+        node.strict_seq = True
         self.rounds = tuple(tuple(r) for r in rounds)
         self.dt = dt
         self.timeout_s = timeout_s

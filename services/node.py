@@ -4,6 +4,14 @@
 thread and put the message into the node's inbox; a malformed payload is counted and
 logged (rate-limited), never raised. The service's own thread drains the inbox in a fixed
 order and calls its :class:`~services.handler.ServiceHandler`.
+
+What counts for lockstep (an inbox's ``last_seq``, which watermarks are checked against)
+is only what a stream's authorised publisher sent: a wildcard put, a message from a source
+not allowed on the key (the Sub's ``sources``, or for the services the writers of
+:data:`schemas.streams.STREAMS`), a malformed payload, a replay (older sequence number and
+stamp) or a stamp far from the receiver's clock is counted as rejected and changes
+nothing; ``last_seq`` never goes backwards. Who may publish at all is the routers' access
+control (:mod:`services.security`).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from schemas.base import Message
 from schemas.camera import CameraFrameHeader
 from schemas.health import ServiceHealth
 from schemas.keys import Keys
+from schemas.streams import writers_of
 from services.codec import decode, encode
 from services.errors import LockstepError, MessageError
 from services.handler import SeqEmitterBase, Sub
@@ -39,6 +48,7 @@ class Inbox:
     """Validated messages of one subscription, waiting for the service thread."""
 
     sub: Sub
+    sources: tuple[str, ...] | None = None  # who may publish (None: anyone)
     items: deque[tuple[Message, bytes | None]] = field(default_factory=deque)
     last_seq: int = -1  # highest sequence number accepted
     last_stamp: float = -1.0
@@ -50,6 +60,13 @@ class Inbox:
     dropped: int = 0  # latest-only: older samples replaced by a newer one
 
 
+def _is_stream_key(sample_key: str, sub_key: str) -> bool:
+    """Whether a sample's key is a concrete key of the subscription (no wildcard put)."""
+    if "*" in sample_key or "$" in sample_key:
+        return False
+    return sample_key == sub_key or "*" in sub_key or "$" in sub_key
+
+
 class ZenohNode:
     """One Zenoh session with the project's typed helpers.
 
@@ -59,9 +76,20 @@ class ZenohNode:
         keys: key expressions of the robot this service belongs to.
     """
 
-    def __init__(self, name: str, zargs: ZenohArgs, keys: Keys, logger: logging.Logger) -> None:
-        """Open the session and declare the liveliness token."""
+    def __init__(self, name: str, zargs: ZenohArgs, keys: Keys, logger: logging.Logger,
+                 table_sources: bool = False) -> None:
+        """Open the session and declare the liveliness token.
+
+        ``table_sources``: a subscription that names no ``sources`` accepts only the
+        writers of its key in :data:`schemas.streams.STREAMS` (the services do this; ad hoc
+        nodes of tests and benchmarks publish under other names).
+        """
         self.name = name
+        self.table_sources = table_sources
+        # lockstep: every stream's sequence numbers only grow (a restarted participant
+        # resumes above them), so any older one is a replay, whatever its stamp. In real
+        # time a restarted publisher starts again at 0 with newer stamps, which are taken.
+        self.strict_seq = False
         self.keys = keys
         self.log = logger
         self.session = zenoh.open(build_config(zargs))
@@ -89,17 +117,23 @@ class ZenohNode:
     # ----------------------------------------------------------------- subscriptions
     def subscribe(self, sub: Sub) -> Inbox:
         """Declare a subscription whose validated messages land in an :class:`Inbox`."""
-        inbox = Inbox(sub)
+        inbox = Inbox(sub, sources=self._sources(sub))
         self._inboxes[sub.key] = inbox
         self._declare(inbox)
         return inbox
 
     def subscribe_internal(self, sub: Sub) -> Inbox:
         """A subscription of the runtime itself (ticks, acks): not drained by :meth:`drain`."""
-        inbox = Inbox(sub)
+        inbox = Inbox(sub, sources=self._sources(sub))
         self._internal[sub.key] = inbox
         self._declare(inbox)
         return inbox
+
+    def _sources(self, sub: Sub) -> tuple[str, ...] | None:
+        """Who may publish on ``sub.key``: the Sub's own list, else (services) the table's."""
+        if sub.sources is not None or not self.table_sources:
+            return sub.sources
+        return writers_of(sub.key)
 
     def take(self, inbox: Inbox, timeout_s: float) -> Message | None:
         """Pop the oldest message of an inbox, waiting up to ``timeout_s``; None on timeout."""
@@ -118,6 +152,15 @@ class ZenohNode:
         self._subscribers.append(self.session.declare_subscriber(inbox.sub.key, on_sample))
 
     def _accept(self, inbox: Inbox, sample: zenoh.Sample) -> None:
+        if not _is_stream_key(str(sample.key_expr), inbox.sub.key):
+            with self._cond:  # a wildcard put: no single publisher's stream
+                inbox.foreign += 1
+                inbox.rejected += 1
+                n = inbox.foreign
+            if n <= 5 or n % 1000 == 0:
+                log_event(self.log, logging.WARNING, "rejected a wildcard put",
+                          key=inbox.sub.key, sample_key=str(sample.key_expr), foreign=n)
+            return
         try:
             msg, payload = self._decode(inbox.sub, sample)
         except MessageError as exc:
@@ -130,7 +173,7 @@ class ZenohNode:
             return
         now = self.now() if self.now is not None else None
         with self._cond:
-            if inbox.sub.sources is not None and msg.source not in inbox.sub.sources:
+            if inbox.sources is not None and msg.source not in inbox.sources:
                 inbox.foreign += 1
                 inbox.rejected += 1
                 return
@@ -138,11 +181,13 @@ class ZenohNode:
                 inbox.skewed += 1  # far in the past or the future of this service's clock
                 inbox.rejected += 1
                 return
-            if msg.seq <= inbox.last_seq and msg.stamp <= inbox.last_stamp:
-                inbox.stale += 1  # a replay or a duplicate: older in both seq and time
+            if msg.seq <= inbox.last_seq and (self.strict_seq or msg.stamp <= inbox.last_stamp):
+                inbox.stale += 1  # a replay or a duplicate: older in seq (and time)
                 inbox.rejected += 1
                 return
-            inbox.last_seq = msg.seq
+            # never backwards: an older sequence number with a newer stamp (a restarted
+            # publisher in real time, or a forgery) must not undo what a watermark counted
+            inbox.last_seq = max(inbox.last_seq, msg.seq)
             inbox.last_stamp = max(inbox.last_stamp, msg.stamp)
             inbox.received += 1
             if inbox.sub.latest_only and inbox.items:

@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(SimConfig, ns.service_config, ns.set)
         rounds = tuple(tuple(n for n in r.split(",") if n) for r in ns.participants.split("|"))
-        node = ZenohNode("sim", zenoh_args_from(ns), keys, log)
+        node = ZenohNode("sim", zenoh_args_from(ns), keys, log, table_sources=True)
     except BallCatchError as exc:
         log_event(log, logging.ERROR, "cannot start", error=str(exc))
         return 2

@@ -335,9 +335,11 @@ def _skip_reason() -> str | None:
 
 
 def _lab_file(path: Path, me: str, peer: str | None) -> Path:
+    """As deploy/*.json5: the vision router (peer given) listens on loopback only."""
+    listen = [f"tcp/127.0.0.1:{PORT}"] + ([] if peer else [f"tls/{me}:{PORT}"])
     conf = {"mode": "router",
-            "listen": {"endpoints": [f"tcp/127.0.0.1:{PORT}", f"tcp/{me}:{PORT}"]},
-            "connect": {"endpoints": [f"tcp/{peer}:{PORT}"] if peer else []},
+            "listen": {"endpoints": listen},
+            "connect": {"endpoints": [f"tls/{peer}:{PORT}"] if peer else []},
             "scouting": {"multicast": {"enabled": False}}}
     path.write_text(json.dumps(conf, indent=2))
     return path
@@ -436,7 +438,8 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hosts]:
     vis_ns, ctl_ns = f"bc-vis-{tag}", f"bc-ctl-{tag}"
     veth = (f"bcv{tag}", f"bcc{tag}")
     secrets = tmp_path / "secrets"
-    generate(secrets, ["vision-pc", "control-pc"])
+    generate(secrets, ["vision-pc", "control-pc"],
+             addresses={"vision-pc": (SUBNET[0],), "control-pc": (SUBNET[1],)})
     vis_lab = _lab_file(tmp_path / "vision-pc.json5", SUBNET[0], SUBNET[1])
     ctl_lab = _lab_file(tmp_path / "control-pc.json5", SUBNET[1], None)
     procs: list[subprocess.Popen[bytes]] = []
