@@ -7,12 +7,15 @@ at t0, the server receives at t1 and answers at t2, the client receives at t3:
     offset theta = ((t1 - t0) + (t2 - t3)) / 2,   round trip delta = (t3 - t0) - (t2 - t1)
 
 Of several exchanges the one with the smallest round trip is kept (its offset error is at
-most delta / 2). The vision PC adds theta to its own clock so that exposure times are in
-the control PC's time base.
+most delta / 2); an answer that cannot come from a real exchange (negative or implausibly
+long round trip, the server answering before it received, the wrong key or source, a
+malformed payload) is rejected, never kept. The vision PC adds theta to its own clock so
+that exposure times are in the control PC's time base.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,11 +24,15 @@ import zenoh
 
 from schemas.clock import TimeSyncReply
 from services.codec import decode, encode
-from services.errors import BallCatchError
+from services.errors import BallCatchError, MessageError
 
 
 class TimeSyncError(BallCatchError):
     """No usable answer from the time server."""
+
+
+MAX_ROUND_TRIP_S = 0.5
+"""[s] an exchange slower than this says nothing useful about the offset: rejected."""
 
 
 @dataclass(frozen=True)
@@ -35,46 +42,83 @@ class OffsetEstimate:
     offset_s: float  # [s] add to the local clock to get the server's
     round_trip_s: float  # [s] of the exchange kept
     samples: int
+    rejected: int = 0  # answers that were not usable (forged, malformed, implausible)
+
+
+def exchange(t0: float, t1: float, t2: float, t3: float,
+             max_round_trip_s: float = MAX_ROUND_TRIP_S) -> tuple[float, float] | None:
+    """(offset, round trip) of one exchange, or None when it cannot be a real one.
+
+    A real exchange has the client's receive after its send (t3 >= t0), the server's
+    answer after its receive (t2 >= t1) and so a round trip ``delta >= 0``; one longer than
+    ``max_round_trip_s`` bounds the offset too loosely. A forged answer with a negative
+    round trip would otherwise always win (the smallest round trip is kept).
+    """
+    if not all(math.isfinite(x) for x in (t0, t1, t2, t3)):
+        return None
+    if t3 < t0 or t2 < t1:
+        return None
+    delta = (t3 - t0) - (t2 - t1)
+    if delta < 0.0 or delta > max_round_trip_s:
+        return None
+    return ((t1 - t0) + (t2 - t3)) / 2.0, delta
 
 
 def serve_time(session: zenoh.Session, key: str, now: Callable[[], float] = time.time,
-               source: str = "timesync") -> object:
-    """Declare a queryable answering time-sync queries with ``now()``; returns it."""
+               source: str | None = None) -> object:
+    """Declare a queryable answering time-sync queries with ``now()``; returns it.
+
+    ``source``: the serving service's name, by default the last chunk of ``key``
+    (:func:`estimate_offset` checks it).
+    """
+    name = source if source is not None else key.rsplit("/", 1)[-1]
     seq = [0]
 
     def on_query(q: zenoh.Query) -> None:
         t1 = now()
         seq[0] += 1
-        reply = TimeSyncReply(stamp=now(), seq=seq[0], source=source, receive_time=t1)
+        reply = TimeSyncReply(stamp=now(), seq=seq[0], source=name, receive_time=t1)
         q.reply(key, encode(reply))
 
     return session.declare_queryable(key, on_query)
 
 
 def estimate_offset(session: zenoh.Session, key: str, n: int = 8,
-                    now: Callable[[], float] = time.time, timeout_s: float = 2.0
-                    ) -> OffsetEstimate:
+                    now: Callable[[], float] = time.time, timeout_s: float = 2.0,
+                    max_round_trip_s: float = MAX_ROUND_TRIP_S) -> OffsetEstimate:
     """Offset of the server's clock relative to ``now`` from ``n`` exchanges.
 
+    Only answers on ``key`` itself, from the service it names (``time/sync/<name>``:
+    ``source`` must be ``name``), that decode and describe a possible exchange
+    (:func:`exchange`) are used; the others are counted in ``rejected``. The routers'
+    access control lets only that service declare the queryable and reply.
+
     Raises:
-        TimeSyncError: no exchange got an answer.
+        TimeSyncError: no exchange got a usable answer.
     """
+    server = key.rsplit("/", 1)[-1]
     best: tuple[float, float] | None = None
-    got = 0
+    got = rejected = 0
     for _ in range(n):
         t0 = now()
-        for reply in session.get(key, timeout=timeout_s):
+        # every server on the key answers: a forged one cannot hide the real one
+        for reply in session.get(key, target=zenoh.QueryTarget.ALL, timeout=timeout_s):
             t3 = now()
             if reply.ok is None:
                 continue
-            r = decode(TimeSyncReply, reply.ok.payload.to_bytes())
-            t1, t2 = r.receive_time, r.stamp
-            delta = (t3 - t0) - (t2 - t1)
-            theta = ((t1 - t0) + (t2 - t3)) / 2.0
+            try:
+                r = decode(TimeSyncReply, reply.ok.payload.to_bytes())
+            except MessageError:
+                rejected += 1
+                continue
+            ex = exchange(t0, r.receive_time, r.stamp, t3, max_round_trip_s)
+            if str(reply.ok.key_expr) != key or r.source != server or ex is None:
+                rejected += 1
+                continue
             got += 1
-            if best is None or delta < best[1]:
-                best = (theta, delta)
-            break
+            if best is None or ex[1] < best[1]:
+                best = (ex[0], ex[1])
     if best is None:
-        raise TimeSyncError(f"no answer on {key} (is the control PC's service up?)")
-    return OffsetEstimate(best[0], best[1], got)
+        raise TimeSyncError(f"no usable answer on {key} ({rejected} rejected; is the "
+                            "control PC's service up?)")
+    return OffsetEstimate(best[0], best[1], got, rejected)

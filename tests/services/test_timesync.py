@@ -35,3 +35,62 @@ def test_no_server_is_a_clear_error(make_node):
     client = make_node("vision")
     with pytest.raises(TimeSyncError, match="time/sync/nobody"):
         estimate_offset(client.session, client.keys.time_sync("nobody"), n=2, timeout_s=0.2)
+
+
+@pytest.mark.parametrize(("t0", "t1", "t2", "t3"), [
+    (10.0, 1010.0, 1009.0, 10.001),  # the server answers before it received
+    (10.0, 1010.0, 1010.5, 10.001),  # negative round trip: -0.499 s
+    (10.0, 1010.0, 1010.0, 9.0),  # the client receives before it sent
+    (10.0, 1010.0, 1010.0, 12.0),  # a 2 s round trip says nothing about the offset
+    (10.0, float("nan"), 1010.0, 10.001),
+])
+def test_impossible_exchanges_are_rejected(t0, t1, t2, t3):
+    """An exchange that no real server and network can produce gives no offset."""
+    from services.timesync import exchange
+
+    assert exchange(t0, t1, t2, t3) is None
+
+
+def test_a_real_exchange_gives_offset_and_round_trip():
+    """1000 s ahead, 2 ms each way, 1 ms in the server: offset 1000, round trip 4 ms."""
+    from services.timesync import exchange
+
+    ex = exchange(10.0, 1010.002, 1010.003, 10.005)
+    assert ex is not None
+    assert ex[0] == pytest.approx(1000.0) and ex[1] == pytest.approx(0.004)
+
+
+def test_forged_answers_never_win(make_node):
+    """A server forging a negative round trip, or another source's name, is never kept.
+
+    Without access control here, the forger answers on the bridge's own key; the estimate
+    keeps only the honest server's exchanges and counts the rest as rejected.
+    """
+    from schemas.clock import TimeSyncReply
+    from services.codec import encode
+
+    honest, forger, client = make_node("bridge"), make_node("mallory"), make_node("vision")
+    key = honest.keys.time_sync("bridge")
+
+    def forge(q) -> None:  # type: ignore[no-untyped-def]
+        t = time.time()  # +1000 s, and "sent" 1 s before it "received": delta < 0
+        q.reply(key, encode(TimeSyncReply(stamp=t + 999.0, seq=1, source="bridge",
+                                          receive_time=t + 1000.0)))
+        q.reply(key, encode(TimeSyncReply(stamp=t, seq=2, source="mallory", receive_time=t)))
+
+    qs = [serve_time(honest.session, key, source="bridge"),
+          forger.session.declare_queryable(key, forge)]
+    try:
+        est = None
+        for _ in range(100):  # until discovery of both queryables completes
+            try:
+                est = estimate_offset(client.session, key, n=4, timeout_s=0.5)
+            except TimeSyncError:
+                continue
+            if est.rejected:
+                break
+        assert est is not None and est.rejected >= 2
+        assert abs(est.offset_s) < 0.1  # the same host's clock: not +1000 s
+    finally:
+        for q in qs:
+            q.undeclare()  # type: ignore[attr-defined]
