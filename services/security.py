@@ -110,13 +110,8 @@ def _own_grants(name: str, s: Stream) -> list[Grant]:
     """What identity ``name`` may do on its own router for stream ``s``."""
     out: list[Grant] = []
     if name in s.writers:
-        if s.kind == PUBSUB:
-            out += [("ingress", m, s.key()) for m in ("put", "delete")]
-        elif s.kind == QUERY:
-            out += [("ingress", "declare_queryable", s.key()), ("ingress", "reply", s.key()),
-                    ("egress", "query", s.key())]
-        else:
-            out += [("ingress", "liveliness_token", s.key())]
+        # (a publisher sends only once it knows of a subscriber: it is told of the readers')
+        out += _writer_grants(s, "ingress", "egress")
     if name in s.readers:
         out += _reader_grants(s, "ingress", "egress")
     return out

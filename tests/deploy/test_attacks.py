@@ -124,14 +124,20 @@ def test_zenoh_acl_applies_a_rule_only_to_keys_it_includes(tmp_path: Path):
 
 
 def test_owners_get_through_on_both_routers(lab: Lab):
-    """Every writer's exact put reaches every legitimate reader, here and across the link."""
+    """Every writer's put reaches every legitimate reader, here and across the link."""
     sent: list[tuple[Member, Member, bytes]] = []
     for w in lab.members.values():
         for s in STREAMS:
             if s.kind != PUBSUB or w.name not in s.writers:
                 continue
             tag = f"legit:{w.label}:{s.tail}".encode()
-            w.session.put(key(s), tag)
+            # as the services do: a declared publisher, which sends only once it has been
+            # told of a matching subscriber (so the writer must be told of its readers)
+            pub = w.session.declare_publisher(key(s))
+            if any(_reaches(w, r, s) and r is not w for r in lab.members.values()):
+                assert wait(lambda pub=pub: pub.matching_status.matching), (w.label, s.tail)
+            pub.put(tag)
+            pub.undeclare()
             sent += [(w, r, tag) for r in lab.members.values() if _reaches(w, r, s)]
     missing = [(w.label, r.label, t) for w, r, t in sent if not r.tap.wait_tag(t, 5.0)]
     assert not missing
