@@ -81,12 +81,7 @@ def pc(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pc]:
     try:
         yield Pc(proc, udp, d / "runs")
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _stop(proc)
 
 
 def _connect(pc: Pc, q: np.ndarray, timeout_s: float = 120.0) -> peer.Peer:
@@ -98,6 +93,26 @@ def _connect(pc: Pc, q: np.ndarray, timeout_s: float = 120.0) -> peer.Peer:
             raise AssertionError("the PC side did not answer the C4G's first sync")
     p.timeout_s = 1.0
     return p
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    """Ctrl-C, as a person would; SIGKILL if it does not end within 30 s."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _rest_of_handshake(p: peer.Peer) -> None:
+    """After the first sync (answered in :func:`_connect`): syncs 2-9, init, syncs 11-12."""
+    for s in range(2, 10):
+        p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
+    p.expect(peer.init_packet(), peer.INIT_LEN)
+    for s in (11, 12):
+        p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
+    p.seq = 12
 
 
 def _handshake(p: peer.Peer, sync_mode: int = peer.MODE_MONITOR) -> None:
@@ -120,7 +135,6 @@ def _engaged_at(replies: list[peer.Reply | None]) -> peer.Reply:
     return first
 
 
-START = np.array(peer.Q_MIN + peer.Q_MAX) / 2  # any pose; overwritten per scenario
 HOME_LIKE = np.array([0.0, 0.0, 0.03, -2.1, 0.0, -0.57, 0.0])
 
 
@@ -130,12 +144,7 @@ def test_start_with_j3_at_its_limit(pc: Pc) -> None:
     q0[3] = 0.0
     p = _connect(pc, q0)
     try:
-        for s in range(2, 10):
-            p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
-        p.expect(peer.init_packet(), peer.INIT_LEN)
-        for s in (11, 12):
-            p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
-        p.seq = 12
+        _rest_of_handshake(p)
         replies = p.run(3.0)
         first = _engaged_at(replies)
         np.testing.assert_allclose(first.target, q0, atol=1e-5)
@@ -294,12 +303,7 @@ def test_control_pc_script_runs_the_real_robot_command(tmp_path: Path) -> None:
     try:
         p = _connect(pc, HOME_LIKE)
         try:
-            for s in range(2, 10):
-                p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
-            p.expect(peer.init_packet(), peer.INIT_LEN)
-            for s in (11, 12):
-                p.expect(peer.cycle_packet(s, p.q, mode=peer.MODE_MONITOR), peer.SYNC_REPLY)
-            p.seq = 12
+            _rest_of_handshake(p)
             replies = p.run(1.0)
             assert all(r is not None and set(r.modes) == {peer.MODE_ABS} for r in replies)
             _check("control_pc_script", replies)
@@ -309,9 +313,4 @@ def test_control_pc_script_runs_the_real_robot_command(tmp_path: Path) -> None:
         assert {"bridge.log", "estimator.log", "controller.log"} <= logs
         assert "sim.log" not in logs
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _stop(proc)
