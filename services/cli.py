@@ -45,6 +45,11 @@ def _up(ns: argparse.Namespace) -> int:
         from services.errors import ConfigError
 
         raise ConfigError("--backend c4g-robot drives a real C4G every 2 ms: use --clock wall")
+    if ns.secure is None and not ns.insecure and ns.role == "all" and not ns.no_router:
+        from services.security import local_credentials
+
+        ns.secure = local_credentials(Path(ns.run_dir))  # made once, kept for later runs
+        print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
     service_configs = _service_configs(ns.service_config)
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -172,7 +177,11 @@ def _throw(ns: argparse.Namespace) -> int:
         explicit = ExplicitThrow(distance=ns.distance, flight_time=ns.flight_time,
                                  arrival_y=ns.arrival_y, arrival_z=ns.arrival_z,
                                  release_height=ns.release_height)
-    with zenoh.open(build_config(zenoh_args_from(ns))) as session:
+    zargs = zenoh_args_from(ns)
+    local = Path("runs/secrets/all/operator.json5")  # what `ballcatch up` made here
+    if zargs.config is None and local.is_file():
+        zargs = ZenohArgs(zargs.mode, zargs.connect, zargs.listen, local)
+    with zenoh.open(build_config(zargs)) as session:
         r = request_throw(session, Keys(ns.robot), seed=ns.seed, explicit=explicit,
                           timeout_s=ns.timeout)
     print(r.model_dump_json() if ns.json else result_line(r))
@@ -224,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--secure", type=Path, default=None, metavar="DIR",
                     help="credentials made by python -m services.security: user/password "
                     "for every session and access control on the router")
+    up.add_argument("--insecure", action="store_true",
+                    help="role all: no credentials (by default they are made once in "
+                    "RUN_DIR/secrets/ and every session logs in, under the access control)")
     up.add_argument("--robot", default="smartsix")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
     up.add_argument("--backend", choices=("mujoco", "c4g", "c4g-robot"), default="mujoco",

@@ -430,6 +430,21 @@ def generate(out: Path, roles: Iterable[str] | None = None, sec: Secrets | None 
     return folders
 
 
+LOCAL_SECRETS = "secrets"
+"""Folder of the one-machine credentials under ``ballcatch up``'s ``--run-dir``."""
+
+
+def local_credentials(run_dir: Path) -> Path:
+    """The one-machine (role ``all``) credentials in ``run_dir/secrets``, made on first use.
+
+    Returns the folder to pass as ``--secure`` (it holds ``all/``, mode 0700, files 0600).
+    """
+    out = run_dir / LOCAL_SECRETS
+    if not (out / "all" / "router.json5").is_file():
+        generate(out, ["all"])
+    return out
+
+
 def _addresses(items: list[str]) -> dict[str, tuple[str, ...]]:
     """``ROLE=IP`` flags over the defaults (a role named replaces its default)."""
     out: dict[str, tuple[str, ...]] = {}

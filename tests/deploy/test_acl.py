@@ -69,3 +69,29 @@ def test_session_without_valid_credentials_cannot_connect(secured: tuple[Path, s
         "user": "controller", "password": "not-the-password"}}}}))
     with pytest.raises(zenoh.ZError):
         zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,), config=bad)))
+
+
+def test_local_credentials_are_made_once_and_private(tmp_path: Path):
+    """``ballcatch up`` (role all) makes its credentials on first use and keeps them.
+
+    The folder is 0700, every file 0600, a second call changes nothing, and the router
+    started from them refuses a session without credentials.
+    """
+    from services.security import local_credentials
+
+    folder = local_credentials(tmp_path / "runs")
+    assert folder == tmp_path / "runs" / "secrets"
+    assert (folder / "all").stat().st_mode & 0o077 == 0
+    assert all(f.stat().st_mode & 0o077 == 0 for f in (folder / "all").iterdir())
+    before = (folder / "all" / "operator.json5").read_text()
+    assert local_credentials(tmp_path / "runs") == folder
+    assert (folder / "all" / "operator.json5").read_text() == before
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = _open_router(folder / "all", endpoint)
+    try:
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,))))
+        zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,),
+                                          config=folder / "all" / "operator.json5"))).close()
+    finally:
+        router.close()
