@@ -47,7 +47,7 @@ import os
 import secrets
 import sys
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,10 @@ LAB_ADDRESSES: dict[str, tuple[str, ...]] = {
 LEAF_OPERATOR_STREAMS = ("test/echo",)
 """Streams an operator on a leaf host (not the hub) may use across the link."""
 LOCAL_INTERFACES = ("lo",)
+OBSERVERS = ("dashboard",)
+"""Identities that only watch: the router drops what it cannot hand them at once, instead of
+waiting (a stuck observer must not stop the control chain). Each has a fixed Zenoh id,
+part of its ACL subject, so that the router can tell its face (one session at a time)."""
 TLS_FILES = ("ca.pem", "router-cert.pem", "router-key.pem")
 
 Grant = tuple[str, str, str]  # (flow, message, key expression)
@@ -188,19 +192,25 @@ class Secrets:
 
     passwords: Mapping[str, str]
     zids: Mapping[str, str]  # role -> hex Zenoh id of its router
+    client_zids: Mapping[str, str] = field(default_factory=dict)  # observer -> its Zenoh id
 
     @staticmethod
     def fresh(roles: Iterable[str]) -> Secrets:
-        """New random passwords (32 url-safe bytes) and router ids."""
+        """New random passwords (32 url-safe bytes), router and observer ids."""
         from services.launcher import SERVICE_MODULES
 
         roles = list(roles)
         names = [*SERVICE_MODULES, OPERATOR, *(router_user(r) for r in roles)]
         return Secrets(
             passwords={n: secrets.token_urlsafe(32) for n in names},
-            # 128 bits, top bit set: zenoh refuses ids written with a leading 0
-            zids={r: format(secrets.randbits(127) | 1 << 127, "032x") for r in roles},
+            zids={r: _zid() for r in roles},
+            client_zids={n: _zid() for n in OBSERVERS},
         )
+
+
+def _zid() -> str:
+    """A random Zenoh id: 128 bits, top bit set (zenoh refuses ids written with a leading 0)."""
+    return format(secrets.randbits(127) | 1 << 127, "032x")
 
 
 def _rules_of(subject: str, grants: Iterable[Grant]) -> list[dict[str, Any]]:
@@ -231,9 +241,13 @@ def access_control(role: str, sec: Secrets) -> dict[str, Any]:
     roles = _roles()
     if role not in roles:
         raise ConfigError(f"role {role!r}: expected one of {sorted(roles)}")
-    subjects: list[dict[str, Any]] = [
-        {"id": f"user-{n}", "usernames": [n], "interfaces": list(LOCAL_INTERFACES)}
-        for n in role_identities(role)]
+    subjects: list[dict[str, Any]] = []
+    for n in role_identities(role):
+        local: dict[str, Any] = {"id": f"user-{n}", "usernames": [n],
+                                 "interfaces": list(LOCAL_INTERFACES)}
+        if n in sec.client_zids:  # an observer: only with its own id (the one qos drops to)
+            local["zids"] = [sec.client_zids[n]]
+        subjects.append(local)
     for p in peers(role):
         if p not in sec.zids:
             continue
@@ -368,7 +382,22 @@ def router_config(role: str, sec: Secrets, folder: Path,
             "link": {"tls": tls_config(folder)},
         },
         "access_control": access_control(role, sec),
+        "qos": {"network": observer_qos(role, sec)},
     }
+
+
+def observer_qos(role: str, sec: Secrets) -> list[dict[str, Any]]:
+    """The router's QoS overwrite: what goes out to an observer may be dropped, never waits.
+
+    The publishers' BLOCK congestion control would make the router wait for an observer
+    whose session has stopped reading (a callback that never returns) and, through the
+    router, stall every participant; for the observers' faces it becomes DROP.
+    """
+    zids = [sec.client_zids[n] for n in role_identities(role) if n in sec.client_zids]
+    if not zids:
+        return []
+    return [{"id": "observers-drop", "zids": zids, "flows": ["egress"],
+             "messages": ["put", "delete"], "overwrite": {"congestion_control": "drop"}}]
 
 
 def relocate(conf: dict[str, Any], folder: Path) -> dict[str, Any]:
@@ -381,12 +410,15 @@ def relocate(conf: dict[str, Any], folder: Path) -> dict[str, Any]:
 
 def client_config(name: str, sec: Secrets, connect: str = DEFAULT_LISTEN) -> dict[str, Any]:
     """The client session of one identity (the launcher still passes ``--connect``)."""
-    return {
+    conf: dict[str, Any] = {
         "mode": "client",
         "connect": {"endpoints": [connect]},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"auth": {"usrpwd": {"user": name, "password": sec.passwords[name]}}},
     }
+    if name in sec.client_zids:
+        conf["id"] = sec.client_zids[name]
+    return conf
 
 
 def write_secret(path: Path, data: str | bytes) -> None:
