@@ -339,15 +339,28 @@ class LockstepMaster:
                 else:
                     raise
 
+    def _state_of(self, name: str) -> str:
+        """Why ``name`` may be silent, from a liveliness query: gone, present, or unknown.
+
+        The simulator's own token answers from inside its session; when no other token
+        comes back the query did not get through the router (stalled, or cut off), and a
+        missing token then says nothing: the participant may be slow, not gone.
+        """
+        try:
+            seen = self.alive(timeout_s=0.5)
+        except Exception:  # the cause is a detail: finding it must not fail the step
+            seen = set()
+        if not seen - {self.node.name}:
+            return ("unknown: no liveliness token came back through the router (stalled or "
+                    "cut off): slow or gone")
+        if name not in seen:
+            return "its process is gone (liveliness token lost)"
+        return ("its liveliness token is present: frozen, overloaded, cut off, or already "
+                "restarted")
+
     def _lose(self, name: str, cause: str, step: int, rnd: int, episode: int) -> None:
         """Drop ``name`` from the rounds; log, count and remember why."""
-        try:
-            gone = name not in self.alive(timeout_s=0.5)
-        except Exception:  # the cause is a detail: finding it must not fail the step
-            gone = False
-        state = ("its process is gone (liveliness token lost)" if gone else
-                 "its liveliness token is present: frozen, overloaded, cut off, or already "
-                 "restarted")
+        state = self._state_of(name)
         self.active.discard(name)
         self.lost[name] = f"{cause}; {state}"
         self.faults.append(f"lockstep participant {name!r} lost at step {step} round {rnd}: "
