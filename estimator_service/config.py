@@ -33,8 +33,16 @@ class EstimatorConfig(FrozenModel):
     drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0213  # [1/m] known / prior mean k
     drag_k_prior_std: Annotated[float, Field(gt=0.0, le=1.0)] = 0.005  # [1/m] for "estimate"
     rk4_step_s: Annotated[float, Field(gt=0.0, le=0.2)] = 0.1  # [s] drag ODE step (~1 um)
-    gn_iterations_cold: Annotated[int, Field(ge=1, le=50)] = 6  # Gauss-Newton, first solve
-    gn_iterations_warm: Annotated[int, Field(ge=1, le=50)] = 1  # Gauss-Newton, warm start
+    # --- spin (Magnus term w x v), switched on by an F-test on the fit -----------------------
+    spin: Literal["off", "auto"] = "off"  # "off": today's model exactly
+    spin_alpha: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3  # F-test level
+    spin_prior_std: Annotated[float, Field(gt=0.0, le=100.0)] = 3.0  # [1/s] per axis, w ~ 0
+    spin_min_samples: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers before the test
+    spin_test_every: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
+    # --- the least-squares fit (Levenberg-Marquardt) ----------------------------------------
+    gn_iterations_cold: Annotated[int, Field(ge=1, le=100)] = 30  # evaluations, linear start
+    gn_iterations_warm: Annotated[int, Field(ge=1, le=100)] = 3  # Gauss-Newton, warm start
+    warm_max_rms_growth: Annotated[float, Field(gt=1.0, le=100.0)] = 1.5  # keeps fitting
     # --- goal plane ---------------------------------------------------------------------
     goal_point: Vec3 = (1.0, 0.0, 0.0)  # [m] a point of the goal plane
     goal_normal: Vec3 = (1.0, 0.0, 0.0)  # [-] plane normal, towards the pitcher

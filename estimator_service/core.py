@@ -10,21 +10,23 @@ the drag ODE). ``prior_estimate`` and ``relative_to_camera`` are Appendix B.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.paper import fit_paper
-from estimator_service.ray_fit import (
-    BestFitter,
-    _batch,
+from estimator_service.propagate import (
+    EPS_K,
+    EPS_V,
+    EPS_W,
     ballistic_state,
-    ray_residuals,
+    perturbed_batch,
     rk4_grid,
     vacuum_positions,
 )
+from estimator_service.ray_fit import BestFitter, ray_residuals
 from estimator_service.rays import Observation, RayBuffer
 
 FloatArray = npt.NDArray[np.float64]
@@ -57,10 +59,15 @@ class EstimateResult:
     catch_time_std: float  # [s]
     stable_paper: bool  # successive catch points within stable_tol_m (paper 4.2)
     stable_cov: bool  # catch-point standard deviation below stable_max_std_m
+    # [1/s] (3,) Magnus term w of a = g - k |v| v + w x v (zeros: none)
+    spin: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     def predict(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Ball position [m] and velocity [m/s] at time t from this estimate's model."""
-        return ballistic_state(self.p0, self.v0, self.drag_k, self.gravity, t - self.t_ref)
+        w = self.spin if np.all(np.isfinite(self.spin)) and np.any(self.spin) else None
+        return ballistic_state(
+            self.p0, self.v0, self.drag_k, self.gravity, t - self.t_ref, w=w
+        )
 
 
 @dataclass(frozen=True)
@@ -71,7 +78,7 @@ class Crossing:
     tau: float  # [s] relative to t_ref
     point: FloatArray  # [m] (3,)
     velocity: FloatArray  # [m/s] (3,)
-    jac_p: FloatArray  # (3, 6 or 7) d p(tau) / d [p0, v0 (, k)] at fixed tau
+    jac_p: FloatArray  # (3, 6 + ...) d p(tau) / d [p0, v0 (, k) (, w)] at fixed tau
 
 
 def _no_crossing() -> Crossing:
@@ -115,15 +122,18 @@ def drag_crossing(
     horizon: float,
     h: float,
     with_k: bool = False,
+    w: FloatArray | None = None,
+    with_w: bool = False,
 ) -> Crossing:
-    """Crossing of the drag trajectory (a = g - k |v| v) with the goal plane, towards -normal.
+    """Crossing of the drag (and spin) trajectory with the goal plane, towards -normal.
 
-    The trajectory is integrated (RK4, step h) from the state's time forwards (or backwards if
-    the ball is already past the plane) until the signed distance changes sign; the root is
-    refined by Newton on single RK4 steps from the bracketing node. The sensitivity of the
-    position is from finite differences of a batch of perturbed trajectories.
+    The model is a = g - k |v| v (+ w x v). The trajectory is integrated (RK4, step h) from
+    the state's time forwards (or backwards if the ball is already past the plane) until the
+    signed distance changes sign; the root is refined by Newton on single RK4 steps from the
+    bracketing node. The sensitivity of the position is from finite differences of a batch of
+    perturbed trajectories (columns [p0, v0 (, k) (, w)]).
     """
-    P0, V0, ks = _batch(x, k, with_k)
+    P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
     f0 = float(normal @ (x[:3] - point))
     forward = f0 >= 0.0
     vac = vacuum_crossing(x, g, point, normal)
@@ -131,7 +141,7 @@ def drag_crossing(
     if forward and vac.ok and 0.0 < vac.tau < horizon:
         spans = [min(horizon, 1.3 * vac.tau + 0.1), horizon]
     for span in spans:
-        dt, PP, VV = rk4_grid(P0, V0, ks, g, span if forward else -span, h)
+        dt, PP, VV = rk4_grid(P0, V0, ks, g, span if forward else -span, h, W)
         f = (PP[0] - point) @ normal
         if forward:
             idx = np.nonzero((f[:-1] >= 0.0) & (f[1:] < 0.0))[0]
@@ -155,40 +165,41 @@ def drag_crossing(
         if delta == 0.0:
             Pd, Vd = Ps, Vs
         else:
-            _, Pg, Vg = rk4_grid(Ps, Vs, ks, g, delta, step + 1.0)
+            _, Pg, Vg = rk4_grid(Ps, Vs, ks, g, delta, step + 1.0, W)
             Pd, Vd = Pg[:, -1], Vg[:, -1]
         p, v = Pd[0], Vd[0]
         vn = float(normal @ v)
         if not vn < 0.0:
             return _no_crossing()
         delta -= float(normal @ (p - point)) / vn
-    jac = np.zeros((3, 7 if with_k else 6))
+    jac = np.zeros((3, 6 + int(with_k) + 3 * int(with_w)))
     jac[:, :3] = np.eye(3)
-    jac[:, 3:6] = ((Pd[1:4] - Pd[0]) / 1e-5).T
+    jac[:, 3:6] = ((Pd[1:4] - Pd[0]) / EPS_V).T
     if with_k:
-        jac[:, 6] = (Pd[4] - Pd[0]) / 1e-6
+        jac[:, 6] = (Pd[4] - Pd[0]) / EPS_K
+    if with_w:
+        jac[:, 6 + int(with_k) :] = ((Pd[-3:] - Pd[0]) / EPS_W).T
     return Crossing(True, tau_s + delta, p, v, jac)
 
 
 def crossing_covariance(
-    cr: Crossing, normal: FloatArray, cov: FloatArray, k_var: float = 0.0
+    cr: Crossing, normal: FloatArray, cov: FloatArray
 ) -> tuple[FloatArray, float]:
     """Covariance of the catch point (3, 3) and std of the catch time [s], by propagation.
 
     With tau* defined by n . (p(tau*) - point) = 0: d tau* = -n^T dp / (n . v) and
-    d p_c = (I - v n^T / (n . v)) dp, where dp = jac_p d[p0, v0 (, k)] (k uncorrelated).
+    d p_c = (I - v n^T / (n . v)) dp, where dp = jac_p d[p0, v0 (, k) (, w)]; ``cov`` is the
+    covariance of the parameters of jac_p's columns (its leading block when it has more).
     """
     vn = float(normal @ cr.velocity)
     proj = np.eye(3) - np.outer(cr.velocity, normal) / vn
-    J6 = cr.jac_p[:, :6]
-    Jc = proj @ J6
-    Jt = -(normal @ J6) / vn
-    cov_c = Jc @ cov @ Jc.T
-    var_t = float(Jt @ cov @ Jt)
-    if cr.jac_p.shape[1] == 7 and k_var > 0.0:
-        jk = cr.jac_p[:, 6]
-        cov_c = cov_c + k_var * np.outer(proj @ jk, proj @ jk)
-        var_t += k_var * float(normal @ jk / vn) ** 2
+    npar = cr.jac_p.shape[1]
+    Jp = cr.jac_p
+    C = cov[:npar, :npar]
+    Jc = proj @ Jp
+    Jt = -(normal @ Jp) / vn
+    cov_c = Jc @ C @ Jc.T
+    var_t = float(Jt @ C @ Jt)
     return np.asarray(0.5 * (cov_c + cov_c.T), np.float64), math.sqrt(max(var_t, 0.0))
 
 
@@ -294,14 +305,16 @@ class TrajectoryEstimator:
                 return _invalid("rays nearly parallel", "paper", n, self._g)
             e, _ = ray_residuals(buf, vacuum_positions(sol.x, self._g, buf.t - t_ref))
             rms = float(np.sqrt(np.mean(e * e)))
-            return self._finish("paper", t_ref, sol.x, 0.0, sol.cov, 0.0, rms, n)
+            return self._finish("paper", t_ref, sol.x, 0.0, None, sol.cov, (False, False), rms, n)
         if n < cfg.best_min_samples:
             return _invalid("too few samples", "best", n, self._g)
         fit = self._fitter.update(buf, self._t_release)
         if not fit.ok:
             return _invalid(fit.reason, "best", n, self._g)
         k = fit.k if cfg.drag != "off" else 0.0
-        out = self._finish("best", t_ref, fit.x, k, fit.cov, fit.k_var, fit.rms, n)
+        w = fit.w if fit.spin else None
+        cols = (cfg.drag == "estimate", fit.spin)
+        out = self._finish("best", t_ref, fit.x, k, w, fit.cov_full, cols, fit.rms, n)
         self._fitter.mark_unreliable(not out.valid)
         return out
 
@@ -311,13 +324,16 @@ class TrajectoryEstimator:
         t_ref: float,
         x: FloatArray,
         k: float,
-        cov: FloatArray,
-        k_var: float,
+        w: FloatArray | None,
+        cov_full: FloatArray,
+        cols: tuple[bool, bool],
         rms: float,
         n: int,
     ) -> EstimateResult:
+        """The catch point and its covariance; ``cols``: (k, w) are columns of ``cov_full``."""
         cfg = self.cfg
-        if k == 0.0:
+        cov = cov_full[:6, :6]
+        if k == 0.0 and w is None:
             cr = vacuum_crossing(x, self._g, self._point, self._normal)
         else:
             cr = drag_crossing(
@@ -328,7 +344,9 @@ class TrajectoryEstimator:
                 self._normal,
                 cfg.max_horizon_s,
                 cfg.rk4_step_s,
-                with_k=k_var > 0.0,
+                with_k=cols[0],
+                w=w,
+                with_w=cols[1],
             )
         if not cr.ok or not np.all(np.isfinite(cov)):
             reason = "never reaches the plane" if not cr.ok else "non-finite covariance"
@@ -336,7 +354,7 @@ class TrajectoryEstimator:
             return replace(
                 out, t_ref=t_ref, p0=x[:3], v0=x[3:], drag_k=k, cov=cov, residual_rms=rms
             )
-        cov_c, t_std = crossing_covariance(cr, self._normal, cov, k_var)
+        cov_c, t_std = crossing_covariance(cr, self._normal, cov_full)
         std_max = math.sqrt(max(float(np.linalg.eigvalsh(cov_c)[-1]), 0.0))
         valid, reason = True, ""
         if method == "best" and not std_max <= cfg.best_max_catch_std_m:
@@ -359,6 +377,7 @@ class TrajectoryEstimator:
             catch_time_std=t_std,
             stable_paper=False,
             stable_cov=valid and std_max < cfg.stable_max_std_m,
+            spin=np.zeros(3) if w is None else np.array(w),
         )
 
     def _with_stability(self, result: EstimateResult) -> EstimateResult:

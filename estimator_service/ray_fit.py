@@ -1,4 +1,4 @@
-"""The better estimator: ray-perpendicular, depth-normalised residuals and a drag-aware fit.
+"""The better estimator: ray-perpendicular, depth-normalised residuals, a fit that cannot diverge.
 
 Residual of sample i for a predicted ball position p_i = p(t_i):
 
@@ -7,16 +7,34 @@ Residual of sample i for a predicted ball position p_i = p(t_i):
 where d_i is the unit ray direction and U_i (2, 3) an orthonormal basis perpendicular to it
 (first row along the camera's x axis). U_i (p_i - c_i) are the components of the perpendicular
 distance from p_i to the ray, and dividing by the depth rho_i turns them into (tangents of) the
-angular, i.e. normalised-image, errors, which have the same noise for every sample. With rho_i
-held at the current estimate, e_i is linear in [p0, v0] for the drag-free model (Eq. (9)), so
-the first fit is a linear least squares (solved twice: unit depths, then depths from the first
-solution). The drag-aware refinement (a = g - k |v| v, k known or estimated with a prior) is a
-Gauss-Newton on the same residuals, with the trajectory from a fixed-step RK4 (the drag time
-scale 1 / (k |v|) is about 5 s, so 50 ms steps are accurate to ~1e-9 m) interpolated at the
-sample times by cubic Hermite, and the sensitivity to v0 (and k) by finite differences of a
-batch of trajectories integrated together (dp/dp0 = I exactly: the ODE does not depend on p).
+angular, i.e. normalised-image, errors, which have the same noise for every sample.
+
+The flight model (``propagate``): Eq. (9), or a = g - k |v| v with k known or estimated (the
+configured k as a Gaussian prior), plus an optional Magnus term w x v switched on by an F-test
+on the fit's residuals. The fit is ``scipy.optimize.least_squares`` (Levenberg-Marquardt) on
+the residuals in units of the image noise, with
+
+- **a data-driven start**: the paper's linear ray solve, Eq. (10)-(11), on the samples at hand
+  (in a goal frame whose x axis is the mean ray direction, so that the planes of Eq. (8) do
+  not degenerate), and its depth-normalised refinement (rows U_i [I, tau_i I] x / rho_i); the
+  one with the smaller residual starts the fit. Never a fixed throw: the prior of App. B is
+  only law (4)'s estimate before the first fit;
+- **the ball in front of the camera as a constraint**: a barrier residual
+  (d_min - rho_i)_+ / (d_min sigma) for every sample, so no accepted step puts a sample behind
+  the camera (the LM step is accepted only when the cost falls);
+- **a warm start** from the previous solution propagated to the new time, kept only while it
+  keeps fitting (residual rms within ``warm_max_rms_growth`` of the previous one and no
+  sample behind the camera); otherwise, or while the caller marks the estimate unreliable,
+  the linear start competes and the smaller cost wins.
+
 Outliers are gated: a sample whose residual exceeds ``outlier_gate_sigma`` times the noise
 (the larger of the configured pixel noise and a robust MAD estimate) is left out.
+
+Covariance: s^2 (J^T J)^-1 (priors included), with s^2 the residual variance per degree of
+freedom in units of the configured noise, floored at 1, and multiplied by (1 + r1) / (1 - r1),
+r1 the lag-1 autocorrelation of the residuals (clipped to [0, 0.9]): white noise leaves it at
+about 1, a model that is short (spin not modelled, wrong drag) leaves smooth, correlated
+residuals, and the factor is the long-run variance of such errors relative to white noise.
 """
 
 from __future__ import annotations
@@ -26,163 +44,45 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from scipy.optimize import least_squares
+from scipy.stats import f as f_dist
 
 from estimator_service.config import EstimatorConfig
-from estimator_service.paper import LinearSolution, solve_weighted
+from estimator_service.paper import LinearSolution, paper_rows, paper_weights, solve_weighted
+from estimator_service.propagate import (
+    PREDICT_STEP_S,
+    ballistic_state,
+    drag_positions,
+    drag_state_at,
+    hermite,
+    model_positions,
+    rk4_grid,
+    vacuum_positions,
+)
 from estimator_service.rays import RayBuffer
+
+__all__ = [
+    "PREDICT_STEP_S",
+    "BestFitter",
+    "RayFit",
+    "ballistic_state",
+    "drag_positions",
+    "drag_state_at",
+    "gate",
+    "hermite",
+    "linear_ray_fit",
+    "linear_start",
+    "model_positions",
+    "ray_residuals",
+    "rk4_grid",
+    "robust_sigma",
+    "vacuum_positions",
+]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-_EPS_V = 1e-5  # [m/s] finite-difference step on v0
-_EPS_K = 1e-6  # [1/m] finite-difference step on k
 _MIN_DEPTH = 0.05  # [m] depths are clipped below this
-
-
-# ---------------------------------------------------------------------------------------------
-# trajectory models
-# ---------------------------------------------------------------------------------------------
-def vacuum_positions(x: FloatArray, g: FloatArray, tau: FloatArray) -> FloatArray:
-    """Eq. (9): p(tau) = p0 + v0 tau + g tau^2 / 2 for x = [p0; v0], tau (n,) -> (n, 3)."""
-    return np.asarray(x[:3] + tau[:, None] * x[3:] + (0.5 * tau * tau)[:, None] * g, np.float64)
-
-
-def rk4_grid(
-    P0: FloatArray, V0: FloatArray, k: FloatArray, g: FloatArray, tau_end: float, h: float
-) -> tuple[float, FloatArray, FloatArray]:
-    """Integrate a batch of drag trajectories on a uniform grid from 0 to ``tau_end``.
-
-    Args:
-        P0: initial positions (B, 3) [m].
-        V0: initial velocities (B, 3) [m/s].
-        k: drag constants (B, 1) [1/m].
-        g: gravity (3,) [m/s^2].
-        tau_end: end of the grid [s] (either sign).
-        h: largest step [s].
-
-    Returns:
-        (step, P, V): the signed step [s] and positions, velocities at the m + 1 nodes,
-        each (B, m + 1, 3).
-    """
-    m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
-    dt = tau_end / m if tau_end != 0.0 else h
-    B = P0.shape[0]
-    P = np.empty((B, m + 1, 3))
-    V = np.empty((B, m + 1, 3))
-    p, v = P0, V0
-    P[:, 0], V[:, 0] = p, v
-    half = 0.5 * dt
-    for j in range(1, m + 1):
-        a1 = g - k * np.sqrt(np.einsum("bi,bi->b", v, v))[:, None] * v
-        v2 = v + half * a1
-        a2 = g - k * np.sqrt(np.einsum("bi,bi->b", v2, v2))[:, None] * v2
-        v3 = v + half * a2
-        a3 = g - k * np.sqrt(np.einsum("bi,bi->b", v3, v3))[:, None] * v3
-        v4 = v + dt * a3
-        a4 = g - k * np.sqrt(np.einsum("bi,bi->b", v4, v4))[:, None] * v4
-        p = p + (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-        v = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        P[:, j], V[:, j] = p, v
-    return dt, P, V
-
-
-def hermite(
-    dt: float, P: FloatArray, V: FloatArray, tau: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Cubic Hermite interpolation of grid trajectories at times ``tau`` (within the grid).
-
-    Args:
-        dt: signed grid step [s].
-        P: node positions (B, m + 1, 3).
-        V: node velocities (B, m + 1, 3).
-        tau: query times [s] (n,).
-
-    Returns:
-        Positions and velocities (B, n, 3).
-    """
-    m = P.shape[1] - 1
-    s = tau / dt
-    j = np.clip(np.floor(s).astype(np.int64), 0, m - 1)
-    u = (s - j)[None, :, None]
-    u2, u3 = u * u, u * u * u
-    p = (
-        (2 * u3 - 3 * u2 + 1) * P[:, j]
-        + (u3 - 2 * u2 + u) * dt * V[:, j]
-        + (-2 * u3 + 3 * u2) * P[:, j + 1]
-        + (u3 - u2) * dt * V[:, j + 1]
-    )
-    v = (
-        (6 * u2 - 6 * u) * P[:, j] / dt
-        + (3 * u2 - 4 * u + 1) * V[:, j]
-        + (-6 * u2 + 6 * u) * P[:, j + 1] / dt
-        + (3 * u2 - 2 * u) * V[:, j + 1]
-    )
-    return np.asarray(p, np.float64), np.asarray(v, np.float64)
-
-
-def _batch(x: FloatArray, k: float, with_k: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Nominal trajectory plus v0 (and k) perturbations, as one batch."""
-    B = 5 if with_k else 4
-    P0 = np.repeat(x[None, :3], B, axis=0)
-    V0 = np.repeat(x[None, 3:], B, axis=0)
-    V0[1:4] += _EPS_V * np.eye(3)
-    ks = np.full((B, 1), k)
-    if with_k:
-        ks[4, 0] += _EPS_K
-    return P0, V0, ks
-
-
-def drag_positions(
-    x: FloatArray, k: float, g: FloatArray, tau: FloatArray, h: float, with_k: bool
-) -> tuple[FloatArray, FloatArray]:
-    """Positions at ``tau`` (n,) of the drag trajectory with state x at tau = 0, and dp/dstate.
-
-    Args:
-        x: [p0; v0] at tau = 0.
-        k: drag constant [1/m].
-        g: gravity (3,).
-        tau: sample times relative to the state's time [s], all <= 0 or all >= 0.
-        h: RK4 step [s].
-        with_k: also return dp/dk.
-
-    Returns:
-        P (n, 3) and J (n, 3, 6 or 7) = d p_i / d [p0, v0 (, k)].
-    """
-    P0, V0, ks = _batch(x, k, with_k)
-    tau_end = float(tau[np.argmax(np.abs(tau))]) if tau.size else 0.0
-    dt, PP, VV = rk4_grid(P0, V0, ks, g, tau_end, h)
-    Pq, _ = hermite(dt, PP, VV, tau)
-    n = tau.size
-    J = np.zeros((n, 3, 7 if with_k else 6))
-    J[:, :, :3] = np.eye(3)
-    J[:, :, 3:6] = np.transpose((Pq[1:4] - Pq[0]) / _EPS_V, (1, 2, 0))
-    if with_k:
-        J[:, :, 6] = (Pq[4] - Pq[0]) / _EPS_K
-    return Pq[0], J
-
-
-def drag_state_at(x: FloatArray, k: float, g: FloatArray, tau: float, h: float) -> FloatArray:
-    """The state [p; v] at tau of the drag trajectory with state x at 0 (RK4, steps <= h)."""
-    _, P, V = rk4_grid(x[None, :3], x[None, 3:], np.array([[k]]), g, tau, h)
-    return np.concatenate((P[0, -1], V[0, -1]))
-
-
-PREDICT_STEP_S = 0.01  # [s] RK4 step of `ballistic_state` (what an estimate's predict uses)
-
-
-def ballistic_state(
-    p0: FloatArray, v0: FloatArray, k: float, g: FloatArray, tau: float,
-    h: float = PREDICT_STEP_S,
-) -> tuple[FloatArray, FloatArray]:
-    """Ball position [m] and velocity [m/s] at tau [s] of the flight with (p0, v0) at 0.
-
-    Eq. (9) when the drag constant k [1/m] is 0, else the drag model a = g - k |v| v (RK4,
-    steps <= h): the model of a published estimate (``p0``, ``v0`` at ``t_ref``, ``drag_k``).
-    """
-    if k == 0.0:
-        return p0 + v0 * tau + 0.5 * g * tau * tau, v0 + g * tau
-    x = drag_state_at(np.concatenate((p0, v0)), k, g, tau, h)
-    return x[:3], x[3:]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -226,6 +126,40 @@ def linear_ray_fit(
     return solve_weighted(A, rhs, np.ones(A.shape[0]), max_cond)
 
 
+def linear_start(
+    buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, cfg: EstimatorConfig
+) -> list[FloatArray]:
+    """Data-driven starting states [p0; v0] at t_ref from the inlier rays (drag-free, linear).
+
+    1. Eq. (10)-(11) (the paper's weighted pseudo-inverse) in a goal frame whose x axis is the
+       mean ray direction: the plane pair of Eq. (8) degenerates for rays perpendicular to x,
+       and rays along x are the best conditioned.
+    2. The depth-normalised rows of :func:`linear_ray_fit` with the depths of 1 (clipped at
+       ``min_depth_m``).
+
+    Returns the solutions that exist (possibly none: rays nearly parallel).
+    """
+    d_mean = np.sum(buf.d[mask], axis=0)
+    d_mean /= np.linalg.norm(d_mean)
+    helper = np.eye(3)[int(np.argmin(np.abs(d_mean)))]
+    e2 = np.cross(d_mean, helper)
+    e2 /= np.linalg.norm(e2)
+    Rm = np.vstack((d_mean, e2, np.cross(d_mean, e2)))  # rows: the rotated frame's axes
+    tau = buf.t[mask] - t_ref
+    A, b = paper_rows(tau, buf.c[mask] @ Rm.T, buf.r[mask] @ Rm.T, Rm @ g)
+    w = np.repeat(paper_weights(buf.t[mask], cfg), 2)
+    sol = solve_weighted(A, b, w, cfg.max_cond)
+    out: list[FloatArray] = []
+    if sol.ok:
+        x = np.concatenate((Rm.T @ sol.x[:3], Rm.T @ sol.x[3:]))
+        out.append(x)
+        _, rho = ray_residuals(buf, vacuum_positions(x, g, buf.t - t_ref))
+        ref = linear_ray_fit(buf, t_ref, g, np.maximum(rho, cfg.min_depth_m), mask, cfg.max_cond)
+        if ref.ok:
+            out.append(ref.x)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # the fitter
 # ---------------------------------------------------------------------------------------------
@@ -242,62 +176,159 @@ class RayFit:
     rms: float  # [-] residual rms over the inliers, normalised image units
     n_inliers: int
     cond: float
+    w: FloatArray = field(default_factory=lambda: np.zeros(3))  # [1/s] spin (Magnus) vector
+    cov_full: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))  # all params
+    spin: bool = False  # the Magnus term is in the model
+    cost: float = math.nan  # [-] sum of squared residuals, noise units (data, barrier, priors)
+    rss: float = math.nan  # [-] data part of ``cost``
+    dof: int = 0  # data residuals minus parameters
 
 
 def _fail(reason: str, cond: float = math.inf) -> RayFit:
-    return RayFit(
-        False,
-        reason,
-        np.full(6, np.nan),
-        math.nan,
-        np.full((6, 6), np.nan),
-        math.nan,
-        math.nan,
-        0,
-        cond,
-    )
+    nan6 = np.full((6, 6), np.nan)
+    return RayFit(False, reason, np.full(6, np.nan), math.nan, nan6, math.nan, math.nan, 0, cond)
+
+
+@dataclass(frozen=True)
+class _Model:
+    """Which parameters the fit has: [p0, v0] always, then k (est_k), then w (spin)."""
+
+    drag: bool  # k > 0 in the model (known or estimated)
+    est_k: bool
+    spin: bool
+
+    @property
+    def npar(self) -> int:
+        return 6 + int(self.est_k) + 3 * int(self.spin)
+
+
+class _Problem:
+    """Residuals r(theta) in noise units and their Jacobian, for ``least_squares``.
+
+    r = [e_i / sigma (inliers), barrier_i (inliers), (k - k_prior) / k_std, w / w_std].
+    """
+
+    def __init__(
+        self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
+        k_fixed: float, cfg: EstimatorConfig,
+    ) -> None:
+        self.buf, self.tau, self.g, self.mask = buf, buf.t - t_ref, g, mask
+        self.model, self.k_fixed, self.cfg = model, k_fixed, cfg
+        self.sigma = cfg.sigma_norm
+        self._key: bytes = b""
+        self._r = np.zeros(0)
+        self._J = np.zeros((0, 0))
+        self.e = np.zeros((0, 2))
+        self.rho = np.zeros(0)
+
+    def split(self, theta: FloatArray) -> tuple[FloatArray, float, FloatArray | None]:
+        """(x, k, w) of a parameter vector."""
+        m = self.model
+        k = float(theta[6]) if m.est_k else (self.k_fixed if m.drag else 0.0)
+        w = theta[6 + int(m.est_k) :][:3] if m.spin else None
+        return theta[:6], k, w
+
+    def _eval(self, theta: FloatArray) -> None:
+        key = theta.tobytes()
+        if key == self._key:
+            return
+        m, cfg, buf, mask = self.model, self.cfg, self.buf, self.mask
+        x, k, w = self.split(theta)
+        if m.drag or m.spin:
+            P, J3 = model_positions(x, k, w, self.g, self.tau, cfg.rk4_step_s, m.est_k, m.spin)
+        else:
+            P = vacuum_positions(x, self.g, self.tau)
+            J3 = np.zeros((self.tau.size, 3, 6))
+            J3[:, :, :3] = np.eye(3)
+            J3[:, :, 3:] = np.eye(3)[None] * self.tau[:, None, None]
+        dmin = max(cfg.min_depth_m, 1e-3)
+        dp = P - buf.c
+        rho_raw = np.einsum("ni,ni->n", buf.d, dp)
+        front = rho_raw >= dmin
+        rho = np.where(front, rho_raw, dmin)
+        e = np.einsum("nki,ni->nk", buf.U, dp) / rho[:, None]
+        G = (buf.U - (e * front[:, None])[:, :, None] * buf.d[:, None, :]) / rho[:, None, None]
+        Je = np.einsum("nki,nij->nkj", G, J3)[mask] / self.sigma  # (m, 2, npar)
+        pen = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
+        behind = (~front[mask])[:, None] / (dmin * self.sigma)
+        Jp = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
+        rows_r = [e[mask].reshape(-1) / self.sigma, pen]
+        rows_J = [Je.reshape(-1, m.npar), Jp]
+        if m.est_k:
+            rows_r.append(np.array([(k - cfg.drag_k) / cfg.drag_k_prior_std]))
+            rows_J.append(np.eye(1, m.npar, 6) / cfg.drag_k_prior_std)
+        if m.spin and w is not None:
+            rows_r.append(w / cfg.spin_prior_std)
+            rows_J.append(np.eye(m.npar)[6 + int(m.est_k) :] / cfg.spin_prior_std)
+        self._r = np.concatenate(rows_r)
+        self._J = np.vstack(rows_J)
+        self.e, self.rho = e, rho_raw
+        self._key = key
+
+    def fun(self, theta: FloatArray) -> FloatArray:
+        """The residual vector."""
+        self._eval(theta)
+        return self._r
+
+    def jac(self, theta: FloatArray) -> FloatArray:
+        """Its Jacobian."""
+        self._eval(theta)
+        return self._J
+
+    def n_data(self) -> int:
+        """Number of data residuals (two per inlier)."""
+        return 2 * int(self.mask.sum())
+
+
+def _autocorr_factor(e: FloatArray) -> float:
+    """(1 + r1) / (1 - r1) with r1 the lag-1 autocorrelation of the residuals, r1 in [0, 0.9]."""
+    if e.shape[0] < 4:
+        return 1.0
+    num = float(np.sum(e[1:] * e[:-1]))
+    den = float(np.sum(e * e))
+    r1 = min(max(num / den if den > 0.0 else 0.0, 0.0), 0.9)
+    return (1.0 + r1) / (1.0 - r1)
 
 
 @dataclass
 class BestFitter:
-    """Stateful (warm-started) ray fit; ``update`` after every new sample of the buffer.
-
-    Cold start (first solve, or after a failure): the prior of Appendix B (the mean throw,
-    released at ``t_release``, by default the first sample's time) propagated to t_ref and moved
-    onto the newest ray at the prior's range, then ``gn_iterations_cold`` Gauss-Newton steps.
-    (A linear fit with unit or frozen depths is not used to start: with a nearly static camera
-    it is drawn to the degenerate trajectory through the camera centre, whose perpendicular
-    distances are small; the angular residuals with the depth re-evaluated at every step are
-    not.) Warm start: the previous solution propagated to the new t_ref, then
-    ``gn_iterations_warm`` steps, more (up to the cold count) while the step is large compared
-    with the state's standard deviation.
-    """
+    """Stateful ray fit; ``update`` after every new sample of the buffer (see the module doc)."""
 
     cfg: EstimatorConfig
-    _x: FloatArray | None = None
+    _theta: FloatArray | None = None  # the previous good solution (all parameters)
+    _model: _Model | None = None
     _k: float = 0.0
     _t_ref: float = 0.0
+    _prev_rms_sig: float = 1.0  # [-] the previous solution's residual rms, noise units
     _mask: BoolArray = field(default_factory=lambda: np.ones(0, dtype=bool))
     _last_e: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # last residuals
-    _last_step_big: bool = False
+    _spin_on: bool = False  # the F-test switched the Magnus term on for this throw
+    _since_spin_test: int = 0
     _unreliable: bool = False  # the last solution was judged unusable by the caller
+    n_cold: int = 0  # cold (linear) starts so far
+    n_warm_rejected: int = 0  # warm solutions that no longer fitted
 
     def reset(self) -> None:
-        """Forget the warm start and the outlier flags."""
-        self._x = None
+        """Forget the warm start, the spin selection and the outlier flags."""
+        self._theta = None
+        self._model = None
         self._mask = np.ones(0, dtype=bool)
         self._unreliable = False
+        self._spin_on = False
+        self._since_spin_test = 0
+        self._prev_rms_sig = 1.0
 
     def mark_unreliable(self, flag: bool) -> None:
         """Tell the fitter whether its last solution was usable (e.g. catch point uncertain).
 
-        While it is not, every update also re-starts from the prior and keeps the solution
-        with the smaller residual, so a warm start cannot stay in a wrong basin.
+        While it is not, every update also starts from the linear solve and keeps the solution
+        with the smaller cost, so a warm start cannot stay in a wrong basin.
         """
         self._unreliable = flag
 
-    def _drag_on(self) -> bool:
-        return self.cfg.drag != "off"
+    def _base_model(self, spin: bool) -> _Model:
+        drag = self.cfg.drag != "off"
+        return _Model(drag=drag, est_k=self.cfg.drag == "estimate", spin=spin)
 
     def _grow_mask(self, n: int) -> BoolArray:
         if self._mask.size > n:  # oldest samples were dropped from the buffer
@@ -311,7 +342,8 @@ class BestFitter:
 
         Args:
             buf: the rays of the throw.
-            t_release: release time for the cold-start prior [s] (default: first sample).
+            t_release: release time (unused by the fit: the start is data-driven; kept for
+                callers).
         """
         cfg = self.cfg
         g = np.asarray(cfg.gravity, np.float64)
@@ -319,135 +351,220 @@ class BestFitter:
         mask = self._grow_mask(buf.n)
         if int(mask.sum()) < 4:
             mask[:] = True
-        x0 = self._warm_start(t_ref, g)
+        model = self._base_model(self._spin_on)
         fit: RayFit | None = None
-        if x0 is not None:
-            fit = self._iterate(buf, t_ref, g, x0, mask, cfg.gn_iterations_warm)
-            extra = cfg.gn_iterations_cold - cfg.gn_iterations_warm
-            while fit.ok and self._last_step_big and extra > 0:
-                fit = self._iterate(buf, t_ref, g, fit.x, mask, 1)
-                extra -= 1
-        if fit is None or not fit.ok or self._unreliable:
-            # cold start from the prior; while the warm solution is unreliable both compete
-            warm, warm_e = fit, self._last_e
-            self._k = cfg.drag_k
-            x0 = self._prior_start(
-                buf, t_ref, g, float(buf.t[0]) if t_release is None else t_release
-            )
-            fit = self._iterate(buf, t_ref, g, x0, mask, cfg.gn_iterations_cold)
-            if warm is not None and warm.ok and (not fit.ok or warm.rms <= fit.rms):
-                fit, self._last_e = warm, warm_e
+        theta_w = self._warm_theta(t_ref, g)
+        if theta_w is not None and self._model is not None:
+            fit = self._step(buf, t_ref, g, mask, self._model, theta_w)
+            if not self._keeps_fitting(fit):
+                self.n_warm_rejected += 1
+                fit = None
+        if fit is None or self._unreliable:
+            cold = self._cold(buf, t_ref, g, mask, model)
+            if fit is None or (cold.ok and cold.cost < fit.cost):
+                fit = cold
         if fit.ok:
-            e_all = self._last_e
-            sigma = robust_sigma(e_all, mask, cfg.sigma_norm)
-            new_mask = gate(e_all, sigma, cfg.outlier_gate_sigma)
-            if int(new_mask.sum()) >= max(4, mask.size // 2) and not np.array_equal(new_mask, mask):
-                self._mask = new_mask
-                fit = self._iterate(buf, t_ref, g, fit.x, new_mask, 1)
+            fit = self._regate(buf, t_ref, g, fit)
+        if fit.ok and cfg.spin == "auto" and not fit.spin:
+            fit = self._spin_test(buf, t_ref, g, fit)
         if fit.ok:
-            self._x, self._k, self._t_ref = fit.x, fit.k, t_ref
+            self._theta = self._pack(fit)
+            self._model = self._base_model(fit.spin)
+            self._k, self._t_ref = fit.k, t_ref
+            self._prev_rms_sig = max(math.sqrt(fit.rss / max(fit.dof, 1)), 1.0)
         else:
-            self._x = None
+            self._theta = None
+            self._model = None
         return fit
 
-    def _warm_start(self, t_ref: float, g: FloatArray) -> FloatArray | None:
-        if self._x is None:
+    # ------------------------------------------------------------------------------------
+    def _pack(self, fit: RayFit) -> FloatArray:
+        parts = [fit.x]
+        if self.cfg.drag == "estimate":
+            parts.append(np.array([fit.k]))
+        if fit.spin:
+            parts.append(fit.w)
+        return np.concatenate(parts)
+
+    def _warm_theta(self, t_ref: float, g: FloatArray) -> FloatArray | None:
+        if self._theta is None or self._model is None:
             return None
+        m = self._model
         dt = t_ref - self._t_ref
-        if self._drag_on():
-            return drag_state_at(self._x, self._k, g, dt, self.cfg.rk4_step_s)
-        x = self._x
-        return np.concatenate((x[:3] + dt * x[3:] + 0.5 * dt * dt * g, x[3:] + dt * g))
+        w = self._theta[6 + int(m.est_k) :][:3] if m.spin else None
+        k = self._k if m.drag else 0.0
+        x = drag_state_at(self._theta[:6], k, g, dt, self.cfg.rk4_step_s, w)
+        return np.concatenate((x, self._theta[6:]))
 
-    def _prior_start(
-        self, buf: RayBuffer, t_ref: float, g: FloatArray, t_release: float
-    ) -> FloatArray:
-        """The mean throw at t_ref, moved onto the newest ray at the same range."""
+    def _keeps_fitting(self, fit: RayFit) -> bool:
+        """The warm solution still fits: residual rms within the allowed growth."""
+        if not fit.ok:
+            return False
+        rms_sig = math.sqrt(fit.rss / max(fit.dof, 1))
+        return rms_sig <= self.cfg.warm_max_rms_growth * self._prev_rms_sig
+
+    def _cold(
+        self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model
+    ) -> RayFit:
+        """Start from the linear solves (the one with the smaller cost under the model)."""
+        self.n_cold += 1
+        starts = linear_start(buf, t_ref, g, mask, self.cfg)
+        if not starts:
+            return _fail("rays nearly parallel")
+        prob = _Problem(buf, t_ref, g, mask, model, self.cfg.drag_k, self.cfg)
+        extra = []
+        if model.est_k:
+            extra.append(np.array([self.cfg.drag_k]))
+        if model.spin:
+            extra.append(np.zeros(3))
+        thetas = [np.concatenate([x, *extra]) for x in starts]
+        costs = [float(np.sum(prob.fun(th) ** 2)) for th in thetas]
+        best = thetas[int(np.argmin(costs))]
+        return self._solve(buf, t_ref, g, mask, model, best, self.cfg.gn_iterations_cold)
+
+    def _regate(self, buf: RayBuffer, t_ref: float, g: FloatArray, fit: RayFit) -> RayFit:
+        """Outlier gate on the residuals of ``fit``; re-fit once when the inlier set changes."""
         cfg = self.cfg
-        x = np.concatenate((np.asarray(cfg.prior_release_pos), np.asarray(cfg.prior_release_vel)))
-        dt = t_ref - t_release
-        if dt != 0.0:
-            x = drag_state_at(x, cfg.drag_k if self._drag_on() else 0.0, g, dt, cfg.rk4_step_s)
-        c, d = buf.c[-1], buf.d[-1]
-        rng = max(float(np.linalg.norm(x[:3] - c)), 0.5)
-        return np.concatenate((c + rng * d, x[3:]))
+        mask = self._mask
+        sigma = robust_sigma(self._last_e, mask, cfg.sigma_norm)
+        new_mask = gate(self._last_e, sigma, cfg.outlier_gate_sigma)
+        if int(new_mask.sum()) >= max(4, mask.size // 2) and not np.array_equal(new_mask, mask):
+            self._mask = new_mask
+            model = self._base_model(fit.spin)
+            refit = self._step(buf, t_ref, g, new_mask, model, self._pack(fit))
+            if refit.ok:
+                return refit
+        return fit
 
-    def _iterate(
+    def _spin_test(self, buf: RayBuffer, t_ref: float, g: FloatArray, fit: RayFit) -> RayFit:
+        """F-test of the Magnus term: switch it on when it lowers the residual significantly.
+
+        F = ((RSS_0 - RSS_1) / 3) / (RSS_1 / dof_1), against the F(3, dof_1) quantile at
+        ``1 - spin_alpha``; tested every ``spin_test_every`` updates from
+        ``spin_min_samples`` inliers on. Once on it stays on for the throw.
+        """
+        cfg = self.cfg
+        self._since_spin_test += 1
+        if fit.n_inliers < cfg.spin_min_samples or self._since_spin_test < cfg.spin_test_every:
+            return fit
+        self._since_spin_test = 0
+        model = self._base_model(True)
+        theta = np.concatenate((self._pack(fit), np.zeros(3)))
+        sp = self._solve(buf, t_ref, g, self._mask, model, theta, cfg.gn_iterations_cold)
+        if not sp.ok or sp.dof <= 0 or not sp.rss > 0.0:
+            return fit
+        f_stat = ((fit.rss - sp.rss) / 3.0) / (sp.rss / sp.dof)
+        f_crit = float(f_dist.isf(cfg.spin_alpha, 3, sp.dof))
+        if f_stat > f_crit:
+            self._spin_on = True
+            return sp
+        return fit
+
+    def _solve(
         self,
         buf: RayBuffer,
         t_ref: float,
         g: FloatArray,
-        x0: FloatArray,
         mask: BoolArray,
+        model: _Model,
+        theta0: FloatArray,
         iters: int,
     ) -> RayFit:
-        """Gauss-Newton iterations (one linear solve each); covariance at the last Jacobian.
+        """Levenberg-Marquardt (``least_squares``) from theta0; covariance at the solution."""
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
+        if not np.all(np.isfinite(prob.fun(theta0))):
+            return _fail("non-finite fit")
+        try:
+            sol = least_squares(
+                prob.fun, theta0, jac=prob.jac, method="lm", x_scale="jac",
+                max_nfev=iters + 1, ftol=1e-10, xtol=1e-10, gtol=1e-12,
+            )
+        except (ValueError, np.linalg.LinAlgError):
+            return _fail("non-finite fit")
+        theta = np.asarray(sol.x, np.float64)
+        if model.est_k and theta[6] < 0.0:  # unphysical: k at its bound, 0
+            theta[6] = 0.0
+        if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
+            return _fail("non-finite fit")
+        r = prob.fun(theta)
+        return self._finish(prob, theta, r, prob.jac(theta), prob.e, prob.rho)
 
-        Residuals e_i = U_i (p_i - c_i) / rho_i with rho_i = d_i . (p_i - c_i); their Jacobian
-        (U_i - e_i d_i^T) dp_i / rho_i includes the depth's derivative. The covariance is
-        s^2 (J^T J)^-1 with s^2 the residual variance, floored at the configured image noise.
+    def _step(
+        self,
+        buf: RayBuffer,
+        t_ref: float,
+        g: FloatArray,
+        mask: BoolArray,
+        model: _Model,
+        theta0: FloatArray,
+    ) -> RayFit:
+        """Warm update: Gauss-Newton steps (one, more while the step exceeds one sigma).
+
+        The residuals after the last step are its linearisation (no further model
+        evaluation): the warm start is next to the solution, and the next update evaluates
+        the model at this one. Up to ``gn_iterations_warm`` steps.
         """
         cfg = self.cfg
-        tau = buf.t - t_ref
-        estimate_k = cfg.drag == "estimate"
-        x = x0.copy()
-        k = self._k if self._drag_on() else 0.0
-        npar = 7 if estimate_k else 6
-        cov = np.full((6, 6), np.nan)
-        k_var = 0.0
-        cond = math.inf
-        for _ in range(iters):
-            if self._drag_on():
-                P, J3 = drag_positions(x, k, g, tau, cfg.rk4_step_s, estimate_k)
-            else:
-                P = vacuum_positions(x, g, tau)
-                J3 = np.zeros((tau.size, 3, 6))
-                J3[:, :, :3] = np.eye(3)
-                J3[:, :, 3:] = np.eye(3)[None] * tau[:, None, None]
-            dp = P - buf.c
-            rho_raw = np.einsum("ni,ni->n", buf.d, dp)
-            if float(np.min(rho_raw[mask])) < cfg.min_depth_m:
-                return _fail("fit diverged (ball behind the camera)")
-            rho = rho_raw
-            e = np.einsum("nki,ni->nk", buf.U, dp) / rho[:, None]
-            G = (buf.U - e[:, :, None] * buf.d[:, None, :]) / rho[:, None, None]  # (n, 2, 3)
-            J = np.einsum("nki,nij->nkj", G, J3)  # (n, 2, npar)
-            Jm = J[mask].reshape(-1, npar)
-            em = e[mask].reshape(-1)
-            if estimate_k:  # prior on k, in the residuals' noise units
-                wk = cfg.sigma_norm / cfg.drag_k_prior_std
-                Jm = np.vstack((Jm, np.eye(1, npar, 6) * wk))
-                em = np.concatenate((em, [(k - cfg.drag_k) * wk]))
-            scale = np.sqrt(np.einsum("ij,ij->j", Jm, Jm))
-            if not np.all(np.isfinite(Jm)) or not np.all(scale > 0.0):
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg)
+        theta = theta0
+        r = J = np.zeros(0)
+        e, rho = prob.e, prob.rho
+        for _ in range(cfg.gn_iterations_warm):
+            r, J = prob.fun(theta), prob.jac(theta)
+            e, rho = prob.e, prob.rho
+            if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
                 return _fail("non-finite fit")
-            Js = Jm / scale
-            H = Js.T @ Js
-            try:
-                lam, Q = np.linalg.eigh(H)
-            except np.linalg.LinAlgError:
-                return _fail("rays nearly parallel")
-            cond = math.sqrt(float(lam[-1] / lam[0])) if lam[0] > 0.0 else math.inf
-            if not cond <= cfg.max_cond:
-                return _fail("rays nearly parallel", cond)
-            Hinv = (Q / lam) @ Q.T
-            step_s = -(Hinv @ (Js.T @ em))
-            step = step_s / scale
-            x = x + step[:6]
-            if not np.all(np.isfinite(x)) or float(np.max(np.abs(x))) > 1e4:
-                return _fail("non-finite fit")
-            if estimate_k:
-                k = max(0.0, k + float(step[6]))
-            res = em + Jm @ step  # linearised residuals after the step
-            dof = max(res.size - npar, 1)
-            s2 = max(float(res @ res) / dof, cfg.sigma_norm**2)
-            cov_full = s2 * Hinv / np.outer(scale, scale)
-            cov = cov_full[:6, :6]
-            k_var = float(cov_full[6, 6]) if estimate_k else 0.0
-            self._last_e = e + (J @ step).reshape(e.shape)
-            self._last_step_big = float(step_s @ (H @ step_s)) / s2 > 1.0  # Mahalanobis^2 > 1
-        if not np.all(np.isfinite(x)):
+            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+            theta = theta + step
+            Js = J @ step
+            r = r + Js
+            nd = prob.n_data()
+            e = e.copy()
+            e[mask] += (Js[:nd] * prob.sigma).reshape(-1, 2)  # outliers keep theirs
+            if float(Js @ Js) <= max(float(r[:nd] @ r[:nd]) / max(nd - model.npar, 1), 1.0):
+                break  # the step is within one sigma (Mahalanobis^2 < 1)
+        if model.est_k and theta[6] < 0.0:
+            theta[6] = 0.0
+        if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
             return _fail("non-finite fit")
-        r_in = self._last_e[mask]
-        rms = float(np.sqrt(np.mean(r_in * r_in))) if r_in.size else math.nan
-        return RayFit(True, "", x, k, cov, k_var, rms, int(mask.sum()), cond)
+        return self._finish(prob, theta, r, J, e, rho)
+
+    def _k_fixed(self) -> float:
+        return self.cfg.drag_k if self.cfg.drag != "off" else 0.0
+
+    def _finish(
+        self, prob: _Problem, theta: FloatArray, r: FloatArray, J: FloatArray,
+        e: FloatArray, rho: FloatArray,
+    ) -> RayFit:
+        """RayFit from residuals r and Jacobian J at theta (e: per-sample residuals)."""
+        model, cfg, mask = prob.model, self.cfg, prob.mask
+        if float(np.min(rho[mask])) < cfg.min_depth_m:
+            return _fail("fit diverged (ball behind the camera)")
+        scale = np.sqrt(np.einsum("ij,ij->j", J, J))
+        if not np.all(np.isfinite(J)) or not np.all(scale > 0.0):
+            return _fail("non-finite fit")
+        Js = J / scale
+        try:
+            lam, Q = np.linalg.eigh(Js.T @ Js)
+        except np.linalg.LinAlgError:
+            return _fail("rays nearly parallel")
+        cond = math.sqrt(float(lam[-1] / lam[0])) if lam[0] > 0.0 else math.inf
+        if not cond <= cfg.max_cond:
+            return _fail("rays nearly parallel", cond)
+        Hinv = (Q / lam) @ Q.T / np.outer(scale, scale)
+        nd = prob.n_data()
+        rss = float(r[:nd] @ r[:nd])
+        dof = max(nd - model.npar, 1)
+        e_in = e[mask]
+        s2 = max(rss / dof, 1.0) * _autocorr_factor(e_in)
+        cov_full = s2 * Hinv
+        x, k, w = prob.split(theta)
+        self._last_e = e
+        rms = float(np.sqrt(np.mean(e_in * e_in))) if e_in.size else math.nan
+        return RayFit(
+            ok=True, reason="", x=np.array(x), k=k, cov=cov_full[:6, :6],
+            k_var=float(cov_full[6, 6]) if model.est_k else 0.0, rms=rms,
+            n_inliers=int(mask.sum()), cond=cond,
+            w=np.zeros(3) if w is None else np.array(w), cov_full=cov_full, spin=model.spin,
+            cost=float(r @ r), rss=rss, dof=dof,
+        )

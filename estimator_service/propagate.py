@@ -1,0 +1,236 @@
+"""Flight models of the estimator: Eq. (9), quadratic drag and an optional Magnus (spin) term.
+
+The models, for the ball's state [p; v] (world frame):
+
+- Eq. (9), drag-free: p(tau) = p0 + v0 tau + g tau^2 / 2 (closed form);
+- drag and spin: a = g - k |v| v + w x v, with k [1/m] the drag constant and w [1/s] the
+  spin vector scaled by the Magnus coefficient (w = k_m omega). w = 0 is the drag model of
+  today's fit, and k = 0, w = 0 is Eq. (9) exactly (the closed form is used then).
+
+Integration is fixed-step RK4 on a uniform grid (the drag time scale 1 / (k |v|) is about 5 s
+for the handball, 0.3 s for a table-tennis ball; callers pick the step), interpolated at the
+sample times by cubic Hermite. Sensitivities are by finite differences of a batch of
+trajectories integrated together (dp/dp0 = I exactly: the ODE does not depend on p).
+
+At tau = 0 every propagator returns the starting state exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+EPS_V = 1e-5  # [m/s] finite-difference step on v0
+EPS_K = 1e-6  # [1/m] finite-difference step on k
+EPS_W = 1e-5  # [1/s] finite-difference step on w
+PREDICT_STEP_S = 0.01  # [s] RK4 step of `ballistic_state` (what an estimate's predict uses)
+
+
+def vacuum_positions(x: FloatArray, g: FloatArray, tau: FloatArray) -> FloatArray:
+    """Eq. (9): p(tau) = p0 + v0 tau + g tau^2 / 2 for x = [p0; v0], tau (n,) -> (n, 3)."""
+    return np.asarray(x[:3] + tau[:, None] * x[3:] + (0.5 * tau * tau)[:, None] * g, np.float64)
+
+
+def _accel(v: FloatArray, k: FloatArray, W: FloatArray | None, g: FloatArray) -> FloatArray:
+    """Acceleration g - k |v| v (+ w x v) for a batch: v (B, 3), k (B, 1), W (B, 3) or None."""
+    a = g - k * np.sqrt(np.einsum("bi,bi->b", v, v))[:, None] * v
+    if W is None:
+        return np.asarray(a, np.float64)
+    cross = np.empty_like(v)
+    cross[:, 0] = W[:, 1] * v[:, 2] - W[:, 2] * v[:, 1]
+    cross[:, 1] = W[:, 2] * v[:, 0] - W[:, 0] * v[:, 2]
+    cross[:, 2] = W[:, 0] * v[:, 1] - W[:, 1] * v[:, 0]
+    return np.asarray(a + cross, np.float64)
+
+
+def rk4_grid(
+    P0: FloatArray,
+    V0: FloatArray,
+    k: FloatArray,
+    g: FloatArray,
+    tau_end: float,
+    h: float,
+    W: FloatArray | None = None,
+) -> tuple[float, FloatArray, FloatArray]:
+    """Integrate a batch of drag (and spin) trajectories on a uniform grid from 0 to tau_end.
+
+    Args:
+        P0: initial positions (B, 3) [m].
+        V0: initial velocities (B, 3) [m/s].
+        k: drag constants (B, 1) [1/m].
+        g: gravity (3,) [m/s^2].
+        tau_end: end of the grid [s] (either sign; 0 gives a zero step, both nodes the start).
+        h: largest step [s].
+        W: spin vectors (B, 3) [1/s], or None for no Magnus term.
+
+    Returns:
+        (step, P, V): the signed step [s] and positions, velocities at the m + 1 nodes,
+        each (B, m + 1, 3).
+    """
+    m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
+    dt = tau_end / m
+    B = P0.shape[0]
+    P = np.empty((B, m + 1, 3))
+    V = np.empty((B, m + 1, 3))
+    p, v = P0, V0
+    P[:, 0], V[:, 0] = p, v
+    half = 0.5 * dt
+    for j in range(1, m + 1):
+        a1 = _accel(v, k, W, g)
+        v2 = v + half * a1
+        a2 = _accel(v2, k, W, g)
+        v3 = v + half * a2
+        a3 = _accel(v3, k, W, g)
+        v4 = v + dt * a3
+        a4 = _accel(v4, k, W, g)
+        p = p + (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        v = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        P[:, j], V[:, j] = p, v
+    return dt, P, V
+
+
+def hermite(
+    dt: float, P: FloatArray, V: FloatArray, tau: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Cubic Hermite interpolation of grid trajectories at times ``tau`` (within the grid).
+
+    Args:
+        dt: signed grid step [s] (0: a grid of the start only, every query gets node 0).
+        P: node positions (B, m + 1, 3).
+        V: node velocities (B, m + 1, 3).
+        tau: query times [s] (n,).
+
+    Returns:
+        Positions and velocities (B, n, 3).
+    """
+    if dt == 0.0:
+        idx = np.zeros(tau.size, dtype=np.int64)
+        return np.asarray(P[:, idx], np.float64), np.asarray(V[:, idx], np.float64)
+    m = P.shape[1] - 1
+    s = tau / dt
+    j = np.clip(np.floor(s).astype(np.int64), 0, m - 1)
+    u = (s - j)[None, :, None]
+    u2, u3 = u * u, u * u * u
+    p = (
+        (2 * u3 - 3 * u2 + 1) * P[:, j]
+        + (u3 - 2 * u2 + u) * dt * V[:, j]
+        + (-2 * u3 + 3 * u2) * P[:, j + 1]
+        + (u3 - u2) * dt * V[:, j + 1]
+    )
+    v = (
+        (6 * u2 - 6 * u) * P[:, j] / dt
+        + (3 * u2 - 4 * u + 1) * V[:, j]
+        + (-6 * u2 + 6 * u) * P[:, j + 1] / dt
+        + (3 * u2 - 2 * u) * V[:, j + 1]
+    )
+    return np.asarray(p, np.float64), np.asarray(v, np.float64)
+
+
+def perturbed_batch(
+    x: FloatArray, k: float, w: FloatArray | None, with_k: bool, with_w: bool
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
+    """Nominal trajectory plus v0 (, k) (, w) perturbations, as one batch.
+
+    Rows: 0 nominal, 1-3 v0 + EPS_V e_j, then k + EPS_K (with_k), then w + EPS_W e_j (with_w).
+    """
+    B = 4 + int(with_k) + 3 * int(with_w)
+    P0 = np.repeat(x[None, :3], B, axis=0)
+    V0 = np.repeat(x[None, 3:6], B, axis=0)
+    V0[1:4] += EPS_V * np.eye(3)
+    ks = np.full((B, 1), k)
+    if with_k:
+        ks[4, 0] += EPS_K
+    W = None
+    if w is not None or with_w:
+        W = np.repeat(np.zeros((1, 3)) if w is None else w[None, :], B, axis=0)
+        if with_w:
+            W[B - 3 :] += EPS_W * np.eye(3)
+    return P0, V0, ks, W
+
+
+def model_positions(
+    x: FloatArray,
+    k: float,
+    w: FloatArray | None,
+    g: FloatArray,
+    tau: FloatArray,
+    h: float,
+    with_k: bool,
+    with_w: bool,
+) -> tuple[FloatArray, FloatArray]:
+    """Positions at ``tau`` (n,) of the flight with state x at tau = 0, and d p / d parameters.
+
+    Args:
+        x: [p0; v0] at tau = 0.
+        k: drag constant [1/m].
+        w: spin vector [1/s] (3,) or None (no Magnus term).
+        g: gravity (3,).
+        tau: sample times relative to the state's time [s], all <= 0 or all >= 0.
+        h: RK4 step [s].
+        with_k: also return dp/dk.
+        with_w: also return dp/dw.
+
+    Returns:
+        P (n, 3) and J (n, 3, 6 + with_k + 3 with_w) = d p_i / d [p0, v0 (, k) (, w)].
+    """
+    P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
+    tau_end = float(tau[np.argmax(np.abs(tau))]) if tau.size else 0.0
+    dt, PP, VV = rk4_grid(P0, V0, ks, g, tau_end, h, W)
+    Pq, _ = hermite(dt, PP, VV, tau)
+    n = tau.size
+    npar = 6 + int(with_k) + 3 * int(with_w)
+    J = np.zeros((n, 3, npar))
+    J[:, :, :3] = np.eye(3)
+    J[:, :, 3:6] = np.transpose((Pq[1:4] - Pq[0]) / EPS_V, (1, 2, 0))
+    col = 6
+    if with_k:
+        J[:, :, 6] = (Pq[4] - Pq[0]) / EPS_K
+        col = 7
+    if with_w:
+        b = Pq.shape[0] - 3
+        J[:, :, col : col + 3] = np.transpose((Pq[b:] - Pq[0]) / EPS_W, (1, 2, 0))
+    return Pq[0], J
+
+
+def drag_positions(
+    x: FloatArray, k: float, g: FloatArray, tau: FloatArray, h: float, with_k: bool
+) -> tuple[FloatArray, FloatArray]:
+    """The drag model (no spin) of :func:`model_positions`: P (n, 3), J (n, 3, 6 or 7)."""
+    return model_positions(x, k, None, g, tau, h, with_k, False)
+
+
+def drag_state_at(
+    x: FloatArray, k: float, g: FloatArray, tau: float, h: float, w: FloatArray | None = None
+) -> FloatArray:
+    """The state [p; v] at tau of the flight with state x at 0 (RK4, steps <= h); x at tau = 0."""
+    if tau == 0.0:
+        return np.array(x[:6], np.float64)
+    W = None if w is None else np.asarray(w, np.float64)[None, :]
+    _, P, V = rk4_grid(x[None, :3], x[None, 3:6], np.array([[k]]), g, tau, h, W)
+    return np.concatenate((P[0, -1], V[0, -1]))
+
+
+def ballistic_state(
+    p0: FloatArray,
+    v0: FloatArray,
+    k: float,
+    g: FloatArray,
+    tau: float,
+    h: float = PREDICT_STEP_S,
+    w: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Ball position [m] and velocity [m/s] at tau [s] of the flight with (p0, v0) at 0.
+
+    Eq. (9) when the drag constant k [1/m] is 0 and there is no spin, else the model
+    a = g - k |v| v (+ w x v) (RK4, steps <= h): the model of a published estimate (``p0``,
+    ``v0`` at ``t_ref``, ``drag_k``). At tau = 0 it returns (p0, v0) exactly.
+    """
+    no_spin = w is None or not np.any(w)
+    if k == 0.0 and no_spin:
+        return p0 + v0 * tau + 0.5 * g * tau * tau, v0 + g * tau
+    x = drag_state_at(np.concatenate((p0, v0)), k, g, tau, h, None if no_spin else w)
+    return x[:3], x[3:]
