@@ -312,8 +312,8 @@ class TrajectoryEstimator:
         if not fit.ok:
             return _invalid(fit.reason, "best", n, self._g)
         k = fit.k if cfg.drag != "off" else 0.0
-        w = fit.w if fit.spin else None
-        cols = (cfg.drag == "estimate", fit.spin)
+        w = fit.w if fit.w_cols else None
+        cols = (fit.k_col, fit.w_cols)
         out = self._finish("best", t_ref, fit.x, k, w, fit.cov_full, cols, fit.rms, n)
         self._fitter.mark_unreliable(not out.valid)
         return out

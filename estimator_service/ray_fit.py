@@ -178,7 +178,9 @@ class RayFit:
     cond: float
     w: FloatArray = field(default_factory=lambda: np.zeros(3))  # [1/s] spin (Magnus) vector
     cov_full: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))  # all params
-    spin: bool = False  # the Magnus term is in the model
+    spin: bool = False  # the Magnus term is fitted (F-test passed)
+    k_col: bool = False  # k is a column of cov_full (index 6)
+    w_cols: bool = False  # w is in cov_full (last 3): fitted, or considered at w = 0
     cost: float = math.nan  # [-] sum of squared residuals, noise units (data, barrier, priors)
     rss: float = math.nan  # [-] data part of ``cost``
     dof: int = 0  # data residuals minus parameters
@@ -191,15 +193,27 @@ def _fail(reason: str, cond: float = math.inf) -> RayFit:
 
 @dataclass(frozen=True)
 class _Model:
-    """Which parameters the fit has: [p0, v0] always, then k (est_k), then w (spin)."""
+    """The parameters: [p0, v0] always, then k (est_k), then w (w_cols).
+
+    With ``w_cols`` and not ``spin`` w is held at 0 but kept as a *considered* parameter:
+    its prior enters the covariance (the catch point's uncertainty allows for an undetected
+    spin), not the solution.
+    """
 
     drag: bool  # k > 0 in the model (known or estimated)
     est_k: bool
-    spin: bool
+    spin: bool  # w fitted
+    w_cols: bool  # w in the parameter vector (fitted or considered)
 
     @property
     def npar(self) -> int:
-        return 6 + int(self.est_k) + 3 * int(self.spin)
+        return 6 + int(self.est_k) + 3 * int(self.w_cols)
+
+    @property
+    def free(self) -> npt.NDArray[np.int64]:
+        """Indices of the fitted parameters."""
+        n = 6 + int(self.est_k) + (3 if self.spin else 0)
+        return np.arange(n)
 
 
 class _Problem:
@@ -225,7 +239,7 @@ class _Problem:
         """(x, k, w) of a parameter vector."""
         m = self.model
         k = float(theta[6]) if m.est_k else (self.k_fixed if m.drag else 0.0)
-        w = theta[6 + int(m.est_k) :][:3] if m.spin else None
+        w = theta[6 + int(m.est_k) :][:3] if m.w_cols else None
         return theta[:6], k, w
 
     def _eval(self, theta: FloatArray) -> None:
@@ -234,8 +248,10 @@ class _Problem:
             return
         m, cfg, buf, mask = self.model, self.cfg, self.buf, self.mask
         x, k, w = self.split(theta)
-        if m.drag or m.spin:
-            P, J3 = model_positions(x, k, w, self.g, self.tau, cfg.rk4_step_s, m.est_k, m.spin)
+        if m.drag or m.w_cols:
+            P, J3 = model_positions(
+                x, k, w, self.g, self.tau, cfg.rk4_step_s, m.est_k, m.w_cols
+            )
         else:
             P = vacuum_positions(x, self.g, self.tau)
             J3 = np.zeros((self.tau.size, 3, 6))
@@ -257,7 +273,7 @@ class _Problem:
         if m.est_k:
             rows_r.append(np.array([(k - cfg.drag_k) / cfg.drag_k_prior_std]))
             rows_J.append(np.eye(1, m.npar, 6) / cfg.drag_k_prior_std)
-        if m.spin and w is not None:
+        if m.w_cols and w is not None:
             rows_r.append(w / cfg.spin_prior_std)
             rows_J.append(np.eye(m.npar)[6 + int(m.est_k) :] / cfg.spin_prior_std)
         self._r = np.concatenate(rows_r)
@@ -271,7 +287,7 @@ class _Problem:
         return self._r
 
     def jac(self, theta: FloatArray) -> FloatArray:
-        """Its Jacobian."""
+        """Its Jacobian (all parameters, considered ones included)."""
         self._eval(theta)
         return self._J
 
@@ -304,6 +320,7 @@ class BestFitter:
     _last_e: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # last residuals
     _spin_on: bool = False  # the F-test switched the Magnus term on for this throw
     _since_spin_test: int = 0
+    _since_cold: int = 0  # updates since the last linear start
     _unreliable: bool = False  # the last solution was judged unusable by the caller
     n_cold: int = 0  # cold (linear) starts so far
     n_warm_rejected: int = 0  # warm solutions that no longer fitted
@@ -321,14 +338,16 @@ class BestFitter:
     def mark_unreliable(self, flag: bool) -> None:
         """Tell the fitter whether its last solution was usable (e.g. catch point uncertain).
 
-        While it is not, every update also starts from the linear solve and keeps the solution
-        with the smaller cost, so a warm start cannot stay in a wrong basin.
+        While it is not, every ``unreliable_restart_every``-th update also starts from the
+        linear solve and keeps the solution with the smaller cost, so a warm start cannot stay
+        in a wrong basin.
         """
         self._unreliable = flag
 
     def _base_model(self, spin: bool) -> _Model:
-        drag = self.cfg.drag != "off"
-        return _Model(drag=drag, est_k=self.cfg.drag == "estimate", spin=spin)
+        cfg = self.cfg
+        return _Model(drag=cfg.drag != "off", est_k=cfg.drag == "estimate", spin=spin,
+                      w_cols=cfg.spin == "auto")
 
     def _grow_mask(self, n: int) -> BoolArray:
         if self._mask.size > n:  # oldest samples were dropped from the buffer
@@ -351,7 +370,6 @@ class BestFitter:
         mask = self._grow_mask(buf.n)
         if int(mask.sum()) < 4:
             mask[:] = True
-        model = self._base_model(self._spin_on)
         fit: RayFit | None = None
         theta_w = self._warm_theta(t_ref, g)
         if theta_w is not None and self._model is not None:
@@ -359,8 +377,11 @@ class BestFitter:
             if not self._keeps_fitting(fit):
                 self.n_warm_rejected += 1
                 fit = None
-        if fit is None or self._unreliable:
-            cold = self._cold(buf, t_ref, g, mask, model)
+        self._since_cold += 1
+        retry = self._unreliable and self._since_cold >= cfg.unreliable_restart_every
+        if fit is None or retry:
+            self._since_cold = 0
+            cold = self._cold(buf, t_ref, g, mask, self._base_model(False))
             if fit is None or (cold.ok and cold.cost < fit.cost):
                 fit = cold
         if fit.ok:
@@ -368,8 +389,8 @@ class BestFitter:
         if fit.ok and cfg.spin == "auto" and not fit.spin:
             fit = self._spin_test(buf, t_ref, g, fit)
         if fit.ok:
-            self._theta = self._pack(fit)
             self._model = self._base_model(fit.spin)
+            self._theta = self._pack(fit)
             self._k, self._t_ref = fit.k, t_ref
             self._prev_rms_sig = max(math.sqrt(fit.rss / max(fit.dof, 1)), 1.0)
         else:
@@ -382,8 +403,8 @@ class BestFitter:
         parts = [fit.x]
         if self.cfg.drag == "estimate":
             parts.append(np.array([fit.k]))
-        if fit.spin:
-            parts.append(fit.w)
+        if self.cfg.spin == "auto":
+            parts.append(fit.w if fit.spin else np.zeros(3))
         return np.concatenate(parts)
 
     def _warm_theta(self, t_ref: float, g: FloatArray) -> FloatArray | None:
@@ -408,19 +429,27 @@ class BestFitter:
     ) -> RayFit:
         """Start from the linear solves (the one with the smaller cost under the model)."""
         self.n_cold += 1
+        self._spin_on = False
         starts = linear_start(buf, t_ref, g, mask, self.cfg)
         if not starts:
             return _fail("rays nearly parallel")
-        prob = _Problem(buf, t_ref, g, mask, model, self.cfg.drag_k, self.cfg)
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
         extra = []
         if model.est_k:
             extra.append(np.array([self.cfg.drag_k]))
-        if model.spin:
+        if model.w_cols:
             extra.append(np.zeros(3))
         thetas = [np.concatenate([x, *extra]) for x in starts]
         costs = [float(np.sum(prob.fun(th) ** 2)) for th in thetas]
-        best = thetas[int(np.argmin(costs))]
-        return self._solve(buf, t_ref, g, mask, model, best, self.cfg.gn_iterations_cold)
+        order = np.argsort(costs)
+        fit = self._solve(buf, t_ref, g, mask, model, thetas[order[0]], self.cfg.gn_iterations_cold)
+        if len(order) > 1 and (not fit.ok or fit.rss > 9.0 * fit.dof):  # rms > 3 sigma: try next
+            other = self._solve(
+                buf, t_ref, g, mask, model, thetas[order[1]], self.cfg.gn_iterations_cold
+            )
+            if other.ok and (not fit.ok or other.cost < fit.cost):
+                fit = other
+        return fit
 
     def _regate(self, buf: RayBuffer, t_ref: float, g: FloatArray, fit: RayFit) -> RayFit:
         """Outlier gate on the residuals of ``fit``; re-fit once when the inlier set changes."""
@@ -441,7 +470,7 @@ class BestFitter:
 
         F = ((RSS_0 - RSS_1) / 3) / (RSS_1 / dof_1), against the F(3, dof_1) quantile at
         ``1 - spin_alpha``; tested every ``spin_test_every`` updates from
-        ``spin_min_samples`` inliers on. Once on it stays on for the throw.
+        ``spin_min_samples`` inliers on. Once on it stays on until a cold start.
         """
         cfg = self.cfg
         self._since_spin_test += 1
@@ -449,8 +478,8 @@ class BestFitter:
             return fit
         self._since_spin_test = 0
         model = self._base_model(True)
-        theta = np.concatenate((self._pack(fit), np.zeros(3)))
-        sp = self._solve(buf, t_ref, g, self._mask, model, theta, cfg.gn_iterations_cold)
+        sp = self._solve(buf, t_ref, g, self._mask, model, self._pack(fit),
+                         cfg.spin_test_iterations)
         if not sp.ok or sp.dof <= 0 or not sp.rss > 0.0:
             return fit
         f_stat = ((fit.rss - sp.rss) / 3.0) / (sp.rss / sp.dof)
@@ -472,17 +501,30 @@ class BestFitter:
     ) -> RayFit:
         """Levenberg-Marquardt (``least_squares``) from theta0; covariance at the solution."""
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
+        free = model.free
+        full = np.array(theta0, np.float64)
+
+        def embed(th: FloatArray) -> FloatArray:
+            out = full.copy()
+            out[free] = th
+            return out
+
         if not np.all(np.isfinite(prob.fun(theta0))):
             return _fail("non-finite fit")
         try:
             sol = least_squares(
-                prob.fun, theta0, jac=prob.jac, method="lm", x_scale="jac",
+                lambda th: prob.fun(embed(th)), theta0[free],
+                jac=lambda th: prob.jac(embed(th))[:, free], method="lm", x_scale="jac",
                 max_nfev=iters + 1, ftol=1e-10, xtol=1e-10, gtol=1e-12,
             )
         except (ValueError, np.linalg.LinAlgError):
             return _fail("non-finite fit")
-        theta = np.asarray(sol.x, np.float64)
-        if model.est_k and theta[6] < 0.0:  # unphysical: k at its bound, 0
+        theta = embed(np.asarray(sol.x, np.float64))
+        return self._checked(prob, theta)
+
+    def _checked(self, prob: _Problem, theta: FloatArray) -> RayFit:
+        """Clamp k at 0, reject non-finite solutions, and finish at theta (one evaluation)."""
+        if prob.model.est_k and theta[6] < 0.0:  # unphysical: k at its bound, 0
             theta[6] = 0.0
         if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
             return _fail("non-finite fit")
@@ -506,7 +548,8 @@ class BestFitter:
         """
         cfg = self.cfg
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg)
-        theta = theta0
+        free = model.free
+        theta = np.array(theta0, np.float64)
         r = J = np.zeros(0)
         e, rho = prob.e, prob.rho
         for _ in range(cfg.gn_iterations_warm):
@@ -514,9 +557,9 @@ class BestFitter:
             e, rho = prob.e, prob.rho
             if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
                 return _fail("non-finite fit")
-            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
-            theta = theta + step
-            Js = J @ step
+            step, *_ = np.linalg.lstsq(J[:, free], -r, rcond=None)
+            theta[free] += step
+            Js = J[:, free] @ step
             r = r + Js
             nd = prob.n_data()
             e = e.copy()
@@ -554,7 +597,7 @@ class BestFitter:
         Hinv = (Q / lam) @ Q.T / np.outer(scale, scale)
         nd = prob.n_data()
         rss = float(r[:nd] @ r[:nd])
-        dof = max(nd - model.npar, 1)
+        dof = max(nd - len(model.free), 1)
         e_in = e[mask]
         s2 = max(rss / dof, 1.0) * _autocorr_factor(e_in)
         cov_full = s2 * Hinv
@@ -566,5 +609,5 @@ class BestFitter:
             k_var=float(cov_full[6, 6]) if model.est_k else 0.0, rms=rms,
             n_inliers=int(mask.sum()), cond=cond,
             w=np.zeros(3) if w is None else np.array(w), cov_full=cov_full, spin=model.spin,
-            cost=float(r @ r), rss=rss, dof=dof,
+            k_col=model.est_k, w_cols=model.w_cols, cost=float(r @ r), rss=rss, dof=dof,
         )
