@@ -294,6 +294,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="release: first throw seed (0-99 are the ones `bench vision` uses)")
     be.set_defaults(func=_bench)
 
+    es = sub.add_parser("estimate", help="the estimator on recorded observations (JSON lines)")
+    __import__("estimator_service.offline").offline.add_arguments(es)
+    es.set_defaults(
+        func=lambda ns: __import__("estimator_service.offline").offline.main_estimate(ns))
+
     ro = sub.add_parser("router", help="run a Zenoh router")
     add_zenoh_flags(ro)
     ro.set_defaults(func=_router)

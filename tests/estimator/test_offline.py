@@ -1,0 +1,125 @@
+"""``ballcatch estimate`` on a recorded synthetic flight, and its answers to bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.cli import main
+from tests.estimator.flights import Flight, make_flight
+
+
+def _record(f: Flight, path: Path, missing: tuple[int, ...] = ()) -> None:
+    """Write the flight as the command's input: one frame a line, some without the ball."""
+    with path.open("w") as fh:
+        for i, (t, c, R, uv) in enumerate(
+            zip(f.times, f.cameras, f.rotations, f.pixels, strict=True)
+        ):
+            pix = None if i in missing else [float(uv[0]), float(uv[1])]
+            fh.write(json.dumps({"t": float(t), "camera_position": c.tolist(),
+                                 "camera_rotation": R.tolist(), "pixel": pix}) + "\n")
+
+
+def _args(f: Flight, path: Path, *extra: str) -> list[str]:
+    gp, gn = f.goal_point, f.goal_normal
+    return [
+        "estimate", "--observations", str(path),
+        "--goal-point", ",".join(f"{x:.17g}" for x in gp),
+        "--goal-normal", ",".join(f"{x:.17g}" for x in gn),
+        "--focal-px", str(f.focal_px),
+        "--principal-point", f"{f.principal[0]},{f.principal[1]}", "--json", *extra,
+    ]
+
+
+def test_recorded_flight_gives_one_line_per_frame_and_the_catch(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every frame gets a line; frames without the ball repeat; 100 ms out it is within 3 cm."""
+    f = make_flight(7, 0.6, 0.15, spin_accel=2.0, heading=2.0)
+    path = tmp_path / "flight.jsonl"
+    missing = (5, 30, 31, 60)
+    _record(f, path, missing)
+    assert main(_args(f, path)) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert len(lines) == f.times.size
+    for rec in lines:
+        for key in ("t", "valid", "catch_point", "catch_time", "catch_point_sigma_m"):
+            assert key in rec
+    assert [i for i, r in enumerate(lines) if not r["ball_found"]] == list(missing)
+    assert lines[31] | {"t": 0, "ball_found": 0} == lines[29] | {"t": 0, "ball_found": 0}
+    last = [r for r in lines if r["t"] <= f.catch_time - 0.1][-1]
+    assert last["valid"]
+    err = np.linalg.norm(np.array(last["catch_point"]) - f.catch_point)
+    assert err < 0.03 and err < 3.0 * last["catch_point_sigma_m"] + 0.005
+    assert abs(last["catch_time"] - f.catch_time) < 0.02
+    first = lines[0]
+    assert not first["valid"] and first["catch_point"] is None and first["catch_time"] is None
+
+
+def test_paper_method_and_release_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--method paper runs Eq. (8)-(11); frames before --release-time are not fitted."""
+    f = make_flight(8, 0.8, 0.02, heading=np.pi)
+    path = tmp_path / "flight.jsonl"
+    _record(f, path)
+    assert main(_args(f, path, "--method", "paper", "--release-time", "0.1")) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert all(r["reason"] == "before release" for r in lines if r["t"] < 0.1)
+    fitted = [r for r in lines if r["method"] is not None]
+    assert fitted and all(r["method"] == "paper" for r in fitted)
+    assert fitted[0]["n_samples"] == 1
+
+
+BAD_LINES = [
+    ("{not json", "line 2: not JSON"),
+    ('{"t": 1.0, "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]], "pixel": null}',
+     "line 2: field 'camera_position' is missing"),
+    ('{"t": 1.0, "camera_position": [0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": null}', "line 2: field 'camera_position': expected a list of 3 numbers"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[2,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": [1, 2]}', "line 2: field 'camera_rotation': not a rotation"),
+    ('{"t": 0.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": [1, 2]}', "line 2: field 't': 0.0 is not after"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": ["a", 2]}', "line 2: field 'pixel'[0]: expected a finite number"),
+    ('[1, 2, 3]', "line 2: expected a JSON object"),
+]
+
+
+@pytest.mark.parametrize(("line", "message"), BAD_LINES)
+def test_bad_input_names_the_line_and_the_field(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], line: str, message: str
+) -> None:
+    """A bad line stops the command with exit status 2 and a message, no traceback."""
+    good = {"t": 0.0, "camera_position": [0, 0, 0],
+            "camera_rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "pixel": [300.0, 200.0]}
+    path = tmp_path / "bad.jsonl"
+    path.write_text(json.dumps(good) + "\n" + line + "\n")
+    argv = ["estimate", "--observations", str(path), "--goal-point", "1,0,0", "--goal-normal",
+            "1,0,0", "--focal-px", "600", "--principal-point", "300,200", "--json"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_bad_options_and_missing_file_exit_cleanly(tmp_path: Path) -> None:
+    """A real process: bad numbers in an option and a missing file give one line, status 2."""
+    base = [sys.executable, "-m", "services.cli", "estimate", "--focal-px", "600",
+            "--principal-point", "300,200", "--goal-point", "1,0,0"]
+    bad_normal = subprocess.run(
+        [*base, "--observations", str(tmp_path / "x.jsonl"), "--goal-normal", "1,zero,0"],
+        capture_output=True, text=True, check=False,
+    )
+    assert bad_normal.returncode == 2 and "--goal-normal" in bad_normal.stderr
+    missing = subprocess.run(
+        [*base, "--observations", str(tmp_path / "none.jsonl"), "--goal-normal", "1,0,0"],
+        capture_output=True, text=True, check=False,
+    )
+    assert missing.returncode == 2 and "cannot read" in missing.stderr
+    assert "Traceback" not in bad_normal.stderr + missing.stderr
