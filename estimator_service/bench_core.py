@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from estimator_service.bench_flights import run_flight_bench
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator
 from estimator_service.paper import fit_paper
@@ -115,20 +116,24 @@ def _time_linear_fit(est: TrajectoryEstimator, method: str, reps: int = 20) -> f
     return 1e3 * (time.perf_counter() - t0) / reps
 
 
-def run_estimator_bench(n_throws: int = 200, seed: int = 0, n_timing: int = 10) -> dict[str, float]:
+def run_estimator_bench(
+    n_throws: int = 200, seed: int = 0, n_timing: int = 10, n_flights: int = 60
+) -> dict[str, float]:
     """Catch-point / catch-time errors and update times of "paper" and "best".
 
     Args:
         n_throws: throws of the standard campaign (seeds seed .. seed + n_throws - 1).
         seed: first throw seed (the noise seed is derived from it).
         n_timing: long throws used for the update time at 120 samples.
+        n_flights: flights per section of :func:`bench_flights.run_flight_bench` (0: none).
 
     Returns:
         A flat dict: ``throws``, and per prefix ``paper_``/``best_``: ``pos_err_m_p50_at_{300,
         200,100}ms``, ``pos_err_m_p95_at_...``, ``time_err_s_p50_at_...``,
         ``time_err_s_p95_at_...``, ``valid_frac_at_...``, ``stable_frac_at_...``,
         ``update_ms_p50_n50``, ``update_ms_p50_n120``, ``update_ms_p95_n120`` (a whole
-        ``add``) and ``linear_fit_ms_p50_n120`` (the linear solve alone).
+        ``add``) and ``linear_fit_ms_p50_n120`` (the linear solve alone); then the
+        ``flights_...`` keys of the real-flight-like sections.
     """
     gen = ThrowGenerator()
     methods: tuple[Literal["paper"], Literal["best"]] = ("paper", "best")
@@ -186,6 +191,8 @@ def run_estimator_bench(n_throws: int = 200, seed: int = 0, n_timing: int = 10) 
         out[f"{m}_update_ms_p50_n120"] = _pct(upd[f"{m}_120"], 50)
         out[f"{m}_update_ms_p95_n120"] = _pct(upd[f"{m}_120"], 95)
         out[f"{m}_linear_fit_ms_p50_n120"] = _pct(fits[m], 50)
+    if n_flights > 0:
+        out.update(run_flight_bench(n_flights))
     return out
 
 

@@ -381,7 +381,7 @@ class BestFitter:
         retry = self._unreliable and self._since_cold >= cfg.unreliable_restart_every
         if fit is None or retry:
             self._since_cold = 0
-            cold = self._cold(buf, t_ref, g, mask, self._base_model(False))
+            cold = self._cold(buf, t_ref, g, mask, self._base_model(self._spin_on))
             if fit is None or (cold.ok and cold.cost < fit.cost):
                 fit = cold
         if fit.ok:
@@ -429,7 +429,6 @@ class BestFitter:
     ) -> RayFit:
         """Start from the linear solves (the one with the smaller cost under the model)."""
         self.n_cold += 1
-        self._spin_on = False
         starts = linear_start(buf, t_ref, g, mask, self.cfg)
         if not starts:
             return _fail("rays nearly parallel")
@@ -470,7 +469,7 @@ class BestFitter:
 
         F = ((RSS_0 - RSS_1) / 3) / (RSS_1 / dof_1), against the F(3, dof_1) quantile at
         ``1 - spin_alpha``; tested every ``spin_test_every`` updates from
-        ``spin_min_samples`` inliers on. Once on it stays on until a cold start.
+        ``spin_min_samples`` inliers on. Once on it stays on for the throw.
         """
         cfg = self.cfg
         self._since_spin_test += 1
