@@ -39,12 +39,12 @@ class EstimatorConfig(FrozenModel):
     spin_prior_std: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0  # [1/s] per axis, w ~ 0
     spin_min_samples: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers before the test
     spin_test_every: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
-    spin_test_iterations: Annotated[int, Field(ge=1, le=100)] = 10  # evaluations of a test
     # --- the least-squares fit (Levenberg-Marquardt) ----------------------------------------
     gn_iterations_cold: Annotated[int, Field(ge=1, le=100)] = 30  # evaluations, linear start
     gn_iterations_warm: Annotated[int, Field(ge=1, le=100)] = 3  # Gauss-Newton, warm start
     warm_max_rms_growth: Annotated[float, Field(gt=1.0, le=100.0)] = 1.5  # keeps fitting
     unreliable_restart_every: Annotated[int, Field(ge=1, le=1000)] = 4  # linear start, updates
+    restart_min_chi2: Annotated[float, Field(ge=0.0, le=1e6)] = 2.0  # [-] rss / dof to restart
     # --- goal plane ---------------------------------------------------------------------
     goal_point: Vec3 = (1.0, 0.0, 0.0)  # [m] a point of the goal plane
     goal_normal: Vec3 = (1.0, 0.0, 0.0)  # [-] plane normal, towards the pitcher

@@ -338,9 +338,11 @@ class BestFitter:
     def mark_unreliable(self, flag: bool) -> None:
         """Tell the fitter whether its last solution was usable (e.g. catch point uncertain).
 
-        While it is not, every ``unreliable_restart_every``-th update also starts from the
-        linear solve and keeps the solution with the smaller cost, so a warm start cannot stay
-        in a wrong basin.
+        While it is not and the warm solution fits poorly (residual variance above
+        ``restart_min_chi2`` times the noise), every ``unreliable_restart_every``-th update
+        also starts from the linear solve and keeps the solution with the smaller cost, so a
+        warm start cannot stay in a wrong basin (an estimate that is only uncertain, from a
+        short baseline, is not restarted: the linear start would find the same).
         """
         self._unreliable = flag
 
@@ -378,7 +380,11 @@ class BestFitter:
                 self.n_warm_rejected += 1
                 fit = None
         self._since_cold += 1
-        retry = self._unreliable and self._since_cold >= cfg.unreliable_restart_every
+        retry = (
+            self._unreliable
+            and self._since_cold >= cfg.unreliable_restart_every
+            and (fit is None or not fit.ok or fit.rss > cfg.restart_min_chi2 * fit.dof)
+        )
         if fit is None or retry:
             self._since_cold = 0
             cold = self._cold(buf, t_ref, g, mask, self._base_model(self._spin_on))
@@ -468,8 +474,10 @@ class BestFitter:
         """F-test of the Magnus term: switch it on when it lowers the residual significantly.
 
         F = ((RSS_0 - RSS_1) / 3) / (RSS_1 / dof_1), against the F(3, dof_1) quantile at
-        ``1 - spin_alpha``; tested every ``spin_test_every`` updates from
-        ``spin_min_samples`` inliers on. Once on it stays on for the throw.
+        ``1 - spin_alpha``, where RSS_1 is the residual after one Gauss-Newton step with w
+        free from the drag-only solution, linearised (the score test of w = 0: one model
+        evaluation); tested every ``spin_test_every`` updates from ``spin_min_samples``
+        inliers on. Once on it stays on for the throw (the next warm updates converge).
         """
         cfg = self.cfg
         self._since_spin_test += 1
@@ -477,8 +485,7 @@ class BestFitter:
             return fit
         self._since_spin_test = 0
         model = self._base_model(True)
-        sp = self._solve(buf, t_ref, g, self._mask, model, self._pack(fit),
-                         cfg.spin_test_iterations)
+        sp = self._step(buf, t_ref, g, self._mask, model, self._pack(fit), iters=1)
         if not sp.ok or sp.dof <= 0 or not sp.rss > 0.0:
             return fit
         f_stat = ((fit.rss - sp.rss) / 3.0) / (sp.rss / sp.dof)
@@ -538,12 +545,13 @@ class BestFitter:
         mask: BoolArray,
         model: _Model,
         theta0: FloatArray,
+        iters: int | None = None,
     ) -> RayFit:
         """Warm update: Gauss-Newton steps (one, more while the step exceeds one sigma).
 
         The residuals after the last step are its linearisation (no further model
         evaluation): the warm start is next to the solution, and the next update evaluates
-        the model at this one. Up to ``gn_iterations_warm`` steps.
+        the model at this one. Up to ``iters`` (default ``gn_iterations_warm``) steps.
         """
         cfg = self.cfg
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg)
@@ -551,7 +559,7 @@ class BestFitter:
         theta = np.array(theta0, np.float64)
         r = J = np.zeros(0)
         e, rho = prob.e, prob.rho
-        for _ in range(cfg.gn_iterations_warm):
+        for _ in range(cfg.gn_iterations_warm if iters is None else iters):
             r, J = prob.fun(theta), prob.jac(theta)
             e, rho = prob.e, prob.rho
             if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
