@@ -9,6 +9,7 @@ throw) and ``summary.json`` into ``--out``.
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
 import time
@@ -94,27 +95,39 @@ def in_process_results(seeds: list[int], profile: str, record: Path | None = Non
 
     ``taps`` are added to the bus's taps: each sees every message ``(key, msg, payload)``.
     ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``, see :func:`build_handlers`).
+    The i-th throw gets throw id i + 1 whatever ran before it in this process, so a throw's
+    result depends on its seed and its place in the campaign only (:func:`parallel_results`).
     """
+    bus = make_bus(profile, sim_set, backend)
+    try:
+        yield from _run_in_process(bus, seeds, record, taps)
+    finally:
+        close_handlers(bus.handlers)
+
+
+def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "mujoco") -> Any:
+    """The simulator driver and every service handler on one in-process bus."""
     from services.config_io import load_config
+    from services.inprocess import InProcessBus
     from sim_service.config import SimConfig
     from sim_service.driver import SimDriver
 
     keys = Keys("smartsix")
     driver = SimDriver(load_config(SimConfig, None, sim_set or []), keys)
-    handlers = build_handlers(keys, profile, backend)
-    try:
-        yield from _run_in_process(driver, handlers, seeds, record, taps)
-    finally:
-        close_handlers(handlers)
+    return InProcessBus(driver, build_handlers(keys, profile, backend))
 
 
-def _run_in_process(driver: Any, handlers: list[Any], seeds: list[int], record: Path | None,
-                    taps: list[Tap] | None) -> Iterator[ThrowResult]:
-    from services.inprocess import InProcessBus
+def run_throw(bus: Any, index: int, seed: int) -> ThrowResult:
+    """Throw ``index`` (0-based) of a campaign, seeded ``seed``, on ``bus``: its result."""
     from sim_service.throws import ThrowGenerator
 
-    keys = driver.keys
-    bus = InProcessBus(driver, handlers)
+    bus.driver.throw_id = index  # begin() makes it index + 1
+    return bus.run_episode(ThrowGenerator().sample(seed))  # type: ignore[no-any-return]
+
+
+def _run_in_process(bus: Any, seeds: list[int], record: Path | None,
+                    taps: list[Tap] | None) -> Iterator[ThrowResult]:
+    keys = bus.driver.keys
     if record is not None:
         from services.dashboard import DashboardRecorder, open_recording
 
@@ -122,9 +135,60 @@ def _run_in_process(driver: Any, handlers: list[Any], seeds: list[int], record: 
         wanted = {s.key for s in recorder.subscriptions()}
         bus.taps.append(lambda k, m, p: recorder.on_message(k, m, p) if k in wanted else None)
     bus.taps.extend(taps or [])
-    gen = ThrowGenerator()
-    for seed in seeds:
-        yield bus.run_episode(gen.sample(seed))
+    for i, seed in enumerate(seeds):
+        yield run_throw(bus, i, seed)
+
+
+def default_workers() -> int:
+    """The machine's cores: worker processes of an in-process campaign by default."""
+    return max(os.cpu_count() or 1, 1)
+
+
+_WORKER: dict[str, Any] = {}  # the bus of this worker process (parallel_results)
+
+
+def _worker_init(profile: str, sim_set: list[str] | None, backend: str,
+                 trace_dir: str | None) -> None:
+    _WORKER["bus"] = make_bus(profile, sim_set, backend)
+    _WORKER["trace_dir"] = trace_dir
+
+
+def _worker_throw(task: tuple[int, int, bool]) -> str:
+    """One throw in a worker: its result as JSON (and its trace when asked)."""
+    from services.traces import TraceRecorder
+
+    index, seed, traced = task
+    bus = _WORKER["bus"]
+    tracer = None
+    if traced and _WORKER["trace_dir"] is not None:
+        tracer = TraceRecorder(bus.driver.keys, Path(_WORKER["trace_dir"]), 1, clear=False)
+        bus.taps.append(tracer)
+    try:
+        return run_throw(bus, index, seed).model_dump_json()
+    finally:
+        if tracer is not None:
+            bus.taps.remove(tracer)
+
+
+def parallel_results(seeds: list[int], profile: str, workers: int,
+                     sim_set: list[str] | None = None, backend: str = "mujoco",
+                     trace_out: Path | None = None,
+                     trace_throws: int = 0) -> Iterator[ThrowResult]:
+    """The throws of ``seeds`` in ``workers`` processes, yielded in campaign order.
+
+    Each worker holds its own simulator and handlers (as :func:`in_process_results` does)
+    and runs whole throws; a throw's result depends only on its seed and its index, so the
+    results equal a one-process run's, line for line. The first ``trace_throws`` throws are
+    traced into ``trace_out/traces/`` (their worker writes the file).
+    """
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no GL context forked
+    tasks = [(i, seed, i < trace_throws) for i, seed in enumerate(seeds)]
+    init = (profile, sim_set, backend, None if trace_out is None else str(trace_out))
+    with ctx.Pool(workers, initializer=_worker_init, initargs=init) as pool:
+        for data in pool.imap(_worker_throw, tasks, chunksize=1):
+            yield ThrowResult.model_validate_json(data)
 
 
 def summarise(results: list[ThrowResult], profile: str, seed: int) -> dict[str, Any]:
@@ -168,23 +232,31 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
                  sim_set: list[str] | None = None, trace_throws: int = 3,
                  on_result: Callable[[ThrowResult], None] | None = None,
                  backend: str = "mujoco",
-                 on_start: Callable[[Any, Any], None] | None = None) -> dict[str, Any]:
+                 on_start: Callable[[Any, Any], None] | None = None,
+                 workers: int = 1) -> dict[str, Any]:
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
     (:mod:`services.traces`) for the report; ``on_result`` sees each result as it comes.
     ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``). ``on_start(launch,
     session)``: multi-process only, called once the services are alive (monitors).
+    ``workers`` > 1 (in process, no recording): the throws run in that many worker
+    processes (:func:`parallel_results`), with the same results.
     """
     from services.traces import TraceRecorder
 
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + throws))
     say = progress or (lambda s: print(s, flush=True))
-    tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)
-    source = (in_process_results(seeds, profile, record, sim_set,
-                                 [tracer] if trace_throws > 0 else None, backend) if in_process
-              else multi_process_results(seeds, profile, record, out, sim_set, backend, on_start))
+    tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)  # also clears old traces
+    parallel = in_process and workers > 1 and record is None
+    if parallel:
+        source = parallel_results(seeds, profile, workers, sim_set, backend, out, trace_throws)
+    elif in_process:
+        source = in_process_results(seeds, profile, record, sim_set,
+                                    [tracer] if trace_throws > 0 else None, backend)
+    else:
+        source = multi_process_results(seeds, profile, record, out, sim_set, backend, on_start)
     results: list[ThrowResult] = []
     t0 = time.monotonic()
     from services.throw_client import result_line
@@ -200,6 +272,7 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     summary = summarise(results, profile, seed)
     summary["wall_s"] = time.monotonic() - t0
     summary["mode"] = "in-process" if in_process else "multi-process"
+    summary["workers"] = workers if parallel else 1
     if backend != "mujoco":
         summary["backend"] = backend
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -259,11 +332,28 @@ def main_campaign(ns: Any) -> int:
     """CLI glue: progress bar on stderr, then the summary, the table and the report's path."""
     from services.report import ProgressBar, success_table, write_report
 
+    workers = getattr(ns, "workers", None)
+    if workers is None:
+        workers = default_workers() if ns.in_process and ns.record is None else 1
+    if workers < 1:
+        from services.errors import ConfigError
+
+        raise ConfigError(f"--workers {workers}: expected 1 or more")
+    if workers > 1 and not ns.in_process:
+        from services.errors import ConfigError
+
+        raise ConfigError("--workers runs throws in worker processes of the in-process "
+                          "system: add --in-process (the multi-process system is one)")
+    if workers > 1 and ns.record is not None:
+        from services.errors import ConfigError
+
+        raise ConfigError("--record writes one Rerun recording from one process: use "
+                          "--workers 1 with it")
     bar = ProgressBar(ns.throws)
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
                            ns.record, progress=bar.line, sim_set=ns.sim_set,
                            trace_throws=getattr(ns, "traces", 3), on_result=bar.update,
-                           backend=getattr(ns, "backend", "mujoco"))
+                           backend=getattr(ns, "backend", "mujoco"), workers=workers)
     bar.close()
     print(json.dumps(summary, indent=2))
     print(success_table(summary))

@@ -270,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
     ca.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
                     help="robot backend of the bridge (c4g: over C4G Open via the emulator)")
+    ca.add_argument("--workers", type=int, default=None,
+                    help="with --in-process: worker processes, each running whole throws "
+                    "(default: the machine's cores; 1 with --record); same results")
     ca.set_defaults(func=lambda ns: __import__("services.campaign").campaign.main_campaign(ns))
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "

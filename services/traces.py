@@ -62,21 +62,24 @@ class ThrowTrace(FrozenModel):
 class TraceRecorder:
     """A bus tap that records the first ``max_throws`` throws into ``<out>/traces/``."""
 
-    def __init__(self, keys: Keys, out_dir: Path, max_throws: int = 3) -> None:
+    def __init__(self, keys: Keys, out_dir: Path, max_throws: int = 3,
+                 clear: bool = True) -> None:
         """Record into ``out_dir / "traces"``, clearing an earlier campaign's traces there.
 
         ``max_throws`` = 0 records nothing (the old traces are still removed, so that a
-        report never mixes campaigns).
+        report never mixes campaigns). ``clear=False`` keeps them (a campaign's worker
+        process adding the trace of its throw).
         """
         self.keys = keys
         self.dir = out_dir / TRACES_DIR
-        for old in self.dir.glob("*.json"):
+        for old in self.dir.glob("*.json") if clear else ():
             old.unlink()
         self.max_throws = max_throws
         self.written: list[Path] = []
         self._truth: list[TruthSample] = []
         self._estimates: list[EstimateSample] = []
         self._invalid = 0
+        self._throw_id: int | None = None  # the throw whose samples are being collected
 
     @property
     def active(self) -> bool:
@@ -88,6 +91,9 @@ class TraceRecorder:
         if not self.active:
             return
         if isinstance(msg, GroundTruth) and key == self.keys.truth:
+            if msg.throw_id != self._throw_id:  # a new episode: drop what the previous
+                self._throw_id = msg.throw_id  # one sent after its result (settling)
+                self._truth, self._estimates, self._invalid = [], [], 0
             self._truth.append(TruthSample(t=msg.stamp, pos=msg.ball_pos, vel=msg.ball_vel,
                                            phase=msg.phase))
         elif isinstance(msg, TrajectoryEstimate) and key == self.keys.estimate:

@@ -58,6 +58,20 @@ def clamp_roi(roi: Roi, width: int, height: int) -> Roi:
     return (x0, y0, w, h)
 
 
+def block_mean(img: npt.NDArray[np.uint8], k: int) -> npt.NDArray[np.uint8]:
+    """Each k x k block of an (h k, w k, c) image averaged, rounded half up: (h, w, c).
+
+    Integer arithmetic: ``floor(sum / k^2 + 1/2) = (2 sum + k^2) // (2 k^2)``, the same values
+    as a float mean plus one half truncated, without the float pass over the image (the
+    sum is built from the k^2 strided sub-images, in uint32).
+    """
+    acc = np.zeros((img.shape[0] // k, img.shape[1] // k, img.shape[2]), dtype=np.uint32)
+    for dy in range(k):
+        for dx in range(k):
+            acc += img[dy::k, dx::k]
+    return ((2 * acc + k * k) // (2 * k * k)).astype(np.uint8)
+
+
 MAX_RENDERERS = 6
 """Window sizes kept ready; the least recently used renderer is closed beyond this."""
 
@@ -152,8 +166,7 @@ class PalmCamera:
         r.update_scene(self.data, camera=self.cam_id, scene_option=self._option)
         img = r.render()
         if k > 1:  # each pixel integrates the light over its area, as a sensor's does
-            img = img.reshape(h, k, w, k, 3).mean(axis=(1, 3), dtype=np.float32)
-            img = (img + np.float32(0.5)).astype(np.uint8)
+            img = block_mean(img, k)
         sigma = self.cfg.pixel_noise_sigma
         if rng is not None and sigma > 0.0:
             noise = rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sigma)

@@ -79,6 +79,7 @@ class SimDriver:
         self.servo_braking = False  # the servo watchdog is stopping the robot
         self.servo_watchdog_stops = 0
         self._faults: list[str] = []
+        self._step0 = 0
 
     # ------------------------------------------------------------------ inputs
     def subscriptions(self) -> list[Sub]:
@@ -118,6 +119,7 @@ class SimDriver:
         self.core.reset(seed=self.cfg.seed * 1_000_003 + episode_seed)
         self.core.start_throw(spec)
         self._spec = spec
+        self._step0 = self.step  # the episode's first step (ground truth is sampled from it)
         self._q_ref = None
         self._qd_ref = np.zeros(7)
         self._hand_close = False
@@ -176,7 +178,7 @@ class SimDriver:
                      full_width=self.cfg.camera.width, full_height=self.cfg.camera.height,
                      roi=Roi(x0=x0, y0=y0, w=w, h=h))
         self._frames = []
-        if self.step % self.truth_every == 0:
+        if (self.step - self._step0) % self.truth_every == 0:  # from each episode's start
             hs = self.core.hand_state()
             out.emit(self.keys.hand_state, HandState, stamp=t,
                      finger_angles=tuple(float(a) for a in hs.finger_angles),

@@ -141,3 +141,19 @@ def test_supersampled_pixels_track_sub_pixel_motion_more_linearly() -> None:
     plain, fine = _subpixel_track_error(1), _subpixel_track_error(2)
     assert SimConfig().camera.supersample == 2
     assert fine < 0.7 * plain and fine < 0.05, (fine, plain)
+
+
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_block_mean_equals_the_float_mean_rounded_half_up(k):
+    """The integer k x k average gives exactly the float32 mean + 1/2, truncated."""
+    from sim_service.camera import block_mean
+
+    rng = np.random.default_rng(k)
+    for trial in range(30):
+        h, w = (int(v) for v in rng.integers(1, 60, 2))
+        img = rng.integers(0, 256, (h * k, w * k, 3), dtype=np.uint8)
+        if trial % 3 == 0:  # flat patches: sums exactly on the rounding boundary
+            img[:] = rng.choice([0, 1, 2, 127, 128, 254, 255])
+        want = (img.reshape(h, k, w, k, 3).mean(axis=(1, 3), dtype=np.float32)
+                + np.float32(0.5)).astype(np.uint8)
+        assert np.array_equal(block_mean(img, k), want)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -56,3 +57,28 @@ def test_multi_process_runs_equal_in_process_runs(tmp_path: Path):
         a.pop("throw_id"), b.pop("throw_id")
         assert a == b, f"seed {seed}"
         assert np.isfinite(mp.miss_distance)
+
+
+def test_worker_processes_give_the_one_process_results(tmp_path: Path):
+    """``campaign --workers 2``: results.jsonl and the traces equal a one-process run's.
+
+    Three throws on two workers: one worker runs two of them one after the other, so a
+    throw's result must not depend on what its process ran before.
+    """
+    from services.campaign import run_campaign
+
+    runs = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        summary = run_campaign(3, 11, out, "best", in_process=True, trace_throws=2,
+                               progress=lambda s: None, workers=workers)
+        assert summary["workers"] == workers
+        names = sorted(p.name for p in (out / "traces").glob("*.json"))
+        traces = [json.loads((out / "traces" / n).read_text()) for n in names]
+        for t in traces:  # the bus's message counter, not part of the throw
+            t["result"].pop("seq")
+        runs[workers] = ((out / "results.jsonl").read_text().splitlines(), names, traces)
+    assert len(runs[1][0]) == 3
+    assert runs[1][0] == runs[2][0]
+    assert runs[1][1] == runs[2][1] == ["1.json", "2.json"]
+    assert runs[1][2] == runs[2][2]
