@@ -188,4 +188,10 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         from robot_bridge.bench_rt import bench_c4g
 
         return bench_c4g(ns.seconds)
+    if what == "campaign":
+        from services.bench_campaign import bench_campaign
+        from services.campaign import default_workers
+
+        workers = ns.workers if ns.workers is not None else default_workers()
+        return bench_campaign(ns.throws or n or 20, workers, int(ns.first_seed or 1000))
     raise ValueError(what)

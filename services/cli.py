@@ -289,12 +289,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
-                                     "c4g"))
+                                     "c4g", "campaign"))
     be.add_argument("--json", action="store_true", help="one line of JSON")
     be.add_argument("--n", type=int, default=0, help="samples / throws (0: default)")
     be.add_argument("--seconds", type=float, default=10.0)
     be.add_argument("--first-seed", type=int, default=0,
-                    help="release: first throw seed (0-99 are the ones `bench vision` uses)")
+                    help="release: first throw seed (0-99 are the ones `bench vision` uses); "
+                    "campaign: first seed (0: 1000)")
+    be.add_argument("--throws", type=int, default=0, help="campaign: throws (0: 20)")
+    be.add_argument("--workers", type=int, default=None,
+                    help="campaign: worker processes (default: the machine's cores)")
     be.set_defaults(func=_bench)
 
     es = sub.add_parser("estimate", help="the estimator on recorded observations (JSON lines)")
