@@ -321,6 +321,7 @@ class BestFitter:
     _spin_on: bool = False  # the F-test switched the Magnus term on for this throw
     _since_spin_test: int = 0
     _since_cold: int = 0  # updates since the last linear start
+    _cov_prev: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))
     _unreliable: bool = False  # the last solution was judged unusable by the caller
     n_cold: int = 0  # cold (linear) starts so far
     n_warm_rejected: int = 0  # warm solutions that no longer fitted
@@ -334,6 +335,7 @@ class BestFitter:
         self._spin_on = False
         self._since_spin_test = 0
         self._prev_rms_sig = 1.0
+        self._cov_prev = np.full((6, 6), np.nan)
 
     def mark_unreliable(self, flag: bool) -> None:
         """Tell the fitter whether its last solution was usable (e.g. catch point uncertain).
@@ -375,6 +377,8 @@ class BestFitter:
         fit: RayFit | None = None
         theta_w = self._warm_theta(t_ref, g)
         if theta_w is not None and self._model is not None:
+            if not self._unreliable and self._innovation_outlier(buf, theta_w, t_ref):
+                mask[-1] = False  # the gate may take it back once the fit has moved
             fit = self._step(buf, t_ref, g, mask, self._model, theta_w)
             if not self._keeps_fitting(fit):
                 self.n_warm_rejected += 1
@@ -387,7 +391,7 @@ class BestFitter:
         )
         if fit is None or retry:
             self._since_cold = 0
-            cold = self._cold(buf, t_ref, g, mask, self._base_model(self._spin_on))
+            cold = self._cold(buf, t_ref, g, mask, self._base_model(self._spin_on), None)
             if fit is None or (cold.ok and cold.cost < fit.cost):
                 fit = cold
         if fit.ok:
@@ -398,13 +402,43 @@ class BestFitter:
             self._model = self._base_model(fit.spin)
             self._theta = self._pack(fit)
             self._k, self._t_ref = fit.k, t_ref
-            self._prev_rms_sig = max(math.sqrt(fit.rss / max(fit.dof, 1)), 1.0)
+            self._prev_rms_sig = self._robust_scale()
+            self._cov_prev = fit.cov
         else:
             self._theta = None
             self._model = None
         return fit
 
     # ------------------------------------------------------------------------------------
+    def _innovation_outlier(self, buf: RayBuffer, theta_w: FloatArray, t_ref: float) -> bool:
+        """The newest sample, predicted by the previous solution, lies beyond the gate.
+
+        Its residual e = U (p - c) / rho at the predicted position p (theta_w is the state at
+        its time) against outlier_gate_sigma times the combined scale: the noise (the previous
+        robust scale) and the prediction's own covariance, propagated over the frame.
+        A newest sample has the largest leverage on the state at t_ref, so an outlier there
+        would pull the warm step before the gate could see it.
+        """
+        cfg = self.cfg
+        if cfg.outlier_gate_sigma <= 0.0 or not np.all(np.isfinite(self._cov_prev)):
+            return False
+        c, d, U = buf.c[-1], buf.d[-1], buf.U[-1]
+        dp = theta_w[:3] - c
+        rho = float(d @ dp)
+        if rho < cfg.min_depth_m:
+            return False  # the warm step's checks deal with it
+        e = U @ dp / rho
+        dt = t_ref - self._t_ref
+        phi = np.hstack((np.eye(3), dt * np.eye(3)))
+        Je = (U / rho) @ phi  # (2, 6)
+        noise = (self._prev_rms_sig * cfg.sigma_norm) ** 2
+        S = Je @ self._cov_prev @ Je.T + noise * np.eye(2)
+        try:
+            m2 = float(e @ np.linalg.solve(S, e))
+        except np.linalg.LinAlgError:
+            return False
+        return m2 > cfg.outlier_gate_sigma**2
+
     def _pack(self, fit: RayFit) -> FloatArray:
         parts = [fit.x]
         if self.cfg.drag == "estimate":
@@ -424,16 +458,30 @@ class BestFitter:
         return np.concatenate((x, self._theta[6:]))
 
     def _keeps_fitting(self, fit: RayFit) -> bool:
-        """The warm solution still fits: residual rms within the allowed growth."""
+        """The warm solution still fits: its robust residual scale within the allowed growth.
+
+        The scale is 1.4826 MAD of the inlier residuals in noise units (at least 1), so a
+        single new outlier, which the gate removes next, does not count as a misfit.
+        """
         if not fit.ok:
             return False
-        rms_sig = math.sqrt(fit.rss / max(fit.dof, 1))
-        return rms_sig <= self.cfg.warm_max_rms_growth * self._prev_rms_sig
+        return self._robust_scale() <= self.cfg.warm_max_rms_growth * self._prev_rms_sig
+
+    def _robust_scale(self) -> float:
+        """1.4826 MAD of the last inlier residuals in units of the configured noise (>= 1)."""
+        cfg = self.cfg
+        return robust_sigma(self._last_e, self._mask, cfg.sigma_norm) / cfg.sigma_norm
 
     def _cold(
-        self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model
+        self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
+        theta_prev: FloatArray | None = None,
     ) -> RayFit:
-        """Start from the linear solves (the one with the smaller cost under the model)."""
+        """Start from the linear solves (the one with the smaller cost under the model).
+
+        The previous solution propagated to t_ref (``theta_prev``), when there is one,
+        competes with them on the same cost: late in a flight, with the ball close to the
+        camera and the drag-free linear model biased, it can be the better start.
+        """
         self.n_cold += 1
         starts = linear_start(buf, t_ref, g, mask, self.cfg)
         if not starts:
@@ -445,6 +493,8 @@ class BestFitter:
         if model.w_cols:
             extra.append(np.zeros(3))
         thetas = [np.concatenate([x, *extra]) for x in starts]
+        if theta_prev is not None and theta_prev.size == model.npar:
+            thetas.append(theta_prev)
         costs = [float(np.sum(prob.fun(th) ** 2)) for th in thetas]
         order = np.argsort(costs)
         fit = self._solve(buf, t_ref, g, mask, model, thetas[order[0]], self.cfg.gn_iterations_cold)
