@@ -266,8 +266,10 @@ class _Problem:
         G = (buf.U - (e * front[:, None])[:, :, None] * buf.d[:, None, :]) / rho[:, None, None]
         Je = np.einsum("nki,nij->nkj", G, J3)[mask] / self.sigma  # (m, 2, npar)
         pen = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
-        behind = (~front[mask])[:, None] / (dmin * self.sigma)
-        Jp = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
+        Jp = np.zeros((pen.size, m.npar))
+        if not bool(np.all(front[mask])):  # the barrier's gradient, where a sample is behind
+            behind = (~front[mask])[:, None] / (dmin * self.sigma)
+            Jp = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
         rows_r = [e[mask].reshape(-1) / self.sigma, pen]
         rows_J = [Je.reshape(-1, m.npar), Jp]
         if m.est_k:
@@ -322,6 +324,9 @@ class BestFitter:
     _since_spin_test: int = 0
     _since_cold: int = 0  # updates since the last linear start
     _cov_prev: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))
+    _scale: float = 1.0  # cache of _robust_scale, for fit number _scale_of
+    _scale_of: int = -1
+    _n_finished: int = 0  # fits finished (their residuals are _last_e)
     _unreliable: bool = False  # the last solution was judged unusable by the caller
     n_cold: int = 0  # cold (linear) starts so far
     n_warm_rejected: int = 0  # warm solutions that no longer fitted
@@ -433,11 +438,11 @@ class BestFitter:
         Je = (U / rho) @ phi  # (2, 6)
         noise = (self._prev_rms_sig * cfg.sigma_norm) ** 2
         S = Je @ self._cov_prev @ Je.T + noise * np.eye(2)
-        try:
-            m2 = float(e @ np.linalg.solve(S, e))
-        except np.linalg.LinAlgError:
+        det = float(S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0])
+        if not det > 0.0:
             return False
-        return m2 > cfg.outlier_gate_sigma**2
+        m2 = (S[1, 1] * e[0] ** 2 - 2.0 * S[0, 1] * e[0] * e[1] + S[0, 0] * e[1] ** 2) / det
+        return bool(m2 > cfg.outlier_gate_sigma**2)
 
     def _pack(self, fit: RayFit) -> FloatArray:
         parts = [fit.x]
@@ -469,8 +474,11 @@ class BestFitter:
 
     def _robust_scale(self) -> float:
         """1.4826 MAD of the last inlier residuals in units of the configured noise (>= 1)."""
-        cfg = self.cfg
-        return robust_sigma(self._last_e, self._mask, cfg.sigma_norm) / cfg.sigma_norm
+        if self._scale_of != self._n_finished:  # once per fit
+            cfg = self.cfg
+            self._scale = robust_sigma(self._last_e, self._mask, cfg.sigma_norm) / cfg.sigma_norm
+            self._scale_of = self._n_finished
+        return self._scale
 
     def _cold(
         self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
@@ -510,7 +518,7 @@ class BestFitter:
         """Outlier gate on the residuals of ``fit``; re-fit once when the inlier set changes."""
         cfg = self.cfg
         mask = self._mask
-        sigma = robust_sigma(self._last_e, mask, cfg.sigma_norm)
+        sigma = self._robust_scale() * cfg.sigma_norm
         new_mask = gate(self._last_e, sigma, cfg.outlier_gate_sigma)
         if int(new_mask.sum()) >= max(4, mask.size // 2) and not np.array_equal(new_mask, mask):
             self._mask = new_mask
@@ -614,9 +622,17 @@ class BestFitter:
             e, rho = prob.e, prob.rho
             if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
                 return _fail("non-finite fit")
-            step, *_ = np.linalg.lstsq(J[:, free], -r, rcond=None)
+            Jf = J[:, free]
+            scale = np.sqrt(np.einsum("ij,ij->j", Jf, Jf))
+            if not np.all(scale > 0.0):
+                return _fail("non-finite fit")
+            Jn = Jf / scale
+            try:
+                step = -np.linalg.solve(Jn.T @ Jn, Jn.T @ r) / scale  # normal equations
+            except np.linalg.LinAlgError:
+                return _fail("rays nearly parallel")
             theta[free] += step
-            Js = J[:, free] @ step
+            Js = Jf @ step
             r = r + Js
             nd = prob.n_data()
             e = e.copy()
@@ -660,6 +676,7 @@ class BestFitter:
         cov_full = s2 * Hinv
         x, k, w = prob.split(theta)
         self._last_e = e
+        self._n_finished += 1
         rms = float(np.sqrt(np.mean(e_in * e_in))) if e_in.size else math.nan
         return RayFit(
             ok=True, reason="", x=np.array(x), k=k, cov=cov_full[:6, :6],
