@@ -135,7 +135,7 @@ def run_participant(
     has dropped it by then; it rejoins at the next episode). Ticks of an episode the master
     has already left are handed their messages but not worked on nor acknowledged.
     """
-    node.strict_seq = True
+    node.lockstep = True
     for sub in handler.subscriptions():
         node.subscribe(sub)
     ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick, sources=("sim",)))
@@ -215,7 +215,7 @@ class LockstepMaster:
     ) -> None:
         """Subscribe to every participant's acknowledgements."""
         self.node = node
-        node.strict_seq = True
+        node.lockstep = True
         self.rounds = tuple(tuple(r) for r in rounds)
         self.dt = dt
         self.timeout_s = timeout_s

@@ -86,10 +86,11 @@ class ZenohNode:
         """
         self.name = name
         self.table_sources = table_sources
-        # lockstep: every stream's sequence numbers only grow (a restarted participant
-        # resumes above them), so any older one is a replay, whatever its stamp. In real
-        # time a restarted publisher starts again at 0 with newer stamps, which are taken.
-        self.strict_seq = False
+        # lockstep (set by the lockstep runtime): every stream's sequence numbers only grow
+        # (a restarted participant resumes above them), so any older one is a replay,
+        # whatever its stamp (in real time a restarted publisher starts again at 0 with
+        # newer stamps, which are taken); and no frame may be dropped (services.qos)
+        self.lockstep = False
         self.keys = keys
         self.log = logger
         self.session = zenoh.open(build_config(zargs))
@@ -181,7 +182,7 @@ class ZenohNode:
                 inbox.skewed += 1  # far in the past or the future of this service's clock
                 inbox.rejected += 1
                 return
-            if msg.seq <= inbox.last_seq and (self.strict_seq or msg.stamp <= inbox.last_stamp):
+            if msg.seq <= inbox.last_seq and (self.lockstep or msg.stamp <= inbox.last_stamp):
                 inbox.stale += 1  # a replay or a duplicate: older in seq (and time)
                 inbox.rejected += 1
                 return
@@ -266,7 +267,7 @@ class ZenohNode:
         """Publish raw bytes on ``key`` with the stream's QoS (publisher declared once)."""
         pub = self._publishers.get(key)
         if pub is None:
-            q = qos_for(key)
+            q = qos_for(key, lockstep=self.lockstep)
             pub = self.session.declare_publisher(
                 key, congestion_control=q.congestion, priority=q.priority, express=q.express
             )

@@ -1,8 +1,9 @@
 """Quality of service per stream (DESIGN.md section 6).
 
 Control and state topics: express, congestion control BLOCK, priority REAL_TIME.
-Camera frames: DROP (a late frame is worth nothing), priority DATA_HIGH, latest-only
-subscribers in real time. Everything else: BLOCK at DATA priority.
+Camera frames: DROP in real time (a late frame is worth nothing), BLOCK in lockstep (every
+frame is waited for), priority DATA_HIGH, latest-only subscribers in real time.
+Everything else: BLOCK at DATA priority.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ class Qos:
 
 CONTROL = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, True)
 FRAMES = Qos(zenoh.CongestionControl.DROP, zenoh.Priority.DATA_HIGH, True)
+FRAMES_LOCKSTEP = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, True)
 DATA = Qos(zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA, False)
 
 _CONTROL_TAILS = (
@@ -36,10 +38,16 @@ _CONTROL_TAILS = (
 )
 
 
-def qos_for(key: str) -> Qos:
-    """The QoS class of a stream, from its key expression."""
+def qos_for(key: str, lockstep: bool = False) -> Qos:
+    """The QoS class of a stream, from its key expression.
+
+    In lockstep every message is waited for, a frame too: frames BLOCK there (a frame
+    dropped on the way would leave the vision service waiting for it until its timeout).
+    What goes to an observer may still be dropped by the router
+    (:func:`services.security.observer_qos`).
+    """
     if key.endswith("/camera/frame"):
-        return FRAMES
+        return FRAMES_LOCKSTEP if lockstep else FRAMES
     if any(t in key for t in _CONTROL_TAILS):
         return CONTROL
     return DATA

@@ -379,7 +379,15 @@ def router_config(role: str, sec: Secrets, folder: Path,
         "transport": {
             "auth": {"usrpwd": {"user": user, "password": sec.passwords[user],
                                 "dictionary_file": str(folder / "credentials.txt")}},
-            "link": {"tls": tls_config(folder)},
+            "link": {"tls": tls_config(folder), "tx": {"queue": {
+                # what may be dropped (frames; anything to an observer) is dropped at once
+                # when a face's queue is full: zenoh's default waits (1 ms, 50 ms for a
+                # fragmented sample) hold up the router for every other face meanwhile
+                "congestion_control": {"drop": {"wait_before_drop": 1,  # [us]
+                                                "max_wait_before_drop_fragments": 1}},
+                # room for 8 frames (2 batches each) per face, where zenoh has 1: a frame
+                # is dropped only for a reader that is 8 behind, never for a moment's delay
+                "size": {"data_high": 16}}}},
         },
         "access_control": access_control(role, sec),
         "qos": {"network": observer_qos(role, sec)},

@@ -79,7 +79,7 @@ def test_rejected_messages_never_count_and_never_make_anyone_wait(make_node):
         beta.wait_for({key: seq + 1}, timeout_s=0.2)  # nothing stands in for alpha's next
     alpha.emitter.emit(key, HandCommand, stamp=6.0, close=True)
     beta.wait_for({key: seq + 1}, timeout_s=10.0)
-    beta.strict_seq = True  # lockstep: the forged older seq is a replay
+    beta.lockstep = True  # lockstep: the forged older seq is a replay
     before = inbox.stale
     _junk(mallory, key, "alpha", seq=0, stamp=7.0)
     _mark(beta, mallory)
