@@ -23,8 +23,7 @@ def _handler(name: str):  # type: ignore[no-untyped-def]
 
 @pytest.mark.parametrize("name", ["bridge", "estimator", "controller", "vision"])
 def test_every_subscription_is_a_stream_the_service_reads(name: str):
-    """Each subscription's key is in the table with the service as a reader, and the
-    sources it accepts are writers of that stream."""
+    """Each subscription is a stream the service reads; the sources it takes are writers."""
     for sub in _handler(name).subscriptions():
         s = stream(sub.key.split("/", 2)[2])
         assert s is not None and s.kind == PUBSUB, sub.key
@@ -45,8 +44,7 @@ def test_the_dashboard_reads_only_table_streams():
 
 
 def test_identities_and_participants_match_the_launcher():
-    """Every service the launcher starts is an identity; the lockstep rounds' members are the
-    participants."""
+    """Every service the launcher starts is an identity; the rounds' members participate."""
     from services.launcher import LOCKSTEP_ROUNDS, SERVICE_MODULES
 
     assert set(SERVICE_MODULES) <= set(IDENTITIES)
