@@ -35,3 +35,12 @@ if [ ! -f "$stamp" ] || ! cmp -s requirements.lock "$stamp"; then
   .venv/bin/python -m pip install -q --no-deps -e .
   cp requirements.lock "$stamp"
 fi
+# optional extras: BALLCATCH_EXTRAS=cluster adds Ray (ballcatch campaign --ray)
+if [[ " ${BALLCATCH_EXTRAS:-} " == *" cluster "* ]]; then
+  cstamp=.venv/.ballcatch-cluster-lock
+  if [ ! -f "$cstamp" ] || ! cmp -s requirements-cluster.lock "$cstamp"; then
+    echo "bootstrap: installing the cluster extra (Ray)"
+    .venv/bin/python -m pip install -q -r requirements-cluster.lock
+    cp requirements-cluster.lock "$cstamp"
+  fi
+fi

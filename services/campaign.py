@@ -147,27 +147,33 @@ def default_workers() -> int:
 _WORKER: dict[str, Any] = {}  # the bus of this worker process (parallel_results)
 
 
-def _worker_init(profile: str, sim_set: list[str] | None, backend: str,
-                 trace_dir: str | None) -> None:
+def worker_init(profile: str, sim_set: list[str] | None, backend: str) -> None:
+    """Build this worker process's simulator and handlers (a process pool's initializer)."""
     _WORKER["bus"] = make_bus(profile, sim_set, backend)
-    _WORKER["trace_dir"] = trace_dir
 
 
-def _worker_throw(task: tuple[int, int, bool]) -> str:
-    """One throw in a worker: its result as JSON (and its trace when asked)."""
+def worker_throw(task: tuple[int, int, bool]) -> tuple[str, str | None]:
+    """One throw ``(index, seed, traced)`` in a worker: its result and its trace, as JSON.
+
+    The trace is written by the campaign's own process (a worker may be another machine's).
+    """
+    import tempfile
+
     from services.traces import TraceRecorder
 
     index, seed, traced = task
     bus = _WORKER["bus"]
-    tracer = None
-    if traced and _WORKER["trace_dir"] is not None:
-        tracer = TraceRecorder(bus.driver.keys, Path(_WORKER["trace_dir"]), 1, clear=False)
-        bus.taps.append(tracer)
-    try:
-        return run_throw(bus, index, seed).model_dump_json()
-    finally:
+    with tempfile.TemporaryDirectory(prefix="ballcatch-trace-") as tmp:
+        tracer = TraceRecorder(bus.driver.keys, Path(tmp), 1) if traced else None
         if tracer is not None:
-            bus.taps.remove(tracer)
+            bus.taps.append(tracer)
+        try:
+            result = run_throw(bus, index, seed).model_dump_json()
+        finally:
+            if tracer is not None:
+                bus.taps.remove(tracer)
+        trace = tracer.written[0].read_text() if tracer is not None and tracer.written else None
+    return result, trace
 
 
 def parallel_results(seeds: list[int], profile: str, workers: int,
@@ -179,16 +185,32 @@ def parallel_results(seeds: list[int], profile: str, workers: int,
     Each worker holds its own simulator and handlers (as :func:`in_process_results` does)
     and runs whole throws; a throw's result depends only on its seed and its index, so the
     results equal a one-process run's, line for line. The first ``trace_throws`` throws are
-    traced into ``trace_out/traces/`` (their worker writes the file).
+    traced into ``trace_out/traces/``.
     """
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no GL context forked
-    tasks = [(i, seed, i < trace_throws) for i, seed in enumerate(seeds)]
-    init = (profile, sim_set, backend, None if trace_out is None else str(trace_out))
-    with ctx.Pool(workers, initializer=_worker_init, initargs=init) as pool:
-        for data in pool.imap(_worker_throw, tasks, chunksize=1):
-            yield ThrowResult.model_validate_json(data)
+    tasks = throw_tasks(seeds, trace_throws)
+    with ctx.Pool(workers, initializer=worker_init, initargs=(profile, sim_set, backend)) as pool:
+        for result, trace in pool.imap(worker_throw, tasks, chunksize=1):
+            yield keep_trace(result, trace, trace_out)
+
+
+def throw_tasks(seeds: list[int], trace_throws: int) -> list[tuple[int, int, bool]]:
+    """The campaign's throws as ``(index, seed, traced)`` tasks for workers."""
+    return [(i, seed, i < trace_throws) for i, seed in enumerate(seeds)]
+
+
+def keep_trace(result: str, trace: str | None, trace_out: Path | None) -> ThrowResult:
+    """A worker's answer: write its trace (if any) under ``trace_out``; the result."""
+    from services.traces import TRACES_DIR
+
+    r = ThrowResult.model_validate_json(result)
+    if trace is not None and trace_out is not None:
+        folder = trace_out / TRACES_DIR
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / f"{r.throw_id}.json").write_text(trace)
+    return r
 
 
 def summarise(results: list[ThrowResult], profile: str, seed: int) -> dict[str, Any]:
@@ -233,7 +255,7 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
                  on_result: Callable[[ThrowResult], None] | None = None,
                  backend: str = "mujoco",
                  on_start: Callable[[Any, Any], None] | None = None,
-                 workers: int = 1) -> dict[str, Any]:
+                 workers: int = 1, ray: str | None = None) -> dict[str, Any]:
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
@@ -241,7 +263,9 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``). ``on_start(launch,
     session)``: multi-process only, called once the services are alive (monitors).
     ``workers`` > 1 (in process, no recording): the throws run in that many worker
-    processes (:func:`parallel_results`), with the same results.
+    processes (:func:`parallel_results`), with the same results. ``ray``: a Ray cluster's
+    address (``auto``, ``HOST:PORT``, or ``local`` for a private instance on this machine):
+    the throws run as Ray actors (:func:`services.cluster.ray_results`), same results.
     """
     from services.traces import TraceRecorder
 
@@ -249,8 +273,13 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     seeds = list(range(seed, seed + throws))
     say = progress or (lambda s: print(s, flush=True))
     tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)  # also clears old traces
-    parallel = in_process and workers > 1 and record is None
-    if parallel:
+    parallel = in_process and (workers > 1 or ray is not None) and record is None
+    if parallel and ray is not None:
+        from services.cluster import ray_results
+
+        source = ray_results(seeds, profile, ray, workers if workers > 1 else None, sim_set,
+                             backend, out, trace_throws)
+    elif parallel:
         source = parallel_results(seeds, profile, workers, sim_set, backend, out, trace_throws)
     elif in_process:
         source = in_process_results(seeds, profile, record, sim_set,
@@ -273,6 +302,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     summary["wall_s"] = time.monotonic() - t0
     summary["mode"] = "in-process" if in_process else "multi-process"
     summary["workers"] = workers if parallel else 1
+    if ray is not None:
+        summary["ray"] = ray
     if backend != "mujoco":
         summary["backend"] = backend
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -333,8 +364,15 @@ def main_campaign(ns: Any) -> int:
     from services.report import ProgressBar, success_table, write_report
 
     workers = getattr(ns, "workers", None)
+    ray = getattr(ns, "ray", None)
+    if ray is not None and (not ns.in_process or ns.record is not None):
+        from services.errors import ConfigError
+
+        raise ConfigError("--ray runs the in-process system's throws on a cluster: add "
+                          "--in-process, without --record")
     if workers is None:
-        workers = default_workers() if ns.in_process and ns.record is None else 1
+        workers = default_workers() if ns.in_process and ns.record is None and ray is None \
+            else 1
     if workers < 1:
         from services.errors import ConfigError
 
@@ -353,7 +391,8 @@ def main_campaign(ns: Any) -> int:
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
                            ns.record, progress=bar.line, sim_set=ns.sim_set,
                            trace_throws=getattr(ns, "traces", 3), on_result=bar.update,
-                           backend=getattr(ns, "backend", "mujoco"), workers=workers)
+                           backend=getattr(ns, "backend", "mujoco"), workers=workers,
+                           ray=ray)
     bar.close()
     print(json.dumps(summary, indent=2))
     print(success_table(summary))

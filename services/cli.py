@@ -273,6 +273,10 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--workers", type=int, default=None,
                     help="with --in-process: worker processes, each running whole throws "
                     "(default: the machine's cores; 1 with --record); same results")
+    ca.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="with --in-process: run the throws on a Ray cluster (auto, "
+                    "HOST:PORT, or local for a private instance here; pip install "
+                    "'.[cluster]'); --workers actors (default: the cluster's CPUs)")
     ca.set_defaults(func=lambda ns: __import__("services.campaign").campaign.main_campaign(ns))
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "

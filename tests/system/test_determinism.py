@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from schemas.keys import Keys
 from schemas.truth import GroundTruth
@@ -82,3 +83,19 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
     assert runs[1][0] == runs[2][0]
     assert runs[1][1] == runs[2][1] == ["1.json", "2.json"]
     assert runs[1][2] == runs[2][2]
+
+
+def test_a_local_ray_instance_gives_the_one_process_results(tmp_path: Path):
+    """``campaign --ray local``: two throws as Ray actors equal the one-process run's."""
+    pytest.importorskip("ray", reason="the cluster extra: BALLCATCH_EXTRAS=cluster bootstrap")
+    from services.campaign import run_campaign
+
+    lines = {}
+    for name, kw in (("one", {"workers": 1}), ("ray", {"workers": 2, "ray": "local"})):
+        out = tmp_path / name
+        summary = run_campaign(2, 21, out, "best", in_process=True, trace_throws=1,
+                               progress=lambda s: None, **kw)
+        lines[name] = (out / "results.jsonl").read_text().splitlines()
+        assert [p.name for p in (out / "traces").glob("*.json")] == ["1.json"]
+    assert summary["ray"] == "local"
+    assert len(lines["one"]) == 2 and lines["one"] == lines["ray"]
