@@ -11,6 +11,10 @@ y down, z along the optical axis) to the world frame, ``pixel`` the ball's centr
 undistorted image, or ``null`` for a frame without the ball. Gravity is (0, 0, -9.81): world z
 up.
 
+The goal plane's normal is taken facing the incoming ball: if ``--goal-normal`` points away
+from the ball as first seen (its ray from the camera), its opposite is used. The catch point
+is where the ball crosses the plane moving against that normal.
+
 Output: one JSON line per input line, the estimate after that frame as the estimator service
 would publish it: ``t``, ``ball_found``, ``valid``, ``reason``, ``method``, ``n_samples``,
 ``catch_point`` ([x, y, z] or null), ``catch_time`` (s or null), ``catch_point_sigma_m`` (the
@@ -68,7 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    type=lambda s: _floats(s, 3, "--goal-point"))
     p.add_argument("--goal-normal", required=True, metavar="X,Y,Z",
                    type=lambda s: _floats(s, 3, "--goal-normal"),
-                   help="the goal plane's normal, towards the incoming ball")
+                   help="the goal plane's normal (either sign: it is turned to face the "
+                   "incoming ball)")
     p.add_argument("--focal-px", required=True, type=float, metavar="F")
     p.add_argument("--principal-point", required=True, metavar="CX,CY",
                    type=lambda s: _floats(s, 2, "--principal-point"))
@@ -197,9 +202,7 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
     except ValidationError as exc:
         err = exc.errors()[0]
         raise OfflineInputError(f"bad option ({err['loc'][0]}): {err['msg']}") from None
-    est = TrajectoryEstimator(cfg)
-    if ns.release_time is not None:
-        est.set_release_time(float(ns.release_time))
+    est: TrajectoryEstimator | None = None
     cu, cv = ns.principal_point
     last = None
     t_prev = -math.inf
@@ -224,7 +227,14 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
             yield result_record(t, False, last, ns.focal_px)
             continue
         s = ((uv[0] - cu) / ns.focal_px, (uv[1] - cv) / ns.focal_px)
-        last = est.add(Observation(t=t, c=np.array(c, np.float64), R=R, s=s))
+        obs = Observation(t=t, c=np.array(c, np.float64), R=R, s=s)
+        if est is None:  # at the first sighting: the normal must face the incoming ball
+            if float(np.dot(cfg.goal_normal, obs.direction())) < 0.0:
+                cfg = cfg.model_copy(update={"goal_normal": tuple(-x for x in cfg.goal_normal)})
+            est = TrajectoryEstimator(cfg)
+            if ns.release_time is not None:
+                est.set_release_time(float(ns.release_time))
+        last = est.add(obs)
         yield result_record(t, True, last, ns.focal_px)
 
 

@@ -76,20 +76,33 @@ def rk4_grid(
     B = P0.shape[0]
     P = np.empty((B, m + 1, 3))
     V = np.empty((B, m + 1, 3))
-    p, v = P0, V0
-    P[:, 0], V[:, 0] = p, v
-    half = 0.5 * dt
+    P[:, 0], V[:, 0] = P0, V0
+    half, sixth = 0.5 * dt, dt / 6.0
+    if W is not None:
+        for j in range(1, m + 1):
+            p, v = P[:, j - 1], V[:, j - 1]
+            a1 = _accel(v, k, W, g)
+            v2 = v + half * a1
+            a2 = _accel(v2, k, W, g)
+            v3 = v + half * a2
+            a3 = _accel(v3, k, W, g)
+            v4 = v + dt * a3
+            a4 = _accel(v4, k, W, g)
+            P[:, j] = p + sixth * (v + 2.0 * (v2 + v3) + v4)
+            V[:, j] = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
+        return dt, P, V
+    einsum, sqrt = np.einsum, np.sqrt  # drag only, inlined: this loop is the fit's hot path
     for j in range(1, m + 1):
-        a1 = _accel(v, k, W, g)
+        p, v = P[:, j - 1], V[:, j - 1]
+        a1 = g - k * sqrt(einsum("bi,bi->b", v, v))[:, None] * v
         v2 = v + half * a1
-        a2 = _accel(v2, k, W, g)
+        a2 = g - k * sqrt(einsum("bi,bi->b", v2, v2))[:, None] * v2
         v3 = v + half * a2
-        a3 = _accel(v3, k, W, g)
+        a3 = g - k * sqrt(einsum("bi,bi->b", v3, v3))[:, None] * v3
         v4 = v + dt * a3
-        a4 = _accel(v4, k, W, g)
-        p = p + (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-        v = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        P[:, j], V[:, j] = p, v
+        a4 = g - k * sqrt(einsum("bi,bi->b", v4, v4))[:, None] * v4
+        P[:, j] = p + sixth * (v + 2.0 * (v2 + v3) + v4)
+        V[:, j] = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
     return dt, P, V
 
 

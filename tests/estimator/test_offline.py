@@ -123,3 +123,20 @@ def test_bad_options_and_missing_file_exit_cleanly(tmp_path: Path) -> None:
     )
     assert missing.returncode == 2 and "cannot read" in missing.stderr
     assert "Traceback" not in bad_normal.stderr + missing.stderr
+
+
+def test_goal_normal_of_either_sign_gives_the_same_catch(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--goal-normal pointing away from the incoming ball is turned round: same output."""
+    f = make_flight(9, 0.5, 0.1, heading=-1.0)
+    path = tmp_path / "flight.jsonl"
+    _record(f, path)
+    assert main(_args(f, path)) == 0
+    facing = capsys.readouterr().out
+    argv = _args(f, path)
+    k = argv.index("--goal-normal") + 1
+    argv[k] = ",".join(f"{-x:.17g}" for x in f.goal_normal)
+    assert main(argv) == 0
+    assert capsys.readouterr().out == facing
+    assert json.loads(facing.splitlines()[-1])["valid"]
