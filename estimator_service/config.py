@@ -40,7 +40,7 @@ class EstimatorConfig(FrozenModel):
     spin_min_samples: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers before the test
     spin_test_every: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
     # --- the least-squares fit (Levenberg-Marquardt) ----------------------------------------
-    gn_iterations_cold: Annotated[int, Field(ge=1, le=100)] = 15  # evaluations, linear start
+    gn_iterations_cold: Annotated[int, Field(ge=1, le=100)] = 8  # evaluations, linear start
     gn_iterations_warm: Annotated[int, Field(ge=1, le=100)] = 3  # Gauss-Newton, warm start
     warm_max_rms_growth: Annotated[float, Field(gt=1.0, le=100.0)] = 1.5  # keeps fitting
     unreliable_restart_every: Annotated[int, Field(ge=1, le=1000)] = 4  # linear start, updates
