@@ -35,16 +35,19 @@ def vacuum_positions(x: FloatArray, g: FloatArray, tau: FloatArray) -> FloatArra
     return np.asarray(x[:3] + tau[:, None] * x[3:] + (0.5 * tau * tau)[:, None] * g, np.float64)
 
 
-def _accel(v: FloatArray, k: FloatArray, W: FloatArray | None, g: FloatArray) -> FloatArray:
-    """Acceleration g - k |v| v (+ w x v) for a batch: v (B, 3), k (B, 1), W (B, 3) or None."""
-    a = g - k * np.sqrt(np.einsum("bi,bi->b", v, v))[:, None] * v
-    if W is None:
-        return np.asarray(a, np.float64)
-    cross = np.empty_like(v)
-    cross[:, 0] = W[:, 1] * v[:, 2] - W[:, 2] * v[:, 1]
-    cross[:, 1] = W[:, 2] * v[:, 0] - W[:, 0] * v[:, 2]
-    cross[:, 2] = W[:, 0] * v[:, 1] - W[:, 1] * v[:, 0]
-    return np.asarray(a + cross, np.float64)
+def _skew(W: FloatArray) -> FloatArray:
+    """S(w) (B, 3, 3) with S(w) v = w x v, for a batch of spin vectors W (B, 3)."""
+    S = np.zeros((W.shape[0], 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -W[:, 2], W[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = W[:, 2], -W[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -W[:, 1], W[:, 0]
+    return S
+
+
+def _accel(v: FloatArray, k: FloatArray, S: FloatArray, g: FloatArray) -> FloatArray:
+    """Acceleration g - k |v| v + w x v for a batch: v (B, 3), k (B, 1), S = S(w) (B, 3, 3)."""
+    speed = np.sqrt(np.einsum("bi,bi->b", v, v))[:, None]
+    return np.asarray(g - (k * speed) * v + np.einsum("bij,bj->bi", S, v), np.float64)
 
 
 def rk4_grid(
@@ -79,15 +82,16 @@ def rk4_grid(
     P[:, 0], V[:, 0] = P0, V0
     half, sixth = 0.5 * dt, dt / 6.0
     if W is not None:
+        S = _skew(W)
         for j in range(1, m + 1):
             p, v = P[:, j - 1], V[:, j - 1]
-            a1 = _accel(v, k, W, g)
+            a1 = _accel(v, k, S, g)
             v2 = v + half * a1
-            a2 = _accel(v2, k, W, g)
+            a2 = _accel(v2, k, S, g)
             v3 = v + half * a2
-            a3 = _accel(v3, k, W, g)
+            a3 = _accel(v3, k, S, g)
             v4 = v + dt * a3
-            a4 = _accel(v4, k, W, g)
+            a4 = _accel(v4, k, S, g)
             P[:, j] = p + sixth * (v + 2.0 * (v2 + v3) + v4)
             V[:, j] = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
         return dt, P, V
