@@ -10,31 +10,36 @@ distance from p_i to the ray, and dividing by the depth rho_i turns them into (t
 angular, i.e. normalised-image, errors, which have the same noise for every sample.
 
 The flight model (``propagate``): Eq. (9), or a = g - k |v| v with k known or estimated (the
-configured k as a Gaussian prior), plus an optional Magnus term w x v switched on by an F-test
-on the fit's residuals. The fit is ``scipy.optimize.least_squares`` (Levenberg-Marquardt) on
-the residuals in units of the image noise, with
+configured k as a Gaussian prior), plus an optional Magnus term w x v. The residuals are in
+units of the image noise, and
 
-- **a data-driven start**: the paper's linear ray solve, Eq. (10)-(11), on the samples at hand
-  (in a goal frame whose x axis is the mean ray direction, so that the planes of Eq. (8) do
-  not degenerate), and its depth-normalised refinement (rows U_i [I, tau_i I] x / rho_i); the
-  one with the smaller residual starts the fit. Never a fixed throw: the prior of App. B is
-  only law (4)'s estimate before the first fit;
-- **the ball in front of the camera as a constraint**: a barrier residual
-  (d_min - rho_i)_+ / (d_min sigma) for every sample, so no accepted step puts a sample behind
-  the camera (the LM step is accepted only when the cost falls);
-- **a warm start** from the previous solution propagated to the new time, kept only while it
-  keeps fitting (residual rms within ``warm_max_rms_growth`` of the previous one and no
-  sample behind the camera); otherwise, or while the caller marks the estimate unreliable,
-  the linear start competes and the smaller cost wins.
+- **the start is data-driven**: the paper's linear ray solve, Eq. (10)-(11), on the samples at
+  hand (in a goal frame whose x axis is the mean ray direction, so that the planes of Eq. (8)
+  do not degenerate), and its depth-normalised refinement (rows U_i [I, tau_i I] x / rho_i);
+  the one with the smaller cost starts ``scipy.optimize.least_squares`` (Levenberg-Marquardt),
+  the other too when the first ends more than 3 sigma rms. Never a fixed throw: the prior of
+  App. B is only law (4)'s estimate before the first fit;
+- **the ball stays in front of the camera**: a barrier residual (d_min - rho_i)_+ /
+  (d_min sigma) for every sample, so no accepted LM step puts a sample behind the camera
+  (the step is accepted only when the cost falls), and a solution with one is refused;
+- **a warm start** (the previous solution propagated to the new sample, Gauss-Newton steps)
+  is kept only while it keeps fitting: its robust residual scale within
+  ``warm_max_rms_growth`` of the previous one. The newest sample first passes an innovation
+  gate (it has the most leverage on the state at t_ref). While the caller marks the estimate
+  unusable and the warm solution fits poorly, the linear start competes every few updates;
+- **spin** (``spin="auto"``): an F-test (score test: one linearised Gauss-Newton step with w
+  free) switches the Magnus term on; until then w = 0 is a *considered* parameter: its
+  prior enters the covariance, not the solution.
 
 Outliers are gated: a sample whose residual exceeds ``outlier_gate_sigma`` times the noise
 (the larger of the configured pixel noise and a robust MAD estimate) is left out.
 
-Covariance: s^2 (J^T J)^-1 (priors included), with s^2 the residual variance per degree of
-freedom in units of the configured noise, floored at 1, and multiplied by (1 + r1) / (1 - r1),
-r1 the lag-1 autocorrelation of the residuals (clipped to [0, 0.9]): white noise leaves it at
-about 1, a model that is short (spin not modelled, wrong drag) leaves smooth, correlated
-residuals, and the factor is the long-run variance of such errors relative to white noise.
+Covariance: s^2 (J^T J)^-1 (priors and considered parameters included), with s^2 the
+residual variance per degree of freedom in units of the configured noise, floored at 1, and
+multiplied by (1 + r1) / (1 - r1), r1 the lag-1 autocorrelation of the residuals (clipped to
+[0, 0.9]): white noise leaves it at about 1, a model that is short (spin not modelled, wrong
+drag) leaves smooth, correlated residuals, and the factor is the long-run variance of such
+errors relative to white noise.
 """
 
 from __future__ import annotations
