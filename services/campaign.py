@@ -387,6 +387,7 @@ def main_campaign(ns: Any) -> int:
 
         raise ConfigError("--record writes one Rerun recording from one process: use "
                           "--workers 1 with it")
+    Path(ns.out).mkdir(parents=True, exist_ok=True)  # an unusable --out fails before a throw
     bar = ProgressBar(ns.throws)
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
                            ns.record, progress=bar.line, sim_set=ns.sim_set,

@@ -51,6 +51,7 @@ def _up(ns: argparse.Namespace) -> int:
         ns.secure = local_credentials(Path(ns.run_dir))  # made once, kept for later runs
         print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
     service_configs = _service_configs(ns.service_config)
+    _check_configs(service_configs, ns.sim_set)  # a bad field fails here, named, not in a log
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
     services = [s for s in ROLES[ns.role] if available(s)]
@@ -64,7 +65,12 @@ def _up(ns: argparse.Namespace) -> int:
     endpoint = f"tcp/{ns.host}:{ns.port}"
     configs = {name: conf for name in services
                if (conf := service_config(ns.secure, ns.role, name)) is not None}
+    if ns.time_scale is not None and ns.clock != "wall":
+        from services.errors import ConfigError
+
+        raise ConfigError("--time-scale slows the wall clock: it needs --clock wall")
     spec = ServiceSpec(endpoint, clock=ns.clock, robot=ns.robot, backend=ns.backend,
+                       time_scale=ns.time_scale,
                        c4g_port=free_udp_port() if ns.backend == "c4g" else None,
                        participants=everyone if ns.role != "all" else (),
                        sim_set=ns.sim_set, record=ns.record, configs=configs,
@@ -122,6 +128,75 @@ def _service_configs(items: list[str]) -> dict[str, Path]:
     return out
 
 
+CONFIG_MODELS: dict[str, tuple[str, str]] = {
+    "sim": ("sim_service.config", "SimConfig"),
+    "bridge": ("robot_bridge.config", "BridgeConfig"),
+    "vision": ("vision_service.config", "VisionConfig"),
+    "estimator": ("estimator_service.config", "EstimatorConfig"),
+    "controller": ("controller_service.config", "ControllerConfig"),
+    "c4g_emulator": ("robot_bridge.c4g.config", "EmulatorConfig"),
+}
+"""The config model of each service that reads one (``--service-config NAME=FILE``)."""
+
+
+def _check_configs(files: dict[str, Path], sim_set: list[str]) -> None:
+    """Load every given service config (and ``--sim-set``) here, before anything starts.
+
+    Raises:
+        ConfigError: the first bad file or field, named (the services would each fail the
+            same way, but only in their own logs).
+    """
+    import importlib
+
+    from services.config_io import load_config
+    from services.errors import ConfigError
+
+    checks = dict(files)
+    for name, file in [*checks.items(), *([("sim", None)] if sim_set else [])]:
+        if name not in CONFIG_MODELS:
+            continue
+        module, cls = CONFIG_MODELS[name]
+        model = getattr(importlib.import_module(module), cls)
+        try:
+            load_config(model, file, sim_set if name == "sim" else [])
+        except ConfigError as exc:
+            flag = f"--service-config {name}={file}" if file is not None else "--sim-set"
+            raise ConfigError(f"{flag}: {exc}") from exc
+
+
+class StartupFailed(BallCatchError):
+    """A service exited (while the system was starting, or later)."""
+
+
+def _died_during_startup(launch: Launch) -> None:
+    """Raise for the first child that has exited, with the last error line of its log.
+
+    Checked every 0.2 s while starting and running: a config error that only a service
+    can see (a port it cannot bind) reaches the console in well under a second.
+
+    Raises:
+        StartupFailed: naming the service, its exit code and what its log says.
+    """
+    from services.log import read_events
+
+    dead = [n for n in launch.dead() if n != "router"] or launch.dead()
+    if not dead:
+        return
+    name = dead[0]
+    code = launch.procs[name].poll()
+    log = launch.run_dir / f"{name}.log"
+    why = "no log"
+    if log.is_file():
+        events = [e for e in read_events(log) if e.get("level") in ("error", "critical")]
+        if events:
+            e = events[-1]
+            why = str(e.get("error") or e.get("msg"))
+        else:
+            lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+            why = lines[-1] if lines else "empty log"
+    raise StartupFailed(f"{name} exited (code {code}): {why} (log: {log})")
+
+
 def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -129,11 +204,8 @@ def _interrupt(signum: int, frame: object) -> None:
 def _wait_forever(launch: Launch) -> int:
     print("running; Ctrl-C stops everything")
     while True:
-        time.sleep(0.5)
-        dead = launch.dead()
-        if dead:
-            print(f"service(s) exited: {dead}; stopping")
-            return 1
+        time.sleep(0.2)
+        _died_during_startup(launch)  # any child that exits: named, with its last error
 
 
 def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoint: str) -> int:
@@ -148,7 +220,8 @@ def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoin
                                   config=service_config(ns.secure, ns.role, "operator")))
     outcomes: dict[str, int] = {}
     with zenoh.open(conf) as session:
-        wait_alive(session, keys, [s for s in services if s != "dashboard"], timeout_s=120.0)
+        wait_alive(session, keys, [s for s in services if s != "dashboard"], timeout_s=120.0,
+                   check=lambda: _died_during_startup(launch))
         for i in range(ns.throws):
             dead = launch.dead()
             if dead:
@@ -167,21 +240,74 @@ def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoin
     return 0
 
 
+THROW_FLAGS = {"distance": "--distance", "flight_time": "--flight-time",
+               "arrival_y": "--arrival-y", "arrival_z": "--arrival-z",
+               "release_height": "--release-height"}
+THROW_DEFAULTS = {"distance": 6.2, "flight_time": 0.8, "arrival_y": 0.0, "arrival_z": 1.3,
+                  "release_height": 1.8}
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"  # the router `ballcatch up` starts on this machine
+
+
+def explicit_throw(ns: argparse.Namespace) -> ExplicitThrow | None:
+    """The throw the flags describe: None for ``--seed``; refused before anything runs.
+
+    Raises:
+        ConfigError: ``--seed`` with throw fields, a field out of its range (the flag and
+            the range named), or a throw no pitcher can throw (its release speed).
+    """
+    from pydantic import ValidationError
+
+    from services.errors import ConfigError
+    from sim_service.throws import ThrowGenerator
+
+    given = {k: getattr(ns, k) for k in THROW_FLAGS if getattr(ns, k) is not None}
+    if ns.seed is not None:
+        if given:
+            flags = ", ".join(THROW_FLAGS[k] for k in given)
+            raise ConfigError(f"--seed {ns.seed} draws the whole throw from the campaign's "
+                              f"distribution; it cannot be combined with {flags}: give one "
+                              "or the other")
+        return None
+    fields = {**THROW_DEFAULTS, **given}
+    try:
+        explicit = ExplicitThrow(**fields)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        name = str(err["loc"][0]) if err["loc"] else "?"
+        lo = hi = None
+        info = ExplicitThrow.model_fields.get(name)
+        for m in info.metadata if info is not None else ():
+            lo = getattr(m, "ge", lo)
+            hi = getattr(m, "le", hi)
+        allowed = f"expected {lo:g} to {hi:g}" if lo is not None and hi is not None \
+            else err["msg"]
+        raise ConfigError(f"{THROW_FLAGS.get(name, name)} {fields.get(name)}: {allowed}")\
+            from None
+    ThrowGenerator().explicit(**explicit.model_dump())  # raises for an impossible throw
+    return explicit
+
+
 def _throw(ns: argparse.Namespace) -> int:
     import zenoh
 
+    from services.errors import ConfigError
     from services.throw_client import request_throw, result_line
 
-    explicit = None
-    if ns.seed is None:
-        explicit = ExplicitThrow(distance=ns.distance, flight_time=ns.flight_time,
-                                 arrival_y=ns.arrival_y, arrival_z=ns.arrival_z,
-                                 release_height=ns.release_height)
+    explicit = explicit_throw(ns)
     zargs = zenoh_args_from(ns)
     local = Path("runs/secrets/all/operator.json5")  # what `ballcatch up` made here
     if zargs.config is None and local.is_file():
         zargs = ZenohArgs(zargs.mode, zargs.connect, zargs.listen, local)
-    with zenoh.open(build_config(zargs)) as session:
+    if not zargs.connect and zargs.config is None and zargs.mode == "client":
+        zargs = ZenohArgs(zargs.mode, (DEFAULT_ROUTER,), zargs.listen, zargs.config)
+    try:
+        session = zenoh.open(build_config(zargs))
+    except zenoh.ZError as exc:
+        where = ", ".join(zargs.connect) or f"the endpoints of {zargs.config}"
+        why = str(exc).split(" at ")[0]
+        raise ConfigError(f"cannot reach a Zenoh router at {where} (--connect): is "
+                          f"`ballcatch up` (or deploy/local.sh) running? ({why})") from None
+    with session:
         r = request_throw(session, Keys(ns.robot), seed=ns.seed, explicit=explicit,
                           timeout_s=ns.timeout)
     print(r.model_dump_json() if ns.json else result_line(r))
@@ -209,6 +335,27 @@ def _router(ns: argparse.Namespace) -> int:
     return router.main(argv)
 
 
+def _positive_int(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v}: expected 1 or more")
+    return v
+
+
+def _non_negative_int(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v}: expected 0 or more")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = float(text)
+    if not v > 0.0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text}: expected a positive number")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ballcatch`` argument parser."""
     p = argparse.ArgumentParser(prog="ballcatch", description=__doc__)
@@ -217,8 +364,14 @@ def build_parser() -> argparse.ArgumentParser:
     up = sub.add_parser("up", help="start a router and the services on this machine")
     up.add_argument("--role", choices=("all", "vision-pc", "control-pc", "control-pc-nosim",
                                        "sim-host"), default="all")
-    up.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep")
-    up.add_argument("--throws", type=int, default=0, help="inject N seeded throws, then stop")
+    up.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
+                    help="lockstep (deterministic, default) or wall (real time)")
+    up.add_argument("--time-scale", type=_positive_float, default=None,
+                    help="with --clock wall: the common clock runs this fast (0.2: five "
+                    "times slower than the wall, for a machine that cannot render in real "
+                    "time); default 1")
+    up.add_argument("--throws", type=_non_negative_int, default=0,
+                    help="inject N seeded throws, then stop (default 0: run until Ctrl-C)")
     up.add_argument("--seed", type=int, default=0, help="seed of the first throw")
     up.add_argument("--record", type=Path, default=None, help="write a Rerun recording (.rrd)")
     up.add_argument("--run-dir", default="runs", help="parent folder of the run folder")
@@ -251,17 +404,23 @@ def build_parser() -> argparse.ArgumentParser:
     add_zenoh_flags(th)
     th.add_argument("--robot", default="smartsix")
     th.add_argument("--seed", type=int, default=None)
-    th.add_argument("--distance", type=float, default=6.2)
-    th.add_argument("--flight-time", type=float, default=0.8)
-    th.add_argument("--arrival-y", type=float, default=0.0)
-    th.add_argument("--arrival-z", type=float, default=1.3)
-    th.add_argument("--release-height", type=float, default=1.8)
-    th.add_argument("--timeout", type=float, default=300.0)
+    th.add_argument("--distance", type=float, default=None,
+                    help="[m] release to the goal plane along x, 2-15 (default 6.2)")
+    th.add_argument("--flight-time", type=float, default=None,
+                    help="[s] release to the goal plane, 0.3-2 (default 0.8)")
+    th.add_argument("--arrival-y", type=float, default=None,
+                    help="[m] arrival on the goal plane, -2..2 (default 0)")
+    th.add_argument("--arrival-z", type=float, default=None,
+                    help="[m] arrival height on the goal plane, 0.2-2.5 (default 1.3)")
+    th.add_argument("--release-height", type=float, default=None,
+                    help="[m] release height, 0.5-3 (default 1.8)")
+    th.add_argument("--timeout", type=_positive_float, default=300.0,
+                    help="[s] wait this long for the throw's result (default 300)")
     th.add_argument("--json", action="store_true")
     th.set_defaults(func=_throw)
 
     ca = sub.add_parser("campaign", help="N seeded throws; results.jsonl and summary.json")
-    ca.add_argument("--throws", type=int, default=20)
+    ca.add_argument("--throws", type=_positive_int, default=20, help="throws (default 20)")
     ca.add_argument("--seed", type=int, default=0)
     ca.add_argument("--out", type=Path, default=Path("runs/campaign"))
     ca.add_argument("--profile", choices=("best", "paper"), default="best")
@@ -325,6 +484,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(ns.func(ns))
     except BallCatchError as exc:
         print(f"ballcatch: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a folder that cannot be written, a port taken, ...
+        where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"ballcatch: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

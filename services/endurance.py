@@ -200,7 +200,8 @@ def main_endurance(ns: Any) -> int:
     growth = s.get("memory_max_growth_pct")
     ok = s["crashed"] is None and "error" not in s and growth is not None \
         and growth <= ns.max_growth_pct
+    within = growth is not None and growth <= ns.max_growth_pct
     print(f"endurance: {'OK' if ok else 'FAILED'} (crash: {s['crashed']}, "
           f"max memory growth {growth if growth is None else round(growth, 2)} % "
-          f"<= {ns.max_growth_pct} %)")
+          f"{'<=' if within else '>'} {ns.max_growth_pct} % allowed)")
     return 0 if ok else 1

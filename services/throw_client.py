@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import zenoh
 
@@ -31,12 +32,20 @@ def request_throw(
         if reply.ok is not None:
             return decode(ThrowResult, reply.ok.payload.to_bytes())
         why = reply.err.payload.to_bytes().decode() if reply.err is not None else "unknown"
+        if why.strip().lower() == "timeout":  # zenoh's own: the query outlived its timeout
+            raise ThrowFailed(f"no result within --timeout {timeout_s:g} s: the simulator may "
+                              "still be running the throw (its result goes to its log)")
         raise ThrowFailed(f"simulator refused the throw: {why}")
-    raise ThrowFailed(f"no answer on {keys.throw} within {timeout_s}s (is the simulator up?)")
+    raise ThrowFailed(f"no answer on {keys.throw} within --timeout {timeout_s:g} s (is the "
+                      "simulator up?)")
 
 
-def wait_alive(session: zenoh.Session, keys: Keys, names: list[str], timeout_s: float) -> None:
+def wait_alive(session: zenoh.Session, keys: Keys, names: list[str], timeout_s: float,
+               check: Callable[[], None] | None = None) -> None:
     """Block until every named service's liveliness token is seen.
+
+    ``check`` runs between the looks (e.g. the launcher's test for a child that died during
+    start-up, which raises).
 
     Raises:
         ThrowFailed: listing the services still missing after ``timeout_s``.
@@ -44,6 +53,8 @@ def wait_alive(session: zenoh.Session, keys: Keys, names: list[str], timeout_s: 
     deadline = time.monotonic() + timeout_s
     missing = set(names)
     while time.monotonic() < deadline:
+        if check is not None:
+            check()
         seen = set()
         for reply in session.liveliness().get(keys.alive_all, timeout=1.0):
             if reply.ok is not None:

@@ -62,6 +62,12 @@ def _check_endpoints(endpoints: Sequence[str], flag: str) -> None:
     for e in endpoints:
         if "/" not in e:
             raise ConfigError(f"{flag} {e!r}: an endpoint looks like tcp/127.0.0.1:7447")
+        addr = e.split("/", 1)[1].split("#", 1)[0]
+        host, sep, port = addr.rpartition(":")
+        if e.split("/", 1)[0] in ("tcp", "udp", "tls", "quic") and (
+                not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535):
+            raise ConfigError(f"{flag} {e!r}: expected PROTOCOL/HOST:PORT with a port in "
+                              "1..65535, e.g. tcp/127.0.0.1:7447")
 
 
 def build_config(args: ZenohArgs) -> zenoh.Config:

@@ -26,7 +26,7 @@ DRAG_K = 0.0213  # [1/m] rho Cd A / (2 m) for the 6 cm, 150 g ball (DESIGN.md se
 
 
 class ThrowError(BallCatchError):
-    """A throw could not be built (the shooting method did not converge)."""
+    """A throw could not be built (no convergence, or a release speed no pitcher reaches)."""
 
 
 class ThrowSpec(FrozenModel):
@@ -213,6 +213,11 @@ def solve_release_velocity(
     return v0
 
 
+MAX_RELEASE_SPEED = 20.0
+"""[m/s] the fastest release an explicit throw may ask for (a hard human throw; the
+standard campaign's are 8-9 m/s): a faster one cannot come from the simulated pitcher."""
+
+
 class ThrowGenerator:
     """Draws throws from a :class:`ThrowDistribution`, deterministically per seed."""
 
@@ -256,7 +261,14 @@ class ThrowGenerator:
             seed: recorded in the spec, not used.
         """
         release = (self.dist.goal_plane_x + distance, release_lateral, release_height)
-        return self._build(release, flight_time, arrival_y, arrival_z, seed)
+        spec = self._build(release, flight_time, arrival_y, arrival_z, seed)
+        speed = float(np.linalg.norm(spec.release_vel))
+        if speed > MAX_RELEASE_SPEED:
+            raise ThrowError(
+                f"release speed {speed:.1f} m/s ({distance:g} m in {flight_time:g} s): at most "
+                f"{MAX_RELEASE_SPEED:g} m/s, a hard human throw (the standard throw: 8-9 m/s); "
+                "give a longer --flight-time or a shorter --distance")
+        return spec
 
     def mean_throw(self) -> ThrowSpec:
         """The throw at the centre of every range of the distribution (the prior of App. B)."""
