@@ -20,7 +20,8 @@ would publish it: ``t``, ``ball_found``, ``valid``, ``reason``, ``method``, ``n_
 ``catch_point`` ([x, y, z] or null), ``catch_time`` (s or null), ``catch_point_sigma_m`` (the
 largest standard deviation of the catch point, the square root of the largest eigenvalue of
 its covariance; null without a catch point), ``catch_time_sigma_s``, ``drag_k``, ``spin``,
-``residual_rms_px``. A frame without the ball repeats the newest estimate (``ball_found``
+``residual_rms_px``, ``stable_paper`` and ``stable_cov`` (the stability flags of paper 4.2
+and of the covariance). A frame without the ball repeats the newest estimate (``ball_found``
 false). Frames before ``--release-time`` are not fitted (``reason`` "before release").
 
 ``--method best`` (default) is the ray fit with the drag constant estimated (prior
@@ -42,7 +43,7 @@ from typing import IO, Any
 
 from services.errors import BallCatchError
 
-ROTATION_TOL = 1e-4  # [-] largest |R^T R - I| accepted (then re-orthonormalised)
+ROTATION_TOL = 1e-3  # [-] largest |R^T R - I| accepted (then re-orthonormalised)
 
 
 class OfflineInputError(BallCatchError):
@@ -164,7 +165,8 @@ def result_record(t: float, found: bool, res: Any, focal_px: float) -> dict[str,
         return {"t": t, "ball_found": found, "valid": False, "reason": "no estimate yet",
                 "method": None, "n_samples": 0, "catch_point": None, "catch_time": None,
                 "catch_point_sigma_m": None, "catch_time_sigma_s": None, "drag_k": None,
-                "spin": None, "residual_rms_px": None}
+                "spin": None, "residual_rms_px": None, "stable_paper": False,
+                "stable_cov": False}
     cp = _json_vec(res.catch_point)
     sigma = None
     if cp is not None and np.all(np.isfinite(res.catch_cov)):
@@ -177,6 +179,7 @@ def result_record(t: float, found: bool, res: Any, focal_px: float) -> dict[str,
         "catch_time_sigma_s": _fin(res.catch_time_std) if cp is not None else None,
         "drag_k": _fin(res.drag_k), "spin": _json_vec(res.spin),
         "residual_rms_px": _fin(res.residual_rms * focal_px),
+        "stable_paper": bool(res.stable_paper), "stable_cov": bool(res.stable_cov),
     }
 
 
