@@ -147,6 +147,25 @@ def hermite(
     return np.asarray(p, np.float64), np.asarray(v, np.float64)
 
 
+def hermite_positions(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) -> FloatArray:
+    """The positions of :func:`hermite` alone (B, n, 3): the fit needs no velocities."""
+    if dt == 0.0:
+        return np.asarray(P[:, np.zeros(tau.size, dtype=np.int64)], np.float64)
+    m = P.shape[1] - 1
+    s = tau / dt
+    j = np.clip(np.floor(s).astype(np.int64), 0, m - 1)
+    u = s - j
+    u2 = u * u
+    u3 = u2 * u
+    h01 = (3.0 * u2 - 2.0 * u3)[None, :, None]
+    h10 = (dt * (u3 - 2.0 * u2 + u))[None, :, None]
+    h11 = (dt * (u3 - u2))[None, :, None]
+    Pj = P[:, j]
+    return np.asarray(
+        Pj + h01 * (P[:, j + 1] - Pj) + h10 * V[:, j] + h11 * V[:, j + 1], np.float64
+    )
+
+
 def perturbed_batch(
     x: FloatArray, k: float, w: FloatArray | None, with_k: bool, with_w: bool
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
@@ -197,7 +216,7 @@ def model_positions(
     P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
     tau_end = float(tau[np.argmax(np.abs(tau))]) if tau.size else 0.0
     dt, PP, VV = rk4_grid(P0, V0, ks, g, tau_end, h, W)
-    Pq, _ = hermite(dt, PP, VV, tau)
+    Pq = hermite_positions(dt, PP, VV, tau)
     n = tau.size
     npar = 6 + int(with_k) + 3 * int(with_w)
     J = np.zeros((n, 3, npar))

@@ -12,6 +12,7 @@ from estimator_service.propagate import (
     drag_positions,
     drag_state_at,
     hermite,
+    hermite_positions,
     model_positions,
     rk4_grid,
     vacuum_positions,
@@ -89,3 +90,12 @@ def test_spin_crossing_jacobian_matches_finite_differences() -> None:
             ballistic_state(P0, V0, 0.05, G, cr.tau, 0.02, w=W + s * dw)[0] for s in (1.0, -1.0)
         ]
         np.testing.assert_allclose(cr.jac_p[:, 6 + j], (pos[0] - pos[1]) / (2 * h), atol=1e-4)
+
+
+def test_hermite_positions_are_hermite() -> None:
+    """The positions-only interpolation equals the full one (to rounding)."""
+    dt, P, V = rk4_grid(np.stack((P0, P0)), np.stack((V0, V0 + 1.0)), np.array([[0.1], [0.2]]),
+                        G, -0.7, 0.1)
+    taus = np.linspace(-0.7, 0.0, 23)
+    np.testing.assert_allclose(hermite_positions(dt, P, V, taus), hermite(dt, P, V, taus)[0],
+                               atol=1e-12)
