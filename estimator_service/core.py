@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from estimator_service.config import EstimatorConfig
+from estimator_service.fitter import BestFitter
 from estimator_service.paper import fit_paper
 from estimator_service.propagate import (
     EPS_K,
@@ -26,7 +27,7 @@ from estimator_service.propagate import (
     rk4_grid,
     vacuum_positions,
 )
-from estimator_service.ray_fit import BestFitter, ray_residuals
+from estimator_service.ray_fit import ray_residuals
 from estimator_service.rays import Observation, RayBuffer
 
 FloatArray = npt.NDArray[np.float64]

@@ -1,0 +1,576 @@
+"""The "best" fit: ray-perpendicular residuals (``ray_fit``), a start that cannot diverge.
+
+The flight model (``propagate``): Eq. (9), or a = g - k |v| v with k known or estimated (the
+configured k as a Gaussian prior), plus an optional Magnus term w x v. The residuals are in
+units of the image noise, and
+
+- **the start is data-driven**: the paper's linear ray solve, Eq. (10)-(11), on the samples at
+  hand (in a goal frame whose x axis is the mean ray direction, so that the planes of Eq. (8)
+  do not degenerate), and its depth-normalised refinement (rows U_i [I, tau_i I] x / rho_i);
+  the one with the smaller cost starts ``scipy.optimize.least_squares`` (Levenberg-Marquardt),
+  the other too when the first ends more than 3 sigma rms. Never a fixed throw: the prior of
+  App. B is only law (4)'s estimate before the first fit;
+- **the ball stays in front of the camera**: a barrier residual (d_min - rho_i)_+ /
+  (d_min sigma) for every sample, so no accepted LM step puts a sample behind the camera
+  (the step is accepted only when the cost falls), and a solution with one is refused;
+- **a warm start** (the previous solution propagated to the new sample, Gauss-Newton steps)
+  is kept only while it keeps fitting: its robust residual scale within
+  ``warm_max_rms_growth`` of the previous one. The newest sample first passes an innovation
+  gate (it has the most leverage on the state at t_ref). While the caller marks the estimate
+  unusable and the warm solution fits poorly, the linear start competes every few updates;
+- **spin** (``spin="auto"``): an F-test (score test: one linearised Gauss-Newton step with w
+  free) switches the Magnus term on; until then w = 0 is a *considered* parameter: its
+  prior enters the covariance, not the solution.
+
+Outliers are gated: a sample whose residual exceeds ``outlier_gate_sigma`` times the noise
+(the larger of the configured pixel noise and a robust MAD estimate) is left out.
+
+Covariance: s^2 (J^T J)^-1 (priors and considered parameters included), with s^2 the
+residual variance per degree of freedom in units of the configured noise, floored at 1, and
+multiplied by (1 + r1) / (1 - r1), r1 the lag-1 autocorrelation of the residuals (clipped to
+[0, 0.9]): white noise leaves it at about 1, a model that is short (spin not modelled, wrong
+drag) leaves smooth, correlated residuals, and the factor is the long-run variance of such
+errors relative to white noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import least_squares
+from scipy.stats import f as f_dist
+
+from estimator_service.config import EstimatorConfig
+from estimator_service.propagate import drag_state_at, model_positions, vacuum_positions
+from estimator_service.ray_fit import gate, linear_start, robust_sigma
+from estimator_service.rays import RayBuffer
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class RayFit:
+    """Outcome of one update of the "best" fit."""
+
+    ok: bool
+    reason: str
+    x: FloatArray  # (6,) [p0; v0] at t_ref
+    k: float  # [1/m] drag constant used / estimated
+    cov: FloatArray  # (6, 6) covariance of x
+    k_var: float  # [1/m^2] variance of k (0 unless estimated)
+    rms: float  # [-] residual rms over the inliers, normalised image units
+    n_inliers: int
+    cond: float
+    w: FloatArray = field(default_factory=lambda: np.zeros(3))  # [1/s] spin (Magnus) vector
+    cov_full: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))  # all params
+    spin: bool = False  # the Magnus term is fitted (F-test passed)
+    k_col: bool = False  # k is a column of cov_full (index 6)
+    w_cols: bool = False  # w is in cov_full (last 3): fitted, or considered at w = 0
+    cost: float = math.nan  # [-] sum of squared residuals, noise units (data, barrier, priors)
+    rss: float = math.nan  # [-] data part of ``cost``
+    dof: int = 0  # data residuals minus parameters
+
+
+def _fail(reason: str, cond: float = math.inf) -> RayFit:
+    nan6 = np.full((6, 6), np.nan)
+    return RayFit(False, reason, np.full(6, np.nan), math.nan, nan6, math.nan, math.nan, 0, cond)
+
+
+@dataclass(frozen=True)
+class _Model:
+    """The parameters: [p0, v0] always, then k (est_k), then w (w_cols).
+
+    With ``w_cols`` and not ``spin`` w is held at 0 but kept as a *considered* parameter:
+    its prior enters the covariance (the catch point's uncertainty allows for an undetected
+    spin), not the solution.
+    """
+
+    drag: bool  # k > 0 in the model (known or estimated)
+    est_k: bool
+    spin: bool  # w fitted
+    w_cols: bool  # w in the parameter vector (fitted or considered)
+
+    @property
+    def npar(self) -> int:
+        return 6 + int(self.est_k) + 3 * int(self.w_cols)
+
+    @property
+    def free(self) -> npt.NDArray[np.int64]:
+        """Indices of the fitted parameters."""
+        n = 6 + int(self.est_k) + (3 if self.spin else 0)
+        return np.arange(n)
+
+
+class _Problem:
+    """Residuals r(theta) in noise units and their Jacobian, for ``least_squares``.
+
+    r = [e_i / sigma (inliers), barrier_i (inliers), (k - k_prior) / k_std, w / w_std].
+    """
+
+    def __init__(
+        self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
+        k_fixed: float, cfg: EstimatorConfig,
+    ) -> None:
+        self.buf, self.tau, self.g, self.mask = buf, buf.t - t_ref, g, mask
+        self.model, self.k_fixed, self.cfg = model, k_fixed, cfg
+        self.sigma = cfg.sigma_norm
+        self._key: bytes = b""
+        self._r = np.zeros(0)
+        self._J = np.zeros((0, 0))
+        self.e = np.zeros((0, 2))
+        self.rho = np.zeros(0)
+
+    def split(self, theta: FloatArray) -> tuple[FloatArray, float, FloatArray | None]:
+        """(x, k, w) of a parameter vector."""
+        m = self.model
+        k = float(theta[6]) if m.est_k else (self.k_fixed if m.drag else 0.0)
+        w = theta[6 + int(m.est_k) :][:3] if m.w_cols else None
+        return theta[:6], k, w
+
+    def _eval(self, theta: FloatArray) -> None:
+        key = theta.tobytes()
+        if key == self._key:
+            return
+        m, cfg, buf, mask = self.model, self.cfg, self.buf, self.mask
+        x, k, w = self.split(theta)
+        if m.drag or m.w_cols:
+            P, J3 = model_positions(
+                x, k, w, self.g, self.tau, cfg.rk4_step_s, m.est_k, m.w_cols
+            )
+        else:
+            P = vacuum_positions(x, self.g, self.tau)
+            J3 = np.zeros((self.tau.size, 3, 6))
+            J3[:, :, :3] = np.eye(3)
+            J3[:, :, 3:] = np.eye(3)[None] * self.tau[:, None, None]
+        dmin = max(cfg.min_depth_m, 1e-3)
+        dp = P - buf.c
+        rho_raw = np.einsum("ni,ni->n", buf.d, dp)
+        front = rho_raw >= dmin
+        rho = np.where(front, rho_raw, dmin)
+        e = np.einsum("nki,ni->nk", buf.U, dp) / rho[:, None]
+        G = (buf.U - (e * front[:, None])[:, :, None] * buf.d[:, None, :]) / rho[:, None, None]
+        Je = np.einsum("nki,nij->nkj", G, J3)[mask] / self.sigma  # (m, 2, npar)
+        pen = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
+        Jp = np.zeros((pen.size, m.npar))
+        if not bool(np.all(front[mask])):  # the barrier's gradient, where a sample is behind
+            behind = (~front[mask])[:, None] / (dmin * self.sigma)
+            Jp = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
+        rows_r = [e[mask].reshape(-1) / self.sigma, pen]
+        rows_J = [Je.reshape(-1, m.npar), Jp]
+        if m.est_k:
+            rows_r.append(np.array([(k - cfg.drag_k) / cfg.drag_k_prior_std]))
+            rows_J.append(np.eye(1, m.npar, 6) / cfg.drag_k_prior_std)
+        if m.w_cols and w is not None:
+            rows_r.append(w / cfg.spin_prior_std)
+            rows_J.append(np.eye(m.npar)[6 + int(m.est_k) :] / cfg.spin_prior_std)
+        self._r = np.concatenate(rows_r)
+        self._J = np.vstack(rows_J)
+        self.e, self.rho = e, rho_raw
+        self._key = key
+
+    def fun(self, theta: FloatArray) -> FloatArray:
+        """The residual vector."""
+        self._eval(theta)
+        return self._r
+
+    def jac(self, theta: FloatArray) -> FloatArray:
+        """Its Jacobian (all parameters, considered ones included)."""
+        self._eval(theta)
+        return self._J
+
+    def n_data(self) -> int:
+        """Number of data residuals (two per inlier)."""
+        return 2 * int(self.mask.sum())
+
+
+def _autocorr_factor(e: FloatArray) -> float:
+    """(1 + r1) / (1 - r1) with r1 the lag-1 autocorrelation of the residuals, r1 in [0, 0.9]."""
+    if e.shape[0] < 4:
+        return 1.0
+    num = float(np.sum(e[1:] * e[:-1]))
+    den = float(np.sum(e * e))
+    r1 = min(max(num / den if den > 0.0 else 0.0, 0.0), 0.9)
+    return (1.0 + r1) / (1.0 - r1)
+
+
+@dataclass
+class BestFitter:
+    """Stateful ray fit; ``update`` after every new sample of the buffer (see the module doc)."""
+
+    cfg: EstimatorConfig
+    _theta: FloatArray | None = None  # the previous good solution (all parameters)
+    _model: _Model | None = None
+    _k: float = 0.0
+    _t_ref: float = 0.0
+    _prev_rms_sig: float = 1.0  # [-] the previous solution's residual rms, noise units
+    _mask: BoolArray = field(default_factory=lambda: np.ones(0, dtype=bool))
+    _last_e: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # last residuals
+    _spin_on: bool = False  # the F-test switched the Magnus term on for this throw
+    _since_spin_test: int = 0
+    _since_cold: int = 0  # updates since the last linear start
+    _cov_prev: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))
+    _scale: float = 1.0  # cache of _robust_scale, for fit number _scale_of
+    _scale_of: int = -1
+    _n_finished: int = 0  # fits finished (their residuals are _last_e)
+    _unreliable: bool = False  # the last solution was judged unusable by the caller
+    n_cold: int = 0  # cold (linear) starts so far
+    n_warm_rejected: int = 0  # warm solutions that no longer fitted
+
+    def reset(self) -> None:
+        """Forget the warm start, the spin selection and the outlier flags."""
+        self._theta = None
+        self._model = None
+        self._mask = np.ones(0, dtype=bool)
+        self._unreliable = False
+        self._spin_on = False
+        self._since_spin_test = 0
+        self._prev_rms_sig = 1.0
+        self._cov_prev = np.full((6, 6), np.nan)
+
+    def mark_unreliable(self, flag: bool) -> None:
+        """Tell the fitter whether its last solution was usable (e.g. catch point uncertain).
+
+        While it is not and the warm solution fits poorly (residual variance above
+        ``restart_min_chi2`` times the noise), every ``unreliable_restart_every``-th update
+        also starts from the linear solve and keeps the solution with the smaller cost, so a
+        warm start cannot stay in a wrong basin (an estimate that is only uncertain, from a
+        short baseline, is not restarted: the linear start would find the same).
+        """
+        self._unreliable = flag
+
+    def _base_model(self, spin: bool) -> _Model:
+        cfg = self.cfg
+        return _Model(drag=cfg.drag != "off", est_k=cfg.drag == "estimate", spin=spin,
+                      w_cols=cfg.spin == "auto")
+
+    def _grow_mask(self, n: int) -> BoolArray:
+        if self._mask.size > n:  # oldest samples were dropped from the buffer
+            self._mask = self._mask[self._mask.size - n :]
+        if self._mask.size < n:
+            self._mask = np.concatenate((self._mask, np.ones(n - self._mask.size, dtype=bool)))
+        return self._mask
+
+    def update(self, buf: RayBuffer, t_release: float | None = None) -> RayFit:
+        """Re-fit all buffered rays with the state at the newest sample's time.
+
+        Args:
+            buf: the rays of the throw.
+            t_release: release time (unused by the fit: the start is data-driven; kept for
+                callers).
+        """
+        cfg = self.cfg
+        g = np.asarray(cfg.gravity, np.float64)
+        t_ref = float(buf.t[-1])
+        mask = self._grow_mask(buf.n)
+        if int(mask.sum()) < 4:
+            mask[:] = True
+        fit: RayFit | None = None
+        theta_w = self._warm_theta(t_ref, g)
+        if theta_w is not None and self._model is not None:
+            if not self._unreliable and self._innovation_outlier(buf, theta_w, t_ref):
+                mask[-1] = False  # the gate may take it back once the fit has moved
+            fit = self._step(buf, t_ref, g, mask, self._model, theta_w)
+            if not self._keeps_fitting(fit):
+                self.n_warm_rejected += 1
+                fit = None
+        self._since_cold += 1
+        retry = (
+            self._unreliable
+            and self._since_cold >= cfg.unreliable_restart_every
+            and (fit is None or not fit.ok or fit.rss > cfg.restart_min_chi2 * fit.dof)
+        )
+        if fit is None or retry:
+            self._since_cold = 0
+            cold = self._cold(buf, t_ref, g, mask, self._base_model(self._spin_on), None)
+            if fit is None or (cold.ok and cold.cost < fit.cost):
+                fit = cold
+        if fit.ok:
+            fit = self._regate(buf, t_ref, g, fit)
+        if fit.ok and cfg.spin == "auto" and not fit.spin:
+            fit = self._spin_test(buf, t_ref, g, fit)
+        if fit.ok:
+            self._model = self._base_model(fit.spin)
+            self._theta = self._pack(fit)
+            self._k, self._t_ref = fit.k, t_ref
+            self._prev_rms_sig = self._robust_scale()
+            self._cov_prev = fit.cov
+        else:
+            self._theta = None
+            self._model = None
+        return fit
+
+    # ------------------------------------------------------------------------------------
+    def _innovation_outlier(self, buf: RayBuffer, theta_w: FloatArray, t_ref: float) -> bool:
+        """The newest sample, predicted by the previous solution, lies beyond the gate.
+
+        Its residual e = U (p - c) / rho at the predicted position p (theta_w is the state at
+        its time) against outlier_gate_sigma times the combined scale: the noise (the previous
+        robust scale) and the prediction's own covariance, propagated over the frame.
+        A newest sample has the largest leverage on the state at t_ref, so an outlier there
+        would pull the warm step before the gate could see it.
+        """
+        cfg = self.cfg
+        if cfg.outlier_gate_sigma <= 0.0 or not np.all(np.isfinite(self._cov_prev)):
+            return False
+        c, d, U = buf.c[-1], buf.d[-1], buf.U[-1]
+        dp = theta_w[:3] - c
+        rho = float(d @ dp)
+        if rho < cfg.min_depth_m:
+            return False  # the warm step's checks deal with it
+        e = U @ dp / rho
+        dt = t_ref - self._t_ref
+        phi = np.hstack((np.eye(3), dt * np.eye(3)))
+        Je = (U / rho) @ phi  # (2, 6)
+        noise = (self._prev_rms_sig * cfg.sigma_norm) ** 2
+        S = Je @ self._cov_prev @ Je.T + noise * np.eye(2)
+        det = float(S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0])
+        if not det > 0.0:
+            return False
+        m2 = (S[1, 1] * e[0] ** 2 - 2.0 * S[0, 1] * e[0] * e[1] + S[0, 0] * e[1] ** 2) / det
+        return bool(m2 > cfg.outlier_gate_sigma**2)
+
+    def _pack(self, fit: RayFit) -> FloatArray:
+        parts = [fit.x]
+        if self.cfg.drag == "estimate":
+            parts.append(np.array([fit.k]))
+        if self.cfg.spin == "auto":
+            parts.append(fit.w if fit.spin else np.zeros(3))
+        return np.concatenate(parts)
+
+    def _warm_theta(self, t_ref: float, g: FloatArray) -> FloatArray | None:
+        if self._theta is None or self._model is None:
+            return None
+        m = self._model
+        dt = t_ref - self._t_ref
+        w = self._theta[6 + int(m.est_k) :][:3] if m.spin else None
+        k = self._k if m.drag else 0.0
+        x = drag_state_at(self._theta[:6], k, g, dt, self.cfg.rk4_step_s, w)
+        return np.concatenate((x, self._theta[6:]))
+
+    def _keeps_fitting(self, fit: RayFit) -> bool:
+        """The warm solution still fits: its robust residual scale within the allowed growth.
+
+        The scale is 1.4826 MAD of the inlier residuals in noise units (at least 1), so a
+        single new outlier, which the gate removes next, does not count as a misfit.
+        """
+        if not fit.ok:
+            return False
+        return self._robust_scale() <= self.cfg.warm_max_rms_growth * self._prev_rms_sig
+
+    def _robust_scale(self) -> float:
+        """1.4826 MAD of the last inlier residuals in units of the configured noise (>= 1)."""
+        if self._scale_of != self._n_finished:  # once per fit
+            cfg = self.cfg
+            self._scale = robust_sigma(self._last_e, self._mask, cfg.sigma_norm) / cfg.sigma_norm
+            self._scale_of = self._n_finished
+        return self._scale
+
+    def _cold(
+        self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
+        theta_prev: FloatArray | None = None,
+    ) -> RayFit:
+        """Start from the linear solves (the one with the smaller cost under the model).
+
+        The previous solution propagated to t_ref (``theta_prev``), when there is one,
+        competes with them on the same cost: late in a flight, with the ball close to the
+        camera and the drag-free linear model biased, it can be the better start.
+        """
+        self.n_cold += 1
+        starts = linear_start(buf, t_ref, g, mask, self.cfg)
+        if not starts:
+            return _fail("rays nearly parallel")
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
+        extra = []
+        if model.est_k:
+            extra.append(np.array([self.cfg.drag_k]))
+        if model.w_cols:
+            extra.append(np.zeros(3))
+        thetas = [np.concatenate([x, *extra]) for x in starts]
+        if theta_prev is not None and theta_prev.size == model.npar:
+            thetas.append(theta_prev)
+        costs = [float(np.sum(prob.fun(th) ** 2)) for th in thetas]
+        order = np.argsort(costs)
+        fit = self._solve(buf, t_ref, g, mask, model, thetas[order[0]], self.cfg.gn_iterations_cold)
+        if len(order) > 1 and (not fit.ok or fit.rss > 9.0 * fit.dof):  # rms > 3 sigma: try next
+            other = self._solve(
+                buf, t_ref, g, mask, model, thetas[order[1]], self.cfg.gn_iterations_cold
+            )
+            if other.ok and (not fit.ok or other.cost < fit.cost):
+                fit = other
+        return fit
+
+    def _regate(self, buf: RayBuffer, t_ref: float, g: FloatArray, fit: RayFit) -> RayFit:
+        """Outlier gate on the residuals of ``fit``; re-fit once when the inlier set changes."""
+        cfg = self.cfg
+        mask = self._mask
+        sigma = self._robust_scale() * cfg.sigma_norm
+        new_mask = gate(self._last_e, sigma, cfg.outlier_gate_sigma)
+        if int(new_mask.sum()) >= max(4, mask.size // 2) and not np.array_equal(new_mask, mask):
+            self._mask = new_mask
+            model = self._base_model(fit.spin)
+            refit = self._step(buf, t_ref, g, new_mask, model, self._pack(fit))
+            if refit.ok:
+                return refit
+        return fit
+
+    def _spin_test(self, buf: RayBuffer, t_ref: float, g: FloatArray, fit: RayFit) -> RayFit:
+        """F-test of the Magnus term: switch it on when it lowers the residual significantly.
+
+        F = ((RSS_0 - RSS_1) / 3) / (RSS_1 / dof_1), against the F(3, dof_1) quantile at
+        ``1 - spin_alpha``, where RSS_1 is the residual after one Gauss-Newton step with w
+        free from the drag-only solution, linearised (the score test of w = 0: one model
+        evaluation); tested every ``spin_test_every`` updates from ``spin_min_samples``
+        inliers on. Once on it stays on for the throw (the next warm updates converge).
+        """
+        cfg = self.cfg
+        self._since_spin_test += 1
+        if fit.n_inliers < cfg.spin_min_samples or self._since_spin_test < cfg.spin_test_every:
+            return fit
+        self._since_spin_test = 0
+        model = self._base_model(True)
+        sp = self._step(buf, t_ref, g, self._mask, model, self._pack(fit), iters=1)
+        if not sp.ok or sp.dof <= 0 or not sp.rss > 0.0:
+            return fit
+        f_stat = ((fit.rss - sp.rss) / 3.0) / (sp.rss / sp.dof)
+        f_crit = float(f_dist.isf(cfg.spin_alpha, 3, sp.dof))
+        if f_stat > f_crit:
+            self._spin_on = True
+            return sp
+        return fit
+
+    def _solve(
+        self,
+        buf: RayBuffer,
+        t_ref: float,
+        g: FloatArray,
+        mask: BoolArray,
+        model: _Model,
+        theta0: FloatArray,
+        iters: int,
+    ) -> RayFit:
+        """Levenberg-Marquardt (``least_squares``) from theta0; covariance at the solution."""
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
+        free = model.free
+        full = np.array(theta0, np.float64)
+
+        def embed(th: FloatArray) -> FloatArray:
+            out = full.copy()
+            out[free] = th
+            return out
+
+        if not np.all(np.isfinite(prob.fun(theta0))):
+            return _fail("non-finite fit")
+        try:
+            sol = least_squares(
+                lambda th: prob.fun(embed(th)), theta0[free],
+                jac=lambda th: prob.jac(embed(th))[:, free], method="lm", x_scale="jac",
+                max_nfev=iters + 1, ftol=1e-10, xtol=1e-10, gtol=1e-12,
+            )
+        except (ValueError, np.linalg.LinAlgError):
+            return _fail("non-finite fit")
+        theta = embed(np.asarray(sol.x, np.float64))
+        return self._checked(prob, theta)
+
+    def _checked(self, prob: _Problem, theta: FloatArray) -> RayFit:
+        """Clamp k at 0, reject non-finite solutions, and finish at theta (one evaluation)."""
+        if prob.model.est_k and theta[6] < 0.0:  # unphysical: k at its bound, 0
+            theta[6] = 0.0
+        if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
+            return _fail("non-finite fit")
+        r = prob.fun(theta)
+        return self._finish(prob, theta, r, prob.jac(theta), prob.e, prob.rho)
+
+    def _step(
+        self,
+        buf: RayBuffer,
+        t_ref: float,
+        g: FloatArray,
+        mask: BoolArray,
+        model: _Model,
+        theta0: FloatArray,
+        iters: int | None = None,
+    ) -> RayFit:
+        """Warm update: Gauss-Newton steps (one, more while the step exceeds one sigma).
+
+        The residuals after the last step are its linearisation (no further model
+        evaluation): the warm start is next to the solution, and the next update evaluates
+        the model at this one. Up to ``iters`` (default ``gn_iterations_warm``) steps.
+        """
+        cfg = self.cfg
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg)
+        free = model.free
+        theta = np.array(theta0, np.float64)
+        r = J = np.zeros(0)
+        e, rho = prob.e, prob.rho
+        for _ in range(cfg.gn_iterations_warm if iters is None else iters):
+            r, J = prob.fun(theta), prob.jac(theta)
+            e, rho = prob.e, prob.rho
+            if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
+                return _fail("non-finite fit")
+            Jf = J[:, free]
+            scale = np.sqrt(np.einsum("ij,ij->j", Jf, Jf))
+            if not np.all(scale > 0.0):
+                return _fail("non-finite fit")
+            Jn = Jf / scale
+            try:
+                step = -np.linalg.solve(Jn.T @ Jn, Jn.T @ r) / scale  # normal equations
+            except np.linalg.LinAlgError:
+                return _fail("rays nearly parallel")
+            theta[free] += step
+            Js = Jf @ step
+            r = r + Js
+            nd = prob.n_data()
+            e = e.copy()
+            e[mask] += (Js[:nd] * prob.sigma).reshape(-1, 2)  # outliers keep theirs
+            if float(Js @ Js) <= max(float(r[:nd] @ r[:nd]) / max(nd - model.npar, 1), 1.0):
+                break  # the step is within one sigma (Mahalanobis^2 < 1)
+        if model.est_k and theta[6] < 0.0:
+            theta[6] = 0.0
+        if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
+            return _fail("non-finite fit")
+        return self._finish(prob, theta, r, J, e, rho)
+
+    def _k_fixed(self) -> float:
+        return self.cfg.drag_k if self.cfg.drag != "off" else 0.0
+
+    def _finish(
+        self, prob: _Problem, theta: FloatArray, r: FloatArray, J: FloatArray,
+        e: FloatArray, rho: FloatArray,
+    ) -> RayFit:
+        """RayFit from residuals r and Jacobian J at theta (e: per-sample residuals)."""
+        model, cfg, mask = prob.model, self.cfg, prob.mask
+        if float(np.min(rho[mask])) < cfg.min_depth_m:
+            return _fail("fit diverged (ball behind the camera)")
+        scale = np.sqrt(np.einsum("ij,ij->j", J, J))
+        if not np.all(np.isfinite(J)) or not np.all(scale > 0.0):
+            return _fail("non-finite fit")
+        Js = J / scale
+        try:
+            lam, Q = np.linalg.eigh(Js.T @ Js)
+        except np.linalg.LinAlgError:
+            return _fail("rays nearly parallel")
+        cond = math.sqrt(float(lam[-1] / lam[0])) if lam[0] > 0.0 else math.inf
+        if not cond <= cfg.max_cond:
+            return _fail("rays nearly parallel", cond)
+        Hinv = (Q / lam) @ Q.T / np.outer(scale, scale)
+        nd = prob.n_data()
+        rss = float(r[:nd] @ r[:nd])
+        dof = max(nd - len(model.free), 1)
+        e_in = e[mask]
+        s2 = max(rss / dof, 1.0) * _autocorr_factor(e_in)
+        cov_full = s2 * Hinv
+        x, k, w = prob.split(theta)
+        self._last_e = e
+        self._n_finished += 1
+        rms = float(np.sqrt(np.mean(e_in * e_in))) if e_in.size else math.nan
+        return RayFit(
+            ok=True, reason="", x=np.array(x), k=k, cov=cov_full[:6, :6],
+            k_var=float(cov_full[6, 6]) if model.est_k else 0.0, rms=rms,
+            n_inliers=int(mask.sum()), cond=cond,
+            w=np.zeros(3) if w is None else np.array(w), cov_full=cov_full, spin=model.spin,
+            k_col=model.est_k, w_cols=model.w_cols, cost=float(r @ r), rss=rss, dof=dof,
+        )
