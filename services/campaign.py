@@ -19,6 +19,7 @@ from typing import Any
 
 from schemas.keys import Keys
 from schemas.throw import ThrowResult
+from services.errors import BallCatchError
 
 
 def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
@@ -285,7 +286,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
         source = in_process_results(seeds, profile, record, sim_set,
                                     [tracer] if trace_throws > 0 else None, backend)
     else:
-        source = multi_process_results(seeds, profile, record, out, sim_set, backend, on_start)
+        source = multi_process_results(seeds, profile, record, out, sim_set, backend, on_start,
+                                       tracer if trace_throws > 0 else None)
     results: list[ThrowResult] = []
     t0 = time.monotonic()
     from services.throw_client import result_line
@@ -313,13 +315,16 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
 def multi_process_results(seeds: list[int], profile: str, record: Path | None, out: Path,
                           sim_set: list[str] | None = None,
                           backend: str = "mujoco",
-                          on_start: Callable[[Any, Any], None] | None = None
-                          ) -> Iterator[ThrowResult]:
+                          on_start: Callable[[Any, Any], None] | None = None,
+                          tap: Tap | None = None) -> Iterator[ThrowResult]:
     """Start router + services as processes (lockstep) and inject the throws.
 
     ``backend="c4g"`` also starts the C4G emulator and links it to the bridge's C4G Open
     server on a free loopback UDP port. ``on_start(launch, session)`` runs once every
-    service is alive (the client session stays open for the whole campaign).
+    service is alive (the client session stays open for the whole campaign). ``tap`` (the
+    report's :class:`~services.traces.TraceRecorder`) sees the ground truth, the estimates
+    and the results as they come over Zenoh, so the report has the same figures as an
+    in-process campaign's.
     """
     import zenoh
 
@@ -348,6 +353,7 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
     try:
         with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
             wait_alive(s, keys, [n for n in services if n != "dashboard"], timeout_s=120.0)
+            subs = [] if tap is None else _tap_bus(s, keys, tap)
             if on_start is not None:
                 on_start(launch, s)
             for seed in seeds:
@@ -355,8 +361,35 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
                 if dead:
                     raise RuntimeError(f"service(s) exited: {dead}; see {run_dir}")
                 yield request_throw(s, keys, seed=seed)
+            for sub in subs:
+                sub.undeclare()
     finally:
         launch.stop()
+
+
+def _tap_bus(session: Any, keys: Keys, tap: Tap) -> list[Any]:
+    """Subscribe ``tap`` to the truth, estimates and results of a running system."""
+    import threading
+
+    from schemas.estimate import TrajectoryEstimate
+    from schemas.truth import GroundTruth
+    from services.codec import decode
+
+    lock = threading.Lock()  # zenoh calls back from its own threads
+
+    def on(cls: type) -> Callable[[Any], None]:
+        def cb(sample: Any) -> None:
+            try:
+                msg: Any = decode(cls, sample.payload.to_bytes())
+            except BallCatchError:  # not for the report: the services count their own
+                return
+            with lock:
+                tap(str(sample.key_expr), msg, None)
+        return cb
+
+    return [session.declare_subscriber(key, on(cls)) for key, cls in (
+        (keys.truth, GroundTruth), (keys.estimate, TrajectoryEstimate),
+        (keys.throw_result, ThrowResult))]
 
 
 def main_campaign(ns: Any) -> int:

@@ -4,10 +4,11 @@
 present, ``traces/*.json`` from :mod:`services.traces`) and writes ``report.md`` and
 ``figures/*.png`` beside them:
 
-- ``estimates_3d.png``, ``estimates_planes.png``: the successive estimated trajectories of one
-  traced throw, coloured by estimate index, and the true trajectory (the paper's Fig. 4);
+- ``estimates_3d.png``, ``estimates_planes.png`` (x-z, y-z), ``estimates_fig4.png`` (the
+  three in one panel): the successive estimated trajectories of one traced throw, coloured by
+  estimate index, and the true trajectory (the paper's Fig. 4);
 - ``catch_error.png``: |estimated catch point - true arrival point| against the time left
-  until arrival, one curve per estimator method;
+  until arrival, a colour per traced throw, a line style per estimator method;
 - ``outcomes.png``: the arrival points on the goal plane (y, z) coloured by outcome.
 
 :class:`ProgressBar` and :func:`success_table` are what ``ballcatch campaign`` prints.
@@ -174,23 +175,56 @@ def fig_estimates(trace: ThrowTrace, max_curves: int = 40) -> tuple[Figure, Figu
     ax.legend(loc="upper left")
     _colourbar(f3, ax, len(trace.estimates))
 
-    f2, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True, layout="constrained")
-    for dim, a, label in ((2, axes[0], "z [m]"), (1, axes[1], "y [m]")):
-        for i, c in curves:
-            a.plot(c[:, 0], c[:, dim], color=colours[i], lw=0.8)
-        if len(p_true):
-            a.plot(p_true[:, 0], p_true[:, dim], "k--", lw=2, label="true")
-        a.plot(trace.result.arrival_point[0], trace.result.arrival_point[dim], "r*", ms=10,
-               label="true arrival")
-        a.axvline(trace.result.arrival_point[0], color="gray", lw=0.5)
-        a.set_ylabel(label)
-        a.grid(alpha=0.3)
-    axes[0].set_title(f"{title}: x-z (top), x-y (bottom)")
-    axes[0].legend(loc="best")
-    axes[1].set_xlabel("x [m]")
-    axes[1].invert_xaxis()
+    f2, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    _plane_panels(axes[0], axes[1], curves, colours, p_true, trace)
+    axes[0].set_title(f"{title}: x-z")
+    axes[1].set_title("y-z (the goal plane's view)")
     _colourbar(f2, list(axes), len(trace.estimates))
     return f3, f2
+
+
+def _plane_panels(xz: Any, yz: Any, curves: list[tuple[int, npt.NDArray[np.float64]]],
+                  colours: list[Any], p_true: npt.NDArray[np.float64], trace: ThrowTrace) -> None:
+    """The estimates and the truth projected on x-z and on y-z (the paper's Fig. 4 views)."""
+    arrival = trace.result.arrival_point
+    for a, (h, v), (hl, vl) in ((xz, (0, 2), ("x [m]", "z [m]")),
+                                (yz, (1, 2), ("y [m]", "z [m]"))):
+        for i, c in curves:
+            a.plot(c[:, h], c[:, v], color=colours[i], lw=0.8)
+        if len(p_true):
+            a.plot(p_true[:, h], p_true[:, v], "k--", lw=2, label="true")
+        a.plot(arrival[h], arrival[v], "r*", ms=10, label="true arrival")
+        a.set_xlabel(hl)
+        a.set_ylabel(vl)
+        a.grid(alpha=0.3)
+    xz.axvline(arrival[0], color="gray", lw=0.5)
+    xz.invert_xaxis()
+    xz.legend(loc="best")
+
+
+def fig_fig4(trace: ThrowTrace, max_curves: int = 40) -> Figure:
+    """The paper's Fig. 4 as one panel: 3D, x-z and y-z side by side."""
+    t_true, p_true = flight_truth(trace)
+    t_start = float(t_true[0]) if len(t_true) else trace.estimates[0].t_ref
+    step = max(1, int(np.ceil(len(trace.estimates) / max_curves)))
+    colours = _estimate_colours(len(trace.estimates))
+    curves = [(i, estimate_curve(e, t_start)) for i, e in list(enumerate(trace.estimates))[::step]]
+    fig = plt.figure(figsize=(15, 4.8), layout="constrained")
+    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
+    ax3.view_init(elev=18.0, azim=-65.0)
+    for i, c in curves:
+        ax3.plot(c[:, 0], c[:, 1], c[:, 2], color=colours[i], lw=0.8)
+    if len(p_true):
+        ax3.plot(p_true[:, 0], p_true[:, 1], p_true[:, 2], "k--", lw=2)
+    ax3.set_xlabel("x [m]")
+    ax3.set_ylabel("y [m]")
+    ax3.set_zlabel("z [m]")  # type: ignore[attr-defined]
+    xz, yz = fig.add_subplot(1, 3, 2), fig.add_subplot(1, 3, 3)
+    _plane_panels(xz, yz, curves, colours, p_true, trace)
+    fig.suptitle(f"throw {trace.throw_id} ({trace.result.outcome}): successive estimates "
+                 f"(colour: estimate index) and the true flight (dashed)")
+    _colourbar(fig, [ax3, xz, yz], len(trace.estimates))
+    return fig
 
 
 def _colourbar(fig: Figure, ax: Any, n: int) -> None:
@@ -198,16 +232,24 @@ def _colourbar(fig: Figure, ax: Any, n: int) -> None:
     fig.colorbar(sm, ax=ax, label="estimate index", shrink=0.8)
 
 
+METHOD_STYLES = {"best": "-", "paper": "--", "prior": ":"}
+
+
 def fig_catch_error(traces: list[ThrowTrace]) -> Figure:
-    """Catch-point error against time to arrival, one colour (curve) per estimator method."""
+    """Catch-point error against time to arrival, a colour per throw, a style per method."""
     fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
-    labelled: set[str] = set()
-    for trace in traces:
+    colours = plt.get_cmap("tab10")
+    methods: set[str] = set()
+    for k, trace in enumerate(traces):
+        colour = colours(k % 10)
+        first = True
         for method, (tt, err) in catch_errors(trace).items():
-            colour = METHOD_COLOURS.get(method, "black")
-            ax.plot(tt, err, "-o", ms=2, lw=0.8, color=colour,
-                    label=method if method not in labelled else None)
-            labelled.add(method)
+            methods.add(method)
+            ax.plot(tt, err, METHOD_STYLES.get(method, "-."), marker="o", ms=2, lw=0.9,
+                    color=colour, label=f"throw {trace.throw_id}" if first else None)
+            first = False
+    for method in sorted(methods):
+        ax.plot([], [], METHOD_STYLES.get(method, "-."), color="k", label=f"method {method}")
     ax.axhline(0.055, color="gray", ls=":", label="half palm (5.5 cm)")
     ax.invert_xaxis()
     ax.set_yscale("log")
@@ -215,7 +257,7 @@ def fig_catch_error(traces: list[ThrowTrace]) -> Figure:
     ax.set_ylabel("|catch point - true arrival point| [m]")
     ax.set_title(f"catch-point error, {len(traces)} traced throw(s)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(title="method")
+    ax.legend(fontsize=8)
     return fig
 
 
@@ -247,21 +289,53 @@ def _pct(x: float | None) -> str:
     return "n/a" if x is None else f"{100.0 * x:.0f}%"
 
 
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a rate of ``k`` successes in ``n`` trials (95 %).
+
+    Unlike ``k/n +- z sqrt(p(1-p)/n)`` it stays inside [0, 1] and is sound for rates near
+    0 or 1 and for small ``n`` (E. B. Wilson, JASA 1927).
+    """
+    if n <= 0:
+        return (0.0, 1.0)
+    p = k / n
+    d = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / d
+    half = z * np.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, float(centre - half)), min(1.0, float(centre + half)))
+
+
+def _interval(k: int, n: int) -> str:
+    lo, hi = wilson_interval(k, n)
+    return f"{100 * lo:.0f}-{100 * hi:.0f}%"
+
+
 def _num(x: float | None, scale: float, unit: str) -> str:
     return "n/a" if x is None else f"{x * scale:.1f} {unit}"
 
 
+PAPER_THROWS = 50
+
+
 def success_table(summary: dict[str, Any]) -> str:
-    """The success table (markdown) of this campaign beside the paper's numbers."""
+    """The success table (markdown) of this campaign beside the paper's numbers.
+
+    Each rate has its 95 % Wilson interval: with 5 throws "100 %" means 57-100 %, and the
+    paper's 80 % of 50 throws means 67-89 %.
+    """
+    n = summary["throws"]
+    pi = round(PAPER_INTERCEPTION_RATE * PAPER_THROWS)
+    pc = round(PAPER_CATCH_RATE * PAPER_THROWS)
     return "\n".join([
-        "| | this campaign | paper |",
-        "| --- | --- | --- |",
-        f"| throws | {summary['throws']} | 50 |",
-        f"| intercepted | {summary['intercepted']} | |",
-        f"| caught | {summary['caught']} | |",
+        "| | this campaign | 95 % interval | paper | paper's 95 % interval |",
+        "| --- | --- | --- | --- | --- |",
+        f"| throws | {n} | | {PAPER_THROWS} | |",
+        f"| intercepted | {summary['intercepted']} | | {pi} | |",
+        f"| caught | {summary['caught']} | | {pc} | |",
         f"| interception rate | {_pct(summary['interception_rate'])} "
-        f"| {_pct(PAPER_INTERCEPTION_RATE)} |",
-        f"| catch rate | {_pct(summary['catch_rate'])} | {_pct(PAPER_CATCH_RATE)} |",
+        f"| {_interval(summary['intercepted'], n)} | {_pct(PAPER_INTERCEPTION_RATE)} "
+        f"| {_interval(pi, PAPER_THROWS)} |",
+        f"| catch rate | {_pct(summary['catch_rate'])} | {_interval(summary['caught'], n)} "
+        f"| {_pct(PAPER_CATCH_RATE)} | {_interval(pc, PAPER_THROWS)} |",
     ])
 
 
@@ -273,20 +347,20 @@ def medians_table(summary: dict[str, Any]) -> str:
         f"| miss distance | {_num(summary.get('median_miss_distance_m'), 100, 'cm')} |",
         f"| abs catch-time error | "
         f"{_num(summary.get('median_abs_catch_time_error_s'), 1000, 'ms')} |",
-        f"| catch-point error | {_num(summary.get('median_catch_point_error_m'), 100, 'cm')} |",
+        f"| catch-point error | {_num(summary.get('median_catch_point_error_m'), 1000, 'mm')} |",
     ])
 
 
 def throws_table(results: list[dict[str, Any]], limit: int = 50) -> str:
     """One row per throw (at most ``limit``), markdown."""
-    rows = ["| throw | seed | outcome | miss [cm] | catch-point err [cm] | catch-time err [ms] "
+    rows = ["| throw | seed | outcome | miss [cm] | catch-point err [mm] | catch-time err [ms] "
             "| estimates | arrival (y, z) [m] |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results[:limit]:
         cpe, cte = r.get("catch_point_error_m"), r.get("catch_time_error_s")
         rows.append(
             f"| {r['throw_id']} | {r['seed']} | {r['outcome']} | {r['miss_distance_m'] * 100:.1f} "
-            f"| {'n/a' if cpe is None else f'{cpe * 100:.1f}'} "
+            f"| {'n/a' if cpe is None else f'{cpe * 1000:.1f}'} "
             f"| {'n/a' if cte is None else f'{cte * 1000:+.1f}'} | {r['estimates']} "
             f"| ({r['arrival_point'][1]:+.2f}, {r['arrival_point'][2]:.2f}) |")
     if len(results) > limit:
@@ -329,7 +403,8 @@ def write_report(out_dir: Path) -> Path:
                f"Throw {best.throw_id}: {len(best.estimates)} valid estimates, "
                f"{best.invalid_estimates} invalid updates.", "",
                f"![estimates 3D]({_save(f3, figs / 'estimates_3d.png')})", "",
-               f"![estimates x-z, x-y]({_save(f2, figs / 'estimates_planes.png')})", "",
+               f"![estimates x-z, y-z]({_save(f2, figs / 'estimates_planes.png')})", "",
+               f"![Fig. 4 panel]({_save(fig_fig4(best), figs / 'estimates_fig4.png')})", "",
                "## Catch-point error against time to arrival", "",
                f"![catch error]({_save(fig_catch_error(traces), figs / 'catch_error.png')})", ""]
     md += ["## Throws", "", throws_table(results), ""]

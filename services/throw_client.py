@@ -69,7 +69,7 @@ def wait_alive(session: zenoh.Session, keys: Keys, names: list[str], timeout_s: 
 def result_line(r: ThrowResult) -> str:
     """One human-readable line per throw."""
     cte = "n/a" if r.catch_time_error is None else f"{r.catch_time_error * 1e3:+.1f} ms"
-    cpe = "n/a" if r.catch_point_error is None else f"{r.catch_point_error * 100:.1f} cm"
+    cpe = "n/a" if r.catch_point_error is None else f"{r.catch_point_error * 1000:.1f} mm"
     return (
         f"throw {r.throw_id:3d} seed={r.seed} {r.outcome:<11s} miss={r.miss_distance * 100:5.1f} cm"
         f" flight={r.flight_time:.3f} s arrival=({r.arrival_point[1]:+.2f}, "

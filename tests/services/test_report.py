@@ -21,7 +21,8 @@ from services.traces import TraceRecorder, load_traces
 
 KEYS = Keys("smartsix")
 PNG = b"\x89PNG\r\n\x1a\n"
-FIGURES = ("outcomes.png", "estimates_3d.png", "estimates_planes.png", "catch_error.png")
+FIGURES = ("outcomes.png", "estimates_3d.png", "estimates_planes.png", "estimates_fig4.png",
+           "catch_error.png")
 G = np.array([0.0, 0.0, -9.81])
 
 
@@ -76,7 +77,7 @@ def synthetic(tmp_path: Path) -> Path:
 def _table(report: str) -> dict[str, str]:
     """The rows of the success table: name -> this campaign's cell."""
     return {m.group(1): m.group(2) for m in
-            re.finditer(r"^\| ([a-z ]+) \| ([^|]+?) \|[^|]*\|$", report, re.MULTILINE)}
+            re.finditer(r"^\| ([a-z ]+) \| ([^|]+?) \|.*\|$", report, re.MULTILINE)}
 
 
 def _check_report(out: Path, figures: tuple[str, ...]) -> None:
@@ -176,3 +177,38 @@ def test_new_tracer_clears_old_traces(synthetic: Path) -> None:
     assert load_traces(synthetic)
     TraceRecorder(KEYS, synthetic, max_throws=0)
     assert load_traces(synthetic) == []
+
+
+@pytest.mark.parametrize(("k", "n", "lo", "hi"), [
+    (0, 5, 0.0, 0.4345), (5, 5, 0.5655, 1.0), (40, 50, 0.6696, 0.8876), (25, 50, 0.3664, 0.6336),
+    (193, 200, 0.9295, 0.9829),
+])
+def test_wilson_interval_against_published_values(k: int, n: int, lo: float, hi: float) -> None:
+    """The 95 % Wilson score interval (values from the closed form, 4 decimals)."""
+    from services.report import wilson_interval
+
+    got = wilson_interval(k, n)
+    assert got == pytest.approx((lo, hi), abs=1e-4)
+
+
+def test_success_table_gives_intervals(synthetic: Path) -> None:
+    """Rates come with their 95 % interval, the paper's 50 throws too; errors in mm."""
+    write_report(synthetic)
+    report = (synthetic / "report.md").read_text()
+    assert "| interception rate | 50% | 15-85% | 80% | 67-89% |" in report
+    assert "| catch rate | 25% | 5-70% | 50% | 37-63% |" in report
+    assert "| catch-point error |" in report and " mm |" in report
+
+
+def test_multi_process_campaign_report_has_the_same_figures(tmp_path: Path) -> None:
+    """One throw through the services as processes: traces over Zenoh, the same figures."""
+    from services.campaign import run_campaign
+    from services.report import write_report as write
+
+    summary = run_campaign(1, 3, tmp_path, "best", in_process=False, trace_throws=1,
+                           progress=lambda s: None)
+    assert summary["mode"] == "multi-process" and summary["throws"] == 1
+    traces = load_traces(tmp_path)
+    assert [t.throw_id for t in traces] == [1] and traces[0].truth
+    write(tmp_path)
+    _check_report(tmp_path, FIGURES if traces[0].estimates else ("outcomes.png",))
