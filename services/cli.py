@@ -15,6 +15,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
@@ -356,6 +357,25 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _add_inspection(sub: Any) -> None:
+    """``topics``, ``record``, ``replay``, ``view`` (services.topics, mcap_log, view)."""
+    from services import mcap_log, topics, view
+
+    to = sub.add_parser("topics", help="list / echo KEY / hz KEY on a running system")
+    topics.add_arguments(to)
+    to.set_defaults(func=topics.main_topics)
+    rc = sub.add_parser("record", help="record the bus into an MCAP file (JSON, schemas)")
+    mcap_log.add_record_arguments(rc)
+    rc.set_defaults(func=mcap_log.record_live)
+    rp = sub.add_parser("replay", help="replay a recording through a fresh estimator and "
+                        "controller, compared with the recorded outputs")
+    mcap_log.add_replay_arguments(rp)
+    rp.set_defaults(func=mcap_log.main_replay)
+    vi = sub.add_parser("view", help="open the simulated world in MuJoCo's viewer")
+    view.add_arguments(vi)
+    vi.set_defaults(func=view.main_view)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ballcatch`` argument parser."""
     p = argparse.ArgumentParser(prog="ballcatch", description=__doc__)
@@ -468,6 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
     __import__("estimator_service.offline").offline.add_arguments(es)
     es.set_defaults(
         func=lambda ns: __import__("estimator_service.offline").offline.main_estimate(ns))
+
+    _add_inspection(sub)
 
     ro = sub.add_parser("router", help="run a Zenoh router")
     add_zenoh_flags(ro)
