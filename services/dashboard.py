@@ -2,10 +2,12 @@
 
 :class:`DashboardRecorder` turns bus messages into Rerun entities; it is used by the
 dashboard service (``python -m services.dashboard``) and, as a tap, by in-process runs.
-Timelines: ``sim_time`` (the common time base; in lockstep each throw starts at 0),
-``run_time`` (throws one after another) and ``step`` (control step). Camera images
-are JPEG-compressed and decimated; high-rate series are decimated so that logging never
-slows the 2 ms loop (the dashboard is not a lockstep participant).
+Timelines: ``sim_time`` (the common time base, one monotonic time over the whole run: in
+lockstep each throw's stamps start at 0 again, so every throw is placed after the previous
+one instead of on top of it), ``throw`` (the throw's number) and ``step`` (control step).
+Camera images are JPEG-compressed and decimated; high-rate series are decimated and the
+stream batches rows into chunks of up to a second, so that logging never slows the 2 ms
+loop (the dashboard is not a lockstep participant).
 """
 
 from __future__ import annotations
@@ -32,6 +34,12 @@ from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import Sub
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
+JOINT_PLOTS = (("track_m", "track_m_s"), *((f"j{i}_rad", f"j{i}_rad_s") for i in range(1, 7)))
+"""Entity names of the joints' position and rate series, with their units."""
+BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=4 << 20,
+                                 flush_num_rows=4096)
+"""Rows are gathered into chunks of up to a second (or 4 MiB): a recording of a few large
+chunks instead of thousands of tiny ones."""
 
 
 def blueprint() -> rrb.Blueprint:
@@ -44,8 +52,10 @@ def blueprint() -> rrb.Blueprint:
             ),
             rrb.Horizontal(
                 rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
-                rrb.TimeSeriesView(name="catch point [m]", origin="plots/catch"),
-                rrb.TimeSeriesView(name="joint velocity [rad/s]", origin="plots/joints"),
+                rrb.TimeSeriesView(name="catch point: estimate vs true [m]",
+                                   origin="plots/catch"),
+                rrb.TimeSeriesView(name="joints [m, rad]", origin="plots/joint_q"),
+                rrb.TimeSeriesView(name="joint rates [m/s, rad/s]", origin="plots/joint_qd"),
                 rrb.TimeSeriesView(name="estimator", origin="plots/estimator"),
                 rrb.TimeSeriesView(name="loop [us]", origin="plots/loop"),
                 rrb.TextLogView(name="events", origin="events"),
@@ -72,6 +82,12 @@ class DashboardRecorder:
         self._release_logged: float | None = None
         self._last_stamp = 0.0
         self._run_base = 0.0
+        self._throw = 0
+        self.goal_x = goal_x
+        self._truth_n = 0
+        from sim_service.config import SimConfig
+
+        self._drag_k = SimConfig().ball.drag_k  # [1/m] the world's: truth for the dashboard
         from services.robot.kinematics import RobotKinematics
 
         self._kin = RobotKinematics()
@@ -91,12 +107,13 @@ class DashboardRecorder:
         ]
 
     def _time(self, stamp: float, step: int | None = None) -> None:
-        # each throw's simulated time starts at 0: "run_time" keeps throws one after another
-        if stamp < self._last_stamp - 0.5:
+        # each throw's simulated time starts at 0 again: the next throw goes after this one
+        if stamp < self._last_stamp - 0.25:  # back in time: the next throw began
             self._run_base += self._last_stamp + 0.5
+            self._throw += 1
         self._last_stamp = stamp
-        self.rec.set_time("sim_time", duration=stamp)
-        self.rec.set_time("run_time", duration=self._run_base + stamp)
+        self.rec.set_time("sim_time", duration=self._run_base + stamp)
+        self.rec.set_time("throw", sequence=self._throw)
         if step is not None:
             self.rec.set_time("step", sequence=step)
 
@@ -114,13 +131,17 @@ class DashboardRecorder:
                                                image_plane_distance=0.3), static=False)
             rec.log("world/glove", rr.Points3D([msg.glove_pos], radii=[0.05],
                                                colors=[[25, 150, 50]]))
+            self._truth_n += 1
+            if msg.phase == "flight" and self._truth_n % 2 == 0:
+                self._log_true_crossing(msg)
             frames = self._kin.fk_frames(np.array(msg.q))
             rec.log("world/robot", rr.LineStrips3D([np.array([p for _, _, p in frames])],
                                                    radii=[0.03], colors=[[200, 200, 210]]))
         elif isinstance(msg, JointState):
             if msg.step % self.joints_every == 0:
-                for i, v in enumerate(msg.qd):
-                    rec.log(f"plots/joints/qd{i}", rr.Scalars(v))
+                for name, q, qd in zip(JOINT_PLOTS, msg.q, msg.qd, strict=True):
+                    rec.log(f"plots/joint_q/{name[0]}", rr.Scalars(q))
+                    rec.log(f"plots/joint_qd/{name[1]}", rr.Scalars(qd))
         elif isinstance(msg, CameraFrameHeader) and payload is not None:
             self._frames += 1
             if self._frames % self.image_every == 0:
@@ -132,9 +153,10 @@ class DashboardRecorder:
                 rec.log("camera/roi", rr.Boxes2D(mins=[[r.x0, r.y0]], sizes=[[r.w, r.h]],
                                                  colors=[[255, 255, 0]]))
         elif isinstance(msg, BallMeasurement):
-            if msg.found:
-                rec.log("camera/detection", rr.Points2D([[msg.u, msg.v]], radii=[msg.radius_px],
-                                                        colors=[[0, 255, 255]]))
+            if msg.found:  # a ring on the ball's outline, the ball itself stays visible
+                rec.log("camera/detection", rr.Ellipses2D(
+                    centers=[[msg.u, msg.v]], half_sizes=[[msg.radius_px, msg.radius_px]],
+                    line_radii=[1.0], colors=[[0, 255, 255]]))
                 rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
                     msg.u - 250.0, msg.v - 187.5))))
         elif isinstance(msg, PitcherHandState):
@@ -153,6 +175,16 @@ class DashboardRecorder:
             rec.log("events", rr.TextLog(
                 f"throw {msg.throw_id}: {msg.outcome}, miss {msg.miss_distance * 100:.1f} cm",
                 level="WARN" if msg.outcome == "missed" else "INFO"))
+
+    def _log_true_crossing(self, msg: GroundTruth) -> None:
+        """Where the true ball will cross the goal plane (drag, from ground truth)."""
+        from sim_service.throws import goal_plane_crossing
+
+        hit = goal_plane_crossing(np.array(msg.ball_pos), np.array(msg.ball_vel), self._drag_k,
+                                  GRAVITY, self.goal_x, t_max=2.0)
+        if hit is not None:
+            self.rec.log("plots/catch/true_y", rr.Scalars(float(hit[1][1])))
+            self.rec.log("plots/catch/true_z", rr.Scalars(float(hit[1][2])))
 
     def _log_estimate(self, msg: TrajectoryEstimate) -> None:
         if not msg.valid:
@@ -175,7 +207,7 @@ class DashboardRecorder:
 def open_recording(save: Path | None, spawn: bool, serve: bool,
                    log: logging.Logger | None = None) -> rr.RecordingStream:
     """A recording stream with the requested sinks; no display -> falls back to a file."""
-    rec = rr.RecordingStream("ballcatch")
+    rec = rr.RecordingStream("ballcatch", batcher_config=BATCHING)
     sinks: list[object] = []
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)

@@ -146,3 +146,52 @@ def test_dataframe_view_matches(run: Run) -> None:
     pos = np.array([p[0] for p in table.column(1).to_pylist()])
     assert table.num_rows == len(run.seen.truth)
     np.testing.assert_allclose(pos, [m.ball_pos for m in run.seen.truth], atol=1e-5)
+
+
+def test_joints_with_units_truth_crossing_and_a_ring(run: Run) -> None:
+    """Joints with units, the true crossing beside the estimate, the detection a ring.
+
+    Joint positions and rates are logged under names with their units, the true goal-plane
+    crossing beside the estimated one, the detection as an ellipse around the ball.
+    """
+    got = entities(run.store)
+    for entity in ("/plots/joint_q/track_m", "/plots/joint_q/j3_rad",
+                   "/plots/joint_qd/track_m_s", "/plots/joint_qd/j6_rad_s",
+                   "/plots/catch/true_y", "/plots/catch/true_z", "/plots/catch/estimate_y"):
+        assert got.get(entity, 0) > 0, f"{entity} missing"
+    rings = rows(run.store, "/camera/detection", "Ellipses2D:half_sizes")
+    assert rings and rings[0][1][0][0] == rings[0][1][0][1] > 0  # a circle of the ball's radius
+    true_y = [v[0] for _, v in rows(run.store, "/plots/catch/true_y", "Scalars:scalars")]
+    est_y = [v[0] for _, v in rows(run.store, "/plots/catch/estimate_y", "Scalars:scalars")]
+    assert abs(est_y[-1] - true_y[-1]) < 0.05  # the last estimate is near the truth
+
+
+def test_recording_is_a_few_large_chunks(run: Run) -> None:
+    """Rows are batched: far fewer chunks than rows (it was ~10 000 tiny chunks a run)."""
+    chunks = [c for c in run.store.stream() if not c.is_static]
+    n_rows = sum(c.num_rows for c in chunks)
+    assert n_rows > 1000 and len(chunks) < n_rows / 20
+
+
+def test_sim_time_is_monotonic_over_throws(tmp_path: Path) -> None:
+    """Two throws whose stamps both start at 0: the second is placed after the first."""
+    path = tmp_path / "two.rrd"
+    rec = open_recording(path, spawn=False, serve=False)
+    recorder = DashboardRecorder(Keys("smartsix"), rec)
+    keys = Keys("smartsix")
+    for throw in range(2):
+        for i in range(100):
+            recorder.on_message(keys.truth, GroundTruth(
+                stamp=0.01 * i, seq=i, source="sim", ball_pos=(5.0, 0.0, 1.5),
+                ball_vel=(-8.0, 0.0, 1.0), camera_pos=(0.9, 0.0, 1.3),
+                camera_rot=((1, 0, 0), (0, 1, 0), (0, 0, 1)), glove_pos=(7.0, 0.0, 1.8),
+                q=(0.0,) * 7, phase="flight", throw_id=throw + 1), None)
+    rec.flush()
+    rec.disconnect()
+    store = RrdReader(path).stream().collect()
+    times = []
+    for chunk in store.stream():
+        if chunk.entity_path == "/world/ball_truth" and not chunk.is_static:
+            times += chunk.to_record_batch().column("sim_time").cast("int64").to_pylist()
+    assert len(times) == 200 and len(set(times)) == 200
+    assert sorted(times)[100] > sorted(times)[99] >= 0.99e9
