@@ -1,0 +1,181 @@
+"""The config reference ``docs/config.md``, generated from the pydantic config models.
+
+``python -m services.config_reference > docs/config.md`` regenerates it;
+``tests/services/test_config_reference.py`` fails when the file is not current.
+
+Each field's row: dotted name (as in a JSON5 file's nesting and ``--sim-set``), type (the
+annotation as written), default, allowed range (the ``Field`` bounds), and the field's
+comment from the source, where its unit is (``# [m] ...``): the comment at the end of the
+field's line, else the comment lines right above it. Nothing is written by hand, so a
+field without a comment shows none.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import inspect
+import io
+import sys
+import tokenize
+from functools import cache
+from typing import Any
+
+from pydantic import BaseModel
+
+SERVICES: tuple[tuple[str, str, str, str], ...] = (
+    ("sim", "sim_service.config", "SimConfig", "simulator (`--sim-set FIELD=VALUE`, "
+     "`--service-config sim=FILE`)"),
+    ("bridge", "robot_bridge.config", "BridgeConfig", "robot bridge (`--service-config "
+     "bridge=FILE`; `c4g.*`: the C4G Open link, robot_bridge/c4g/config.py)"),
+    ("c4g_emulator", "robot_bridge.c4g.config", "EmulatorConfig", "C4G emulator "
+     "(`--backend c4g`)"),
+    ("vision", "vision_service.config", "VisionConfig", "vision (`--service-config "
+     "vision=FILE`)"),
+    ("estimator", "estimator_service.config", "EstimatorConfig", "estimator "
+     "(`--service-config estimator=FILE`)"),
+    ("controller", "controller_service.config", "ControllerConfig", "controller "
+     "(`--service-config controller=FILE`)"),
+)
+"""(service, module, model, where it is set) of every documented config."""
+
+
+@cache
+def _class_comments(cls: type) -> dict[str, str]:
+    """Field name -> its source comment, for the fields ``cls`` itself declares."""
+    try:
+        src = inspect.getsource(sys.modules[cls.__module__])
+    except (OSError, TypeError):
+        return {}
+    comments: dict[int, str] = {}
+    for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+        if tok.type == tokenize.COMMENT:
+            comments[tok.start[0]] = tok.string.lstrip("#").strip()
+    lines = src.splitlines()
+    out: dict[str, str] = {}
+    for node in ast.walk(ast.parse(src)):
+        if not (isinstance(node, ast.ClassDef) and node.name == cls.__name__):
+            continue
+        for stmt in node.body:
+            if not (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)):
+                continue
+            end = stmt.end_lineno or stmt.lineno
+            text = next((comments[n] for n in range(end, stmt.lineno - 1, -1)
+                         if n in comments and _code_before(lines[n - 1])), "")
+            if not text:  # the comment block right above the field
+                above: list[str] = []
+                n = stmt.lineno - 1
+                while n in comments and lines[n - 1].lstrip().startswith("#"):
+                    above.insert(0, comments[n])
+                    n -= 1
+                text = " ".join(above)
+            out[stmt.target.id] = text
+    return out
+
+
+def _code_before(line: str) -> bool:
+    return not line.lstrip().startswith("#")
+
+
+def _annotation(cls: type, name: str) -> str:
+    for klass in cls.__mro__:
+        try:
+            src = inspect.getsource(klass)
+        except (OSError, TypeError):
+            continue
+        tree = ast.parse(inspect.cleandoc("\n" + src) if src.startswith(" ") else src)
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and node.target.id == name):
+                return ast.unparse(node.annotation)
+    return "?"
+
+
+def comment_of(cls: type, name: str) -> str:
+    """The source comment of field ``name`` of ``cls`` (inherited fields included)."""
+    for klass in cls.__mro__:
+        if name in _class_comments(klass):
+            return _class_comments(klass)[name]
+    return ""
+
+
+def _bounds(info: Any) -> str:
+    parts = []
+    for m in info.metadata:
+        for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"),
+                          ("min_length", "len >="), ("max_length", "len <=")):
+            v = getattr(m, attr, None)
+            if v is not None:
+                parts.append(f"{sym} {_fmt(v)}")
+    return ", ".join(parts)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, tuple | list):
+        return "(" + ", ".join(_fmt(x) for x in v) + ")"
+    if isinstance(v, str):
+        return f'"{v}"'
+    return repr(v)
+
+
+def _default(info: Any) -> Any:
+    if info.default_factory is not None:
+        return info.default_factory()
+    return info.default
+
+
+def rows(cls: type[BaseModel], prefix: str = "") -> list[tuple[str, str, str, str, str]]:
+    """``(name, type, default, range, comment)`` of every field, nested models flattened."""
+    out: list[tuple[str, str, str, str, str]] = []
+    for name, info in cls.model_fields.items():
+        ann = info.annotation
+        default = _default(info)
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            out += rows(ann, f"{prefix}{name}.")
+            continue
+        shown = "(required)" if info.is_required() else _fmt(default)
+        out.append((f"{prefix}{name}", _annotation(cls, name), shown, _bounds(info),
+                    comment_of(cls, name)))
+    return out
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def render() -> str:
+    """The whole of ``docs/config.md``."""
+    out = [
+        "# Config reference",
+        "",
+        "Generated from the pydantic config models by `python -m services.config_reference "
+        "> docs/config.md`; do not edit by hand (`tests/services/test_config_reference.py` "
+        "checks it is current). Units are in each field's comment (`[m]`, `[s]`, ...; SI "
+        "where none is given, see docs/conventions.md). A service reads its config from a "
+        "JSON5 file (`ballcatch up --service-config NAME=FILE`), nested fields as nested "
+        "objects; unknown fields and values out of range are refused at start.",
+        "",
+    ]
+    for service, module, model, where in SERVICES:
+        cls = getattr(importlib.import_module(module), model)
+        doc = (inspect.getdoc(cls) or "").split("\n\n")[0].replace("\n", " ")
+        out += [f"## {service}: `{module}.{model}`", "", f"Set for the {where}. {doc}", "",
+                "| field | type | default | range | description |",
+                "| --- | --- | --- | --- | --- |"]
+        for name, typ, default, rng, comment in rows(cls):
+            out.append(f"| `{name}` | `{_cell(typ)}` | `{_cell(default)}` | {_cell(rng)} | "
+                       f"{_cell(comment)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def main() -> int:
+    """Print the reference (``python -m services.config_reference > docs/config.md``)."""
+    sys.stdout.write(render())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

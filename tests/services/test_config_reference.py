@@ -1,0 +1,32 @@
+"""``docs/config.md`` is generated from the config models and kept current."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from services.config_reference import SERVICES, comment_of, render, rows
+from sim_service.config import SimConfig
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "config.md"
+
+
+def test_docs_config_md_is_current():
+    """The committed file equals a fresh generation (regenerate with the command it names)."""
+    assert DOC.read_text() == render(), (
+        "docs/config.md is stale: run `python -m services.config_reference > docs/config.md`")
+
+
+def test_rows_carry_default_range_and_the_source_comment():
+    """A field's row: dotted name, default, bounds, the unit from its comment."""
+    by = {r[0]: r for r in rows(SimConfig)}
+    _, typ, default, rng, comment = by["camera.fps"]
+    assert (typ, default, rng) == ("float", "112", "> 0, <= 2000")
+    assert comment.startswith("[1/s]")
+    assert comment_of(SimConfig, "timestep") == "[s] physics substep"
+
+
+def test_every_service_config_is_documented():
+    """One section per service model, every field of each listed."""
+    text = render()
+    for service, module, model, _ in SERVICES:
+        assert f"## {service}: `{module}.{model}`" in text
