@@ -383,7 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     up = sub.add_parser("up", help="start a router and the services on this machine")
     up.add_argument("--role", choices=("all", "vision-pc", "control-pc", "control-pc-nosim",
-                                       "sim-host"), default="all")
+                                       "sim-host"), default="all",
+                    help="which services this machine runs: all (default, one machine), or "
+                    "its part of a two-PC lab (docs/two_pcs.md)")
     up.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                     help="lockstep (deterministic, default) or wall (real time)")
     up.add_argument("--time-scale", type=_positive_float, default=None,
@@ -392,13 +394,19 @@ def build_parser() -> argparse.ArgumentParser:
                     "time); default 1")
     up.add_argument("--throws", type=_non_negative_int, default=0,
                     help="inject N seeded throws, then stop (default 0: run until Ctrl-C)")
-    up.add_argument("--seed", type=int, default=0, help="seed of the first throw")
-    up.add_argument("--record", type=Path, default=None, help="write a Rerun recording (.rrd)")
-    up.add_argument("--run-dir", default="runs", help="parent folder of the run folder")
-    up.add_argument("--host", default="127.0.0.1", help="router listen address")
-    up.add_argument("--port", type=int, default=7447, help="router listen port")
+    up.add_argument("--seed", type=int, default=0,
+                    help="seed of the first throw; throw i gets seed + i (default 0)")
+    up.add_argument("--record", type=Path, default=None,
+                    help="write a Rerun recording to this .rrd file (runs the dashboard; "
+                    "default: none)")
+    up.add_argument("--run-dir", default="runs",
+                    help="parent folder of the run folder RUN_DIR/<time>/ with the logs "
+                    "(default runs)")
+    up.add_argument("--host", default="127.0.0.1", help="router listen address (default 127.0.0.1)")
+    up.add_argument("--port", type=int, default=7447, help="router listen port (default 7447)")
     up.add_argument("--router-connect", action="append", default=[],
-                    help="endpoint of the other host's router")
+                    help="endpoint of the other host's router, e.g. tls/192.168.10.12:7447 "
+                    "(repeatable; default none)")
     up.add_argument("--no-router", action="store_true", help="use a router started elsewhere")
     up.add_argument("--router-config", type=Path, default=None,
                     help="router JSON5 with the lab's listen/connect endpoints "
@@ -409,21 +417,30 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--insecure", action="store_true",
                     help="role all: no credentials (by default they are made once in "
                     "RUN_DIR/secrets/ and every session logs in, under the access control)")
-    up.add_argument("--robot", default="smartsix")
-    up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
+    up.add_argument("--robot", default="smartsix",
+                    help="robot name: every key is bc/<robot>/... (default smartsix)")
+    up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="simulator config override, e.g. ball.drag_k=0 (repeatable; fields, "
+                    "units and ranges: docs/config.md)")
     up.add_argument("--backend", choices=("mujoco", "c4g", "c4g-robot"), default="mujoco",
                     help="robot backend of the bridge: c4g drives the simulated robot over "
                     "C4G Open through the C4G emulator (free loopback UDP port, lockstep); "
                     "c4g-robot drives a real C4G in real time (--clock wall, the C4G's "
-                    "address in the bridge's --service-config, deploy/bridge-c4g.json5)")
+                    "address in the bridge's --service-config, deploy/bridge-c4g.json5); "
+                    "default mujoco")
     up.add_argument("--service-config", action="append", default=[], metavar="NAME=FILE",
                     help="a service's JSON5 config, e.g. bridge=deploy/bridge-c4g.json5")
     up.set_defaults(func=_up)
 
     th = sub.add_parser("throw", help="inject one throw into a running system")
     add_zenoh_flags(th)
-    th.add_argument("--robot", default="smartsix")
-    th.add_argument("--seed", type=int, default=None)
+    __import__("services.topics").topics.describe_zenoh_flags(th, local_default=True)
+    th.add_argument("--robot", default="smartsix",
+                    help="robot name: every key is bc/<robot>/... (default smartsix)")
+    th.add_argument("--seed", type=int, default=None,
+                    help="draw the whole throw from the campaign's distribution with this "
+                    "seed; not with the explicit fields below (default: an explicit throw "
+                    "from their defaults)")
     th.add_argument("--distance", type=float, default=None,
                     help="[m] release to the goal plane along x, 2-15 (default 6.2)")
     th.add_argument("--flight-time", type=float, default=None,
@@ -436,19 +453,29 @@ def build_parser() -> argparse.ArgumentParser:
                     help="[m] release height, 0.5-3 (default 1.8)")
     th.add_argument("--timeout", type=_positive_float, default=300.0,
                     help="[s] wait this long for the throw's result (default 300)")
-    th.add_argument("--json", action="store_true")
+    th.add_argument("--json", action="store_true",
+                    help="print the ThrowResult as one line of JSON")
     th.set_defaults(func=_throw)
 
     ca = sub.add_parser("campaign", help="N seeded throws; results.jsonl and summary.json")
     ca.add_argument("--throws", type=_positive_int, default=20, help="throws (default 20)")
-    ca.add_argument("--seed", type=int, default=0)
-    ca.add_argument("--out", type=Path, default=Path("runs/campaign"))
-    ca.add_argument("--profile", choices=("best", "paper"), default="best")
+    ca.add_argument("--seed", type=int, default=0,
+                    help="seed of the first throw; throw i gets seed + i (default 0)")
+    ca.add_argument("--out", type=Path, default=Path("runs/campaign"),
+                    help="folder for results.jsonl, summary.json, report.md and the "
+                    "figures (default runs/campaign)")
+    ca.add_argument("--profile", choices=("best", "paper"), default="best",
+                    help="best (default): this project's estimator and controller; paper: "
+                    "the paper's method (docs/paper_profile.md)")
     ca.add_argument("--in-process", action="store_true", help="all services in this process")
-    ca.add_argument("--record", type=Path, default=None, help="write a Rerun recording")
-    ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE")
+    ca.add_argument("--record", type=Path, default=None,
+                    help="write a Rerun recording to this .rrd file (default: none)")
+    ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="simulator config override, e.g. ball.drag_k=0 (repeatable; fields, "
+                    "units and ranges: docs/config.md)")
     ca.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
-                    help="robot backend of the bridge (c4g: over C4G Open via the emulator)")
+                    help="robot backend of the bridge: mujoco (default), or c4g: over C4G "
+                    "Open via the emulator")
     ca.add_argument("--workers", type=int, default=None,
                     help="with --in-process: worker processes, each running whole throws "
                     "(default: the machine's cores; 1 with --record); same results")
@@ -460,22 +487,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "
                         "growth and message backlogs (endurance.json)")
-    en.add_argument("--throws", type=int, default=500)
-    en.add_argument("--seed", type=int, default=5000)
-    en.add_argument("--out", type=Path, default=Path("runs/endurance"))
-    en.add_argument("--profile", choices=("best", "paper"), default="best")
-    en.add_argument("--warmup", type=int, default=50, help="throws before memory is judged")
-    en.add_argument("--window", type=int, default=25, help="throws per median (start, end)")
-    en.add_argument("--max-growth-pct", type=float, default=10.0)
+    en.add_argument("--throws", type=int, default=500, help="throws (default 500)")
+    en.add_argument("--seed", type=int, default=5000,
+                    help="seed of the first throw; throw i gets seed + i (default 5000)")
+    en.add_argument("--out", type=Path, default=Path("runs/endurance"),
+                    help="folder for endurance.json and the run's logs (default "
+                    "runs/endurance)")
+    en.add_argument("--profile", choices=("best", "paper"), default="best",
+                    help="best (default) or paper: the estimator and controller profile")
+    en.add_argument("--warmup", type=int, default=50,
+                    help="throws before memory is judged (default 50)")
+    en.add_argument("--window", type=int, default=25,
+                    help="throws per median, at the start and at the end (default 25)")
+    en.add_argument("--max-growth-pct", type=float, default=10.0,
+                    help="[%%] largest accepted growth of a service's resident memory, end "
+                    "median against start median (default 10)")
     en.set_defaults(
         func=lambda ns: __import__("services.endurance").endurance.main_endurance(ns))
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
-                                     "c4g", "campaign"))
+                                     "c4g", "campaign"),
+                    help="which benchmark (docs/benchmarks.md)")
     be.add_argument("--json", action="store_true", help="one line of JSON")
     be.add_argument("--n", type=int, default=0, help="samples / throws (0: default)")
-    be.add_argument("--seconds", type=float, default=10.0)
+    be.add_argument("--seconds", type=float, default=10.0,
+                    help="[s] loop and c4g: how long to run (default 10)")
     be.add_argument("--first-seed", type=int, default=0,
                     help="release: first throw seed (0-99 are the ones `bench vision` uses); "
                     "campaign: first seed (0: 1000)")
@@ -493,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ro = sub.add_parser("router", help="run a Zenoh router")
     add_zenoh_flags(ro)
+    __import__("services.topics").topics.describe_zenoh_flags(ro, local_default=False)
     ro.set_defaults(func=_router)
     return p
 

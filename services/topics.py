@@ -518,12 +518,36 @@ def add_common_flags(p: argparse.ArgumentParser) -> None:
     from services.zenoh_config import add_zenoh_flags
 
     add_zenoh_flags(p)
+    describe_zenoh_flags(p, local_default=True)
     p.add_argument("--robot", default="smartsix", help="robot name of the keys "
                    "(bc/<robot>/...; default smartsix)")
     p.add_argument("--identity", choices=("auto", *INSPECTORS), default="auto",
                    help="log in with the local credentials (runs/secrets/all/) as this "
                    "identity; auto (default): dashboard for what it reads, operator for "
                    "the rest (ignored with --config)")
+
+
+def describe_zenoh_flags(p: argparse.ArgumentParser, local_default: bool) -> None:
+    """Help with the defaults for the Zenoh flags.
+
+    ``local_default``: a client that connects to the local router when neither
+    ``--connect`` nor ``--config`` is given; False: ``ballcatch router``.
+    """
+    where = ("default: the local router tcp/127.0.0.1:7447, with the local credentials "
+             "runs/secrets/all/ when they exist" if local_default else "default: none")
+    helps = {
+        "--mode": ("zenoh session mode: client (default), peer or router" if local_default
+                   else "not used: a router runs in router mode (default client)"),
+        "--connect": f"endpoint of a router to connect to, e.g. tcp/127.0.0.1:7447 "
+                     f"(repeatable; {where})",
+        "--listen": "endpoint to listen on (repeatable; default none)",
+        "--config": "zenoh JSON5 session config, e.g. runs/secrets/all/operator.json5 "
+                    "(credentials; default none)",
+    }
+    for a in p._actions:
+        for flag in a.option_strings:
+            if flag in helps:
+                a.help = helps[flag]
 
 
 def _positive_int(text: str) -> int:
