@@ -68,25 +68,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     an option unless its negative-number pattern also matches comma-separated lists.
     """
     p._negative_number_matcher = re.compile(r"^-\.?\d[\d.,eE+-]*$")
-    p.add_argument("--observations", type=Path, required=True, metavar="FILE.jsonl")
+    p.add_argument("--observations", type=Path, required=True, metavar="FILE.jsonl",
+                   help="one frame a line: t [s], camera_position [m], camera_rotation (OpenCV "
+                   "camera to world), pixel [px] or null")
     p.add_argument("--goal-point", required=True, metavar="X,Y,Z",
-                   type=lambda s: _floats(s, 3, "--goal-point"))
+                   type=lambda s: _floats(s, 3, "--goal-point"),
+                   help="[m] a point of the goal plane, world frame")
     p.add_argument("--goal-normal", required=True, metavar="X,Y,Z",
                    type=lambda s: _floats(s, 3, "--goal-normal"),
                    help="the goal plane's normal (either sign: it is turned to face the "
                    "incoming ball)")
-    p.add_argument("--focal-px", required=True, type=float, metavar="F")
+    p.add_argument("--focal-px", required=True, type=float, metavar="F",
+                   help="[px] focal length of the undistorted image")
     p.add_argument("--principal-point", required=True, metavar="CX,CY",
-                   type=lambda s: _floats(s, 2, "--principal-point"))
-    p.add_argument("--method", choices=("paper", "best"), default="best")
+                   type=lambda s: _floats(s, 2, "--principal-point"),
+                   help="[px] principal point of the undistorted image")
+    p.add_argument("--method", choices=("paper", "best"), default="best",
+                   help="best: the ray fit with drag and spin (default); paper: Eq. (8)-(11)")
     p.add_argument("--release-time", type=float, default=None, metavar="T",
-                   help="[s] frames before it are the wind-up, not fitted")
+                   help="[s] frames before it are the wind-up, not fitted (default: none)")
     p.add_argument("--pixel-sigma", type=float, default=0.3, metavar="PX",
-                   help="[px] image noise (floor of the fit's noise estimate)")
-    p.add_argument("--drag-k", type=float, default=0.0213, help="[1/m] prior mean of k")
-    p.add_argument("--drag-k-std", type=float, default=0.2, help="[1/m] prior std of k")
-    p.add_argument("--spin", choices=("auto", "off"), default="auto")
-    p.add_argument("--json", action="store_true", help="one JSON line per observation")
+                   help="[px] image noise, the floor of the fit's noise estimate (default 0.3)")
+    p.add_argument("--drag-k", type=float, default=0.0213, metavar="K",
+                   help="[1/m] prior mean of the drag constant (default 0.0213, a handball)")
+    p.add_argument("--drag-k-std", type=float, default=0.2, metavar="STD",
+                   help="[1/m] prior standard deviation of the drag constant (default 0.2)")
+    p.add_argument("--spin", choices=("auto", "off"), default="auto",
+                   help="auto: a Magnus term when an F-test on the fit asks for it (default)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON line per observation (default: a readable line)")
 
 
 # ---------------------------------------------------------------------------------------------

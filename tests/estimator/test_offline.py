@@ -140,3 +140,19 @@ def test_goal_normal_of_either_sign_gives_the_same_catch(
     assert main(argv) == 0
     assert capsys.readouterr().out == facing
     assert json.loads(facing.splitlines()[-1])["valid"]
+
+
+def test_every_flag_says_what_it_does_and_its_default() -> None:
+    """Each option of ``ballcatch estimate`` has help naming its default where it has one."""
+    import argparse
+
+    from estimator_service.offline import add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    for a in p._actions:
+        if a.dest == "help":
+            continue
+        assert a.help, a.dest
+        if a.default not in (None, False) and a.option_strings:
+            assert "default" in a.help, a.dest
