@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -144,6 +145,7 @@ def record_live(ns: argparse.Namespace) -> int:
     if bad:
         raise ConfigError(f"--key {bad[0]!r}: expected one of {', '.join(MESSAGE_TYPES)}")
     tails = [t for t in MESSAGE_TYPES if not ns.key or t in ns.key]
+    signal.signal(signal.SIGTERM, _interrupt)  # kill / systemd stop: the file is finished
     until = time.monotonic() + (ns.duration if ns.duration is not None else math.inf)
     with open_tap(ns, tails) as tap, McapRecorder(ns.file, ns.robot) as rec:
         for key, why in tap.unavailable.items():
@@ -160,6 +162,10 @@ def record_live(ns: argparse.Namespace) -> int:
         n = rec.count
     print(f"{n} messages in {ns.file}")
     return 0
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 # --------------------------------------------------------------------------- replay

@@ -201,8 +201,9 @@ def plan(zargs: ZenohArgs, tails: list[str], robot: str, identity: str = "auto",
 
 
 def _why(tail: str, tried: tuple[str, ...]) -> str:
-    who = ", ".join(readers(tail)) or "nobody"
-    return (f"the router's access control lets only {who} read it, not "
+    who = ", ".join(readers(tail))
+    allowed = f"lets only {who} read it" if who else "lets no identity read it"
+    return (f"the router's access control {allowed}, not "
             f"{' or '.join(tried) or 'this session'} (`ballcatch up --insecure` runs "
             "without access control)")
 
@@ -254,12 +255,15 @@ class Tap:
             try:
                 session = zenoh.open(build_config(s.zargs))
             except zenoh.ZError as exc:
-                if s.identity == DASHBOARD and len(p.sessions) > 1:
-                    for k in s.keys:  # the observer's fixed id is taken: a dashboard runs
-                        self.unavailable[k] = ("only the dashboard identity may read it here, "
-                                               "and its one session is in use (a dashboard "
-                                               "is running)")
-                    continue
+                if s.identity == DASHBOARD and _reachable_as_operator(s.zargs):
+                    why = ("only the dashboard identity may read it here, and its one "
+                           "session is in use (a dashboard, or another `ballcatch topics` "
+                           "or `record`, is connected)")
+                    if len(p.sessions) > 1:
+                        self.unavailable |= dict.fromkeys(s.keys, why)
+                        continue
+                    self.close()
+                    raise ConfigError(f"KEY {', '.join(s.keys)}: {why}") from None
                 self.close()
                 raise ConfigError(_unreachable(s, exc)) from None
             self.sessions.append(session)
@@ -303,6 +307,21 @@ class Tap:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _reachable_as_operator(dashboard: ZenohArgs) -> bool:
+    """Whether the operator (no fixed Zenoh id) can log in where the dashboard could not."""
+    if dashboard.config is None:
+        return False
+    conf = dashboard.config.with_name(f"{OPERATOR}.json5")
+    if not conf.is_file():
+        return False
+    try:
+        zenoh.open(build_config(ZenohArgs(dashboard.mode, dashboard.connect,
+                                          dashboard.listen, conf))).close()
+    except zenoh.ZError:
+        return False
+    return True
 
 
 def _unreachable(s: Session, exc: Exception) -> str:

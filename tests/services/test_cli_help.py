@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 from services.cli import build_parser
 
-OWN_HELP = {"estimate"}  # its flags are estimator_service.offline's (add_arguments there)
+OWN_HELP: set[str] = set()  # subcommands whose flags another module documents
 
 
 def _options(p: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> Iterator[

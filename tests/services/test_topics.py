@@ -158,3 +158,28 @@ def test_a_key_nobody_here_may_read_is_one_line_exit_2(secured: tuple[Path, str]
     rc = main(["topics", "echo", "robot/joint_cmd", "--connect", endpoint, "--count", "1"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "only bridge read it" in err[0]
+
+
+def test_the_dashboards_one_session_in_use_is_named(secured: tuple[Path, str], tmp_path: Path,
+                                                    monkeypatch, capsys):
+    """While the dashboard identity is connected, its streams are refused with that reason.
+
+    ``echo`` of a stream only it reads: one line, exit 2; ``list`` still reads what the
+    operator may and marks the dashboard's streams as in use.
+    """
+    folder, endpoint = secured
+    monkeypatch.chdir(tmp_path)
+    held = zenoh.open(zenoh.Config.from_json5(json.dumps(
+        {**json.loads((folder / "dashboard.json5").read_text()),
+         "connect": {"endpoints": [endpoint]}})))
+    try:
+        rc = main(["topics", "echo", "robot/joint_state", "--connect", endpoint,
+                   "--count", "1"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and "session is in use" in err[0]
+        rc = main(["topics", "list", "--connect", endpoint, "--duration", "0", "--json"])
+        rows = {r["key"]: r for r in map(json.loads, capsys.readouterr().out.splitlines())}
+    finally:
+        held.close()
+    assert rc == 0 and "in use" in rows["bc/smartsix/robot/joint_state"]["unavailable"]
+    assert "bc/smartsix/health/*" not in rows  # the operator's session was open
