@@ -183,3 +183,15 @@ def test_the_dashboards_one_session_in_use_is_named(secured: tuple[Path, str], t
         held.close()
     assert rc == 0 and "in use" in rows["bc/smartsix/robot/joint_state"]["unavailable"]
     assert "bc/smartsix/health/*" not in rows  # the operator's session was open
+
+
+def test_a_frame_is_decoded_from_its_header_attachment():
+    """Camera frames: the header (attachment) is the message; the pixels are not decoded."""
+    from schemas.camera import CameraFrameHeader, Roi
+    from services.codec import encode
+    from services.topics import decode_sample
+
+    h = CameraFrameHeader(stamp=1.0, seq=4, source="sim", frame_number=9, full_width=500,
+                          full_height=375, roi=Roi(x0=0, y0=0, w=8, h=8))
+    got = decode_sample("bc/smartsix/camera/frame", bytes(8 * 8 * 3), encode(h))
+    assert got == h
