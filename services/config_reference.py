@@ -18,6 +18,7 @@ import inspect
 import io
 import sys
 import tokenize
+import typing
 from functools import cache
 from typing import Any
 
@@ -42,7 +43,13 @@ SERVICES: tuple[tuple[str, str, str, str], ...] = (
 
 @cache
 def _class_comments(cls: type) -> dict[str, str]:
-    """Field name -> its source comment, for the fields ``cls`` itself declares."""
+    """Field name -> its source comment, for the fields ``cls`` itself declares.
+
+    A field's comment is the one at the end of its line; a field without one gets the
+    comment lines right below it (where the class puts its comments below the fields: its
+    last field has some) or right above it, section headings (``# --- ...``) left out;
+    when that side has none, the other side, if the neighbour there has its own comment.
+    """
     try:
         src = inspect.getsource(sys.modules[cls.__module__])
     except (OSError, TypeError):
@@ -52,29 +59,65 @@ def _class_comments(cls: type) -> dict[str, str]:
         if tok.type == tokenize.COMMENT:
             comments[tok.start[0]] = tok.string.lstrip("#").strip()
     lines = src.splitlines()
-    out: dict[str, str] = {}
+    only = {n for n in comments if lines[n - 1].lstrip().startswith("#")}
     for node in ast.walk(ast.parse(src)):
-        if not (isinstance(node, ast.ClassDef) and node.name == cls.__name__):
+        if isinstance(node, ast.ClassDef) and node.name == cls.__name__:
+            return _assign(node, comments, only)
+    return {}
+
+
+def _first_line(stmt: ast.stmt) -> int:
+    decorators = getattr(stmt, "decorator_list", [])
+    return min([stmt.lineno, *(d.lineno for d in decorators)])
+
+
+def _assign(node: ast.ClassDef, comments: dict[int, str], only: set[int]) -> dict[str, str]:
+    body = node.body
+    fields = [(i, st) for i, st in enumerate(body)
+              if isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name)]
+
+    def end(st: ast.stmt) -> int:
+        return st.end_lineno or st.lineno
+
+    def trailing(st: ast.stmt) -> str:
+        return next((comments[n] for n in range(st.lineno, end(st) + 1)
+                     if n in comments and n not in only), "")
+
+    def above(i: int) -> list[str]:  # the comment-only lines right above body[i]
+        out: list[str] = []
+        n = _first_line(body[i]) - 1
+        while n in only and not comments[n].startswith("---"):
+            out.insert(0, comments[n])
+            n -= 1
+        return out
+
+    def below(i: int) -> list[str]:  # the comment-only lines right below body[i]
+        out: list[str] = []
+        n = end(body[i]) + 1
+        while n in only and not comments[n].startswith("---"):
+            out.append(comments[n])
+            n += 1
+        return out
+
+    def is_commented_field(i: int) -> bool:
+        return 0 <= i < len(body) and isinstance(body[i], ast.AnnAssign) \
+            and bool(trailing(body[i]))
+
+    # the class's habit: comments below their fields when its last field has one below
+    below_style = bool(fields) and bool(below(fields[-1][0]))
+    out: dict[str, str] = {}
+    for i, st in fields:
+        name = st.target.id if isinstance(st.target, ast.Name) else ""
+        if trailing(st):
+            out[name] = trailing(st)
             continue
-        for stmt in node.body:
-            if not (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)):
-                continue
-            end = stmt.end_lineno or stmt.lineno
-            text = next((comments[n] for n in range(end, stmt.lineno - 1, -1)
-                         if n in comments and _code_before(lines[n - 1])), "")
-            if not text:  # the comment block right above the field
-                above: list[str] = []
-                n = stmt.lineno - 1
-                while n in comments and lines[n - 1].lstrip().startswith("#"):
-                    above.insert(0, comments[n])
-                    n -= 1
-                text = " ".join(above)
-            out[stmt.target.id] = text
+        first, other = (below, above) if below_style else (above, below)
+        text = first(i)
+        if not text:  # the other side, when its neighbour has its own comment on its line
+            side = i - 1 if below_style else i + 1
+            text = other(i) if is_commented_field(side) else []
+        out[name] = " ".join(text)
     return out
-
-
-def _code_before(line: str) -> bool:
-    return not line.lstrip().startswith("#")
 
 
 def _annotation(cls: type, name: str) -> str:
@@ -99,14 +142,30 @@ def comment_of(cls: type, name: str) -> str:
     return ""
 
 
+def _constraints(info: Any) -> list[tuple[str, Any]]:
+    """``(prefix, constraint)`` of a field.
+
+    Its own constraints, an optional ``Annotated[...] | None``'s, and a tuple's elements'
+    (prefix ``each``).
+    """
+    out: list[tuple[str, Any]] = [("", m) for m in info.metadata]
+    ann = info.annotation
+    each = "each " if typing.get_origin(ann) is tuple else ""
+    for arg in typing.get_args(ann):
+        if typing.get_origin(arg) is typing.Annotated:
+            for m in typing.get_args(arg)[1:]:
+                out += [(each, c) for c in getattr(m, "metadata", [m])]
+    return out
+
+
 def _bounds(info: Any) -> str:
     parts = []
-    for m in info.metadata:
+    for prefix, m in _constraints(info):
         for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"),
                           ("min_length", "len >="), ("max_length", "len <=")):
             v = getattr(m, attr, None)
             if v is not None:
-                parts.append(f"{sym} {_fmt(v)}")
+                parts.append(f"{prefix}{sym} {_fmt(v)}")
     return ", ".join(parts)
 
 

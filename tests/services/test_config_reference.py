@@ -30,3 +30,15 @@ def test_every_service_config_is_documented():
     text = render()
     for service, module, model, _ in SERVICES:
         assert f"## {service}: `{module}.{model}`" in text
+
+
+def test_comments_below_their_fields_stay_with_them():
+    """A class that comments below its fields: each field gets its own block, not the next's."""
+    from robot_bridge.c4g.config import C4gConfig
+
+    assert comment_of(C4gConfig, "realtime_priority").startswith("SCHED_FIFO priority")
+    assert comment_of(C4gConfig, "peer_timeout_s").startswith("[s] while the running link")
+    assert comment_of(C4gConfig, "sample_speed_factor").startswith("an actual velocity")
+    by = {r[0]: r for r in rows(C4gConfig)}
+    assert by["late_cycle_ms"][3] == "> 0, <= 10000"  # the bounds of an optional field
+    assert by["tx_rate"][3] == "len >= 7, len <= 7, each > 0, each <= 10000"
