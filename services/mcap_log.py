@@ -4,8 +4,9 @@
 schema (``jsonschema``, named ``ballcatch.<Type>``) is generated from the pydantic model,
 so Foxglove and the ``mcap`` CLI open the file without this project. ``log_time`` is the
 recorder's clock (wall time, nanoseconds), ``publish_time`` the message's own ``stamp``
-(simulated time in lockstep, which restarts every throw). Camera frames: the header only
-(``CameraFrameHeader``; no pixels). :class:`McapRecorder` takes ``(key, message)`` pairs:
+(simulated time in lockstep, which restarts every throw). Camera frames: the header
+(``CameraFrameHeader``), and with ``--frames`` the pixels as a ``foxglove.RawImage`` on
+``<key>/image``. :class:`McapRecorder` takes ``(key, message)`` pairs:
 the live recorder feeds it from Zenoh (:func:`record_live`, with the identities of
 :mod:`services.topics`), an in-process run from ``bus.taps``.
 
@@ -23,6 +24,7 @@ controller), or at a recording that lost messages (live recording drops to an ob
 from __future__ import annotations
 
 import argparse
+import base64
 import json
 import math
 import signal
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from schemas.base import Message
+from schemas.camera import CameraFrameHeader
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus
 from schemas.keys import Keys
@@ -44,14 +47,29 @@ from services.handler import SeqEmitterBase
 from services.topics import MESSAGE_TYPES, open_tap, tail_of
 
 SCHEMA_PREFIX = "ballcatch."
+RAW_IMAGE_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.RawImage", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+        "frame_id": {"type": "string"},
+        "width": {"type": "integer", "minimum": 0},
+        "height": {"type": "integer", "minimum": 0},
+        "encoding": {"type": "string"},
+        "step": {"type": "integer", "minimum": 0},
+        "data": {"type": "string", "contentEncoding": "base64"},
+    },
+}
+"""Foxglove's RawImage in JSON (its Image and 3D panels show it; bytes as base64)."""
 TYPES_BY_NAME: dict[str, type[Message]] = {c.__name__: c for c in MESSAGE_TYPES.values()}
 
 
 class McapRecorder:
     """Writes ``(key, message)`` pairs to an MCAP file (JSON, JSON-schema channels)."""
 
-    def __init__(self, path: Path, robot: str = "smartsix") -> None:
-        """Open ``path`` for writing.
+    def __init__(self, path: Path, robot: str = "smartsix", frames: bool = False) -> None:
+        """Open ``path`` for writing (``frames``: camera pixels too, as images).
 
         Raises:
             ConfigError: the file cannot be created (its folder is named).
@@ -69,6 +87,8 @@ class McapRecorder:
         self._schemas: dict[type[Message], int] = {}
         self._channels: dict[str, int] = {}
         self.count = 0
+        self.frames = frames
+        self._image_schema: int | None = None
         self._closed = False
 
     def _channel(self, key: str, cls: type[Message]) -> int:
@@ -93,9 +113,32 @@ class McapRecorder:
                                  sequence=msg.seq & 0xFFFFFFFF)
         self.count += 1
 
+    def write_image(self, key: str, header: CameraFrameHeader, pixels: bytes,
+                    log_time_ns: int | None = None) -> None:
+        """A frame's pixels as a ``foxglove.RawImage`` (rgb8, its window) on ``KEY/image``."""
+        if self._image_schema is None:
+            self._image_schema = self._writer.register_schema(
+                "foxglove.RawImage", "jsonschema", json.dumps(RAW_IMAGE_SCHEMA).encode())
+        topic = f"{key}/image"
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._writer.register_channel(topic, "json", self._image_schema)
+            self._channels[topic] = cid
+        ns = round(header.stamp * 1e9)
+        r = header.roi
+        data = json.dumps({"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
+                           "frame_id": "camera", "width": r.w, "height": r.h,
+                           "encoding": "rgb8", "step": r.w * 3,
+                           "data": base64.b64encode(pixels).decode()}).encode()
+        now = time.time_ns() if log_time_ns is None else log_time_ns
+        self._writer.add_message(cid, log_time=now, data=data, publish_time=ns,
+                                 sequence=header.seq & 0xFFFFFFFF)
+
     def tap(self, key: str, msg: Message, payload: bytes | None) -> None:
         """The in-process bus's tap signature (``bus.taps.append(recorder.tap)``)."""
         self.write(key, msg)
+        if self.frames and payload is not None and isinstance(msg, CameraFrameHeader):
+            self.write_image(key, msg, payload)
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""
@@ -147,7 +190,7 @@ def record_live(ns: argparse.Namespace) -> int:
     tails = [t for t in MESSAGE_TYPES if not ns.key or t in ns.key]
     signal.signal(signal.SIGTERM, _interrupt)  # kill / systemd stop: the file is finished
     until = time.monotonic() + (ns.duration if ns.duration is not None else math.inf)
-    with open_tap(ns, tails) as tap, McapRecorder(ns.file, ns.robot) as rec:
+    with open_tap(ns, tails) as tap, McapRecorder(ns.file, ns.robot, ns.frames) as rec:
         for key, why in tap.unavailable.items():
             print(f"not recorded: {key}: {why}", flush=True)
         print(f"recording to {ns.file} (Ctrl-C stops)", flush=True)
@@ -155,6 +198,9 @@ def record_live(ns: argparse.Namespace) -> int:
             for seen in tap.take(until):
                 if seen.msg is not None:
                     rec.write(seen.key, seen.msg)
+                    if ns.frames and seen.pixels is not None \
+                            and isinstance(seen.msg, CameraFrameHeader):
+                        rec.write_image(seen.key, seen.msg, seen.pixels)
                 if ns.count is not None and rec.count >= ns.count:
                     break
         except KeyboardInterrupt:
@@ -394,6 +440,9 @@ def add_record_arguments(p: argparse.ArgumentParser) -> None:
                    help="[s] stop after this long (default: until Ctrl-C)")
     p.add_argument("--count", type=_positive_int, default=None,
                    help="stop after N messages (default: until Ctrl-C)")
+    p.add_argument("--frames", action="store_true",
+                   help="also the camera's pixels, as foxglove.RawImage on "
+                   "bc/<robot>/camera/frame/image (about 10 MB/s; default: headers only)")
 
 
 def add_replay_arguments(p: argparse.ArgumentParser) -> None:

@@ -217,6 +217,7 @@ class Seen:
     size: int  # [bytes] payload (pixels for a frame) plus attachment
     t_rx: float  # [s] monotonic receive time
     error: str = ""
+    pixels: bytes | None = None  # a camera frame's payload (RGB, the header's window)
 
 
 def decode_sample(key: str, payload: bytes, attachment: bytes | None) -> Message:
@@ -281,7 +282,8 @@ class Tap:
             err = ""
         except MessageError as exc:
             msg, err = None, str(exc)
-        self.inbox.put(Seen(key, msg, size, time.monotonic(), err))
+        pixels = payload if att is not None and tail_of(key) == FRAME_TAIL else None
+        self.inbox.put(Seen(key, msg, size, time.monotonic(), err, pixels))
 
     def take(self, until: float) -> Iterator[Seen]:
         """Samples as they come, until the monotonic time ``until``."""

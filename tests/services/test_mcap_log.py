@@ -20,13 +20,13 @@ from tests.services.test_topics import _Publisher
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One in-process throw (seed 3) recorded through the bus's taps."""
+    """One in-process throw (seed 3) recorded through the bus's taps, pixels included."""
     from services.campaign import close_handlers, make_bus, run_throw
 
     path = tmp_path_factory.mktemp("mcap") / "throw.mcap"
     bus = make_bus("best")
     try:
-        with McapRecorder(path) as rec:
+        with McapRecorder(path, frames=True) as rec:
             bus.taps.append(rec.tap)
             run_throw(bus, 0, 3)
     finally:
@@ -47,6 +47,8 @@ def test_channels_are_json_with_json_schemas_from_the_models(recorded: Path):
             "bc/smartsix/estimator/estimate", "bc/smartsix/camera/frame"} <= set(topics)
     for c in topics.values():
         s = schemas[c.schema_id]
+        if c.topic.endswith("/image"):
+            continue
         assert c.message_encoding == "json" and s.encoding == "jsonschema"
         assert json.loads(s.data)["title"] == s.name.removeprefix("ballcatch.")
     msgs = list(read_messages(recorded))
@@ -56,6 +58,26 @@ def test_channels_are_json_with_json_schemas_from_the_models(recorded: Path):
     with open(recorded, "rb") as f:
         for schema, _, m in make_reader(f).iter_messages(topics=["bc/smartsix/vision/ball"]):
             jsonschema.validate(json.loads(m.data), json.loads(schema.data))
+
+
+def test_frames_are_foxglove_raw_images_of_their_window(recorded: Path):
+    """With frames: each header has a foxglove.RawImage of its window's RGB pixels."""
+    import base64
+
+    from mcap.reader import make_reader
+
+    headers = {m.seq: m for k, m, _ in read_messages(recorded) if k.endswith("camera/frame")}
+    with open(recorded, "rb") as f:
+        images = [(s, json.loads(m.data), m.sequence) for s, _, m in make_reader(f)
+                  .iter_messages(topics=["bc/smartsix/camera/frame/image"])]
+    assert len(images) == len(headers) > 0
+    for schema, img, seq in images:
+        h = headers[seq]
+        assert schema.name == "foxglove.RawImage" and img["encoding"] == "rgb8"
+        assert (img["width"], img["height"], img["step"]) == (h.roi.w, h.roi.h, h.roi.w * 3)
+        assert len(base64.b64decode(img["data"])) == h.payload_size()
+        ns = img["timestamp"]["sec"] * 10**9 + img["timestamp"]["nsec"]
+        assert ns == round(h.stamp * 1e9)
 
 
 def test_replay_reproduces_the_estimator_and_controller_exactly(recorded: Path):
