@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import itertools
 import json
 import math
 import signal
@@ -325,6 +326,12 @@ def _same(a: Message, b: Message) -> bool:
     return a.model_dump(exclude=_IGNORED) == b.model_dump(exclude=_IGNORED)
 
 
+def _lost(msgs: list[Any]) -> int:
+    """Messages missing between the first and the last of one publisher's (by seq gaps)."""
+    seqs = sorted(m.seq for m in msgs)
+    return sum(b - a - 1 for a, b in itertools.pairwise(seqs) if b > a + 1)
+
+
 def compare(ep: Episode, got: Replayed) -> dict[str, Any]:
     """Recorded against replayed outputs of one throw: counts, equal ones, largest gaps."""
     pairs = list(zip(ep.estimates, got.estimates, strict=False))
@@ -334,6 +341,9 @@ def compare(ep: Episode, got: Replayed) -> dict[str, Any]:
     ct = [abs(a.catch_time - b.catch_time) for a, b in both_valid]
     out: dict[str, Any] = {
         "joint_states": len(ep.joints), "vision": len(ep.vision),
+        "joint_states_lost": _lost(ep.joints),
+        "vision_lost": _lost([m for m in ep.vision if isinstance(m, BallMeasurement)])
+        + _lost([m for m in ep.vision if isinstance(m, PitcherHandState)]),
         "estimates_recorded": len(ep.estimates), "estimates_replayed": len(got.estimates),
         "estimates_equal": sum(_same(a, b) for a, b in pairs),
         "max_catch_point_diff_m": max(cp, default=0.0),
@@ -408,6 +418,10 @@ def summary_lines(results: list[dict[str, Any]]) -> list[str]:
                      f"(max q_ref diff {r['max_q_ref_diff']:.2e})")
         if "phases_compared" in r:
             line += f"; phases {r['phases_equal']}/{r['phases_compared']} equal"
+        if r["joint_states_lost"] or r["vision_lost"]:
+            line += (f"; the recording lost {r['joint_states_lost']} joint states and "
+                     f"{r['vision_lost']} vision messages (sequence gaps): the replay "
+                     "cannot be exact")
         lines.append(line)
     n_rec = sum(r["estimates_recorded"] for r in results)
     n_eq = sum(r["estimates_equal"] for r in results)

@@ -132,3 +132,20 @@ def test_bad_input_is_one_line_and_exit_2(argv, words, tmp_path: Path, monkeypat
     rc = main(argv)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and words in err[0], err
+
+
+def test_a_recording_that_lost_joint_states_says_so(recorded: Path):
+    """Two joint states missing in flight: counted as lost, and the estimates differ."""
+    from services.mcap_log import build_replay_handlers, compare, episodes, replay_episode
+
+    records = [(k, m) for k, m, _ in read_messages(recorded)]
+    ests = [m for k, m in records if k.endswith("estimator/estimate")]
+    t_mid = ests[len(ests) // 2].stamp  # [s] in flight, while the estimator updates
+    js = [(abs(m.stamp - t_mid), i) for i, (k, m) in enumerate(records)
+          if k.endswith("robot/joint_state")]
+    drop = {i for _, i in sorted(js)[:3:2]}  # two joint states near it, not neighbours
+    [ep] = episodes([r for i, r in enumerate(records) if i not in drop])
+    est, ctl = build_replay_handlers("best", controller=False)
+    r = compare(ep, replay_episode(ep, est, ctl, 1))
+    assert r["joint_states_lost"] == 2 and r["vision_lost"] == 0
+    assert r["estimates_equal"] < r["estimates_recorded"]
