@@ -36,7 +36,7 @@ class EstimatorConfig(FrozenModel):
     # --- spin (Magnus term w x v), switched on by an F-test on the fit -----------------------
     spin: Literal["off", "auto"] = "off"  # "off": today's model exactly
     spin_alpha: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3  # F-test level
-    spin_prior_std: Annotated[float, Field(gt=0.0, le=100.0)] = 1.0  # [1/s] per axis, w ~ 0
+    spin_prior_std: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5  # [1/s] per axis, w ~ 0
     spin_min_samples: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers before the test
     spin_test_every: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
     # --- the least-squares fit (Levenberg-Marquardt) ----------------------------------------
