@@ -10,7 +10,8 @@ In OpenCV pixel convention (pixel centres at integers) the optical axis of a win
 top-left pixel is (x0, y0) lies at the pixel-edge coordinate (cx - x0 + 0.5, cy - y0 + 0.5),
 which gives p = pitch * (w/2 - (cx - x0) - 0.5) and likewise for y.
 
-Supersampling (``CameraConfig.supersample`` = k): the window is rendered at k times its
+Supersampling (``CameraConfig.supersample`` = k, for windows no larger than
+``supersample_max_side``): the window is rendered at k times its
 resolution over the same sensor area, then each k x k block is averaged, so a pixel holds
 the light integrated over its area, as a sensor's pixel does. The renderer's own 4x MSAA
 alone gives an edge's coverage of a pixel in quarters, and a blob's centroid then moves in
@@ -72,8 +73,10 @@ def block_mean(img: npt.NDArray[np.uint8], k: int) -> npt.NDArray[np.uint8]:
     return ((2 * acc + k * k) // (2 * k * k)).astype(np.uint8)
 
 
-MAX_RENDERERS = 6
-"""Window sizes kept ready; the least recently used renderer is closed beyond this."""
+MAX_RENDERERS = 12
+"""Window sizes kept ready; the least recently used renderer is closed beyond this (a
+throw's searches for a lost ball grow through about ten sizes: with fewer kept, every
+throw built them again, 50 ms each)."""
 
 
 class PalmCamera:
@@ -123,16 +126,27 @@ class PalmCamera:
             self._renderers[key] = r
         return r
 
-    def set_window(self, roi: Roi) -> None:
+    def supersample_of(self, w: int, h: int) -> int:
+        """The supersampling of a w x h window.
+
+        ``supersample``, or 1 for a window with a side longer than ``supersample_max_side``
+        (a search for a lost ball).
+        """
+        c = self.cfg
+        big = c.supersample_max_side > 0 and max(w, h) > c.supersample_max_side
+        return 1 if big else c.supersample
+
+    def set_window(self, roi: Roi, k: int | None = None) -> None:
         """Set the MuJoCo camera's intrinsics so its frustum is exactly the window ``roi``.
 
-        The rendered resolution is ``supersample`` times the window's in each direction (the
-        sensor's size, hence the intrinsics, stay those of the window).
+        The rendered resolution is ``k`` (default: :meth:`supersample_of`) times the
+        window's in each direction (the sensor's size, hence the intrinsics, stay those of
+        the window).
         """
         c = self.cfg
         x0, y0, w, h = roi
         i = self.cam_id
-        k = c.supersample
+        k = self.supersample_of(w, h) if k is None else k
         self.model.cam_resolution[i] = (w * k, h * k)
         self.model.cam_sensorsize[i] = (w * PIXEL_PITCH, h * PIXEL_PITCH)
         px = PIXEL_PITCH * (w / 2.0 - (c.cx - x0) - 0.5)
@@ -160,8 +174,8 @@ class PalmCamera:
         inside = x0 >= 0 and y0 >= 0 and x0 + w <= self.cfg.width and y0 + h <= self.cfg.height
         if w < 1 or h < 1 or not inside:
             raise CameraError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
-        self.set_window((x0, y0, w, h))
-        k = self.cfg.supersample
+        k = self.supersample_of(w, h)
+        self.set_window((x0, y0, w, h), k)
         r = self._renderer(w * k, h * k)
         r.update_scene(self.data, camera=self.cam_id, scene_option=self._option)
         img = r.render()

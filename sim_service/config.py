@@ -27,6 +27,11 @@ class CameraConfig(FrozenModel):
     # the light over each pixel's area: with the renderer's 4x MSAA alone, an edge's coverage
     # of a pixel comes in quarters and a sub-pixel motion moves centroids in jumps
     supersample: int = Field(2, ge=1, le=4)
+    # [px] windows with a side longer than this are rendered without supersampling: the
+    # vision service's searches for a lost ball (growing windows, the full frame), where a
+    # blob is found, not measured to a tenth of a pixel; the tracking and the pitcher's
+    # windows (roi_size) keep it. 0: supersample every window
+    supersample_max_side: int = Field(150, ge=0, le=4096)
 
 
 class BallConfig(FrozenModel):
