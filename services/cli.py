@@ -366,7 +366,7 @@ def _add_inspection(sub: Any) -> None:
     to.set_defaults(func=topics.main_topics)
     rc = sub.add_parser("record", help="record the bus into an MCAP file (JSON, schemas)")
     mcap_log.add_record_arguments(rc)
-    rc.set_defaults(func=mcap_log.record_live)
+    rc.set_defaults(func=mcap_log.record_main)
     rp = sub.add_parser("replay", help="replay a recording through a fresh estimator and "
                         "controller, compared with the recorded outputs")
     mcap_log.add_replay_arguments(rp)

@@ -183,6 +183,41 @@ def read_messages(path: Path) -> Iterator[tuple[str, Message, int]]:
             raise ConfigError(f"FILE {path}: not a readable MCAP file ({exc})") from None
 
 
+def record_in_process(path: Path, seeds: list[int], profile: str = "best",
+                      frames: bool = False) -> list[Any]:
+    """Run the throws of ``seeds`` in this process and record the bus into ``path``.
+
+    As ``campaign --in-process`` runs them; every message of the bus is recorded (commands
+    and servo references included; no clock ticks: the in-process bus has none). Returns
+    the throws' results.
+    """
+    from services.campaign import close_handlers, make_bus, run_throw
+
+    bus = make_bus(profile)
+    results = []
+    try:
+        with McapRecorder(path, "smartsix", frames) as rec:
+            bus.taps.append(rec.tap)
+            for i, seed in enumerate(seeds):
+                results.append(run_throw(bus, i, seed))
+    finally:
+        close_handlers(bus.handlers)
+    return results
+
+
+def record_main(ns: argparse.Namespace) -> int:
+    """``ballcatch record``: from the router (:func:`record_live`) or ``--in-process``."""
+    if not ns.in_process:
+        return record_live(ns)
+    from services.throw_client import result_line
+
+    seeds = list(range(ns.seed, ns.seed + ns.throws))
+    for r in record_in_process(ns.file, seeds, ns.profile, ns.frames):
+        print(result_line(r), flush=True)
+    print(f"{len(seeds)} throws recorded in {ns.file}")
+    return 0
+
+
 def record_live(ns: argparse.Namespace) -> int:
     """``ballcatch record``: every readable key from the router into ``ns.file``."""
     bad = [k for k in ns.key if k not in MESSAGE_TYPES]
@@ -454,6 +489,15 @@ def add_record_arguments(p: argparse.ArgumentParser) -> None:
                    help="[s] stop after this long (default: until Ctrl-C)")
     p.add_argument("--count", type=_positive_int, default=None,
                    help="stop after N messages (default: until Ctrl-C)")
+    p.add_argument("--in-process", action="store_true",
+                   help="record seeded throws run in this process instead of a router "
+                   "(every key, commands included; Zenoh flags unused)")
+    p.add_argument("--throws", type=_positive_int, default=1,
+                   help="with --in-process: throws (default 1)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="with --in-process: seed of the first throw (default 0)")
+    p.add_argument("--profile", choices=("best", "paper"), default="best",
+                   help="with --in-process: estimator and controller profile (default best)")
     p.add_argument("--frames", action="store_true",
                    help="also the camera's pixels, as foxglove.RawImage on "
                    "bc/<robot>/camera/frame/image (about 10 MB/s; default: headers only)")

@@ -12,7 +12,7 @@ from schemas.camera import CameraFrameHeader
 from schemas.keys import Keys
 from schemas.robot import JointState
 from services.cli import main
-from services.mcap_log import McapRecorder, read_messages, replay
+from services.mcap_log import read_messages, replay
 from services.node import ZenohNode
 from services.zenoh_config import ZenohArgs
 from tests.services.test_topics import _Publisher
@@ -21,16 +21,8 @@ from tests.services.test_topics import _Publisher
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One in-process throw (seed 3) recorded through the bus's taps, pixels included."""
-    from services.campaign import close_handlers, make_bus, run_throw
-
     path = tmp_path_factory.mktemp("mcap") / "throw.mcap"
-    bus = make_bus("best")
-    try:
-        with McapRecorder(path, frames=True) as rec:
-            bus.taps.append(rec.tap)
-            run_throw(bus, 0, 3)
-    finally:
-        close_handlers(bus.handlers)
+    assert main(["record", str(path), "--in-process", "--seed", "3", "--frames"]) == 0
     return path
 
 

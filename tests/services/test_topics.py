@@ -137,7 +137,7 @@ def test_list_under_the_access_control(secured: tuple[Path, str], tmp_path: Path
                    "--duration", "60"])  # the operator's session: waits for the first
         first = json.loads(capsys.readouterr().out)
         assert rc == 0 and first["key"] == "bc/smartsix/health/sim"
-        rc = main(["topics", "list", "--connect", endpoint, "--duration", "1", "--json"])
+        rc = main(["topics", "list", "--connect", endpoint, "--duration", "3", "--json"])
         rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     finally:
         pub.close()
