@@ -277,13 +277,19 @@ class Episode:
 
 
 def episodes(records: Iterable[tuple[str, Message]]) -> list[Episode]:
-    """Split a recording into throws: a new one where the joint states' step goes back."""
+    """Split a recording into throws.
+
+    A new throw starts where the joint states' step or stamp goes back (in lockstep every
+    throw's simulated time starts again at 0).
+    """
     out: list[Episode] = []
     cur: Episode | None = None
     for key, msg in records:
         tail = tail_of(key)
         if isinstance(msg, JointState) and tail == "robot/joint_state":
-            if cur is None or (cur.joints and msg.step <= cur.joints[-1].step):
+            last = cur.joints[-1] if cur is not None and cur.joints else None
+            if cur is None or (last is not None and (msg.step <= last.step
+                                                     or msg.stamp < last.stamp)):
                 cur = Episode()
                 out.append(cur)
             cur.joints.append(msg)

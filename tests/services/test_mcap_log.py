@@ -141,3 +141,18 @@ def test_a_recording_that_lost_joint_states_says_so(recorded: Path):
     r = compare(ep, replay_episode(ep, est, ctl, 1))
     assert r["joint_states_lost"] == 2 and r["vision_lost"] == 0
     assert r["estimates_equal"] < r["estimates_recorded"]
+
+
+def test_throws_split_where_simulated_time_restarts(recorded: Path):
+    """In process the steps run on across throws; the stamps restart: two throws, each exact."""
+    from services.mcap_log import build_replay_handlers, compare, episodes, replay_episode
+
+    one = [(k, m) for k, m, _ in read_messages(recorded)]
+    later = [(k, m.model_copy(update={"step": m.step + 10_000}) if isinstance(m, JointState)
+              else m) for k, m in one]
+    eps = episodes(one + later)
+    assert len(eps) == 2 and len(eps[0].joints) == len(eps[1].joints)
+    for i, ep in enumerate(eps):
+        est, _ = build_replay_handlers("best", controller=False)
+        r = compare(ep, replay_episode(ep, est, None, i + 1))
+        assert r["estimates_equal"] == r["estimates_recorded"] > 0
