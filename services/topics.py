@@ -161,7 +161,7 @@ class Plan:
 
 
 def plan(zargs: ZenohArgs, tails: list[str], robot: str, identity: str = "auto",
-         secrets: Path = LOCAL_SECRETS) -> Plan:
+         secrets: Path | None = LOCAL_SECRETS) -> Plan:
     """Which identity reads which of ``tails`` (patterns allowed), under the stream table.
 
     ``zargs.config`` given: that session, filtered by its own identity. Otherwise the local
@@ -184,7 +184,7 @@ def plan(zargs: ZenohArgs, tails: list[str], robot: str, identity: str = "auto",
             if t not in mine:
                 out.refused[full[t]] = _why(t, (who,) if who else ())
         return out
-    if not (secrets / f"{OPERATOR}.json5").is_file():
+    if secrets is None or not (secrets / f"{OPERATOR}.json5").is_file():
         out.sessions.append(Session(zargs, None, tuple(full.values())))
         return out
     names = INSPECTORS if identity == "auto" else (identity,)
@@ -342,9 +342,20 @@ def open_tap(ns: argparse.Namespace, tails: list[str]) -> Tap:
     if not zargs.connect and zargs.config is None and zargs.mode == "client":
         zargs = ZenohArgs(zargs.mode, (DEFAULT_ROUTER,), zargs.listen, None)
     p = plan(zargs, tails, ns.robot, ns.identity)
-    wildcard = f"bc/{ns.robot}/**" if any(s.identity is None and zargs.config is None
-                                          for s in p.sessions) else None
-    return Tap(p, wildcard)
+    everything = f"bc/{ns.robot}/**"
+    local = zargs.config is None and any(s.identity is not None for s in p.sessions)
+    try:
+        return Tap(p, None if local or zargs.config is not None else everything)
+    except ConfigError:
+        if not local:
+            raise
+        # the local credentials exist, but the router may run without them (`up --insecure`
+        # after a secured run): it refuses a session that logs in; try one that does not
+        try:
+            return Tap(plan(zargs, tails, ns.robot, ns.identity, None), everything)
+        except ConfigError:
+            pass
+        raise
 
 
 # --------------------------------------------------------------------------- rates

@@ -195,3 +195,25 @@ def test_a_frame_is_decoded_from_its_header_attachment():
                           full_height=375, roi=Roi(x0=0, y0=0, w=8, h=8))
     got = decode_sample("bc/smartsix/camera/frame", bytes(8 * 8 * 3), encode(h))
     assert got == h
+
+
+def test_local_credentials_and_a_router_without_access_control(router: str, tmp_path: Path,
+                                                                 monkeypatch, capsys):
+    """Local credentials, but a router without access control: read without logging in.
+
+    After a secured run the credentials stay in runs/secrets; `up --insecure`'s router
+    refuses a session that logs in.
+    """
+    monkeypatch.chdir(tmp_path)
+    generate(tmp_path / "runs" / "secrets", ["all"])
+    node = ZenohNode("bridge", ZenohArgs(mode="client", connect=(router,)), Keys("smartsix"),
+                     logging.getLogger("pub"))
+    pub = _Publisher(node)
+    try:
+        rc = main(["topics", "echo", "robot/joint_state", "--connect", router,
+                   "--count", "2", "--duration", "60"])
+    finally:
+        pub.close()
+        node.close()
+    lines = capsys.readouterr().out.splitlines()
+    assert rc == 0 and [JointState.model_validate_json(x).source for x in lines] == ["bridge"] * 2
