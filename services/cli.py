@@ -288,26 +288,41 @@ def explicit_throw(ns: argparse.Namespace) -> ExplicitThrow | None:
     return explicit
 
 
-def _throw(ns: argparse.Namespace) -> int:
+def _open_first(tries: list[ZenohArgs]) -> Any:
+    """The first of ``tries`` that opens a session.
+
+    Raises:
+        ConfigError: none did: no router there (the last one's endpoints named).
+    """
     import zenoh
 
     from services.errors import ConfigError
+
+    why = "no endpoint"
+    for attempt in tries:
+        try:
+            return zenoh.open(build_config(attempt))
+        except zenoh.ZError as exc:
+            why = str(exc).split(" at ")[0]
+    last = tries[-1]
+    where = ", ".join(last.connect) or f"the endpoints of {last.config}"
+    raise ConfigError(f"cannot reach a Zenoh router at {where} (--connect): is "
+                      f"`ballcatch up` (or deploy/local.sh) running? ({why})")
+
+
+def _throw(ns: argparse.Namespace) -> int:
     from services.throw_client import request_throw, result_line
 
     explicit = explicit_throw(ns)
     zargs = zenoh_args_from(ns)
-    local = Path("runs/secrets/all/operator.json5")  # what `ballcatch up` made here
-    if zargs.config is None and local.is_file():
-        zargs = ZenohArgs(zargs.mode, zargs.connect, zargs.listen, local)
     if not zargs.connect and zargs.config is None and zargs.mode == "client":
         zargs = ZenohArgs(zargs.mode, (DEFAULT_ROUTER,), zargs.listen, zargs.config)
-    try:
-        session = zenoh.open(build_config(zargs))
-    except zenoh.ZError as exc:
-        where = ", ".join(zargs.connect) or f"the endpoints of {zargs.config}"
-        why = str(exc).split(" at ")[0]
-        raise ConfigError(f"cannot reach a Zenoh router at {where} (--connect): is "
-                          f"`ballcatch up` (or deploy/local.sh) running? ({why})") from None
+    tries = [zargs]
+    local = Path("runs/secrets/all/operator.json5")  # what `ballcatch up` made here
+    if zargs.config is None and local.is_file():  # log in as the local operator; a router
+        # started with --insecure refuses a login, so then try without one
+        tries.insert(0, ZenohArgs(zargs.mode, zargs.connect, zargs.listen, local))
+    session = _open_first(tries)
     with session:
         r = request_throw(session, Keys(ns.robot), seed=ns.seed, explicit=explicit,
                           timeout_s=ns.timeout)

@@ -83,3 +83,28 @@ def test_a_child_that_dies_at_start_is_reported_with_its_error(
                      "c4g-robot", "--service-config", f"bridge={cfg}", "--port",
                      str(free_port()), "--run-dir", str(tmp_path / "runs")], capsys)
     assert rc == 2 and "bridge exited" in line and "cannot bind UDP 192.0.2.77:1000" in line
+
+
+def test_throw_reaches_an_insecure_router_despite_stale_local_credentials(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Stale local credentials do not stop a throw reaching an insecure router.
+
+    A secured run left runs/secrets/; a router started --insecure refuses that login: the
+    throw then connects without one (and here finds no simulator, which it says).
+    """
+    import zenoh
+
+    from services.security import generate
+
+    monkeypatch.chdir(tmp_path)
+    generate(tmp_path / "runs" / "secrets", ["all"])
+    port = free_port()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", f'["tcp/127.0.0.1:{port}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    with zenoh.open(conf):
+        rc, line = _run(["throw", "--seed", "3", "--timeout", "1", "--connect",
+                         f"tcp/127.0.0.1:{port}"], capsys)
+    assert rc == 2 and "cannot reach" not in line and "--timeout 1 s" in line, line
