@@ -56,8 +56,13 @@ def test_ball_appears_at_its_pinhole_projection(scene, p_cam) -> None:  # type: 
 
 
 def test_window_equals_crop_of_full_frame(scene) -> None:  # type: ignore[no-untyped-def]
-    """A 150 x 150 window rendered by itself equals the same window of the full frame."""
-    m, d, cam, _ = scene
+    """A 150 x 150 window rendered by itself equals the same window of the full frame.
+
+    Both supersampled alike (``supersample_max_side = 0``: by default the full frame, a
+    search window, is rendered without supersampling).
+    """
+    m, d, _, cfg = scene
+    cam = PalmCamera(m, d, cfg.camera.model_copy(update={"supersample_max_side": 0}))
     _place_ball(m, d, np.array([0.3, 0.1, 2.0]))
     full = cam.render()
     for x0, y0 in [(250, 150), (0, 0), (350, 225), (101, 37)]:
@@ -95,8 +100,8 @@ def test_renderers_are_bounded_whatever_the_window_sizes() -> None:
 
     core = SimCore(SimConfig())
     core.reset()
-    for i in range(3 * MAX_RENDERERS):
-        side = 40 + 10 * i
+    for i in range(2 * MAX_RENDERERS):
+        side = 40 + 12 * i  # up to 316 px: inside the 500 x 375 frame
         img = core.render_window((0, 0, side, side), noise=False)
         assert img.shape == (side, side, 3)
     assert core._camera is not None
@@ -157,3 +162,12 @@ def test_block_mean_equals_the_float_mean_rounded_half_up(k):
         want = (img.reshape(h, k, w, k, 3).mean(axis=(1, 3), dtype=np.float32)
                 + np.float32(0.5)).astype(np.uint8)
         assert np.array_equal(block_mean(img, k), want)
+
+
+def test_search_windows_are_not_supersampled(scene) -> None:  # type: ignore[no-untyped-def]
+    """Windows wider than ``supersample_max_side`` render at 1x, the ROI at the default 2x."""
+    _, _, cam, cfg = scene
+    c = cfg.camera
+    assert cam.supersample_of(c.roi_size, c.roi_size) == c.supersample == 2
+    assert cam.supersample_of(c.roi_size + 1, c.roi_size) == 1
+    assert cam.supersample_of(c.width, c.height) == 1
