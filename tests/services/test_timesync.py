@@ -87,7 +87,7 @@ def test_forged_answers_never_win(make_node):
                 est = estimate_offset(client.session, key, n=4, timeout_s=0.5)
             except TimeSyncError:
                 continue
-            if est.rejected:
+            if est.rejected >= 2:  # both forgeries seen (discovery may show one first)
                 break
         assert est is not None and est.rejected >= 2
         assert abs(est.offset_s) < 0.1  # the same host's clock: not +1000 s
