@@ -152,24 +152,25 @@ def _check_configs(files: dict[str, Path], sim_set: list[str]) -> None:
     from services.config_io import load_config
     from services.errors import ConfigError
 
-    checks = dict(files)
-    for name, file in [*checks.items(), *([("sim", None)] if sim_set else [])]:
+    for name in sorted(set(files) | ({"sim"} if sim_set else set())):
         if name not in CONFIG_MODELS:
             continue
         module, cls = CONFIG_MODELS[name]
         model = getattr(importlib.import_module(module), cls)
+        file, sets = files.get(name), sim_set if name == "sim" else []
         try:
-            load_config(model, file, sim_set if name == "sim" else [])
+            load_config(model, file, sets)  # the file and the overrides together
         except ConfigError as exc:
-            flag = f"--service-config {name}={file}" if file is not None else "--sim-set"
-            raise ConfigError(f"{flag}: {exc}") from exc
+            flags = ([f"--service-config {name}={file}"] if file is not None else []) + \
+                (["--sim-set"] if sets else [])
+            raise ConfigError(f"{' '.join(flags)}: {exc}") from exc
 
 
 class StartupFailed(BallCatchError):
     """A service exited (while the system was starting, or later)."""
 
 
-def _died_during_startup(launch: Launch) -> None:
+def _check_children(launch: Launch) -> None:
     """Raise for the first child that has exited, with the last error line of its log.
 
     Checked every 0.2 s while starting and running: a config error that only a service
@@ -206,7 +207,7 @@ def _wait_forever(launch: Launch) -> int:
     print("running; Ctrl-C stops everything")
     while True:
         time.sleep(0.2)
-        _died_during_startup(launch)  # any child that exits: named, with its last error
+        _check_children(launch)  # any child that exits: named, with its last error
 
 
 def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoint: str) -> int:
@@ -222,7 +223,7 @@ def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoin
     outcomes: dict[str, int] = {}
     with zenoh.open(conf) as session:
         wait_alive(session, keys, [s for s in services if s != "dashboard"], timeout_s=120.0,
-                   check=lambda: _died_during_startup(launch))
+                   check=lambda: _check_children(launch))
         for i in range(ns.throws):
             dead = launch.dead()
             if dead:

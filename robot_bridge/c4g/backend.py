@@ -95,8 +95,9 @@ class C4gBackend(RobotBackend):
         self._sample = JointSample(t, np.array(cycle.q), np.array(cycle.qd))
         return True
 
-    def _cycle(self) -> Cycle | None:
-        return self._step_cycle
+    def _current_cycle(self) -> Cycle | None:
+        """The cycle the bridge is acting on: the step's (lockstep) or the newest."""
+        return self._step_cycle if self._lockstep else self.server.latest()[0]
 
     def fault(self) -> str | None:
         """The fault latched on the link (e.g. ``late_cycle``), None while it runs."""
@@ -108,7 +109,7 @@ class C4gBackend(RobotBackend):
 
     def link_epoch(self) -> int:
         """The link of the newest cycle (it changes at every safe re-entry)."""
-        cycle = self._cycle() if self._lockstep else self.server.latest()[0]
+        cycle = self._current_cycle()
         return 0 if cycle is None else cycle.link
 
     def send(
@@ -119,7 +120,7 @@ class C4gBackend(RobotBackend):
         The reference is tagged with the link of the cycle it was computed from: if the
         robot re-entered since, the server drops it (and holds the measured pose).
         """
-        cycle = self._cycle() if self._lockstep else self.server.latest()[0]
+        cycle = self._current_cycle()
         self.server.set_reference(q_ref, qd_ref, None if cycle is None else cycle.link)
         if self._lockstep:  # every cycle answered by now belongs to this step or earlier
             self._seen = self.server.session_cycles()

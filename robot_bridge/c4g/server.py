@@ -203,7 +203,6 @@ class Cycle:
     reply: PcPacket
     fault: str | None  # fault raised by this cycle, None if none
     link: int  # the link (handshake, then each engagement) this cycle belongs to
-    engaged: bool  # answered with position targets (see the module doc)
 
 
 def default_limits() -> JointLimits:
@@ -272,11 +271,6 @@ class C4gSession:
     def faulted(self) -> bool:
         """A fault is latched: every axis is answered with 505 (or 508)."""
         return self._fault_mode is not None
-
-    @property
-    def engaged(self) -> bool:
-        """The last answer carried position targets (see the module doc)."""
-        return self._engaged
 
     @property
     def cycles(self) -> int:
@@ -440,14 +434,13 @@ class C4gSession:
         if len(data) == INIT_SIZE:  # a new link, directly
             self.counters["restarts"] += 1
             return self._init(data)
-        if len(data) != cycle_size(setup.n_axes):
-            axes_in(data)  # not 12 + 36 n at all: PacketLengthError
-            if not (_is_client_restart(data) or self._starts_handshake(data)):
-                raise PacketLengthError(f"cycle packet of {len(data)} bytes, expected "
-                                        f"{cycle_size(setup.n_axes)} ({setup.n_axes} axes)")
+        # (a length that is not 12 + 36 n raises PacketLengthError in _is_client_restart)
         if _is_client_restart(data) or self._starts_handshake(data):
             self.counters["restarts"] += 1
             return self._handshake(data)
+        if len(data) != cycle_size(setup.n_axes):
+            raise PacketLengthError(f"cycle packet of {len(data)} bytes, expected "
+                                    f"{cycle_size(setup.n_axes)} ({setup.n_axes} axes)")
         return self._cycle(C4gPacket.unpack(data, setup.n_axes), t, setup)
 
     def _cycle(self, pkt: C4gPacket, t: float, setup: LinkSetup) -> bytes:
@@ -472,8 +465,7 @@ class C4gSession:
         self._check_following(pkt, q, status)
         reply = self._reply(pkt, q, status)
         self._ref_fresh = False
-        self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised, self.link,
-                                self._engaged)
+        self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised, self.link)
         self.counters["cycles"] += 1
         return reply.pack()
 
@@ -579,7 +571,7 @@ class C4gSession:
         if self._cmd_q is None:  # pragma: no cover - set in _reply
             return
         q_des = self._cmd_q if self._ref_q is None else self._ref_q
-        v_des = self._cmd_v * 0.0 if self._ref_q is None else self._ref_qd
+        v_des = np.zeros(N_JOINTS) if self._ref_q is None else self._ref_qd
         dt = setup.sample_time_ms / 1000.0
         q, v = slew(self._cmd_q, self._cmd_v, q_des, v_des, dt, self.limits)
         if self._ref_q is not None and float(np.max(np.abs(q - self._ref_q))) > 1e-9:
