@@ -8,9 +8,9 @@ import sys
 from controller_service.config import best_config, paper_config
 from controller_service.handler import ControllerHandler, run_realtime
 from schemas.keys import Keys
-from services.app import base_parser, service_main
 from services.config_io import load_config
 from services.handler import ServiceHandler
+from services.process import base_parser, service_main
 from services.robot.kinematics import RobotKinematics
 
 

@@ -20,13 +20,13 @@ import numpy as np
 from controller_service.config import ControllerConfig
 from controller_service.core import BallMeasurement as CoreBall
 from controller_service.core import ControllerCore, ControllerInput, Kinematics
-from estimator_service.ray_fit import ballistic_state
 from schemas.base import Message
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
+from services.ballistics import ballistic_state
 from services.handler import Emitter, ServiceHandler, Sub
 from services.lockstep import deliver
 from services.log import log_event
@@ -145,10 +145,10 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
     """The real-time 2 ms loop: absolute deadlines, statistics, RT scheduling if allowed.
 
     The period is 2 ms of the common time base: ``2 ms / time_scale`` on the wall
-    (``--time-scale``, see :mod:`services.app`). The handler is reset when the simulator
+    (``--time-scale``, see :mod:`services.process`). The handler is reset when the simulator
     announces a new episode, as in lockstep.
     """
-    from services.app import EpisodeWatch, ScaledWallClock
+    from services.process import EpisodeWatch, ScaledWallClock
 
     scale = float(getattr(ns, "time_scale", 1.0))
     for sub in handler.subscriptions():

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 
 Arr = npt.NDArray[np.float64]
 

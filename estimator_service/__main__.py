@@ -8,9 +8,9 @@ import sys
 from estimator_service.config import EstimatorConfig
 from estimator_service.handler import EstimatorHandler
 from schemas.keys import Keys
-from services.app import service_main
 from services.config_io import load_config
 from services.handler import ServiceHandler
+from services.process import service_main
 from services.robot.kinematics import RobotKinematics
 
 

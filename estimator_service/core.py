@@ -18,7 +18,9 @@ import numpy.typing as npt
 from estimator_service.config import EstimatorConfig
 from estimator_service.fitter import BestFitter
 from estimator_service.paper import fit_paper
-from estimator_service.propagate import (
+from estimator_service.ray_fit import ray_residuals
+from estimator_service.rays import Observation, RayBuffer
+from services.ballistics import (
     EPS_K,
     EPS_V,
     EPS_W,
@@ -27,8 +29,6 @@ from estimator_service.propagate import (
     rk4_grid,
     vacuum_positions,
 )
-from estimator_service.ray_fit import ray_residuals
-from estimator_service.rays import Observation, RayBuffer
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -44,9 +44,9 @@ from scipy.optimize import least_squares
 from scipy.stats import f as f_dist
 
 from estimator_service.config import EstimatorConfig
-from estimator_service.propagate import drag_state_at, model_positions, vacuum_positions
 from estimator_service.ray_fit import gate, linear_start, robust_sigma
 from estimator_service.rays import RayBuffer
+from services.ballistics import drag_state_at, model_positions, vacuum_positions
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

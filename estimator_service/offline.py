@@ -41,7 +41,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 
 ROTATION_TOL = 1e-3  # [-] largest |R^T R - I| accepted (then re-orthonormalised)
 

@@ -22,7 +22,8 @@ import numpy.typing as npt
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.paper import LinearSolution, paper_rows, paper_weights, solve_weighted
-from estimator_service.propagate import (
+from estimator_service.rays import RayBuffer
+from services.ballistics import (
     PREDICT_STEP_S,
     ballistic_state,
     drag_positions,
@@ -32,7 +33,6 @@ from estimator_service.propagate import (
     rk4_grid,
     vacuum_positions,
 )
-from estimator_service.rays import RayBuffer
 
 __all__ = [
     "PREDICT_STEP_S",

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
+from services.robot.kinematics import CameraPoseModel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -26,14 +26,6 @@ class OutOfHistoryError(BallCatchError):
 
 class HistoryOrderError(BallCatchError):
     """A joint-state sample is older than the newest one already buffered."""
-
-
-class CameraPoseModel(Protocol):
-    """Anything with the ``camera_pose`` method of ``services.robot.kinematics``."""
-
-    def camera_pose(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Camera pose (R_wc (3,3) world<-camera, c_w (3,)) at joint vector q."""
-        ...
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,12 @@ from robot_bridge.config import BridgeConfig
 from robot_bridge.handler import BridgeHandler
 from robot_bridge.limits import JointLimits
 from robot_bridge.mujoco_backend import MujocoBackend
+from schemas.errors import ConfigError
 from schemas.keys import Keys
-from services.app import service_main
 from services.config_io import load_config
-from services.errors import ConfigError
 from services.handler import ServiceHandler
 from services.node import ZenohNode
+from services.process import service_main
 from services.robot.kinematics import RobotKinematics
 from services.timesync import serve_time
 
@@ -78,7 +78,7 @@ def realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
     """``--clock wall``: paced by the C4G's cycles, or event-driven on the simulator's."""
     from robot_bridge.c4g.backend import C4gBackend
     from robot_bridge.realtime import run_c4g_loop
-    from services.app import ScaledWallClock, run_event_loop
+    from services.process import ScaledWallClock, run_event_loop
 
     node.now = ScaledWallClock(ns.time_scale).now
     if isinstance(handler, BridgeHandler) and isinstance(handler.backend, C4gBackend):

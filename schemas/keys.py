@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from services.errors import ConfigError
+from schemas.errors import ConfigError
 
 _ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_\-]{0,31}$")
 

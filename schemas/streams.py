@@ -32,7 +32,7 @@ PARTICIPANTS = (BRIDGE, VISION, ESTIMATOR, CONTROLLER, C4G_EMULATOR)
 """Lockstep participants: they read the ticks and acknowledge each round."""
 
 NODES = (SIM, BRIDGE, VISION, ESTIMATOR, CONTROLLER, C4G_EMULATOR)
-"""Services run by ``services.app``/the simulator's node: health reports, a time server."""
+"""Services run by ``services.process``/the simulator's node: health reports, a time server."""
 
 PUBSUB, QUERY, TOKEN = "pubsub", "query", "token"
 KINDS = (PUBSUB, QUERY, TOKEN)

@@ -10,9 +10,9 @@ import sys
 import numpy as np
 
 import controller_service.core as cc
+from ballcatch.campaign import build_handlers
+from ballcatch.inprocess import InProcessBus
 from schemas.keys import Keys
-from services.campaign import build_handlers
-from services.inprocess import InProcessBus
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
+from typing import Any
 
+from ballcatch.campaign import build_handlers
+from ballcatch.inprocess import InProcessBus
 from schemas.keys import Keys
-from services.campaign import build_handlers
-from services.inprocess import InProcessBus
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -21,7 +22,7 @@ def main(seed: int = 1, profile: str = "best") -> None:
     counts: Counter[str] = Counter()
     events: list[str] = []
 
-    def tap(key, msg, payload):
+    def tap(key: str, msg: Any, payload: bytes | None) -> None:
         tail = key.split("/", 2)[-1]
         counts[tail] += 1
         if tail == "vision/ball":

@@ -5,5 +5,5 @@ cd "$(dirname "$0")/.."
 BALLCATCH_EXTRAS="${BALLCATCH_EXTRAS:-} cluster" bash scripts/bootstrap.sh  # Ray: its test
 export MUJOCO_GL=egl PYTHONPATH="$PWD"
 echo "== ruff"; .venv/bin/ruff check .
-echo "== mypy"; .venv/bin/mypy schemas services vision_service estimator_service controller_service robot_bridge sim_service
+echo "== mypy"; .venv/bin/mypy schemas services vision_service estimator_service controller_service robot_bridge sim_service ballcatch scripts
 echo "== pytest"; .venv/bin/python -m pytest tests "$@"

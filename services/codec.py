@@ -7,7 +7,7 @@ from typing import TypeVar
 from pydantic import ValidationError
 
 from schemas.base import Message
-from services.errors import MessageError
+from schemas.errors import MessageError
 
 M = TypeVar("M", bound=Message)
 

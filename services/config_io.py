@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 import json5
 from pydantic import BaseModel, ValidationError
 
-from services.errors import ConfigError
+from schemas.errors import ConfigError
 
 C = TypeVar("C", bound=BaseModel)
 

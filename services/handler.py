@@ -5,7 +5,7 @@ A service is a :class:`ServiceHandler`: it receives typed messages through
 emitting messages through an :class:`Emitter`. The same handler runs
 
 - in its own process over Zenoh (``services.node.run_handler``), in lockstep or real time;
-- in one process with the other handlers (``services.inprocess``), for fast campaigns.
+- in one process with the other handlers (``ballcatch.inprocess``), for fast campaigns.
 
 Because delivery order is fixed (all messages of earlier rounds before a tick, each key's
 messages in sequence order, keys in subscription order), both give identical results.

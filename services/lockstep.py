@@ -44,7 +44,7 @@ from typing import Any, Protocol
 
 from schemas.base import Message
 from schemas.clock import ClockTick, LockstepAck
-from services.errors import LockstepError
+from schemas.errors import LockstepError
 from services.handler import M, ServiceHandler, Sub
 from services.log import log_event
 from services.node import Inbox, ZenohEmitter, ZenohNode

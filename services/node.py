@@ -28,11 +28,11 @@ import zenoh
 
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
+from schemas.errors import LockstepError, MessageError
 from schemas.health import ServiceHealth
 from schemas.keys import Keys
 from schemas.streams import writers_of
 from services.codec import decode, encode
-from services.errors import LockstepError, MessageError
 from services.handler import SeqEmitterBase, Sub
 from services.log import log_event
 from services.qos import qos_for

@@ -5,9 +5,9 @@ from __future__ import annotations
 import logging
 import sys
 
-from services.app import install_stop
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 from services.log import log_event, setup_logging
+from services.process import install_stop
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config
 
 

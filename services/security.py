@@ -4,7 +4,7 @@ Every service is an *identity* (its service name: ``sim``, ``bridge``, ``vision`
 ``estimator``, ``controller``, ``dashboard``, ``c4g_emulator``, plus ``operator`` for
 ``ballcatch throw`` and the launcher's throw injection) with its own user name and password;
 every host's router is an identity too (``router-<role>``), with a certificate of that
-common name. ``generate`` writes one folder per role of :data:`services.launcher.ROLES`::
+common name. ``generate`` writes one folder per role of :data:`ballcatch.launcher.ROLES`::
 
     OUT/<role>/credentials.txt   the router's user:password dictionary (mode 0600)
     OUT/<role>/router.json5      the router: usrpwd, TLS (mutual) and access_control
@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from schemas.errors import ConfigError
 from schemas.streams import (
     C4G_EMULATOR,
     OPERATOR,
@@ -59,7 +60,6 @@ from schemas.streams import (
     STREAMS,
     Stream,
 )
-from services.errors import ConfigError
 
 __all__ = ["C4G_EMULATOR", "OPERATOR"]
 
@@ -87,7 +87,7 @@ Grant = tuple[str, str, str]  # (flow, message, key expression)
 
 
 def _roles() -> dict[str, tuple[str, ...]]:
-    from services.launcher import ROLES
+    from ballcatch.launcher import ROLES
 
     return dict(ROLES)
 
@@ -101,7 +101,7 @@ def role_identities(role: str) -> list[str]:
     """The client identities whose sessions connect to the router of ``role``.
 
     A role that runs both the simulator and the bridge may run them with ``--backend c4g``,
-    which adds the C4G emulator (:func:`services.launcher.with_backend`).
+    which adds the C4G emulator (:func:`ballcatch.launcher.with_backend`).
     """
     names = list(_roles()[role])
     if {"sim", "bridge"} <= set(names):
@@ -197,7 +197,7 @@ class Secrets:
     @staticmethod
     def fresh(roles: Iterable[str]) -> Secrets:
         """New random passwords (32 url-safe bytes), router and observer ids."""
-        from services.launcher import SERVICE_MODULES
+        from ballcatch.launcher import SERVICE_MODULES
 
         roles = list(roles)
         names = [*SERVICE_MODULES, OPERATOR, *(router_user(r) for r in roles)]

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import zenoh
 
 from schemas.clock import TimeSyncReply
+from schemas.errors import BallCatchError, MessageError
 from services.codec import decode, encode
-from services.errors import BallCatchError, MessageError
 
 
 class TimeSyncError(BallCatchError):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from services.errors import ConfigError
+from schemas.errors import ConfigError
 
 MODES = ("peer", "client", "router")
 

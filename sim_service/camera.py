@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 from services.robot.description import CAMERA_FRAME
 from sim_service.config import CameraConfig, SimConfig
 

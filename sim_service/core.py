@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import SafetyError
+from schemas.errors import SafetyError
 from services.robot.description import FINGER_NAMES, JOINT_NAMES, limits
 from services.robot.mjcf import CV_TO_MJ_CAMERA
 from sim_service.camera import PalmCamera, Roi, clamp_roi

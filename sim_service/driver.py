@@ -2,7 +2,7 @@
 
 :class:`SimDriver` wraps the pure :class:`~sim_service.core.SimCore` with the message
 contracts. It is used by the Zenoh node (``sim_service.node``, the lockstep master) and by
-the in-process runner (``services.inprocess``) alike, so both produce the same messages.
+the in-process runner (``ballcatch.inprocess``) alike, so both produce the same messages.
 
 One *episode* is one throw: the world is reset with the robot at home and the ball in the
 pitcher's glove, the pitcher winds up and throws, the judge decides, and the episode ends

@@ -18,16 +18,16 @@ import time
 import zenoh
 
 from schemas.clock import ClockTick
+from schemas.errors import BallCatchError, MessageError
 from schemas.health import ServiceHealth
 from schemas.keys import Keys
 from schemas.throw import ThrowRequest, ThrowResult
-from services.app import ScaledWallClock, base_parser, install_stop
 from services.codec import decode, encode
 from services.config_io import load_config
-from services.errors import BallCatchError, MessageError
 from services.lockstep import DEFAULT_ACK_TIMEOUT_S, DEFAULT_ROUNDS, LockstepMaster, deliver
 from services.log import log_event, setup_logging
 from services.node import ZenohNode
+from services.process import ScaledWallClock, base_parser, install_stop
 from services.zenoh_config import zenoh_args_from
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
@@ -140,7 +140,7 @@ class SimNode:
         """Real time: physics paced by the (scaled) wall clock; throws start when requested.
 
         Stamps are in the common real-time base ``time_scale * time.time()``
-        (:class:`~services.app.ScaledWallClock`): simulated time t is published as
+        (:class:`~services.process.ScaledWallClock`): simulated time t is published as
         ``t_offset + t``, with ``t_offset`` anchored when the loop starts and again at each
         throw (the world, and with it simulated time, restarts from 0 at every throw).
 

@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from schemas.base import FrozenModel, Vec3
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 
 FloatArray = npt.NDArray[np.float64]
 

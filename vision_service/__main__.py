@@ -16,14 +16,14 @@ import threading
 import time
 
 from schemas.camera import RoiRequest
+from schemas.errors import ConfigError, MessageError
 from schemas.keys import Keys
-from services.app import base_parser, service_main
 from services.codec import decode
 from services.config_io import load_config
-from services.errors import ConfigError, MessageError
 from services.handler import ServiceHandler
 from services.log import log_event
 from services.node import ZenohNode
+from services.process import base_parser, service_main
 from services.timesync import estimate_offset
 from vision_service.cameras import CameraDriver, CameraPump, OpenCvCamera, VideoFileCamera
 from vision_service.config import VisionConfig

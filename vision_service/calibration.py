@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import ConfigError
+from schemas.errors import ConfigError
 from vision_service.config import VisionConfig
 
 BallLabel = tuple[float, float, float] | npt.NDArray[np.bool_]

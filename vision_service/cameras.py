@@ -23,8 +23,8 @@ import numpy as np
 import numpy.typing as npt
 
 from schemas.camera import CameraFrameHeader, Roi, RoiRequest
+from schemas.errors import BallCatchError
 from schemas.keys import Keys
-from services.errors import BallCatchError
 from services.handler import Emitter
 
 Window = tuple[int, int, int, int]  # x0, y0, w, h [px]

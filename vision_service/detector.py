@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import MessageError
+from schemas.errors import MessageError
 from vision_service.config import VisionConfig
 
 _HUE_CODES = 256  # OpenCV's *_FULL HLS conversions map [0, 360) deg onto 0..255

@@ -24,10 +24,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from estimator_service.ray_fit import ballistic_state
-from estimator_service.rays import CameraPoseModel
 from schemas.estimate import TrajectoryEstimate
 from schemas.robot import JointState
+from services.ballistics import ballistic_state
+from services.robot.kinematics import CameraPoseModel
 from vision_service.config import VisionConfig
 from vision_service.intrinsics import ProjectionError, project_point_camera
 

@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from estimator_service.rays import CameraPoseModel
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader, Roi
 from schemas.estimate import TrajectoryEstimate
@@ -30,6 +29,7 @@ from schemas.keys import Keys
 from schemas.robot import JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import Emitter, ServiceHandler, Sub
+from services.robot.kinematics import CameraPoseModel
 from vision_service.config import VisionConfig
 from vision_service.detector import BallDetector, Detection, Prediction
 from vision_service.feedback import EstimateProjector

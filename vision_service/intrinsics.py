@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 from vision_service.config import CameraIntrinsics
 
 

@@ -14,11 +14,11 @@ import sys
 
 from robot_bridge.c4g.config import EmulatorConfig
 from robot_bridge.c4g.emulator import SIM_FOLLOWING_ERROR, EmulatorHandler
+from schemas.errors import ConfigError
 from schemas.keys import Keys
-from services.app import service_main
 from services.config_io import load_config
-from services.errors import ConfigError
 from services.handler import ServiceHandler
+from services.process import service_main
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:

@@ -19,7 +19,7 @@ import struct
 from dataclasses import dataclass, replace
 from enum import IntEnum
 
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 
 MAX_ARMS = 4
 MAX_AXES_PER_ARM = 10

@@ -26,10 +26,10 @@ from pathlib import Path
 from robot_bridge.c4g.config import EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, ServoAxes
 from robot_bridge.c4g.packets import C4gError
-from services.app import install_stop
+from schemas.errors import ConfigError
 from services.config_io import load_config
-from services.errors import ConfigError
 from services.log import log_event, setup_logging
+from services.process import install_stop
 
 
 def serve(cfg: EmulatorConfig, stop: threading.Event, log: logging.Logger,

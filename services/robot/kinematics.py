@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
-from services.errors import KinematicsError
+from schemas.errors import KinematicsError
 from services.robot.description import CAMERA_FRAME, JOINT_NAMES, RobotConfig, limits
 from services.robot.urdf import build_urdf
 
@@ -25,6 +27,14 @@ DASHBOARD_LINKS: tuple[str, ...] = (
     CAMERA_FRAME,
 )
 """Frames returned by :meth:`RobotKinematics.fk_frames`, base to tip."""
+
+
+class CameraPoseModel(Protocol):
+    """Anything with the ``camera_pose`` method of :class:`RobotKinematics` (a test double too)."""
+
+    def camera_pose(self, q: NDArrayF) -> tuple[NDArrayF, NDArrayF]:
+        """Camera pose (R_wc (3,3) world<-camera, c_w (3,)) at joint vector q."""
+        ...
 
 
 class RobotKinematics:

@@ -23,7 +23,7 @@ from robot_bridge.c4g.packets import (
     echo,
     next_seq,
 )
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 from tests.c4g import peer
 
 

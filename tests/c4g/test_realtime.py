@@ -28,14 +28,14 @@ import numpy as np
 import pytest
 import zenoh
 
+from ballcatch.launcher import Launch, ServiceSpec, free_udp_port, start_system
+from ballcatch.throw_client import wait_alive
 from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from services.codec import decode, encode
-from services.launcher import Launch, ServiceSpec, free_udp_port, start_system
 from services.log import read_events
 from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
-from services.throw_client import wait_alive
 from services.zenoh_config import ZenohArgs, build_config
 
 ROBOT = "c4grt"

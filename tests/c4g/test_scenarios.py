@@ -74,7 +74,7 @@ def pc(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pc]:
         "require_fresh_reference": False}}))
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "up", "--role", "control-pc-nosim",
+        [sys.executable, "-m", "ballcatch.cli", "up", "--role", "control-pc-nosim",
          "--clock", "wall", "--backend", "c4g-robot", "--service-config", f"bridge={cfg}",
          "--port", str(free_port()), "--run-dir", str(d / "runs")],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)

@@ -13,6 +13,9 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from ballcatch.campaign import build_handlers, close_handlers
+from ballcatch.inprocess import InProcessBus
+from ballcatch.launcher import ROLES, backend_args, rounds_arg, with_backend
 from robot_bridge.c4g.backend import C4gBackend
 from robot_bridge.c4g.config import C4gConfig, EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, EmulatorHandler, Fault, ServoAxes
@@ -21,10 +24,7 @@ from robot_bridge.config import BridgeConfig
 from robot_bridge.handler import BridgeHandler
 from schemas.keys import Keys
 from schemas.robot import JointState
-from services.campaign import build_handlers, close_handlers
 from services.handler import M, SeqEmitterBase
-from services.inprocess import InProcessBus
-from services.launcher import ROLES, backend_args, rounds_arg, with_backend
 from services.robot.kinematics import RobotKinematics
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver

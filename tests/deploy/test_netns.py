@@ -80,8 +80,8 @@ def _session(config: Path, timeout_s: float = 30.0):  # type: ignore[no-untyped-
 def echo(config: Path) -> int:
     """Answer every query on ECHO_KEY with the typed message it carried, re-encoded."""
     from schemas.robot import JointState
-    from services.app import install_stop
     from services.codec import decode, encode
+    from services.process import install_stop
 
     stop = install_stop()
 
@@ -197,7 +197,7 @@ def _tcp_links(peer: str) -> list[str]:
 def cut_throw(session: Any, keys: Any, watch: Watch, seed: int, cut_s: float,
               cut_ns: str, cut_dev: str) -> dict[str, Any]:
     """One throw; ``cut_s`` > 0: the link is down that long from ``CUT_AFTER`` into the flight."""
-    from services.throw_client import request_throw
+    from ballcatch.throw_client import request_throw
 
     watch.reset()
     times: dict[str, float] = {}
@@ -266,10 +266,10 @@ def drive(config: Path, n_ping: int, throws: int, seed: int, out: Path,
     With ``cuts``: then one throw of ``CUT_SEED`` with the link cut for each duration, and
     one more after the last cut.
     """
+    from ballcatch.throw_client import request_throw, wait_alive
     from schemas.keys import Keys
     from schemas.robot import JointState
     from services.codec import decode, encode
-    from services.throw_client import request_throw, wait_alive
 
     keys = Keys(ROBOT)
     with _session(config) as s:
@@ -419,7 +419,7 @@ class Hosts:
 def _reference(seed: int) -> tuple[str, float]:
     """The one-process lockstep result of ``seed``: (outcome, miss distance)."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # the vision camera renders headless
-    from services.campaign import in_process_results
+    from ballcatch.campaign import in_process_results
 
     (ref,) = list(in_process_results([seed], "best"))
     return ref.outcome, ref.miss_distance
@@ -459,7 +459,7 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hosts]:
             pytest.skip(f"cannot build the two hosts ({' '.join(exc.cmd)}): "
                         f"{exc.stderr.decode(errors='replace').strip()}")
 
-        up = ["-m", "services.cli", "up", "--secure", str(secrets)]
+        up = ["-m", "ballcatch.cli", "up", "--secure", str(secrets)]
         procs.append(_in_ns(ctl_ns, [*up, "--role", "control-pc", "--router-config",
                                      str(ctl_lab), "--run-dir", str(tmp_path / "control")],
                             tmp_path / "control-up.log"))

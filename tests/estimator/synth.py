@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
-from estimator_service.bench_core import look_at
+from ballcatch.bench.estimator import look_at
 from estimator_service.rays import Observation
 
 FloatArray = npt.NDArray[np.float64]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from estimator_service.bench_core import run_estimator_bench
+from ballcatch.bench.estimator import run_estimator_bench
 
 
 def test_bench_reports_every_key_with_sane_errors() -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.cli import main
+from ballcatch.cli import main
 from tests.estimator.flights import Flight, make_flight
 
 
@@ -110,7 +110,7 @@ def test_bad_input_names_the_line_and_the_field(
 
 def test_bad_options_and_missing_file_exit_cleanly(tmp_path: Path) -> None:
     """A real process: bad numbers in an option and a missing file give one line, status 2."""
-    base = [sys.executable, "-m", "services.cli", "estimate", "--focal-px", "600",
+    base = [sys.executable, "-m", "ballcatch.cli", "estimate", "--focal-px", "600",
             "--principal-point", "300,200", "--goal-point", "1,0,0"]
     bad_normal = subprocess.run(
         [*base, "--observations", str(tmp_path / "x.jsonl"), "--goal-normal", "1,zero,0"],

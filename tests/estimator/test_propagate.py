@@ -7,7 +7,7 @@ import pytest
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator, drag_crossing
-from estimator_service.propagate import (
+from services.ballistics import (
     ballistic_state,
     drag_positions,
     drag_state_at,

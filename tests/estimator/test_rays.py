@@ -13,7 +13,7 @@ from estimator_service.rays import (
     RayBuffer,
     camera_ray,
 )
-from services.errors import BallCatchError
+from schemas.errors import BallCatchError
 
 
 class FakeKinematics:

@@ -9,6 +9,7 @@ import pytest
 from schemas.base import SCHEMA_VERSION
 from schemas.camera import CameraFrameHeader, Roi, RoiRequest
 from schemas.clock import ClockTick, LockstepAck, TimeSyncReply
+from schemas.errors import ConfigError, MessageError
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus, ServiceHealth
 from schemas.keys import Keys
@@ -17,7 +18,6 @@ from schemas.throw import ExplicitThrow, ThrowRequest, ThrowResult
 from schemas.truth import GroundTruth
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import decode, encode
-from services.errors import ConfigError, MessageError
 
 H = {"stamp": 1.25, "seq": 3, "source": "test"}
 Q7 = (0.1, 0.2, -0.3, 0.4, 0.5, 0.6, 0.7)

@@ -6,7 +6,7 @@ import pytest
 
 from schemas.keys import Keys
 from schemas.streams import IDENTITIES, PARTICIPANTS, PUBSUB, STREAMS, stream, writers_of
-from services.app import base_parser
+from services.process import base_parser
 
 
 def _handler(name: str):  # type: ignore[no-untyped-def]
@@ -35,7 +35,7 @@ def test_the_dashboard_reads_only_table_streams():
     """The dashboard's subscriptions are all streams it is a reader of."""
     import rerun as rr
 
-    from services.dashboard import DashboardRecorder
+    from ballcatch.dashboard import DashboardRecorder
 
     rec = DashboardRecorder(Keys("t"), rr.RecordingStream("streams-test"))
     for sub in rec.subscriptions():
@@ -45,7 +45,7 @@ def test_the_dashboard_reads_only_table_streams():
 
 def test_identities_and_participants_match_the_launcher():
     """Every service the launcher starts is an identity; the rounds' members participate."""
-    from services.launcher import LOCKSTEP_ROUNDS, SERVICE_MODULES
+    from ballcatch.launcher import LOCKSTEP_ROUNDS, SERVICE_MODULES
 
     assert set(SERVICE_MODULES) <= set(IDENTITIES)
     assert {p for r in LOCKSTEP_ROUNDS for p in r} == set(PARTICIPANTS)

@@ -17,8 +17,8 @@ from robot_bridge.mujoco_backend import MujocoBackend
 from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
-from services.app import ScaledWallClock, base_parser
 from services.handler import SeqEmitterBase
+from services.process import ScaledWallClock, base_parser
 from services.robot.kinematics import RobotKinematics
 
 KEYS = Keys("smartsix")

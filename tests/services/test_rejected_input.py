@@ -14,8 +14,8 @@ import threading
 import pytest
 
 from schemas.base import Message
+from schemas.errors import LockstepError
 from schemas.robot import HandCommand, JointState
-from services.errors import LockstepError
 from services.handler import Emitter, ServiceHandler, Sub
 from services.lockstep import LockstepMaster, deliver, run_participant
 from services.node import ZenohNode

@@ -11,8 +11,8 @@ import time
 import pytest
 import zenoh
 
+from ballcatch.throw_client import wait_alive
 from schemas.keys import Keys
-from services.throw_client import wait_alive
 from services.zenoh_config import ZenohArgs, build_config
 
 

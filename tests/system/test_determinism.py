@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ballcatch.campaign import build_handlers, multi_process_results
+from ballcatch.inprocess import InProcessBus
 from schemas.keys import Keys
 from schemas.truth import GroundTruth
-from services.campaign import build_handlers, multi_process_results
-from services.inprocess import InProcessBus
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -66,7 +66,7 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
     Three throws on two workers: one worker runs two of them one after the other, so a
     throw's result must not depend on what its process ran before.
     """
-    from services.campaign import run_campaign
+    from ballcatch.campaign import run_campaign
 
     runs = {}
     for workers in (1, 2):
@@ -88,7 +88,7 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
 def test_a_local_ray_instance_gives_the_one_process_results(tmp_path: Path):
     """``campaign --ray local``: two throws as Ray actors equal the one-process run's."""
     pytest.importorskip("ray", reason="the cluster extra: BALLCATCH_EXTRAS=cluster bootstrap")
-    from services.campaign import run_campaign
+    from ballcatch.campaign import run_campaign
 
     lines = {}
     for name, kw in (("one", {"workers": 1}), ("ray", {"workers": 2, "ray": "local"})):

@@ -23,17 +23,17 @@ import numpy as np
 import pytest
 import zenoh
 
+from ballcatch.launcher import ENV, Launch, ServiceSpec, start_system
+from ballcatch.throw_client import request_throw, wait_alive
 from schemas.health import ControllerStatus, ServiceHealth
 from schemas.keys import Keys
 from schemas.robot import JointState
 from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from services.codec import decode
-from services.launcher import ENV, Launch, ServiceSpec, start_system
 from services.log import read_events
 from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
-from services.throw_client import request_throw, wait_alive
 from services.zenoh_config import ZenohArgs, build_config
 
 ROBOT = "faults"

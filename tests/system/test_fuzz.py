@@ -18,6 +18,8 @@ from pathlib import Path
 
 import zenoh
 
+from ballcatch.launcher import ServiceSpec, start_system
+from ballcatch.throw_client import request_throw, wait_alive
 from schemas.camera import CameraFrameHeader, Roi, RoiRequest
 from schemas.clock import ClockTick
 from schemas.estimate import TrajectoryEstimate
@@ -26,9 +28,7 @@ from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import decode, encode
-from services.launcher import ServiceSpec, start_system
 from services.netutil import free_port
-from services.throw_client import request_throw, wait_alive
 from services.zenoh_config import ZenohArgs, build_config
 
 N_PER_TOPIC = 10_000

@@ -25,14 +25,14 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from ballcatch.launcher import Launch, ServiceSpec, start_router, start_services
+from ballcatch.throw_client import request_throw, wait_alive
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand
 from schemas.streams import PUBSUB, STREAMS
 from schemas.throw import ThrowResult
-from services.launcher import Launch, ServiceSpec, start_router, start_services
 from services.netutil import free_port
 from services.security import generate
-from services.throw_client import request_throw, wait_alive
 from tests.deploy.lab import open_client, variants
 
 SERVICES = ("sim", "bridge", "vision", "estimator", "controller")

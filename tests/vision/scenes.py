@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from vision_service.bench_core import GLOVE_RGB, cluttered_background, draw_ball, finish
+from ballcatch.bench.vision_core import GLOVE_RGB, cluttered_background, draw_ball, finish
 
 
 def scene(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 
-from vision_service.bench_core import baseline_detect, bench_vision, synthetic_frames
+from ballcatch.bench.vision_core import baseline_detect, bench_vision, synthetic_frames
 
 KEYS = {
     "roi_ms_p50",

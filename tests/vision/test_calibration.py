@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from services.errors import ConfigError
+from schemas.errors import ConfigError
 from tests.vision.scenes import scene
 from vision_service.calibration import calibrate
 from vision_service.config import VisionConfig

@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
+from ballcatch.inprocess import _Emitter
 from schemas.camera import Roi, RoiRequest
 from schemas.keys import Keys
 from schemas.vision import BallMeasurement
-from services.inprocess import _Emitter
 from vision_service.cameras import CameraError, CameraPump, OpenCvCamera, VideoFileCamera
 from vision_service.config import VisionConfig
 from vision_service.handler import VisionHandler

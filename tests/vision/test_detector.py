@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
+from ballcatch.bench.vision_core import draw_ball, finish
 from tests.vision.scenes import scene
-from vision_service.bench_core import draw_ball, finish
 from vision_service.config import VisionConfig
 from vision_service.detector import BallDetector, Detection, ImageFormatError, Prediction
 

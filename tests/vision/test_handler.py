@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ballcatch.inprocess import _Emitter
 from schemas.camera import CameraFrameHeader, Roi
 from schemas.keys import Keys
 from schemas.vision import BallMeasurement
-from services.inprocess import _Emitter
 from vision_service.config import VisionConfig
 from vision_service.handler import VisionHandler
 from vision_service.roi import TrackState

@@ -8,7 +8,7 @@ import os
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-from services.cli import main
+from ballcatch.cli import main
 
 
 def test_bench_release_reports_both_phases_on_the_given_seeds(

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from rerun.chunk import ChunkStore, RrdReader
 
+from ballcatch.campaign import build_handlers
+from ballcatch.dashboard import DashboardRecorder, open_recording
+from ballcatch.inprocess import InProcessBus
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
 from schemas.estimate import TrajectoryEstimate
 from schemas.keys import Keys
 from schemas.truth import GroundTruth
-from services.campaign import build_handlers
-from services.dashboard import DashboardRecorder, open_recording
-from services.inprocess import InProcessBus
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator

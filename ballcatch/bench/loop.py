@@ -6,7 +6,7 @@ loop statistics: lateness of each cycle against its absolute deadline (period er
 compute time of the cycle body, late cycles (> 200 us) and skipped deadlines.
 
 ``time_scale`` (default: ``$BALLCATCH_TIME_SCALE`` or 1) runs every service on the scaled
-time base of :mod:`services.app` (e.g. 0.25: four times slower than real time, for a
+time base of :mod:`services.process` (e.g. 0.25: four times slower than real time, for a
 machine that cannot simulate and render in real time). The output adds the simulator's
 last health figures (``sim``: real-time factor, lag, resyncs) so a machine too slow for
 the chosen scale shows as such.
@@ -28,13 +28,13 @@ def bench_loop(seconds: float = 60.0, time_scale: float | None = None) -> dict[s
 
     import zenoh
 
+    from ballcatch.launcher import ServiceSpec, start_system
+    from ballcatch.throw_client import ThrowFailed, request_throw, wait_alive
     from schemas.health import ServiceHealth
     from schemas.keys import Keys
-    from services.app import TIME_SCALE_ENV
     from services.codec import decode
-    from services.launcher import ServiceSpec, start_system
     from services.netutil import free_port
-    from services.throw_client import ThrowFailed, request_throw, wait_alive
+    from services.process import TIME_SCALE_ENV
     from services.zenoh_config import ZenohArgs, build_config
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-loop-"))

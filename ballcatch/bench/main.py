@@ -70,7 +70,7 @@ def bench_transport(n: int = 2000) -> dict[str, Any]:
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     peer = subprocess.Popen(
-        [sys.executable, "-c", f"from services.bench import _transport_peer; "
+        [sys.executable, "-c", f"from ballcatch.bench.main import _transport_peer; "
          f"_transport_peer({endpoint!r}, {n})"],
         stdout=subprocess.PIPE, env={**os.environ, "PYTHONPATH": os.getcwd()},
     )
@@ -169,28 +169,28 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
     if what == "sim":
         return bench_sim(n or 2000)
     if what == "vision":
-        from vision_service.bench import bench_vision
+        from ballcatch.bench.vision import bench_vision
 
         return bench_vision(n or 0)
     if what == "release":
-        from vision_service.bench import release_figures
+        from ballcatch.bench.vision import release_figures
 
         return release_figures(n or 100, int(getattr(ns, "first_seed", 0)))
     if what == "estimator":
-        from estimator_service.bench_core import run_estimator_bench
+        from ballcatch.bench.estimator import run_estimator_bench
 
         return run_estimator_bench(n_throws=n or 200, seed=0)
     if what == "loop":
-        from controller_service.bench_loop import bench_loop
+        from ballcatch.bench.loop import bench_loop
 
         return bench_loop(ns.seconds)
     if what == "c4g":
-        from robot_bridge.bench_rt import bench_c4g
+        from ballcatch.bench.rt import bench_c4g
 
         return bench_c4g(ns.seconds)
     if what == "campaign":
-        from services.bench_campaign import bench_campaign
-        from services.campaign import default_workers
+        from ballcatch.bench.campaign import bench_campaign
+        from ballcatch.campaign import default_workers
 
         workers = ns.workers if ns.workers is not None else default_workers()
         return bench_campaign(ns.throws or n or 20, workers, int(ns.first_seed or 1000))

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ballcatch.campaign import main_campaign, result_record, summarise
+from ballcatch.report import ProgressBar, ReportError, propagate, write_report
+from ballcatch.traces import TraceRecorder, load_traces
 from schemas.estimate import TrajectoryEstimate
 from schemas.keys import Keys
 from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
-from services.campaign import main_campaign, result_record, summarise
-from services.report import ProgressBar, ReportError, propagate, write_report
-from services.traces import TraceRecorder, load_traces
 
 KEYS = Keys("smartsix")
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -185,7 +185,7 @@ def test_new_tracer_clears_old_traces(synthetic: Path) -> None:
 ])
 def test_wilson_interval_against_published_values(k: int, n: int, lo: float, hi: float) -> None:
     """The 95 % Wilson score interval (values from the closed form, 4 decimals)."""
-    from services.report import wilson_interval
+    from ballcatch.report import wilson_interval
 
     got = wilson_interval(k, n)
     assert got == pytest.approx((lo, hi), abs=1e-4)
@@ -202,8 +202,8 @@ def test_success_table_gives_intervals(synthetic: Path) -> None:
 
 def test_multi_process_campaign_report_has_the_same_figures(tmp_path: Path) -> None:
     """One throw through the services as processes: traces over Zenoh, the same figures."""
-    from services.campaign import run_campaign
-    from services.report import write_report as write
+    from ballcatch.campaign import run_campaign
+    from ballcatch.report import write_report as write
 
     summary = run_campaign(1, 3, tmp_path, "best", in_process=False, trace_throws=1,
                            progress=lambda s: None)

@@ -17,15 +17,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ballcatch.launcher import Launch
+from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
-from services.errors import BallCatchError
-from services.launcher import Launch
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zenoh_args_from
 
 
 def _up(ns: argparse.Namespace) -> int:
-    from services.launcher import (
+    from ballcatch.launcher import (
         ROLES,
         ServiceSpec,
         available,
@@ -38,12 +38,12 @@ def _up(ns: argparse.Namespace) -> int:
     )
     signal.signal(signal.SIGTERM, _interrupt)  # systemd stop = Ctrl-C: services in order
     if ns.backend == "c4g" and ns.clock != "lockstep":
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError("--backend c4g runs in lockstep only (the emulator's axes are the "
                           "simulator's); drop --clock wall")
     if ns.backend == "c4g-robot" and ns.clock != "wall":
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError("--backend c4g-robot drives a real C4G every 2 ms: use --clock wall")
     if ns.secure is None and not ns.insecure and ns.role == "all" and not ns.no_router:
@@ -67,7 +67,7 @@ def _up(ns: argparse.Namespace) -> int:
     configs = {name: conf for name in services
                if (conf := service_config(ns.secure, ns.role, name)) is not None}
     if ns.time_scale is not None and ns.clock != "wall":
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError("--time-scale slows the wall clock: it needs --clock wall")
     spec = ServiceSpec(endpoint, clock=ns.clock, robot=ns.robot, backend=ns.backend,
@@ -114,8 +114,8 @@ def _service_configs(items: list[str]) -> dict[str, Path]:
     Raises:
         ConfigError: naming the flag at fault.
     """
-    from services.errors import ConfigError
-    from services.launcher import SERVICE_MODULES
+    from ballcatch.launcher import SERVICE_MODULES
+    from schemas.errors import ConfigError
 
     out: dict[str, Path] = {}
     for item in items:
@@ -149,8 +149,8 @@ def _check_configs(files: dict[str, Path], sim_set: list[str]) -> None:
     """
     import importlib
 
+    from schemas.errors import ConfigError
     from services.config_io import load_config
-    from services.errors import ConfigError
 
     for name in sorted(set(files) | ({"sim"} if sim_set else set())):
         if name not in CONFIG_MODELS:
@@ -214,8 +214,8 @@ def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoin
     """Inject ``ns.throws`` seeded throws into the running system and print each result."""
     import zenoh
 
-    from services.launcher import service_config
-    from services.throw_client import request_throw, result_line, wait_alive
+    from ballcatch.launcher import service_config
+    from ballcatch.throw_client import request_throw, result_line, wait_alive
 
     keys = Keys(ns.robot)
     conf = build_config(ZenohArgs(mode="client", connect=(endpoint,),
@@ -259,7 +259,7 @@ def explicit_throw(ns: argparse.Namespace) -> ExplicitThrow | None:
     """
     from pydantic import ValidationError
 
-    from services.errors import ConfigError
+    from schemas.errors import ConfigError
     from sim_service.throws import ThrowGenerator
 
     given = {k: getattr(ns, k) for k in THROW_FLAGS if getattr(ns, k) is not None}
@@ -297,7 +297,7 @@ def _open_first(tries: list[ZenohArgs]) -> Any:
     """
     import zenoh
 
-    from services.errors import ConfigError
+    from schemas.errors import ConfigError
 
     why = "no endpoint"
     for attempt in tries:
@@ -312,7 +312,7 @@ def _open_first(tries: list[ZenohArgs]) -> Any:
 
 
 def _throw(ns: argparse.Namespace) -> int:
-    from services.throw_client import request_throw, result_line
+    from ballcatch.throw_client import request_throw, result_line
 
     explicit = explicit_throw(ns)
     zargs = zenoh_args_from(ns)
@@ -332,7 +332,7 @@ def _throw(ns: argparse.Namespace) -> int:
 
 
 def _bench(ns: argparse.Namespace) -> int:
-    from services import bench
+    from ballcatch.bench import main as bench
 
     result = bench.run(ns.what, ns)
     print(json.dumps(result, indent=None if ns.json else 2))
@@ -374,8 +374,8 @@ def _positive_float(text: str) -> float:
 
 
 def _add_inspection(sub: Any) -> None:
-    """``topics``, ``record``, ``replay``, ``view`` (services.topics, mcap_log, view)."""
-    from services import mcap_log, topics, view
+    """``topics``, ``record``, ``replay``, ``view`` (ballcatch.topics, mcap_log, view)."""
+    from ballcatch import mcap_log, topics, view
 
     to = sub.add_parser("topics", help="list / echo KEY / hz KEY on a running system")
     topics.add_arguments(to)
@@ -450,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     th = sub.add_parser("throw", help="inject one throw into a running system")
     add_zenoh_flags(th)
-    __import__("services.topics").topics.describe_zenoh_flags(th, local_default=True)
+    __import__("ballcatch.topics").topics.describe_zenoh_flags(th, local_default=True)
     th.add_argument("--robot", default="smartsix",
                     help="robot name: every key is bc/<robot>/... (default smartsix)")
     th.add_argument("--seed", type=int, default=None,
@@ -499,7 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --in-process: run the throws on a Ray cluster (auto, "
                     "HOST:PORT, or local for a private instance here; pip install "
                     "'.[cluster]'); --workers actors (default: the cluster's CPUs)")
-    ca.set_defaults(func=lambda ns: __import__("services.campaign").campaign.main_campaign(ns))
+    ca.set_defaults(func=lambda ns: __import__("ballcatch.campaign").campaign.main_campaign(ns))
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "
                         "growth and message backlogs (endurance.json)")
@@ -519,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="[%%] largest accepted growth of a service's resident memory, end "
                     "median against start median (default 10)")
     en.set_defaults(
-        func=lambda ns: __import__("services.endurance").endurance.main_endurance(ns))
+        func=lambda ns: __import__("ballcatch.endurance").endurance.main_endurance(ns))
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
@@ -546,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ro = sub.add_parser("router", help="run a Zenoh router")
     add_zenoh_flags(ro)
-    __import__("services.topics").topics.describe_zenoh_flags(ro, local_default=False)
+    __import__("ballcatch.topics").topics.describe_zenoh_flags(ro, local_default=False)
     ro.set_defaults(func=_router)
     return p
 

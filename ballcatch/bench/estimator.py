@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from estimator_service.bench_flights import run_flight_bench
+from ballcatch.bench.flights import run_flight_bench
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator
 from estimator_service.paper import fit_paper

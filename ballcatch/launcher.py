@@ -24,7 +24,7 @@ SERVICE_MODULES: dict[str, str] = {
     "vision": "vision_service",
     "estimator": "estimator_service",
     "controller": "controller_service",
-    "dashboard": "services.dashboard",
+    "dashboard": "ballcatch.dashboard",
     "c4g_emulator": "robot_bridge.c4g",
 }
 
@@ -57,7 +57,7 @@ def with_backend(services: list[str], backend: str) -> list[str]:
     Raises:
         ConfigError: an unknown backend, or ``c4g`` without the simulator and the bridge.
     """
-    from services.errors import ConfigError
+    from schemas.errors import ConfigError
 
     if backend not in BACKENDS:
         raise ConfigError(f"--backend {backend!r}: expected one of {', '.join(BACKENDS)}")
@@ -136,7 +136,7 @@ def secure_folder(secure_dir: Path, role: str) -> Path:
     Raises:
         ConfigError: the folder or its router config is missing.
     """
-    from services.errors import ConfigError
+    from schemas.errors import ConfigError
 
     folder = secure_dir / role
     if not (folder / "router.json5").is_file():
@@ -151,7 +151,7 @@ def service_config(secure_dir: Path | None, role: str, name: str) -> Path | None
     Raises:
         ConfigError: secured, but the service has no config in the role's folder.
     """
-    from services.errors import ConfigError
+    from schemas.errors import ConfigError
 
     if secure_dir is None:
         return None
@@ -173,7 +173,7 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
     Raises:
         ConfigError: a file is missing or unreadable.
     """
-    from services.errors import ConfigError
+    from schemas.errors import ConfigError
 
     if lab_config is not None and not lab_config.is_file():
         raise ConfigError(f"--router-config {lab_config}: no such file")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterator
 
-from services.cli import build_parser
+from ballcatch.cli import build_parser
 
 OWN_HELP: set[str] = set()  # subcommands whose flags another module documents
 

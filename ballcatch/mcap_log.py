@@ -8,7 +8,7 @@ recorder's clock (wall time, nanoseconds), ``publish_time`` the message's own ``
 (``CameraFrameHeader``), and with ``--frames`` the pixels as a ``foxglove.RawImage`` on
 ``<key>/image``. :class:`McapRecorder` takes ``(key, message)`` pairs:
 the live recorder feeds it from Zenoh (:func:`record_live`, with the identities of
-:mod:`services.topics`), an in-process run from ``bus.taps``.
+:mod:`ballcatch.topics`), an in-process run from ``bus.taps``.
 
 **Replay.** :func:`replay` reads a recording back, decoded with the same schemas, and feeds
 its joint states and vision messages (ball, pitcher) to a *fresh* estimator and controller
@@ -35,17 +35,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from ballcatch.topics import MESSAGE_TYPES, open_tap, tail_of
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
+from schemas.errors import ConfigError
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import encode
-from services.errors import ConfigError
 from services.handler import SeqEmitterBase
-from services.topics import MESSAGE_TYPES, open_tap, tail_of
 
 SCHEMA_PREFIX = "ballcatch."
 RAW_IMAGE_SCHEMA: dict[str, Any] = {
@@ -191,7 +191,7 @@ def record_in_process(path: Path, seeds: list[int], profile: str = "best",
     and servo references included; no clock ticks: the in-process bus has none). Returns
     the throws' results.
     """
-    from services.campaign import close_handlers, make_bus, run_throw
+    from ballcatch.campaign import close_handlers, make_bus, run_throw
 
     bus = make_bus(profile)
     results = []
@@ -209,7 +209,7 @@ def record_main(ns: argparse.Namespace) -> int:
     """``ballcatch record``: from the router (:func:`record_live`) or ``--in-process``."""
     if not ns.in_process:
         return record_live(ns)
-    from services.throw_client import result_line
+    from ballcatch.throw_client import result_line
 
     seeds = list(range(ns.seed, ns.seed + ns.throws))
     for r in record_in_process(ns.file, seeds, ns.profile, ns.frames):
@@ -485,7 +485,7 @@ def main_replay(ns: argparse.Namespace) -> int:
 
 def add_record_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``ballcatch record``."""
-    from services.topics import _non_negative_float, _positive_int, add_common_flags
+    from ballcatch.topics import _non_negative_float, _positive_int, add_common_flags
 
     p.add_argument("file", type=Path, metavar="FILE.mcap", help="the MCAP file to write")
     add_common_flags(p)

@@ -6,7 +6,7 @@ ball is placed at 1-7 m across the image, the scene lighting scaled by 0.6-1.4 (
 Labels are the pinhole projection of the ball's centre. Frames where the ball is only partly
 in view or hidden behind part of the scene (checked by ray casts to its rim) are not used;
 frames with no ball at all (label None) measure false detections. Speed and
-accuracy come from :func:`vision_service.bench_core.bench_vision`, which also times a plain
+accuracy come from :func:`ballcatch.bench.vision_core.bench_vision`, which also times a plain
 OpenCV HSV threshold + contours baseline on the same frames. Frame-to-measurement latency
 is measured through Zenoh: frames published by one session, processed by the vision
 handler on another, measurements received back.
@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from vision_service.bench_core import LabelledFrame
-from vision_service.bench_core import bench_vision as bench_frames
+from ballcatch.bench.vision_core import LabelledFrame
+from ballcatch.bench.vision_core import bench_vision as bench_frames
 
 
 def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000) -> list[LabelledFrame]:
@@ -90,10 +90,10 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
     from schemas.camera import CameraFrameHeader, Roi
     from schemas.keys import Keys
     from schemas.vision import BallMeasurement
-    from services.app import run_event_loop
     from services.handler import Sub
     from services.netutil import free_port
     from services.node import ZenohNode
+    from services.process import run_event_loop
     from services.zenoh_config import ZenohArgs, build_config
     from vision_service.config import VisionConfig
     from vision_service.handler import VisionHandler
@@ -152,7 +152,7 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
             once with the standard release phase, once (``release_jitter_*``) at random
             phases.
     """
-    from vision_service.bench_core import accuracy
+    from ballcatch.bench.vision_core import accuracy
 
     frames = mujoco_frames(n or 300)
     with_ball = [f for f in frames if f.centre is not None]
@@ -190,9 +190,9 @@ def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = Fa
     uniform 0-1 frame period to each wind-up, so releases fall anywhere between exposures.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from ballcatch.inprocess import InProcessBus
     from schemas.keys import Keys
     from schemas.vision import PitcherHandState
-    from services.inprocess import InProcessBus
     from sim_service.config import SimConfig
     from sim_service.driver import SimDriver
     from sim_service.throws import ThrowGenerator

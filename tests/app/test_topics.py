@@ -11,15 +11,15 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from ballcatch.cli import main
+from ballcatch.topics import RateStats, expand_key, message_type, plan
+from schemas.errors import ConfigError
 from schemas.health import ServiceHealth
 from schemas.keys import Keys
 from schemas.robot import JointState
-from services.cli import main
-from services.errors import ConfigError
 from services.netutil import free_port
 from services.node import ZenohNode
 from services.security import generate
-from services.topics import RateStats, expand_key, message_type, plan
 from services.zenoh_config import ZenohArgs
 
 Q7 = (0.0,) * 7
@@ -187,9 +187,9 @@ def test_the_dashboards_one_session_in_use_is_named(secured: tuple[Path, str], t
 
 def test_a_frame_is_decoded_from_its_header_attachment():
     """Camera frames: the header (attachment) is the message; the pixels are not decoded."""
+    from ballcatch.topics import decode_sample
     from schemas.camera import CameraFrameHeader, Roi
     from services.codec import encode
-    from services.topics import decode_sample
 
     h = CameraFrameHeader(stamp=1.0, seq=4, source="sim", frame_number=9, full_width=500,
                           full_height=375, roi=Roi(x0=0, y0=0, w=8, h=8))

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from services.endurance import EnduranceMonitor, rss_kib, summarise_samples
+from ballcatch.endurance import EnduranceMonitor, rss_kib, summarise_samples
 
 
 def _sample(i: int, rss: dict[str, int], queued: dict[str, int], wall: float = 10.0,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from services.config_reference import SERVICES, comment_of, render, rows
+from ballcatch.config_reference import SERVICES, comment_of, render, rows
 from sim_service.config import SimConfig
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "config.md"
@@ -13,7 +13,7 @@ DOC = Path(__file__).resolve().parents[2] / "docs" / "config.md"
 def test_docs_config_md_is_current():
     """The committed file equals a fresh generation (regenerate with the command it names)."""
     assert DOC.read_text() == render(), (
-        "docs/config.md is stale: run `python -m services.config_reference > docs/config.md`")
+        "docs/config.md is stale: run `python -m ballcatch.config_reference > docs/config.md`")
 
 
 def test_rows_carry_default_range_and_the_source_comment():

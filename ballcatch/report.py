@@ -1,7 +1,7 @@
 """The campaign report: ``report.md`` with the success table and figures (matplotlib, Agg).
 
 :func:`write_report` reads a campaign folder (``results.jsonl``, ``summary.json`` and, when
-present, ``traces/*.json`` from :mod:`services.traces`) and writes ``report.md`` and
+present, ``traces/*.json`` from :mod:`ballcatch.traces`) and writes ``report.md`` and
 ``figures/*.png`` beside them:
 
 - ``estimates_3d.png``, ``estimates_planes.png`` (x-z, y-z), ``estimates_fig4.png`` (the
@@ -30,9 +30,9 @@ import numpy as np
 import numpy.typing as npt
 from matplotlib.figure import Figure
 
+from ballcatch.traces import EstimateSample, ThrowTrace, load_traces
+from schemas.errors import BallCatchError
 from schemas.throw import ThrowResult
-from services.errors import BallCatchError
-from services.traces import EstimateSample, ThrowTrace, load_traces
 
 PAPER_INTERCEPTION_RATE = 0.80
 """Interception rate reported by the paper (50 throws, 2 pitchers)."""

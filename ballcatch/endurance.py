@@ -26,10 +26,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from schemas.errors import MessageError
 from schemas.health import ServiceHealth
 from schemas.throw import ThrowResult
 from services.codec import decode
-from services.errors import MessageError
 
 
 def rss_kib(pid: int) -> int | None:
@@ -157,7 +157,7 @@ def run_endurance(throws: int, seed: int, out: Path, profile: str = "best",
     Returns the endurance summary (also written to ``out/endurance.json``); ``crashed``
     names the services that exited before the end (the campaign stops there).
     """
-    from services.campaign import run_campaign
+    from ballcatch.campaign import run_campaign
 
     out.mkdir(parents=True, exist_ok=True)
     mon = EnduranceMonitor(out)

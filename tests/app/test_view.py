@@ -7,8 +7,8 @@ from pathlib import Path
 
 import mujoco
 
-from services.cli import main
-from services.view import has_display, viewer_command, write_world
+from ballcatch.cli import main
+from ballcatch.view import has_display, viewer_command, write_world
 from sim_service.world import BALL_GEOM
 
 

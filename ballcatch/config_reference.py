@@ -1,7 +1,7 @@
 """The config reference ``docs/config.md``, generated from the pydantic config models.
 
-``python -m services.config_reference > docs/config.md`` regenerates it;
-``tests/services/test_config_reference.py`` fails when the file is not current.
+``python -m ballcatch.config_reference > docs/config.md`` regenerates it;
+``tests/app/test_config_reference.py`` fails when the file is not current.
 
 Each field's row: dotted name (as in a JSON5 file's nesting and ``--sim-set``), type (the
 annotation as written), default, allowed range (the ``Field`` bounds), and the field's
@@ -209,8 +209,8 @@ def render() -> str:
     out = [
         "# Config reference",
         "",
-        "Generated from the pydantic config models by `python -m services.config_reference "
-        "> docs/config.md`; do not edit by hand (`tests/services/test_config_reference.py` "
+        "Generated from the pydantic config models by `python -m ballcatch.config_reference "
+        "> docs/config.md`; do not edit by hand (`tests/app/test_config_reference.py` "
         "checks it is current). Units are in each field's comment (`[m]`, `[s]`, ...; SI "
         "where none is given, see docs/conventions.md). A service reads its config from a "
         "JSON5 file (`ballcatch up --service-config NAME=FILE`), nested fields as nested "
@@ -231,7 +231,7 @@ def render() -> str:
 
 
 def main() -> int:
-    """Print the reference (``python -m services.config_reference > docs/config.md``)."""
+    """Print the reference (``python -m ballcatch.config_reference > docs/config.md``)."""
     sys.stdout.write(render())
     return 0
 

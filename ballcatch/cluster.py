@@ -1,6 +1,6 @@
 """A campaign's throws on a Ray cluster (``ballcatch campaign --in-process --ray ADDRESS``).
 
-Each Ray actor is one worker of :func:`services.campaign.parallel_results`: it builds its
+Each Ray actor is one worker of :func:`ballcatch.campaign.parallel_results`: it builds its
 own simulator and handlers once and runs whole throws; a throw's result depends only on its
 seed and its index in the campaign, so a cluster run gives the results of a one-process
 run, line for line. Traces come back with the results and are written by the campaign's
@@ -20,8 +20,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from schemas.errors import ConfigError
 from schemas.throw import ThrowResult
-from services.errors import ConfigError
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,13 +30,13 @@ class _Runner:
     """One worker on a Ray node: a simulator and the handlers, whole throws."""
 
     def __init__(self, profile: str, sim_set: list[str] | None, backend: str) -> None:
-        from services.campaign import worker_init
+        from ballcatch.campaign import worker_init
 
         worker_init(profile, sim_set, backend)
 
     def run(self, task: tuple[int, int, bool]) -> tuple[str, str | None]:
         """One throw ``(index, seed, traced)``: result and trace as JSON."""
-        from services.campaign import worker_throw
+        from ballcatch.campaign import worker_throw
 
         return worker_throw(task)
 
@@ -69,9 +69,9 @@ def ray_results(seeds: list[int], profile: str, address: str, actors: int | None
                 ) -> Iterator[ThrowResult]:
     """The throws of ``seeds`` on ``actors`` Ray actors (default: the cluster's CPUs).
 
-    Yields the results in campaign order (as :func:`services.campaign.parallel_results`).
+    Yields the results in campaign order (as :func:`ballcatch.campaign.parallel_results`).
     """
-    from services.campaign import keep_trace, throw_tasks
+    from ballcatch.campaign import keep_trace, throw_tasks
 
     ray = connect(address)
     try:

@@ -7,10 +7,10 @@ from collections.abc import Callable
 
 import zenoh
 
+from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow, ThrowRequest, ThrowResult
 from services.codec import decode, encode
-from services.errors import BallCatchError
 
 
 class ThrowFailed(BallCatchError):

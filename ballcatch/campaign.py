@@ -1,7 +1,7 @@
 """``ballcatch campaign``: N seeded throws through the whole system, results to a folder.
 
-``--in-process`` runs the same handlers in one process (:mod:`services.inprocess`); without
-it the services run as separate processes over Zenoh in lockstep (:mod:`services.launcher`).
+``--in-process`` runs the same handlers in one process (:mod:`ballcatch.inprocess`); without
+it the services run as separate processes over Zenoh in lockstep (:mod:`ballcatch.launcher`).
 Both give the same results for the same seed. Writes ``results.jsonl`` (one line per
 throw) and ``summary.json`` into ``--out``.
 """
@@ -17,9 +17,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ThrowResult
-from services.errors import BallCatchError
 
 
 def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
@@ -65,7 +65,7 @@ def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
         ecfg = EmulatorConfig(following_error=SIM_FOLLOWING_ERROR)
         front.append(EmulatorHandler(ecfg, keys, server.address, bcfg.c4g.track_m_per_rev))
     else:
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError(f"backend {backend!r}: expected 'mujoco' or 'c4g'")
     return [
@@ -108,8 +108,8 @@ def in_process_results(seeds: list[int], profile: str, record: Path | None = Non
 
 def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "mujoco") -> Any:
     """The simulator driver and every service handler on one in-process bus."""
+    from ballcatch.inprocess import InProcessBus
     from services.config_io import load_config
-    from services.inprocess import InProcessBus
     from sim_service.config import SimConfig
     from sim_service.driver import SimDriver
 
@@ -130,7 +130,7 @@ def _run_in_process(bus: Any, seeds: list[int], record: Path | None,
                     taps: list[Tap] | None) -> Iterator[ThrowResult]:
     keys = bus.driver.keys
     if record is not None:
-        from services.dashboard import DashboardRecorder, open_recording
+        from ballcatch.dashboard import DashboardRecorder, open_recording
 
         recorder = DashboardRecorder(keys, open_recording(record, False, False))
         wanted = {s.key for s in recorder.subscriptions()}
@@ -160,7 +160,7 @@ def worker_throw(task: tuple[int, int, bool]) -> tuple[str, str | None]:
     """
     import tempfile
 
-    from services.traces import TraceRecorder
+    from ballcatch.traces import TraceRecorder
 
     index, seed, traced = task
     bus = _WORKER["bus"]
@@ -204,7 +204,7 @@ def throw_tasks(seeds: list[int], trace_throws: int) -> list[tuple[int, int, boo
 
 def keep_trace(result: str, trace: str | None, trace_out: Path | None) -> ThrowResult:
     """A worker's answer: write its trace (if any) under ``trace_out``; the result."""
-    from services.traces import TRACES_DIR
+    from ballcatch.traces import TRACES_DIR
 
     r = ThrowResult.model_validate_json(result)
     if trace is not None and trace_out is not None:
@@ -260,15 +260,15 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
-    (:mod:`services.traces`) for the report; ``on_result`` sees each result as it comes.
+    (:mod:`ballcatch.traces`) for the report; ``on_result`` sees each result as it comes.
     ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``). ``on_start(launch,
     session)``: multi-process only, called once the services are alive (monitors).
     ``workers`` > 1 (in process, no recording): the throws run in that many worker
     processes (:func:`parallel_results`), with the same results. ``ray``: a Ray cluster's
     address (``auto``, ``HOST:PORT``, or ``local`` for a private instance on this machine):
-    the throws run as Ray actors (:func:`services.cluster.ray_results`), same results.
+    the throws run as Ray actors (:func:`ballcatch.cluster.ray_results`), same results.
     """
-    from services.traces import TraceRecorder
+    from ballcatch.traces import TraceRecorder
 
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + throws))
@@ -276,7 +276,7 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     tracer = TraceRecorder(Keys("smartsix"), out, trace_throws)  # also clears old traces
     parallel = in_process and (workers > 1 or ray is not None) and record is None
     if parallel and ray is not None:
-        from services.cluster import ray_results
+        from ballcatch.cluster import ray_results
 
         source = ray_results(seeds, profile, ray, workers if workers > 1 else None, sim_set,
                              backend, out, trace_throws)
@@ -290,7 +290,7 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
                                        tracer if trace_throws > 0 else None)
     results: list[ThrowResult] = []
     t0 = time.monotonic()
-    from services.throw_client import result_line
+    from ballcatch.throw_client import result_line
 
     with open(out / "results.jsonl", "w") as f:
         for r in source:
@@ -322,13 +322,13 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
     ``backend="c4g"`` also starts the C4G emulator and links it to the bridge's C4G Open
     server on a free loopback UDP port. ``on_start(launch, session)`` runs once every
     service is alive (the client session stays open for the whole campaign). ``tap`` (the
-    report's :class:`~services.traces.TraceRecorder`) sees the ground truth, the estimates
+    report's :class:`~ballcatch.traces.TraceRecorder`) sees the ground truth, the estimates
     and the results as they come over Zenoh, so the report has the same figures as an
     in-process campaign's.
     """
     import zenoh
 
-    from services.launcher import (
+    from ballcatch.launcher import (
         ROLES,
         ServiceSpec,
         available,
@@ -336,8 +336,8 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
         start_system,
         with_backend,
     )
+    from ballcatch.throw_client import request_throw, wait_alive
     from services.netutil import free_port
-    from services.throw_client import request_throw, wait_alive
     from services.zenoh_config import ZenohArgs, build_config
 
     keys = Keys("smartsix")
@@ -394,12 +394,12 @@ def _tap_bus(session: Any, keys: Keys, tap: Tap) -> list[Any]:
 
 def main_campaign(ns: Any) -> int:
     """CLI glue: progress bar on stderr, then the summary, the table and the report's path."""
-    from services.report import ProgressBar, success_table, write_report
+    from ballcatch.report import ProgressBar, success_table, write_report
 
     workers = getattr(ns, "workers", None)
     ray = getattr(ns, "ray", None)
     if ray is not None and (not ns.in_process or ns.record is not None):
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError("--ray runs the in-process system's throws on a cluster: add "
                           "--in-process, without --record")
@@ -407,16 +407,16 @@ def main_campaign(ns: Any) -> int:
         workers = default_workers() if ns.in_process and ns.record is None and ray is None \
             else 1
     if workers < 1:
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError(f"--workers {workers}: expected 1 or more")
     if workers > 1 and not ns.in_process:
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError("--workers runs throws in worker processes of the in-process "
                           "system: add --in-process (the multi-process system is one)")
     if workers > 1 and ns.record is not None:
-        from services.errors import ConfigError
+        from schemas.errors import ConfigError
 
         raise ConfigError("--record writes one Rerun recording from one process: use "
                           "--workers 1 with it")

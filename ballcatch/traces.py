@@ -1,6 +1,6 @@
 """Per-throw traces for the campaign report: ground truth, estimates and the result.
 
-:class:`TraceRecorder` is a tap on :class:`services.inprocess.InProcessBus` (``bus.taps``):
+:class:`TraceRecorder` is a tap on :class:`ballcatch.inprocess.InProcessBus` (``bus.taps``):
 it sees every message and keeps, for each of the first ``max_throws`` throws, the ball's true
 positions, every valid :class:`~schemas.estimate.TrajectoryEstimate` and the
 :class:`~schemas.throw.ThrowResult`, written as ``traces/<throw_id>.json`` when the result

@@ -43,6 +43,7 @@ import zenoh
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader, RoiRequest
 from schemas.clock import ClockTick, LockstepAck
+from schemas.errors import ConfigError, MessageError
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus, ServiceHealth
 from schemas.keys import Keys
@@ -52,7 +53,6 @@ from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import decode
-from services.errors import ConfigError, MessageError
 from services.zenoh_config import ZenohArgs, build_config, zenoh_args_from
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
@@ -336,7 +336,7 @@ def _unreachable(s: Session, exc: Exception) -> str:
 
 def open_tap(ns: argparse.Namespace, tails: list[str]) -> Tap:
     """The tap for ``tails`` from the command line's Zenoh flags and ``--identity``."""
-    from services.cli import DEFAULT_ROUTER
+    from ballcatch.cli import DEFAULT_ROUTER
 
     zargs = zenoh_args_from(ns)
     if not zargs.connect and zargs.config is None and zargs.mode == "client":

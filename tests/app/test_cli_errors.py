@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from services.cli import main
+from ballcatch.cli import main
 from services.netutil import free_port
 
 

@@ -1,7 +1,7 @@
 """The live dashboard: subscribes over Zenoh and logs to Rerun (the services stay Rerun-free).
 
 :class:`DashboardRecorder` turns bus messages into Rerun entities; it is used by the
-dashboard service (``python -m services.dashboard``) and, as a tap, by in-process runs.
+dashboard service (``python -m ballcatch.dashboard``) and, as a tap, by in-process runs.
 Timelines: ``sim_time`` (the common time base, one monotonic time over the whole run: in
 lockstep each throw's stamps start at 0 again, so every throw is placed after the previous
 one instead of on top of it), ``throw`` (the throw's number) and ``step`` (control step).
@@ -236,11 +236,11 @@ def open_recording(save: Path | None, spawn: bool, serve: bool,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m services.dashboard [--save F.rrd] [--spawn] [--serve]``."""
-    from services.app import base_parser, install_stop
+    """``python -m ballcatch.dashboard [--save F.rrd] [--spawn] [--serve]``."""
     from services.lockstep import deliver
     from services.log import setup_logging
     from services.node import ZenohNode
+    from services.process import base_parser, install_stop
     from services.zenoh_config import zenoh_args_from
 
     p: argparse.ArgumentParser = base_parser("dashboard")

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import pytest
 
+from ballcatch.cli import main
+from ballcatch.mcap_log import read_messages, replay
 from schemas.camera import CameraFrameHeader
 from schemas.keys import Keys
 from schemas.robot import JointState
-from services.cli import main
-from services.mcap_log import read_messages, replay
 from services.node import ZenohNode
 from services.zenoh_config import ZenohArgs
-from tests.services.test_topics import _Publisher
+from tests.app.test_topics import _Publisher
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +128,7 @@ def test_bad_input_is_one_line_and_exit_2(argv, words, tmp_path: Path, monkeypat
 
 def test_a_recording_that_lost_joint_states_says_so(recorded: Path):
     """Two joint states missing in flight: counted as lost, and the estimates differ."""
-    from services.mcap_log import build_replay_handlers, compare, episodes, replay_episode
+    from ballcatch.mcap_log import build_replay_handlers, compare, episodes, replay_episode
 
     records = [(k, m) for k, m, _ in read_messages(recorded)]
     ests = [m for k, m in records if k.endswith("estimator/estimate")]
@@ -145,7 +145,7 @@ def test_a_recording_that_lost_joint_states_says_so(recorded: Path):
 
 def test_throws_split_where_simulated_time_restarts(recorded: Path):
     """In process the steps run on across throws; the stamps restart: two throws, each exact."""
-    from services.mcap_log import build_replay_handlers, compare, episodes, replay_episode
+    from ballcatch.mcap_log import build_replay_handlers, compare, episodes, replay_episode
 
     one = [(k, m) for k, m, _ in read_messages(recorded)]
     later = [(k, m.model_copy(update={"step": m.step + 10_000}) if isinstance(m, JointState)

@@ -29,9 +29,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from schemas.clock import ClockTick
+from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from services.clock import Clock
-from services.errors import BallCatchError
 from services.handler import ServiceHandler, Sub
 from services.lockstep import deliver, run_participant
 from services.log import log_event, setup_logging

@@ -35,13 +35,13 @@ def bench_c4g(seconds: float = 20.0) -> dict[str, Any]:
     """Run the pair for ``seconds`` and return the figures (see the module docstring)."""
     import zenoh
 
+    from ballcatch.launcher import ServiceSpec, free_udp_port, start_system
+    from ballcatch.throw_client import wait_alive
     from schemas.health import ServiceHealth
     from schemas.keys import Keys
     from schemas.robot import JointState
     from services.codec import decode
-    from services.launcher import ServiceSpec, free_udp_port, start_system
     from services.netutil import free_port
-    from services.throw_client import wait_alive
     from services.zenoh_config import ZenohArgs, build_config
 
     robot = "benchc4g"

@@ -1,0 +1,1 @@
+"""``ballcatch bench ...``: the benchmarks, each a command that prints figures and JSON."""
