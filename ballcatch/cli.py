@@ -47,7 +47,7 @@ def _up(ns: argparse.Namespace) -> int:
 
         raise ConfigError("--backend c4g-robot drives a real C4G every 2 ms: use --clock wall")
     if ns.secure is None and not ns.insecure and ns.role == "all" and not ns.no_router:
-        from services.security import local_credentials
+        from ballcatch.security import local_credentials
 
         ns.secure = local_credentials(Path(ns.run_dir))  # made once, kept for later runs
         print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
@@ -428,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="router JSON5 with the lab's listen/connect endpoints "
                     "(deploy/vision-pc.json5); it must listen on --host:--port too")
     up.add_argument("--secure", type=Path, default=None, metavar="DIR",
-                    help="credentials made by python -m services.security: user/password "
+                    help="credentials made by python -m ballcatch.security: user/password "
                     "for every session and access control on the router")
     up.add_argument("--insecure", action="store_true",
                     help="role all: no credentials (by default they are made once in "

@@ -131,7 +131,7 @@ def wait_port(host: str, port: int, timeout_s: float = 20.0) -> bool:
 
 
 def secure_folder(secure_dir: Path, role: str) -> Path:
-    """The credential folder of ``role`` made by ``python -m services.security``.
+    """The credential folder of ``role`` made by ``python -m ballcatch.security``.
 
     Raises:
         ConfigError: the folder or its router config is missing.
@@ -141,7 +141,7 @@ def secure_folder(secure_dir: Path, role: str) -> Path:
     folder = secure_dir / role
     if not (folder / "router.json5").is_file():
         raise ConfigError(f"--secure {secure_dir}: no {role}/router.json5 (generate it with "
-                          "python -m services.security --out DIR)")
+                          "python -m ballcatch.security --out DIR)")
     return folder
 
 
@@ -179,7 +179,7 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
         raise ConfigError(f"--router-config {lab_config}: no such file")
     if secure_dir is None:
         return lab_config
-    from services.security import relocate
+    from ballcatch.security import relocate
 
     folder = secure_folder(secure_dir, role).resolve()
     conf = relocate(json.loads((folder / "router.json5").read_text()), folder)

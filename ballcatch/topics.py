@@ -5,7 +5,7 @@ subscribes to the streams of :data:`schemas.streams.STREAMS`, decoding every mes
 its schema (:data:`MESSAGE_TYPES`; a camera frame: its header only).
 
 **Who it is on a secured router.** ``ballcatch up`` runs with credentials and a default-deny
-access control (:mod:`services.security`): a session reads only what its identity reads in
+access control (:mod:`ballcatch.security`): a session reads only what its identity reads in
 the stream table. No identity reads everything, so by default (``--identity auto``) the tool
 logs in with the local credentials (``runs/secrets/all/``) as
 

@@ -5,7 +5,7 @@
 # leaves the simulator to a third host (`ballcatch up --role sim-host`, docs/two_pcs.md).
 # The router's endpoints come from deploy/control-pc.json5 (edit the lab addresses there,
 # or point BALLCATCH_ROUTER_CONFIG at your own file). When secrets/<role>/ exists (made by
-# `python -m services.security`; BALLCATCH_SECURE names another folder, empty turns it
+# `python -m ballcatch.security`; BALLCATCH_SECURE names another folder, empty turns it
 # off), every session authenticates and the router enforces access control.
 #
 # The real robot: BALLCATCH_C4G=<bridge JSON5> (deploy/bridge-c4g.json5: the C4G link's

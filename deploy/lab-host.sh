@@ -2,7 +2,7 @@
 # The shared body of deploy/vision-pc.sh and deploy/control-pc.sh: one lab host's Zenoh
 # router and services (`ballcatch up --role ROLE`), the router's endpoints from a JSON5 file
 # (BALLCATCH_ROUTER_CONFIG overrides it), and, when secrets/<role>/ exists (made by
-# `python -m services.security`; BALLCATCH_SECURE names another folder, empty turns it off),
+# `python -m ballcatch.security`; BALLCATCH_SECURE names another folder, empty turns it off),
 # authentication for every session and access control on the router.
 # Usage: deploy/lab-host.sh ROLE ROUTER_CONFIG [ballcatch up flags ...]
 set -euo pipefail

@@ -7,7 +7,7 @@ Each :class:`Stream` names a key (its tail under ``bc/<robot>/``), the identitie
 - ``query``: writers declare the queryable and reply, readers query;
 - ``token``: writers declare the liveliness token, readers query and watch liveliness.
 
-The routers' access control (:mod:`services.security`) is generated from this table, with
+The routers' access control (:mod:`ballcatch.security`) is generated from this table, with
 default deny and an allow rule per identity for exactly these keys; every node rejects a
 message whose claimed source is not one of the stream's writers (:mod:`services.node`).
 ``tests/schemas/test_streams.py`` checks the table against each service's subscriptions.

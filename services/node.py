@@ -11,7 +11,7 @@ not allowed on the key (the Sub's ``sources``, or for the services the writers o
 :data:`schemas.streams.STREAMS`), a malformed payload, a replay (older sequence number and
 stamp) or a stamp far from the receiver's clock is counted as rejected and changes
 nothing; ``last_seq`` never goes backwards. Who may publish at all is the routers' access
-control (:mod:`services.security`).
+control (:mod:`ballcatch.security`).
 """
 
 from __future__ import annotations

@@ -44,7 +44,7 @@ def qos_for(key: str, lockstep: bool = False) -> Qos:
     In lockstep every message is waited for, a frame too: frames BLOCK there (a frame
     dropped on the way would leave the vision service waiting for it until its timeout).
     What goes to an observer may still be dropped by the router
-    (:func:`services.security.observer_qos`).
+    (:func:`ballcatch.security.observer_qos`).
     """
     if key.endswith("/camera/frame"):
         return FRAMES_LOCKSTEP if lockstep else FRAMES

@@ -95,7 +95,7 @@ def test_throw_reaches_an_insecure_router_despite_stale_local_credentials(
     """
     import zenoh
 
-    from services.security import generate
+    from ballcatch.security import generate
 
     monkeypatch.chdir(tmp_path)
     generate(tmp_path / "runs" / "secrets", ["all"])

@@ -12,6 +12,7 @@ import pytest
 import zenoh
 
 from ballcatch.cli import main
+from ballcatch.security import generate
 from ballcatch.topics import RateStats, expand_key, message_type, plan
 from schemas.errors import ConfigError
 from schemas.health import ServiceHealth
@@ -19,7 +20,6 @@ from schemas.keys import Keys
 from schemas.robot import JointState
 from services.netutil import free_port
 from services.node import ZenohNode
-from services.security import generate
 from services.zenoh_config import ZenohArgs
 
 Q7 = (0.0,) * 7

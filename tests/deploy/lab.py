@@ -1,7 +1,7 @@
 """Secured routers and sessions on loopback for the access-control tests.
 
 The control PC's and the vision PC's routers run from the files of
-``python -m services.security``, their link over ``tls/127.0.0.1`` (mutual TLS), every
+``python -m ballcatch.security``, their link over ``tls/127.0.0.1`` (mutual TLS), every
 identity's session on its host's ``tcp/127.0.0.1`` listener. Each router also gets one
 test-only rule: anyone may use ``bc/acl/test/marker/**``, so that a session can send a
 marker after what it tried and a test can wait for the marker instead of sleeping.
@@ -20,9 +20,9 @@ from typing import Any
 
 import zenoh
 
+from ballcatch.security import role_identities
 from schemas.streams import STREAMS, Stream
 from services.netutil import free_port
-from services.security import role_identities
 
 ROBOT = "acl"
 MARK = f"bc/{ROBOT}/test/marker"

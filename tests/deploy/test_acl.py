@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from ballcatch.security import generate
 from services.netutil import free_port
-from services.security import generate
 from services.zenoh_config import ZenohArgs, build_config
 
 
@@ -77,7 +77,7 @@ def test_local_credentials_are_made_once_and_private(tmp_path: Path):
     The folder is 0700, every file 0600, a second call changes nothing, and the router
     started from them refuses a session without credentials.
     """
-    from services.security import local_credentials
+    from ballcatch.security import local_credentials
 
     folder = local_credentials(tmp_path / "runs")
     assert folder == tmp_path / "runs" / "secrets"

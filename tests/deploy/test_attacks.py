@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from ballcatch.security import crosses, generate
 from schemas.streams import PUBSUB, QUERY, STREAMS, TOKEN, Stream
 from services.netutil import free_port
-from services.security import crosses, generate
 from tests.deploy.lab import (
     MARK,
     ROBOT,

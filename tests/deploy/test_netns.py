@@ -431,7 +431,7 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hosts]:
     reason = _skip_reason()
     if reason:
         pytest.skip(reason)
-    from services.security import generate
+    from ballcatch.security import generate
 
     tmp_path = tmp_path_factory.mktemp("netns")
     tag = str(os.getpid() % 100000)

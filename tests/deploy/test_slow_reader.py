@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from ballcatch.security import generate
 from services.netutil import free_port
-from services.security import generate
 from tests.deploy.lab import open_client, router_conf, wait
 
 N = 4000  # x 16 KiB = 64 MiB: more than the sockets' and zenoh's queues hold

@@ -1,4 +1,4 @@
-"""Mutual TLS between the routers: zenoh 1.10's own TLS, certificates of services.security."""
+"""Mutual TLS between the routers: zenoh 1.10's own TLS, certificates of ballcatch.security."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import zenoh
 from cryptography import x509
 from cryptography.hazmat.primitives.asymmetric import ec
 
+from ballcatch.security import Pki, generate
 from services.netutil import free_port
-from services.security import Pki, generate
 from tests.deploy.lab import open_client, open_router, wait
 
 

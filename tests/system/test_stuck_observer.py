@@ -26,13 +26,13 @@ import pytest
 import zenoh
 
 from ballcatch.launcher import Launch, ServiceSpec, start_router, start_services
+from ballcatch.security import generate
 from ballcatch.throw_client import request_throw, wait_alive
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand
 from schemas.streams import PUBSUB, STREAMS
 from schemas.throw import ThrowResult
 from services.netutil import free_port
-from services.security import generate
 from tests.deploy.lab import open_client, variants
 
 SERVICES = ("sim", "bridge", "vision", "estimator", "controller")

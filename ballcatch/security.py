@@ -1,4 +1,4 @@
-"""Credentials, certificates and access control for the routers (``python -m services.security``).
+"""Credentials, certificates and access control for the routers (``python -m ballcatch.security``).
 
 Every service is an *identity* (its service name: ``sim``, ``bridge``, ``vision``,
 ``estimator``, ``controller``, ``dashboard``, ``c4g_emulator``, plus ``operator`` for
@@ -502,7 +502,7 @@ def _addresses(items: list[str]) -> dict[str, tuple[str, ...]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m services.security --out secrets [--role vision-pc ...] [--address R=IP]``."""
+    """``python -m ballcatch.security --out secrets [--role vision-pc ...] [--address R=IP]``."""
     p = argparse.ArgumentParser(prog="ballcatch-credentials", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("secrets"), help="output folder")
