@@ -15,12 +15,15 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 import threading
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.urdf import UrdfTree
 
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
@@ -32,6 +35,7 @@ from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import Sub
+from services.robot.urdf import build_urdf, matrix_from_rpy, rpy_from_matrix
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 JOINT_PLOTS = (("track_m", "track_m_s"), *((f"j{i}_rad", f"j{i}_rad_s") for i in range(1, 7)))
@@ -40,6 +44,128 @@ BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=4 << 20,
                                  flush_num_rows=4096)
 """Rows are gathered into chunks of up to a second (or 4 MiB): a recording of a few large
 chunks instead of thousands of tiny ones."""
+ARM_JOINTS = ("track", "j1", "j2", "j3", "j4", "j5", "j6")
+"""The URDF joints posed by :class:`~schemas.robot.JointState` ``q``, in its order."""
+ROBOT_PREFIX = "world"
+"""Entity prefix of the URDF model: its geometry is under ``/world/<robot name>/``."""
+ROBOT_FRAMES = "smartsix/"
+"""Prefix of the URDF's transform frames (``smartsix/link_1``, ...)."""
+JOINT_TF = "tf"
+"""Entity folder of the joints' time-varying transforms, one entity per joint."""
+_GREY = "0.78 0.78 0.82 1"
+_ORANGE = "0.95 0.45 0.1 1"
+_DARK = "0.25 0.25 0.28 1"
+
+
+def _visual(link: ET.Element, geometry: ET.Element, xyz: np.ndarray,
+            rot: np.ndarray, rgba: str) -> None:
+    vis = ET.SubElement(link, "visual")
+    ET.SubElement(vis, "origin", xyz=" ".join(repr(float(v)) for v in xyz),
+                  rpy=" ".join(repr(v) for v in rpy_from_matrix(rot)))
+    ET.SubElement(ET.SubElement(vis, "geometry"), geometry.tag, geometry.attrib)
+    ET.SubElement(ET.SubElement(vis, "material", name=f"c{rgba}"), "color", rgba=rgba)
+
+
+def _z_to(d: np.ndarray) -> np.ndarray:
+    """A rotation taking the z axis onto the direction of ``d``."""
+    z = d / np.linalg.norm(d)
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _vec(text: str | None) -> np.ndarray:
+    return np.array([float(v) for v in (text or "0 0 0").split()])
+
+
+def urdf_with_visuals(urdf: str | None = None) -> str:
+    """The robot's URDF (:func:`services.robot.urdf.build_urdf`) with visual geometry added.
+
+    The generated URDF has kinematics and inertia but nothing to draw; for the dashboard
+    each link gets a cylinder from its frame to each child joint's origin (the links'
+    offsets), a sphere at each arm joint, the track's rail, the palm as a disc, the fingers
+    as rods and the camera as a box. Kinematics are left exactly as generated.
+    """
+    root = ET.fromstring(urdf or build_urdf())
+    links = {ln.get("name"): ln for ln in root.iter("link")}
+    eye = np.eye(3)
+    for joint in root.iter("joint"):
+        parent = links[joint.find("parent").get("link")]  # type: ignore[union-attr]
+        child_name = joint.find("child").get("link")  # type: ignore[union-attr]
+        child = links[child_name]
+        origin = joint.find("origin")
+        d = _vec(origin.get("xyz") if origin is not None else None)
+        kind = joint.get("type")
+        finger = str(child_name).startswith("finger")
+        if np.linalg.norm(d) > 1e-3 and not finger:
+            r = 0.06 if np.linalg.norm(d) > 0.3 else 0.045
+            _visual(parent, ET.Element("cylinder", radius=f"{r}",
+                                       length=repr(float(np.linalg.norm(d)))),
+                    d / 2, _z_to(d), _GREY)
+        if kind == "prismatic":  # the rail under the carriage, along the travel
+            lim = joint.find("limit")
+            lo, hi = float(lim.get("lower")), float(lim.get("upper"))  # type: ignore[union-attr,arg-type]
+            rpy = _vec(origin.get("rpy") if origin is not None else None)
+            rot = matrix_from_rpy((float(rpy[0]), float(rpy[1]), float(rpy[2])))
+            axis = rot @ _vec(joint.find("axis").get("xyz"))  # type: ignore[union-attr]
+            centre = d + axis * (lo + hi) / 2 + np.array([0.0, 0.0, -0.05])
+            _visual(parent, ET.Element("box", size=f"0.4 0.4 {hi - lo + 0.6!r}"),
+                    centre, rot, _DARK)
+            _visual(child, ET.Element("box", size="0.7 0.7 0.1"), np.zeros(3), eye, _ORANGE)
+        elif kind == "revolute" and not finger:
+            _visual(child, ET.Element("sphere", radius="0.08"), np.zeros(3), eye, _ORANGE)
+        elif finger:
+            _visual(child, ET.Element("cylinder", radius="0.01", length="0.09"),
+                    np.array([0.0, 0.0, 0.045]), eye, _DARK)
+    if "palm" in links:
+        _visual(links["palm"], ET.Element("cylinder", radius="0.065", length="0.015"),
+                np.array([0.0, 0.0, -0.01]), eye, _DARK)
+    if "palm_camera" in links:
+        _visual(links["palm_camera"], ET.Element("box", size="0.025 0.025 0.02"),
+                np.zeros(3), eye, _ORANGE)
+    return ET.tostring(root, encoding="unicode")
+
+
+class UrdfRobot:
+    """The robot drawn from its URDF with Rerun's URDF support, posed by joint values.
+
+    The model (geometry under ``/world/<robot>/`` and the fixed joint origins on
+    ``/tf_static``) is logged once, static; its root frame is tied to the ``world``
+    entity, and each pose logs one :class:`rerun.Transform3D` per joint, computed by
+    Rerun's :meth:`rerun.urdf.UrdfJoint.compute_transform`, on ``/tf/<joint>``.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, urdf: str | None = None) -> None:
+        """Log the model to ``rec`` (static)."""
+        self.rec = rec
+        with tempfile.TemporaryDirectory() as tmp:  # the loader reads a file
+            path = Path(tmp) / "smart_six_track.urdf"
+            path.write_text(urdf_with_visuals(urdf))
+            self.tree = UrdfTree.from_file_path(path, ROBOT_PREFIX, frame_prefix=ROBOT_FRAMES)
+            self.tree.log_urdf_to_recording(rec)
+        root = self.tree.root_link().name
+        rec.log(f"{JOINT_TF}/{root}", rr.Transform3D(
+            parent_frame=f"tf#/{ROBOT_PREFIX}", child_frame=f"{ROBOT_FRAMES}{root}"),
+            static=True)  # the URDF's root is the world entity's frame
+        joints = {j.name: j for j in self.tree.joints()}
+        missing = [n for n in ARM_JOINTS if n not in joints]
+        if missing:
+            raise ValueError(f"the robot's URDF has no joints {missing}")
+        self.arm = [joints[n] for n in ARM_JOINTS]
+        self.fingers = [j for n, j in sorted(joints.items()) if n.startswith("finger_")]
+
+    def pose(self, q: tuple[float, ...] | list[float]) -> None:
+        """Log the arm's joint transforms for joint values ``q`` [m, rad] (track, j1..j6)."""
+        for joint, value in zip(self.arm, q, strict=True):
+            self.rec.log(f"{JOINT_TF}/{joint.name}",
+                         joint.compute_transform(float(value), clamp=False))
+
+    def fingers_open(self) -> None:
+        """Log the finger joints at 0 rad, open (the dashboard does not read the hand state)."""
+        for joint in self.fingers:
+            self.rec.log(f"{JOINT_TF}/{joint.name}", joint.compute_transform(0.0, clamp=False),
+                         static=True)
 
 
 def blueprint() -> rrb.Blueprint:
@@ -88,9 +214,8 @@ class DashboardRecorder:
         from sim_service.config import SimConfig
 
         self._drag_k = SimConfig().ball.drag_k  # [1/m] the world's: truth for the dashboard
-        from services.robot.kinematics import RobotKinematics
-
-        self._kin = RobotKinematics()
+        self.robot = UrdfRobot(rec)
+        self.robot.fingers_open()
         rec.log("world/goal_plane", rr.Boxes3D(centers=[[goal_x, 0.0, 1.3]],
                                               half_sizes=[[0.002, 0.5, 0.4]],
                                               colors=[[80, 80, 200]]), static=True)
@@ -134,11 +259,9 @@ class DashboardRecorder:
             self._truth_n += 1
             if msg.phase == "flight" and self._truth_n % 2 == 0:
                 self._log_true_crossing(msg)
-            frames = self._kin.fk_frames(np.array(msg.q))
-            rec.log("world/robot", rr.LineStrips3D([np.array([p for _, _, p in frames])],
-                                                   radii=[0.03], colors=[[200, 200, 210]]))
         elif isinstance(msg, JointState):
             if msg.step % self.joints_every == 0:
+                self.robot.pose(msg.q)  # the URDF model, posed by the measured joints
                 for name, q, qd in zip(JOINT_PLOTS, msg.q, msg.qd, strict=True):
                     rec.log(f"plots/joint_q/{name[0]}", rr.Scalars(q))
                     rec.log(f"plots/joint_qd/{name[1]}", rr.Scalars(qd))

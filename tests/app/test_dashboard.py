@@ -23,7 +23,9 @@ from schemas.base import Message
 from schemas.camera import CameraFrameHeader
 from schemas.estimate import TrajectoryEstimate
 from schemas.keys import Keys
+from schemas.robot import JointState
 from schemas.truth import GroundTruth
+from services.robot.kinematics import RobotKinematics
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -38,6 +40,7 @@ class Seen:
     truth: list[GroundTruth] = field(default_factory=list)
     estimates: list[TrajectoryEstimate] = field(default_factory=list)
     frames: int = 0  # camera frames with pixels
+    joints: list[JointState] = field(default_factory=list)  # the ones the robot is posed by
 
 
 @dataclass
@@ -69,6 +72,9 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
             seen.estimates.append(msg)
         elif isinstance(msg, CameraFrameHeader) and key == keys.camera_frame and payload:
             seen.frames += 1
+        elif (isinstance(msg, JointState) and key == keys.joint_state
+              and msg.step % recorder.joints_every == 0):
+            seen.joints.append(msg)
 
     bus.taps.append(tap)
     bus.run_episode(ThrowGenerator().sample(SEED))
@@ -102,7 +108,7 @@ def test_expected_entities_present(run: Run) -> None:
     got = entities(run.store)
     for entity in ("/world/ball_truth", "/world/estimates", "/world/catch_point",
                    "/world/goal_plane", "/world/camera", "/camera/image", "/camera/roi",
-                   "/camera/detection", "/world/robot", "/plots/estimator/residual", "/events"):
+                   "/camera/detection", "/plots/estimator/residual", "/events"):
         assert got.get(entity, 0) > 0, f"{entity} missing; have {sorted(got)}"
 
 
@@ -195,3 +201,83 @@ def test_sim_time_is_monotonic_over_throws(tmp_path: Path) -> None:
             times += chunk.to_record_batch().column("sim_time").cast("int64").to_pylist()
     assert len(times) == 200 and len(set(times)) == 200
     assert sorted(times)[100] > sorted(times)[99] >= 0.99e9
+
+
+def _matrix(translation: list[float] | None, quat_xyzw: list[float] | None) -> np.ndarray:
+    """4x4 homogeneous transform of a logged Transform3D row (absent parts: identity)."""
+    m = np.eye(4)
+    if quat_xyzw is not None:
+        x, y, z, w = quat_xyzw
+        m[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    if translation is not None:
+        m[:3, 3] = translation
+    return m
+
+
+def _transforms(store: ChunkStore, entity: str, static: bool) -> list[tuple[int, str, str, Any]]:
+    """(sim_time [ns] or -1, parent frame, child frame, 4x4) of the Transform3D rows."""
+    out: list[tuple[int, str, str, Any]] = []
+    for chunk in store.stream():
+        if chunk.entity_path != entity or chunk.is_static != static:
+            continue
+        b = chunk.to_record_batch()
+        names = b.schema.names
+        n = b.num_rows
+        times = (b.column("sim_time").cast("int64").to_pylist() if "sim_time" in names
+                 else [-1] * n)
+        col: dict[str, list[Any]] = {
+            c: (b.column(f"Transform3D:{c}").to_pylist() if f"Transform3D:{c}" in names
+                else [None] * n)
+               for c in ("parent_frame", "child_frame", "translation", "quaternion")}
+        for i in range(n):
+            for k in range(len(col["child_frame"][i])):  # one row may hold several frames
+                tr, q = col["translation"][i], col["quaternion"][i]
+                out.append((times[i], col["parent_frame"][i][k], col["child_frame"][i][k],
+                            _matrix(tr[k] if tr else None, q[k] if q else None)))
+    return sorted(out, key=lambda r: r[0])
+
+
+def test_robot_drawn_from_its_urdf_follows_the_joint_states(run: Run) -> None:
+    """The URDF's links are drawn, and their transforms put the palm where the kinematics do.
+
+    Rerun's URDF loader wrote the links' geometry and the fixed joint origins (static); for
+    every joint state the dashboard was given (every ``joints_every``-th step) there is one
+    transform per arm joint at its stamp. Chaining the logged transforms from the world
+    entity's frame to the palm gives the pose that the project's own forward kinematics
+    (:class:`services.robot.kinematics.RobotKinematics`) computes for that state's ``q``.
+    """
+    got = entities(run.store)
+    for link in ("world", "carriage", "link_1", "link_2", "link_4", "link_6", "palm",
+                 "palm_camera", "finger_link_0"):
+        prefix = f"/world/smart_six_track/visual_geometries/{link}/"
+        assert any(e.startswith(prefix) for e in got), f"no geometry for {link}"
+    assert len(run.seen.joints) > 50
+    fixed: dict[str, tuple[str, Any]] = {}
+    for entity in ["/tf_static", *(e for e in got if e.startswith("/tf/"))]:
+        for _, parent, child, m in _transforms(run.store, entity, static=True):
+            fixed[child] = (parent, m)
+    arm = ("track", "j1", "j2", "j3", "j4", "j5", "j6")
+    moving = {j: _transforms(run.store, f"/tf/{j}", static=False) for j in arm}
+    stamps = [round(m.stamp * 1e9) for m in run.seen.joints]
+    for j in arm:
+        assert [t for t, *_ in moving[j]] == stamps, f"/tf/{j}: not one row per joint state"
+    kin = RobotKinematics()
+    palms = []
+    for i in range(0, len(run.seen.joints), 25):
+        frames = dict(fixed)
+        for j in arm:
+            _, parent, child, m = moving[j][i]
+            frames[child] = (parent, m)
+        pose, frame = np.eye(4), "smartsix/palm"
+        while frame != "tf#/world":
+            parent, m = frames[frame]
+            pose, frame = m @ pose, parent
+        palm = {name: (rot, pos) for name, rot, pos in kin.fk_frames(run.seen.joints[i].q)}
+        rot, pos = palm["palm"]
+        np.testing.assert_allclose(pose[:3, 3], pos, atol=1e-5)
+        np.testing.assert_allclose(pose[:3, :3], rot, atol=1e-5)
+        palms.append(pos)
+    travel = np.ptp(np.array(palms), axis=0)
+    assert np.linalg.norm(travel) > 0.05  # the hand moved during the throw: a pose per state
