@@ -25,6 +25,8 @@ from typing import Any
 from pydantic import BaseModel
 
 SERVICES: tuple[tuple[str, str, str, str], ...] = (
+    ("world", "services.world", "WorldConfig", "all services (`--world FILE`, "
+     "`--world-set FIELD=VALUE`; the same for every process of a run)"),
     ("sim", "sim_service.config", "SimConfig", "simulator (`--sim-set FIELD=VALUE`, "
      "`--service-config sim=FILE`)"),
     ("bridge", "robot_bridge.config", "BridgeConfig", "robot bridge (`--service-config "

@@ -45,13 +45,10 @@ class ControllerConfig(FrozenModel):
     # --- Ball model / estimates (Appendix B)
     min_depth: float = Field(default=0.3, gt=0.0, le=2.0)  # [m] ball closer: no z terms, w_c = 0
     depth_prior: float = Field(default=4.0, gt=0.0, le=50.0)  # [m] z_hat if nothing better
-    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world gravity
-    use_prior: bool = True  # use the statistical prior until the first valid estimate
-    prior_release_pos: Vec3 = (7.15, 0.0, 1.8)  # [m] mean release point of the standard throws
-    prior_release_vel: Vec3 = (-8.0, 0.0, 3.3)  # [m/s] mean release velocity
-    # --- Catch geometry
-    goal_plane_x: float = Field(default=1.0, gt=-10.0, le=10.0)  # [m] world x of goal plane
-    ball_radius: float = Field(default=0.06, gt=0.0, le=0.5)  # [m]
+    # use the estimator's prior (Appendix B, the world's mean throw) until the first valid
+    # estimate
+    use_prior: bool = True
+    # --- Catch geometry (the goal plane and the ball are the world's: services.world)
     stability_test: Literal["paper", "cov"] = "paper"  # which EstimateResult flag switches
     # --- Eq. (12)-(13): quintic
     quintic_min_duration: float = Field(default=0.04, gt=0.0, le=1.0)  # [s] guard on t_f - t_i

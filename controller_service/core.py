@@ -21,6 +21,7 @@ from controller_service.config import ControllerConfig
 from controller_service.joint_map import JointLimits, decelerate, map_twist
 from controller_service.phases import Phase, PhaseEvents, next_phase
 from controller_service.quintic import Quintic, rest_to_rest_duration
+from services.world import WorldConfig
 
 Arr = npt.NDArray[np.float64]
 
@@ -115,7 +116,8 @@ class ControllerInput:
     joint_stamp: float | None = None  # [s] sample time of q, qd
     ball: BallMeasurement | None = None
     pitcher_thrown: bool | None = None  # False: held, True: thrown, None: unknown
-    estimate: BallEstimate | None = None
+    estimate: BallEstimate | None = None  # the latest valid estimate
+    prior: BallEstimate | None = None  # the estimator's prior (Appendix B) of this throw
 
 
 @dataclass(frozen=True)
@@ -162,13 +164,14 @@ class _Catch:
 class ControllerCore:
     """The 2 ms controller: phases, laws (4), (7), (12)-(15), hand timing."""
 
-    def __init__(self, cfg: ControllerConfig, kin: Kinematics) -> None:
+    def __init__(self, cfg: ControllerConfig, kin: Kinematics,
+                 world: WorldConfig | None = None) -> None:
         """Bind the configuration and the robot model; no state until the first step."""
         self.cfg = cfg
         self.kin = kin
+        self.ball_radius = (world if world is not None else WorldConfig()).ball.radius_m
         self.lim = JointLimits.of(kin)
         self.home = np.asarray(kin.home_q, dtype=np.float64)
-        self.g = np.asarray(cfg.gravity, dtype=np.float64)
         self.phase = Phase.IDLE
         self.q_ref: Arr | None = None
         self.qd_ref = np.zeros(self.home.size)
@@ -178,6 +181,7 @@ class ControllerCore:
         self._s: Arr | None = None  # last measured s
         self._s_stamp = -np.inf
         self._est: BallEstimate | None = None
+        self._prior: BallEstimate | None = None  # Appendix B's mean throw, from the estimator
         self._catch: _Catch | None = None
         self._return: Quintic | None = None
         self._hand_close = False
@@ -221,6 +225,8 @@ class ControllerCore:
         e = inp.estimate
         if e is not None and e.valid:
             self._est = e
+        if inp.prior is not None:
+            self._prior = inp.prior
         if inp.pitcher_thrown is False and self.phase is Phase.IDLE:
             self._armed = True
 
@@ -297,12 +303,10 @@ class ControllerCore:
         if self._est is not None:
             p, v = self._est.predict(t)
             return np.asarray(p, dtype=np.float64), np.asarray(v, dtype=np.float64)
-        if not self.cfg.use_prior:
+        if not self.cfg.use_prior or self._prior is None:
             return None
-        tau = t - self._t_throw
-        p0 = np.asarray(self.cfg.prior_release_pos)
-        v0 = np.asarray(self.cfg.prior_release_vel)
-        return p0 + v0 * tau + 0.5 * self.g * tau**2, v0 + self.g * tau
+        p, v = self._prior.predict(t)
+        return np.asarray(p, dtype=np.float64), np.asarray(v, dtype=np.float64)
 
     def _catch_guess(self) -> tuple[Arr, Arr] | None:
         """(catch point, incoming velocity) from the estimate or the prior."""
@@ -310,14 +314,12 @@ class ControllerCore:
         if e is not None and e.catch_point is not None and e.catch_time is not None:
             _, v = e.predict(float(e.catch_time))
             return np.asarray(e.catch_point, dtype=np.float64), np.asarray(v, dtype=np.float64)
-        if not self.cfg.use_prior:
+        pr = self._prior
+        if not self.cfg.use_prior or pr is None or pr.catch_point is None \
+                or pr.catch_time is None or not np.all(np.isfinite(pr.catch_point)):
             return None
-        p0 = np.asarray(self.cfg.prior_release_pos)
-        v0 = np.asarray(self.cfg.prior_release_vel)
-        if v0[0] >= 0.0:
-            return None
-        tau = (self.cfg.goal_plane_x - p0[0]) / v0[0]
-        return p0 + v0 * tau + 0.5 * self.g * tau**2, v0 + self.g * tau
+        _, v = pr.predict(float(pr.catch_time))
+        return np.asarray(pr.catch_point, dtype=np.float64), np.asarray(v, dtype=np.float64)
 
     def _camera_target(self, catch_point: Arr, v_in: Arr) -> Arr:
         """Palm centre = catch point minus one ball radius along the approach axis.
@@ -327,7 +329,7 @@ class ControllerCore:
         """
         n = float(np.linalg.norm(v_in))
         d = v_in / n if n > 1e-9 else np.array([-1.0, 0.0, 0.0])
-        return np.asarray(catch_point + self.cfg.ball_radius * d, dtype=np.float64)
+        return np.asarray(catch_point + self.ball_radius * d, dtype=np.float64)
 
     def _image_point(self, t: float, ball: ibvs.BallRelative | None) -> Arr | None:
         """Measured s if fresh, else s predicted from the estimate, else None."""

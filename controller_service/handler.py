@@ -32,8 +32,7 @@ from services.lockstep import deliver
 from services.log import log_event
 from services.node import ZenohNode
 from services.rtloop import LoopStats, run_periodic, try_realtime
-
-GRAVITY = np.array([0.0, 0.0, -9.81])
+from services.world import WorldConfig
 
 
 class EstimateView:
@@ -51,8 +50,8 @@ class EstimateView:
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Ball position and velocity at ``t`` (drag model when the estimate has one)."""
-        return ballistic_state(self._x0[:3], self._x0[3:], self.msg.drag_k, GRAVITY,
-                               t - self.msg.t_ref)
+        return ballistic_state(self._x0[:3], self._x0[3:], self.msg.drag_k,
+                               np.asarray(self.msg.gravity, np.float64), t - self.msg.t_ref)
 
 
 class ControllerHandler(ServiceHandler):
@@ -62,17 +61,19 @@ class ControllerHandler(ServiceHandler):
     rounds = (1,)
 
     def __init__(self, cfg: ControllerConfig, keys: Keys, kin: Kinematics,
-                 status_every: int = 5) -> None:
+                 status_every: int = 5, world: WorldConfig | None = None) -> None:
         """Build the core."""
         self.cfg = cfg
+        self.world = world if world is not None else WorldConfig()
         self.keys = keys
         self.kin = kin
         self.status_every = status_every
-        self.core = ControllerCore(cfg, kin)
+        self.core = ControllerCore(cfg, kin, self.world)
         self._joint: JointState | None = None
         self._ball: CoreBall | None = None
         self._thrown: bool | None = None
         self._estimate: EstimateView | None = None
+        self._prior: EstimateView | None = None
         self._hand: bool | None = None
         self._phase = ""
         self.stats: LoopStats | None = None
@@ -88,11 +89,12 @@ class ControllerHandler(ServiceHandler):
 
     def reset(self, episode: int) -> None:
         """A new throw from home: a fresh core."""
-        self.core = ControllerCore(self.cfg, self.kin)
+        self.core = ControllerCore(self.cfg, self.kin, self.world)
         self._joint = None
         self._ball = None
         self._thrown = None
         self._estimate = None
+        self._prior = None
         self._hand = None
         self._phase = ""
 
@@ -108,6 +110,8 @@ class ControllerHandler(ServiceHandler):
         elif isinstance(msg, TrajectoryEstimate) and msg.valid:
             self._estimate = EstimateView(msg)
             self.n_estimates += 1
+        elif isinstance(msg, TrajectoryEstimate) and msg.method == "prior":
+            self._prior = EstimateView(msg)
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """One control step."""
@@ -116,7 +120,7 @@ class ControllerHandler(ServiceHandler):
         inp = ControllerInput(
             t=t, q=None if j is None else np.array(j.q), qd=None if j is None else np.array(j.qd),
             joint_stamp=None if j is None else j.stamp, ball=self._ball,
-            pitcher_thrown=self._thrown, estimate=self._estimate,
+            pitcher_thrown=self._thrown, estimate=self._estimate, prior=self._prior,
         )
         res = self.core.step(inp)
         if not res.valid:

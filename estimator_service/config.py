@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field
 
-from schemas.base import FrozenModel, Vec3
+from schemas.base import FrozenModel
 
 
 class EstimatorConfig(FrozenModel):
@@ -18,7 +17,6 @@ class EstimatorConfig(FrozenModel):
     """
 
     method: Literal["paper", "best"] = "best"  # which estimator feeds the results
-    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world frame, z up
     # --- start conditions -------------------------------------------------------------
     min_samples: Annotated[int, Field(ge=3, le=10000)] = 50  # paper: n >= 50 samples
     min_baseline_m: Annotated[float, Field(ge=0.0, le=5.0)] = 0.10  # [m] paper: 10 cm motion
@@ -29,8 +27,9 @@ class EstimatorConfig(FrozenModel):
     paper_weight_tau_s: Annotated[float, Field(gt=0.0, le=100.0)] = 0.3  # [s] exp. time const
     paper_linear_min_weight: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1  # oldest sample
     # --- drag ---------------------------------------------------------------------------
-    drag: Literal["off", "known", "estimate"] = "known"  # drag model of the "best" fit
-    drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0213  # [1/m] known / prior mean k
+    # drag model of the "best" fit; "known" uses the world's ball.drag_k, "estimate" fits k
+    # with the world's value as the prior mean
+    drag: Literal["off", "known", "estimate"] = "known"
     drag_k_prior_std: Annotated[float, Field(gt=0.0, le=1.0)] = 0.005  # [1/m] for "estimate"
     rk4_step_s: Annotated[float, Field(gt=0.0, le=0.2)] = 0.1  # [s] drag ODE step (~1 um)
     # --- spin (Magnus term w x v), switched on by an F-test on the fit -----------------------
@@ -45,9 +44,7 @@ class EstimatorConfig(FrozenModel):
     warm_max_rms_growth: Annotated[float, Field(gt=1.0, le=100.0)] = 1.5  # keeps fitting
     unreliable_restart_every: Annotated[int, Field(ge=1, le=1000)] = 4  # linear start, updates
     restart_min_chi2: Annotated[float, Field(ge=0.0, le=1e6)] = 2.0  # [-] rss / dof to restart
-    # --- goal plane ---------------------------------------------------------------------
-    goal_point: Vec3 = (1.0, 0.0, 0.0)  # [m] a point of the goal plane
-    goal_normal: Vec3 = (1.0, 0.0, 0.0)  # [-] plane normal, towards the pitcher
+    # --- goal plane (the plane itself is the world's: services.world.WorldConfig.goal) --------
     max_horizon_s: Annotated[float, Field(gt=0.0, le=20.0)] = 3.0  # [s] catch-time search
     # --- stability ----------------------------------------------------------------------
     stable_tol_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.055  # [m] half the palm side
@@ -60,17 +57,6 @@ class EstimatorConfig(FrozenModel):
     min_depth_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.05  # [m] ball in front of camera
     max_cond: Annotated[float, Field(gt=1.0, le=1e16)] = 1e10  # "rays nearly parallel"
     max_samples: Annotated[int, Field(ge=10, le=100000)] = 400  # oldest dropped beyond this
-    # --- prior of Appendix B (mean throw of the standard campaign, DESIGN.md section 7) ----
-    prior_release_pos: Vec3 = (7.15, 0.0, 1.8)  # [m] mean release point
-    prior_release_vel: Vec3 = (-8.2305, 0.0, 3.3496)  # [m/s] mean release velocity (drag)
-    prior_pos_std_m: Annotated[float, Field(gt=0.0, le=10.0)] = 0.2  # [m] per axis
-    prior_vel_std: Annotated[float, Field(gt=0.0, le=50.0)] = 0.8  # [m/s] per axis
-
-    @model_validator(mode="after")
-    def _checks(self) -> EstimatorConfig:
-        if np.linalg.norm(self.goal_normal) < 1e-9:
-            raise ValueError("goal_normal must be non-zero")
-        return self
 
     @property
     def sigma_norm(self) -> float:

@@ -29,6 +29,7 @@ from services.ballistics import (
     rk4_grid,
     vacuum_positions,
 )
+from services.world import WorldConfig
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -241,15 +242,16 @@ def _is_rotation(R: FloatArray) -> bool:
 class TrajectoryEstimator:
     """Accumulates the rays of one throw and re-solves the trajectory at every new sample."""
 
-    def __init__(self, cfg: EstimatorConfig | None = None) -> None:
-        """Build an estimator for ``cfg.method`` ("paper" or "best")."""
+    def __init__(self, cfg: EstimatorConfig | None = None,
+                 world: WorldConfig | None = None) -> None:
+        """Build an estimator for ``cfg.method`` ("paper" or "best") in ``world``."""
         self.cfg = cfg if cfg is not None else EstimatorConfig()
-        self._g = np.asarray(self.cfg.gravity, np.float64)
-        n = np.asarray(self.cfg.goal_normal, np.float64)
-        self._normal = n / np.linalg.norm(n)
-        self._point = np.asarray(self.cfg.goal_point, np.float64)
+        self.world = world if world is not None else WorldConfig()
+        self._g = self.world.g
+        self._normal = self.world.goal.unit_normal
+        self._point = np.asarray(self.world.goal.point, np.float64)
         self._buf = RayBuffer(self.cfg.max_samples)
-        self._fitter = BestFitter(self.cfg)
+        self._fitter = BestFitter(self.cfg, self.world)
         self._c_first = _NAN3
         self._baseline = 0.0
         self._last_catch: FloatArray | None = None
@@ -301,7 +303,7 @@ class TrajectoryEstimator:
                 return _invalid("too few samples", "paper", n, self._g)
             if self._baseline < cfg.min_baseline_m:
                 return _invalid("no baseline", "paper", n, self._g)
-            sol = fit_paper(buf.t, buf.c, buf.r, t_ref, cfg)
+            sol = fit_paper(buf.t, buf.c, buf.r, t_ref, cfg, self._g)
             if not sol.ok:
                 return _invalid("rays nearly parallel", "paper", n, self._g)
             e, _ = ray_residuals(buf, vacuum_positions(sol.x, self._g, buf.t - t_ref))
@@ -398,22 +400,24 @@ class TrajectoryEstimator:
         return result
 
 
-def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None) -> EstimateResult:
+def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None,
+                   world: WorldConfig | None = None) -> EstimateResult:
     """Appendix B's rough initial estimate before the first fit: the mean throw.
 
-    The state at ``t_release`` is the mean release point and velocity of the throw
-    distribution (config ``prior_release_pos``/``prior_release_vel``, from the standard
-    campaign), with the configured per-axis spread as covariance. ``valid`` is False (reason
-    "prior") so nothing catches on it, but every number is filled for the visual law (4).
+    The state at ``t_release`` is the world's prior (``WorldConfig.prior``: the mean release
+    point and velocity of the standard campaign) with its per-axis spread as covariance.
+    ``valid`` is False (reason "prior") so nothing catches on it, but every number is filled
+    for the visual law (4).
     """
     cfg = cfg if cfg is not None else EstimatorConfig()
-    g = np.asarray(cfg.gravity, np.float64)
-    x = np.concatenate((np.asarray(cfg.prior_release_pos), np.asarray(cfg.prior_release_vel)))
-    k = cfg.drag_k if cfg.drag != "off" else 0.0
-    cov = np.diag([cfg.prior_pos_std_m**2] * 3 + [cfg.prior_vel_std**2] * 3)
-    normal = np.asarray(cfg.goal_normal, np.float64)
-    normal = normal / np.linalg.norm(normal)
-    point = np.asarray(cfg.goal_point, np.float64)
+    world = world if world is not None else WorldConfig()
+    pr = world.prior
+    g = world.g
+    x = np.concatenate((np.asarray(pr.release_pos), np.asarray(pr.release_vel)))
+    k = world.ball.drag_k if cfg.drag != "off" else 0.0
+    cov = np.diag([pr.pos_std_m**2] * 3 + [pr.vel_std**2] * 3)
+    normal = world.goal.unit_normal
+    point = np.asarray(world.goal.point, np.float64)
     if k == 0.0:
         cr = vacuum_crossing(x, g, point, normal)
     else:

@@ -47,6 +47,7 @@ from estimator_service.config import EstimatorConfig
 from estimator_service.ray_fit import gate, linear_start, robust_sigma
 from estimator_service.rays import RayBuffer
 from services.ballistics import drag_state_at, model_positions, vacuum_positions
+from services.world import WorldConfig
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -162,7 +163,7 @@ class _Problem:
         rows_r = [e[mask].reshape(-1) / self.sigma, pen]
         rows_J = [Je.reshape(-1, m.npar), Jp]
         if m.est_k:
-            rows_r.append(np.array([(k - cfg.drag_k) / cfg.drag_k_prior_std]))
+            rows_r.append(np.array([(k - self.k_fixed) / cfg.drag_k_prior_std]))
             rows_J.append(np.eye(1, m.npar, 6) / cfg.drag_k_prior_std)
         if m.w_cols and w is not None:
             rows_r.append(w / cfg.spin_prior_std)
@@ -202,6 +203,7 @@ class BestFitter:
     """Stateful ray fit; ``update`` after every new sample of the buffer (see the module doc)."""
 
     cfg: EstimatorConfig
+    world: WorldConfig = field(default_factory=WorldConfig)
     _theta: FloatArray | None = None  # the previous good solution (all parameters)
     _model: _Model | None = None
     _k: float = 0.0
@@ -263,7 +265,7 @@ class BestFitter:
                 callers).
         """
         cfg = self.cfg
-        g = np.asarray(cfg.gravity, np.float64)
+        g = self.world.g
         t_ref = float(buf.t[-1])
         mask = self._grow_mask(buf.n)
         if int(mask.sum()) < 4:
@@ -386,7 +388,7 @@ class BestFitter:
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
         extra = []
         if model.est_k:
-            extra.append(np.array([self.cfg.drag_k]))
+            extra.append(np.array([self.world.ball.drag_k]))
         if model.w_cols:
             extra.append(np.zeros(3))
         thetas = [np.concatenate([x, *extra]) for x in starts]
@@ -535,7 +537,7 @@ class BestFitter:
         return self._finish(prob, theta, r, J, e, rho)
 
     def _k_fixed(self) -> float:
-        return self.cfg.drag_k if self.cfg.drag != "off" else 0.0
+        return self.world.ball.drag_k if self.cfg.drag != "off" else 0.0
 
     def _finish(
         self, prob: _Problem, theta: FloatArray, r: FloatArray, J: FloatArray,

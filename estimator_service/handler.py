@@ -32,6 +32,7 @@ from schemas.keys import Keys
 from schemas.robot import JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import Emitter, ServiceHandler, Sub
+from services.world import WorldConfig
 
 
 def _v3(a: np.ndarray) -> tuple[float, float, float]:
@@ -47,7 +48,7 @@ def estimate_fields(res: EstimateResult, stamp: float, update_s: float) -> dict[
     fields: dict[str, Any] = dict(
         stamp=stamp, valid=res.valid, reason=res.reason[:200],
         method=res.method if res.method in ("paper", "best", "prior") else "best",
-        n_samples=res.n_samples, update_s=min(update_s, 10.0),
+        n_samples=res.n_samples, update_s=min(update_s, 10.0), gravity=_v3(res.gravity),
     )
     finite = bool(np.all(np.isfinite(res.p0)) and np.all(np.isfinite(res.v0)))
     if finite:
@@ -73,13 +74,15 @@ class EstimatorHandler(ServiceHandler):
     HOLD_BACK = 40  # measurements kept while the throw is not yet confirmed (~0.36 s)
     WAIT_FOR_HISTORY_S = 0.1  # [s] real time: how long a measurement may wait for joints
 
-    def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel) -> None:
-        """Use ``kin`` for the camera pose at exposure time."""
+    def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel,
+                 world: WorldConfig | None = None) -> None:
+        """Use ``kin`` for the camera pose at exposure time, ``world`` for the flight model."""
         self.cfg = cfg
+        self.world = world if world is not None else WorldConfig()
         self.keys = keys
         self.kin = kin
         self.history = JointHistory(capacity=2000)
-        self.est = TrajectoryEstimator(cfg)
+        self.est = TrajectoryEstimator(cfg, self.world)
         self._pending: list[BallMeasurement] = []
         self._release: float | None = None
         self._prior_sent = False
@@ -123,7 +126,7 @@ class EstimatorHandler(ServiceHandler):
         """Turn pending measurements into rays and publish every update."""
         if self._release is not None and not self._prior_sent:
             self._prior_sent = True
-            prior = prior_estimate(self._release, self.cfg)
+            prior = prior_estimate(self._release, self.cfg, self.world)
             out.emit(self.keys.estimate, TrajectoryEstimate, **estimate_fields(prior, t, 0.0))
         if self._release is None:  # still in the pitcher's hand: not a ballistic flight
             self._pending = self._pending[-self.HOLD_BACK:]

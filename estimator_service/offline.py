@@ -201,6 +201,7 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
     from estimator_service.config import EstimatorConfig
     from estimator_service.core import TrajectoryEstimator
     from estimator_service.rays import Observation
+    from services.world import Ball, GoalPlane, WorldConfig
 
     if not (math.isfinite(ns.focal_px) and ns.focal_px > 1.0):
         raise OfflineInputError("--focal-px must be a finite number > 1")
@@ -208,10 +209,11 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
         raise OfflineInputError("--goal-normal must not be zero")
     try:
         cfg = EstimatorConfig(
-            method=ns.method, goal_point=ns.goal_point, goal_normal=ns.goal_normal,
-            focal_px=ns.focal_px, pixel_sigma_px=ns.pixel_sigma, drag="estimate",
-            drag_k=ns.drag_k, drag_k_prior_std=ns.drag_k_std, spin=ns.spin,
+            method=ns.method, focal_px=ns.focal_px, pixel_sigma_px=ns.pixel_sigma,
+            drag="estimate", drag_k_prior_std=ns.drag_k_std, spin=ns.spin,
         )
+        world = WorldConfig(goal=GoalPlane(point=ns.goal_point, normal=ns.goal_normal),
+                            ball=Ball(drag_k=ns.drag_k))
     except ValidationError as exc:
         err = exc.errors()[0]
         raise OfflineInputError(f"bad option ({err['loc'][0]}): {err['msg']}") from None
@@ -242,9 +244,11 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
         s = ((uv[0] - cu) / ns.focal_px, (uv[1] - cv) / ns.focal_px)
         obs = Observation(t=t, c=np.array(c, np.float64), R=R, s=s)
         if est is None:  # at the first sighting: the normal must face the incoming ball
-            if float(np.dot(cfg.goal_normal, obs.direction())) < 0.0:
-                cfg = cfg.model_copy(update={"goal_normal": tuple(-x for x in cfg.goal_normal)})
-            est = TrajectoryEstimator(cfg)
+            if float(np.dot(world.goal.normal, obs.direction())) < 0.0:
+                flipped = GoalPlane(point=world.goal.point,
+                                    normal=tuple(-x for x in world.goal.normal))
+                world = world.model_copy(update={"goal": flipped})
+            est = TrajectoryEstimator(cfg, world)
             if ns.release_time is not None:
                 est.set_release_time(float(ns.release_time))
         last = est.add(obs)

@@ -137,6 +137,7 @@ def fit_paper(
     r: FloatArray,
     t_ref: float,
     cfg: EstimatorConfig,
+    g: FloatArray,
 ) -> LinearSolution:
     """The paper's estimate of [p0; v0] at t_ref from all rays so far (Eq. (10)-(11)).
 
@@ -145,8 +146,9 @@ def fit_paper(
         c: camera origins (n, 3).
         r: second ray points (n, 3).
         t_ref: the time the state refers to [s].
-        cfg: estimator configuration (gravity, weighting, conditioning bound).
+        cfg: estimator configuration (weighting, conditioning bound).
+        g: gravity [m/s^2] (3,).
     """
-    A, b = paper_rows(t - t_ref, c, r, np.asarray(cfg.gravity, np.float64))
+    A, b = paper_rows(t - t_ref, c, r, np.asarray(g, np.float64))
     w = np.repeat(paper_weights(t, cfg), 2)
     return solve_weighted(A, b, w, cfg.max_cond)

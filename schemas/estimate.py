@@ -13,7 +13,8 @@ class TrajectoryEstimate(Message):
     """State of the ball's flight at ``t_ref`` and where/when it crosses the goal plane.
 
     All vectors in the world frame. ``stamp`` is the exposure time of the newest sample used.
-    When ``valid`` is False only ``reason`` and ``n_samples`` are meaningful.
+    When ``valid`` is False only ``reason`` and ``n_samples`` are meaningful. ``gravity`` and
+    ``drag_k`` are the model the estimate was fitted with: a consumer propagates it with them.
     """
 
     valid: bool
@@ -23,7 +24,8 @@ class TrajectoryEstimate(Message):
     t_ref: Stamp = 0.0  # [s]
     p0: Vec3 = (0.0, 0.0, 0.0)  # [m] position at t_ref
     v0: Vec3 = (0.0, 0.0, 0.0)  # [m/s] velocity at t_ref
-    drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0  # [1/m]
+    drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0  # [1/m] of the flight model
+    gravity: Vec3  # [m/s^2] of the flight model: p0, v0 propagate with a = g - k |v| v
     residual_rms: Annotated[float, Field(ge=0.0)] = 0.0  # [-] normalised image units
     catch_point: Vec3 = (0.0, 0.0, 0.0)  # [m]
     catch_time: Stamp = 0.0  # [s]

@@ -17,7 +17,7 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from schemas.base import FrozenModel, Vec3
+from schemas.base import FrozenModel
 
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 HueDeg = Annotated[float, Field(ge=0.0, lt=360.0)]
@@ -71,8 +71,6 @@ class VisionConfig(FrozenModel):
     full_search_every: Annotated[int, Field(ge=1, le=1000)] = 4  # n-th miss: full frame anyway
     estimate_max_age_s: Annotated[float, Field(gt=0.0, le=5.0)] = 0.25  # [s] newest sample's age
     joint_state_max_age_s: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05  # [s] extrapolation span
-    ball_radius_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.06  # [m] for the predicted radius
-    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world frame (the estimator's)
     # --- camera ---
     intrinsics: CameraIntrinsics = CameraIntrinsics()  # pinhole + distortion of the palm camera
     # --- pitcher's glove (green (0.1, 0.6, 0.2)) ---

@@ -28,6 +28,7 @@ from schemas.estimate import TrajectoryEstimate
 from schemas.robot import JointState
 from services.ballistics import ballistic_state
 from services.robot.kinematics import CameraPoseModel
+from services.world import WorldConfig
 from vision_service.config import VisionConfig
 from vision_service.intrinsics import ProjectionError, project_point_camera
 
@@ -37,11 +38,12 @@ FloatArray = npt.NDArray[np.float64]
 class EstimateProjector:
     """Pixel (u, v) and radius of the ball at an exposure time, from estimate and joints (pure)."""
 
-    def __init__(self, cfg: VisionConfig, kin: CameraPoseModel) -> None:
-        """Use ``kin`` for the camera pose (the estimator's kinematics)."""
+    def __init__(self, cfg: VisionConfig, kin: CameraPoseModel,
+                 world: WorldConfig | None = None) -> None:
+        """Use ``kin`` for the camera pose (the estimator's kinematics), ``world``'s ball."""
         self.cfg = cfg
         self.kin = kin
-        self._g: FloatArray = np.asarray(cfg.gravity, np.float64)
+        self.ball_radius_m = (world if world is not None else WorldConfig()).ball.radius_m
         self.reset()
 
     def reset(self) -> None:
@@ -70,7 +72,8 @@ class EstimateProjector:
         e = self._est
         if e is None or abs(t - e.stamp) > self.cfg.estimate_max_age_s:
             return None
-        p, _ = ballistic_state(self._x0[:3], self._x0[3:], e.drag_k, self._g, t - e.t_ref)
+        g = np.asarray(e.gravity, np.float64)  # the estimate's own model
+        p, _ = ballistic_state(self._x0[:3], self._x0[3:], e.drag_k, g, t - e.t_ref)
         return np.asarray(p, np.float64)
 
     def camera_pose(self, t: float) -> tuple[FloatArray, FloatArray] | None:
@@ -94,5 +97,5 @@ class EstimateProjector:
             u, v = project_point_camera(p_c, intr)
         except ProjectionError:
             return None
-        r = 0.5 * (intr.fx + intr.fy) * self.cfg.ball_radius_m / float(p_c[2])
+        r = 0.5 * (intr.fx + intr.fy) * self.ball_radius_m / float(p_c[2])
         return u, v, r

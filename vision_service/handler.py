@@ -30,6 +30,7 @@ from schemas.robot import JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import Emitter, ServiceHandler, Sub
 from services.robot.kinematics import CameraPoseModel
+from services.world import WorldConfig
 from vision_service.config import VisionConfig
 from vision_service.detector import BallDetector, Detection, Prediction
 from vision_service.feedback import EstimateProjector
@@ -46,7 +47,7 @@ class VisionHandler(ServiceHandler):
     rounds = (0,)
 
     def __init__(self, cfg: VisionConfig, keys: Keys, latest_only: bool = False,
-                 kin: CameraPoseModel | None = None) -> None:
+                 kin: CameraPoseModel | None = None, world: WorldConfig | None = None) -> None:
         """Build the detector, the trackers and the estimate projector.
 
         ``kin``: the camera pose model (default: a fresh
@@ -62,7 +63,7 @@ class VisionHandler(ServiceHandler):
             from services.robot.kinematics import RobotKinematics
 
             kin = RobotKinematics()
-        self.projector = EstimateProjector(cfg, kin)
+        self.projector = EstimateProjector(cfg, kin, world)
         self._ext_window = False  # the window of the current frame is at the estimate
         self._frames: list[tuple[CameraFrameHeader, bytes]] = []
         self._last_frame = -1

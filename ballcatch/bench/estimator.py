@@ -28,6 +28,7 @@ from estimator_service.core import EstimateResult, TrajectoryEstimator
 from estimator_service.paper import fit_paper
 from estimator_service.ray_fit import linear_ray_fit
 from estimator_service.rays import Observation
+from services.world import WorldConfig
 from sim_service.throws import ThrowGenerator, ThrowSpec, sample_trajectory
 
 FloatArray = npt.NDArray[np.float64]
@@ -68,7 +69,7 @@ def simulate_observations(
     sigma_px: float = 0.3,
 ) -> list[Observation]:
     """Noisy observations of the throw from release (t = 0) up to ``t_end``."""
-    g = np.array([0.0, 0.0, -9.81])
+    g = WorldConfig().g
     phase = rng.uniform(0.0, 1.0 / FPS)
     times = np.arange(phase, t_end, 1.0 / FPS)
     look_times = np.maximum(times - LOOK_LAG_S, 0.0)
@@ -104,13 +105,13 @@ def _time_linear_fit(est: TrajectoryEstimator, method: str, reps: int = 20) -> f
     """
     buf, cfg = est._buf, est.cfg
     t_ref = float(buf.t[-1])
-    g = np.asarray(cfg.gravity)
+    g = est.world.g
     mask = np.ones(buf.n, dtype=bool)
     rho = np.full(buf.n, 3.0)
     t0 = time.perf_counter()
     for _ in range(reps):
         if method == "paper":
-            fit_paper(buf.t, buf.c, buf.r, t_ref, cfg)
+            fit_paper(buf.t, buf.c, buf.r, t_ref, cfg, g)
         else:
             linear_ray_fit(buf, t_ref, g, rho, mask, cfg.max_cond)
     return 1e3 * (time.perf_counter() - t0) / reps

@@ -30,9 +30,11 @@ from scipy.integrate import solve_ivp
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator
 from estimator_service.rays import Observation
+from services.world import GoalPlane, WorldConfig
 
 FloatArray = npt.NDArray[np.float64]
-G = np.array([0.0, 0.0, -9.81])
+WORLD = WorldConfig()
+G = WORLD.g
 FPS = 146.0  # [Hz]
 FOCAL_PX = 600.0  # [px]
 SIGMA_PX = 0.2  # [px]
@@ -77,7 +79,7 @@ def make_bench_flight(seed: int, spin: bool) -> BenchFlight:
     u = np.array([np.cos(hd), np.sin(hd), 0.0])
     p0 = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0.9, 1.4)])
     v0 = (rng.uniform(2.5, 6.0) / duration) * u
-    v0[2] = (rng.uniform(-0.4, 0.3) + 0.5 * 9.81 * duration**2) / duration
+    v0[2] = (rng.uniform(-0.4, 0.3) + 0.5 * -G[2] * duration**2) / duration
     w = np.zeros(3)
     if spin:
         a = rng.normal(size=3)
@@ -105,10 +107,13 @@ def make_bench_flight(seed: int, spin: bool) -> BenchFlight:
 
 def _config(f: BenchFlight, method: Literal["paper", "best"]) -> EstimatorConfig:
     return EstimatorConfig(
-        method=method, goal_point=tuple(f.goal_point), goal_normal=tuple(f.goal_normal),
-        focal_px=FOCAL_PX, pixel_sigma_px=0.3, drag="estimate", drag_k_prior_std=0.2,
+        method=method, focal_px=FOCAL_PX, pixel_sigma_px=0.3, drag="estimate", drag_k_prior_std=0.2,
         spin="auto",
     )
+
+
+def _world(f: BenchFlight) -> WorldConfig:
+    return WorldConfig(goal=GoalPlane(point=tuple(f.goal_point), normal=tuple(f.goal_normal)))
 
 
 def _inside_2_sigma(f: BenchFlight, r: EstimateResult) -> list[float]:
@@ -142,7 +147,7 @@ def run_flight_bench(n_flights: int = 60) -> dict[str, float]:
             cov: dict[int, list[float]] = {h: [] for h in HORIZONS_MS}
             upd: list[float] = []
             for f in flights:
-                est = TrajectoryEstimator(_config(f, m))
+                est = TrajectoryEstimator(_config(f, m), _world(f))
                 res = []
                 for o in f.obs:
                     t0 = time.perf_counter()

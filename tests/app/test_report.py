@@ -48,14 +48,15 @@ def _feed_throw(tracer: TraceRecorder, result: ThrowResult) -> None:
             glove_pos=(7.0, 0.0, 1.8), q=(0.0,) * 7, phase="flight" if t >= t0 else "windup",
             throw_id=result.throw_id), None)
     tracer(KEYS.estimate, TrajectoryEstimate(stamp=0.3, seq=0, source="estimator", valid=False,
-                                             reason="too few samples"), None)
+                                             reason="too few samples",
+                                             gravity=(0.0, 0.0, -9.81)), None)
     for j in range(5):
         err = 0.2 / (j + 1)  # [m] shrinking catch-point error
         tracer(KEYS.estimate, TrajectoryEstimate(
             stamp=0.4 + 0.1 * j, seq=j + 1, source="estimator", valid=True,
             method="paper" if j % 2 else "best", n_samples=50 + 10 * j, t_ref=t0,
             p0=tuple(p0), v0=tuple(v0), catch_point=(1.0, result.arrival_point[1] + err, 1.3),
-            catch_time=result.arrival_time), None)
+            catch_time=result.arrival_time, gravity=(0.0, 0.0, -9.81)), None)
     tracer(KEYS.throw_result, result, None)
 
 

@@ -17,6 +17,7 @@ import numpy.typing as npt
 from controller_service.config import ControllerConfig
 from controller_service.core import BallMeasurement, ControllerCore, ControllerInput
 from controller_service.phases import Phase
+from services.world import WorldConfig
 from tests.controller.fakes import Ball, FakeEstimate, project
 
 Arr = npt.NDArray[np.float64]
@@ -86,7 +87,7 @@ def run_throw(
             shrink = max(0.0, 1.0 - (tau - est_after) / 0.3)
             est = FakeEstimate.of(
                 ball,
-                cfg.goal_plane_x,
+                WorldConfig().goal.x,
                 tau >= stable_after,
                 np.array([0.0, 1.0, -1.0]) * est_error * shrink,
             )

@@ -17,6 +17,7 @@ import numpy.typing as npt
 from scipy.integrate import solve_ivp
 
 from estimator_service.rays import Observation
+from services.world import GoalPlane, WorldConfig
 
 FloatArray = npt.NDArray[np.float64]
 G = np.array([0.0, 0.0, -9.81])
@@ -37,6 +38,11 @@ class Flight:
     goal_normal: FloatArray  # (3,)
     catch_point: FloatArray  # [m] (3,) truth
     catch_time: float  # [s] truth
+
+    def world(self) -> WorldConfig:
+        """The standard world with this flight's goal plane."""
+        return WorldConfig(goal=GoalPlane(point=tuple(self.goal_point),
+                                          normal=tuple(self.goal_normal)))
 
     def observations(self) -> list[Observation]:
         """The samples as estimator observations (normalised image coordinates)."""

@@ -17,6 +17,7 @@ from estimator_service.core import (
     vacuum_crossing,
 )
 from estimator_service.rays import Observation
+from services.world import WorldConfig
 from sim_service.throws import ThrowGenerator, goal_plane_crossing, propagate
 from tests.estimator.synth import G, observe, parabola
 
@@ -148,8 +149,9 @@ def test_prior_is_the_mean_throw() -> None:
     """The prior (App. B) equals the campaign's mean throw and crosses the plane at ~(1, 0, 1.3)."""
     mean = ThrowGenerator().mean_throw()
     cfg = EstimatorConfig()
-    np.testing.assert_allclose(cfg.prior_release_pos, mean.release_pos, atol=1e-9)
-    np.testing.assert_allclose(cfg.prior_release_vel, mean.release_vel, atol=1e-3)
+    prior = WorldConfig().prior
+    np.testing.assert_allclose(prior.release_pos, mean.release_pos, atol=1e-9)
+    np.testing.assert_allclose(prior.release_vel, mean.release_vel, atol=1e-3)
     pr = prior_estimate(2.0, cfg)
     assert pr.method == "prior" and not pr.valid
     assert pr.catch_time == pytest.approx(2.8, abs=1e-3)
@@ -175,8 +177,7 @@ def test_config_rejects_bad_values() -> None:
         {"min_samples": 0},
         {"stable_tol_m": -1.0},
         {"bogus": 1},
-        {"drag_k": math.nan},
-        {"goal_normal": (0.0, 0.0, 0.0)},
+        {"drag_k_prior_std": math.nan},
         {"method": "magic"},
     ):
         with pytest.raises(ValidationError):

@@ -12,10 +12,10 @@ from tests.estimator.synth import G, observe, parabola
 
 def _run(f: Flight, **kw: object) -> tuple[EstimateResult, TrajectoryEstimator]:
     cfg = EstimatorConfig(
-        goal_point=tuple(f.goal_point), goal_normal=tuple(f.goal_normal), focal_px=f.focal_px,
+        focal_px=f.focal_px,
         pixel_sigma_px=0.2, **kw,
     )
-    est = TrajectoryEstimator(cfg)
+    est = TrajectoryEstimator(cfg, f.world())
     last = None
     for o, t in zip(f.observations(), f.times, strict=True):
         r = est.add(o)

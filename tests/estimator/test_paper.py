@@ -71,12 +71,12 @@ def test_noise_free_rays_recover_the_parabola() -> None:
         buf.append(o)
     for weighting in ("exponential", "linear", "uniform"):
         cfg = EstimatorConfig(method="paper", paper_weighting=weighting)
-        sol = fit_paper(buf.t, buf.c, buf.r, 0.0, cfg)
+        sol = fit_paper(buf.t, buf.c, buf.r, 0.0, cfg, G)
         assert sol.ok
         np.testing.assert_allclose(sol.x[:3], p0, atol=1e-9)
         np.testing.assert_allclose(sol.x[3:], v0, atol=1e-9)
         # the same trajectory expressed at the newest sample
-        sol2 = fit_paper(buf.t, buf.c, buf.r, float(buf.t[-1]), cfg)
+        sol2 = fit_paper(buf.t, buf.c, buf.r, float(buf.t[-1]), cfg, G)
         t1 = float(buf.t[-1])
         np.testing.assert_allclose(sol2.x[:3], p0 + v0 * t1 + 0.5 * G * t1 * t1, atol=1e-9)
 

@@ -15,6 +15,7 @@ from estimator_service.ray_fit import (
     vacuum_positions,
 )
 from estimator_service.rays import RayBuffer
+from services.world import Ball, WorldConfig
 from sim_service.throws import propagate
 from tests.estimator.synth import G, observe, parabola
 
@@ -110,7 +111,8 @@ def test_estimated_drag_constant_converges_near_truth() -> None:
     k is weakly observable from 0.7 s of monocular rays, so the prior keeps part of its pull.
     """
     est = TrajectoryEstimator(
-        EstimatorConfig(method="best", drag="estimate", drag_k=0.03, gn_iterations_cold=10)
+        EstimatorConfig(method="best", drag="estimate", gn_iterations_cold=10),
+        WorldConfig(ball=Ball(drag_k=0.03)),
     )
     for o in observe(_drag_traj, np.arange(80) / 112.0):
         res = est.add(o)

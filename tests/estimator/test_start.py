@@ -7,6 +7,7 @@ import pytest
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator
+from services.world import ThrowPrior, WorldConfig
 from tests.estimator.flights import Flight, make_flight
 
 # With the old start (the App. B throw moved onto the newest ray, commit b980501) seeds 2-8 of
@@ -17,13 +18,13 @@ BACK_LOOKING = [(s, 0.4 + 0.04 * s, 0.01 + 0.025 * s) for s in range(10)]
 
 def _cfg(f: Flight, **kw: object) -> EstimatorConfig:
     return EstimatorConfig(
-        goal_point=tuple(f.goal_point), goal_normal=tuple(f.goal_normal), focal_px=f.focal_px,
+        focal_px=f.focal_px,
         pixel_sigma_px=0.2, drag="estimate", drag_k_prior_std=0.2, **kw,
     )
 
 
-def _run(f: Flight, cfg: EstimatorConfig) -> list[EstimateResult]:
-    est = TrajectoryEstimator(cfg)
+def _run(f: Flight, cfg: EstimatorConfig, world: WorldConfig | None = None) -> list[EstimateResult]:
+    est = TrajectoryEstimator(cfg, world if world is not None else f.world())
     return [est.add(o) for o in f.observations()]
 
 
@@ -60,7 +61,8 @@ def test_the_fit_does_not_start_from_the_prior() -> None:
     """An absurd App. B prior changes nothing: the start is the linear solve of the data."""
     f = make_flight(3, 0.6, 0.05, heading=np.pi)
     good = _run(f, _cfg(f))
-    odd = _run(f, _cfg(f, prior_release_pos=(-20.0, 30.0, 9.0), prior_release_vel=(9, 9, 9)))
+    odd_prior = ThrowPrior(release_pos=(-20.0, 30.0, 9.0), release_vel=(9, 9, 9))
+    odd = _run(f, _cfg(f), f.world().model_copy(update={"prior": odd_prior}))
     for a, b in zip(good[20:], odd[20:], strict=True):
         assert a.valid == b.valid
         if a.valid:
@@ -71,7 +73,7 @@ def test_a_warm_start_that_stops_fitting_is_dropped() -> None:
     """A warm solution put behind the camera is rejected and the linear start recovers."""
     f = make_flight(4, 0.7, 0.1, heading=np.pi)
     obs = f.observations()
-    est = TrajectoryEstimator(_cfg(f))
+    est = TrajectoryEstimator(_cfg(f), f.world())
     for o in obs[:60]:
         est.add(o)
     fitter = est._fitter

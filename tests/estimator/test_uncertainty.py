@@ -32,11 +32,10 @@ def coverage(n: int, spin_accel: float, **kw: object) -> tuple[float, float, int
         f = make_flight(500 + i, rng.uniform(0.35, 0.9), rng.uniform(0.01, 0.25),
                         spin_accel=spin_accel * rng.uniform(0.5, 1.5))
         cfg = EstimatorConfig(
-            goal_point=tuple(f.goal_point), goal_normal=tuple(f.goal_normal),
             focal_px=f.focal_px, pixel_sigma_px=0.2, drag="estimate", drag_k_prior_std=0.2,
             **kw,
         )
-        est = TrajectoryEstimator(cfg)
+        est = TrajectoryEstimator(cfg, f.world())
         res = [est.add(o) for o in f.observations()]
         for before in (0.2, 0.1):
             r = [r for t, r in zip(f.times, res, strict=True) if t <= f.catch_time - before][-1]

@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from estimator_service.ray_fit import drag_state_at
 from schemas.estimate import TrajectoryEstimate
 from schemas.robot import JointState
+from services.ballistics import drag_state_at
 from services.robot.kinematics import RobotKinematics
 from vision_service.config import CameraIntrinsics, VisionConfig
 from vision_service.feedback import EstimateProjector
@@ -23,7 +23,7 @@ def estimate(t_ref: float, p0, v0, drag_k: float = 0.0, valid: bool = True,
              method: str = "best", stamp: float | None = None) -> TrajectoryEstimate:
     return TrajectoryEstimate(stamp=t_ref if stamp is None else stamp, seq=0, source="estimator",
                               valid=valid, method=method, n_samples=20, t_ref=t_ref,
-                              p0=tuple(p0), v0=tuple(v0), drag_k=drag_k)
+                              p0=tuple(p0), v0=tuple(v0), drag_k=drag_k, gravity=(0.0, 0.0, -9.81))
 
 
 def joints(t: float, q, qd) -> JointState:

@@ -102,7 +102,7 @@ def _fly(cfg: VisionConfig, hidden: range, n_frames: int):
     em = _Emitter("vision", out)
     h.on_message(KEYS.estimate, TrajectoryEstimate(
         stamp=T0, seq=0, source="estimator", valid=True, n_samples=30, t_ref=T0,
-        p0=tuple(P0), v0=tuple(V0)), None)
+        p0=tuple(P0), v0=tuple(V0), gravity=tuple(GRAV)), None)
     roi, windows, seen = (0, 0, 500, 375), [], 0
     for n in range(n_frames):
         t = T0 + n * DT
@@ -134,7 +134,7 @@ def test_lost_track_is_reacquired_in_the_window_of_the_estimate():
     The camera moves meanwhile; every 4th miss in a row searches the full frame; the ball is
     found again in the estimate's window.
     """
-    cfg = VisionConfig(gravity=tuple(GRAV), lost_after_frames=3)
+    cfg = VisionConfig(lost_after_frames=3)
     h, windows, meas = _fly(cfg, range(4, 10), 13)
     assert [m.found for m in meas] == [True] * 4 + [False] * 6 + [True] * 3
     assert windows[8] == (0, 0, 500, 375)  # after the 4th miss in a row
@@ -153,7 +153,7 @@ def test_lost_track_is_reacquired_in_the_window_of_the_estimate():
 
 def test_without_the_estimate_a_miss_searches_the_full_frame():
     """use_estimate=False: no estimate or joint-state subscription, full frame after a miss."""
-    cfg = VisionConfig(gravity=tuple(GRAV), lost_after_frames=3, use_estimate=False)
+    cfg = VisionConfig(lost_after_frames=3, use_estimate=False)
     h, windows, meas = _fly(cfg, range(4, 10), 13)
     assert all(windows[n] == (0, 0, 500, 375) for n in range(5, 11))
     assert meas[10].found
