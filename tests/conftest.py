@@ -1,22 +1,53 @@
-"""Shared fixtures: a Zenoh router on a free loopback port, scouting off."""
+"""Shared fixtures (a Zenoh router on a free loopback port) and the test levels.
+
+Every test gets one of two markers, from what its module imports (followed through the
+project's own modules, lazy imports included, by :mod:`tests.levels`):
+
+- ``unit``: pure cores: nothing of Zenoh or MuJoCo is imported, no process is started
+  (``pytest -m unit``);
+- ``system``: services over real Zenoh, the simulator, processes, the whole system.
+
+``slow`` is set by hand on the longest tests (``pytest -m "not slow"`` skips them). With
+``-m unit`` the other modules are not even imported, so the unit level runs where Zenoh and
+MuJoCo are not installed.
+"""
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
-import zenoh
 
-from schemas.keys import Keys
-from services.netutil import free_port
-from services.node import ZenohNode
-from services.zenoh_config import ZenohArgs, build_config
+from tests.levels import is_unit_module
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """With ``-m unit`` exactly, do not import the system modules at all."""
+    if config.getoption("markexpr", "").strip() != "unit":
+        return None
+    p = Path(collection_path)
+    if p.suffix == ".py" and p.name.startswith("test_"):
+        return not is_unit_module(p)
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark each test ``unit`` or ``system`` by its module's imports."""
+    for item in items:
+        unit = is_unit_module(Path(str(item.fspath)))
+        item.add_marker(pytest.mark.unit if unit else pytest.mark.system)
 
 
 @pytest.fixture()
 def router() -> Iterator[str]:
     """A Zenoh router in this process; yields its endpoint."""
+    import zenoh
+
+    from services.netutil import free_port
+    from services.zenoh_config import ZenohArgs, build_config
+
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = zenoh.open(build_config(ZenohArgs(mode="router", listen=(endpoint,))))
     yield endpoint
@@ -26,6 +57,10 @@ def router() -> Iterator[str]:
 @pytest.fixture()
 def make_node(router: str) -> Iterator[object]:
     """Factory of ZenohNodes connected to the router; closes them at the end."""
+    from schemas.keys import Keys
+    from services.node import ZenohNode
+    from services.zenoh_config import ZenohArgs
+
     nodes: list[ZenohNode] = []
 
     def make(name: str, robot: str = "test") -> ZenohNode:

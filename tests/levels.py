@@ -1,0 +1,97 @@
+"""What a module imports, read with ``ast`` (no import is executed).
+
+Used by the layer test (which package may import which) and by ``conftest`` (a test module is
+a unit test when nothing it reaches, through the project's own modules, imports Zenoh or
+MuJoCo). Every ``import`` statement counts, also those inside functions.
+"""
+
+from __future__ import annotations
+
+import ast
+from functools import cache
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PROJECT = ("schemas", "services", "vision_service", "estimator_service", "controller_service",
+           "robot_bridge", "sim_service", "ballcatch", "tests")
+HEAVY = frozenset({"zenoh", "mujoco", "subprocess", "multiprocessing"})
+"""What makes a test a system test: Zenoh, MuJoCo, or other processes."""
+
+
+def module_file(name: str) -> Path | None:
+    """The file of a project module (``a.b`` -> a/b.py or a/b/__init__.py), else None."""
+    base = ROOT.joinpath(*name.split("."))
+    for p in (base.with_suffix(".py"), base / "__init__.py"):
+        if p.is_file():
+            return p
+    return None
+
+
+def module_name(path: Path) -> str:
+    """The dotted name of a project file."""
+    rel = path.resolve().relative_to(ROOT).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+@cache
+def imports_of(path: Path) -> frozenset[str]:
+    """Absolute names imported by the file (``from a import b`` gives ``a`` and ``a.b``)."""
+    tree = ast.parse(path.read_text(), str(path))
+    pkg = module_name(path).rsplit(".", 1)[0] if path.name != "__init__.py" \
+        else module_name(path)
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")
+                base = base[: len(base) - node.level + 1]
+                mod = ".".join([*base, node.module] if node.module else base)
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+              and node.func.attr == "importorskip" and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            out.add(node.args[0].value)  # pytest.importorskip("name")
+    return frozenset(out)
+
+
+def project_imports(path: Path) -> set[str]:
+    """The project modules (existing files) the file imports."""
+    return {n for n in imports_of(path) if n.split(".")[0] in PROJECT and module_file(n)}
+
+
+@cache
+def third_party_closure(path: Path) -> frozenset[str]:
+    """Top-level third-party names reached from the file through project modules."""
+    seen: set[Path] = set()
+    todo = [path.resolve()]
+    out: set[str] = set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        for name in imports_of(p):
+            top = name.split(".")[0]
+            if top in PROJECT:
+                f = module_file(name)
+                if f is not None:
+                    todo.append(f.resolve())
+                # a package's __init__ runs too
+                for i in range(1, name.count(".") + 1):
+                    init = module_file(".".join(name.split(".")[:i]))
+                    if init is not None:
+                        todo.append(init.resolve())
+            else:
+                out.add(top)
+    return frozenset(out)
+
+
+def is_unit_module(path: Path) -> bool:
+    """True when nothing the test module reaches imports Zenoh, MuJoCo or processes."""
+    return not (third_party_closure(path.resolve()) & HEAVY)
