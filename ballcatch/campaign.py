@@ -15,11 +15,14 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ThrowResult
+
+if TYPE_CHECKING:
+    from sim_service.conditions import Conditions
 
 
 def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
@@ -91,39 +94,50 @@ Tap = Callable[[str, Any, bytes | None], None]
 def in_process_results(seeds: list[int], profile: str, record: Path | None = None,
                        sim_set: list[str] | None = None,
                        taps: list[Tap] | None = None,
-                       backend: str = "mujoco") -> Iterator[ThrowResult]:
+                       backend: str = "mujoco",
+                       conditions: Conditions | None = None) -> Iterator[ThrowResult]:
     """Run the throws of ``seeds`` in one process; yields each result.
 
     ``taps`` are added to the bus's taps: each sees every message ``(key, msg, payload)``.
     ``backend``: the bridge's robot backend (``mujoco`` or ``c4g``, see :func:`build_handlers`).
     The i-th throw gets throw id i + 1 whatever ran before it in this process, so a throw's
     result depends on its seed and its place in the campaign only (:func:`parallel_results`).
+    ``conditions``: what the throws and the scene are like (None: the standard campaign).
     """
-    bus = make_bus(profile, sim_set, backend)
+    bus = make_bus(profile, sim_set, backend, conditions)
     try:
         yield from _run_in_process(bus, seeds, record, taps)
     finally:
         close_handlers(bus.handlers)
 
 
-def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "mujoco") -> Any:
-    """The simulator driver and every service handler on one in-process bus."""
+def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "mujoco",
+             conditions: Conditions | None = None) -> Any:
+    """The simulator driver and every service handler on one in-process bus.
+
+    The bus's ``throws`` draws each seed's throw and scene from ``conditions`` (None: the
+    standard campaign), as the simulator service does.
+    """
     from ballcatch.inprocess import InProcessBus
     from services.config_io import load_config
+    from sim_service.conditions import ConditionedThrows
     from sim_service.config import SimConfig
     from sim_service.driver import SimDriver
 
     keys = Keys("smartsix")
     driver = SimDriver(load_config(SimConfig, None, sim_set or []), keys)
-    return InProcessBus(driver, build_handlers(keys, profile, backend))
+    bus = InProcessBus(driver, build_handlers(keys, profile, backend))
+    bus.throws = ConditionedThrows(conditions, driver.cfg)  # type: ignore[attr-defined]
+    return bus
 
 
 def run_throw(bus: Any, index: int, seed: int) -> ThrowResult:
     """Throw ``index`` (0-based) of a campaign, seeded ``seed``, on ``bus``: its result."""
-    from sim_service.throws import ThrowGenerator
+    from sim_service.conditions import ConditionedThrows
 
+    throws = getattr(bus, "throws", None) or ConditionedThrows(None, bus.driver.cfg)
     bus.driver.throw_id = index  # begin() makes it index + 1
-    return bus.run_episode(ThrowGenerator().sample(seed))  # type: ignore[no-any-return]
+    return bus.run_episode(throws.sample(seed))  # type: ignore[no-any-return]
 
 
 def _run_in_process(bus: Any, seeds: list[int], record: Path | None,
@@ -148,9 +162,10 @@ def default_workers() -> int:
 _WORKER: dict[str, Any] = {}  # the bus of this worker process (parallel_results)
 
 
-def worker_init(profile: str, sim_set: list[str] | None, backend: str) -> None:
+def worker_init(profile: str, sim_set: list[str] | None, backend: str,
+                conditions: Conditions | None = None) -> None:
     """Build this worker process's simulator and handlers (a process pool's initializer)."""
-    _WORKER["bus"] = make_bus(profile, sim_set, backend)
+    _WORKER["bus"] = make_bus(profile, sim_set, backend, conditions)
 
 
 def worker_throw(task: tuple[int, int, bool]) -> tuple[str, str | None]:
@@ -180,7 +195,8 @@ def worker_throw(task: tuple[int, int, bool]) -> tuple[str, str | None]:
 def parallel_results(seeds: list[int], profile: str, workers: int,
                      sim_set: list[str] | None = None, backend: str = "mujoco",
                      trace_out: Path | None = None,
-                     trace_throws: int = 0) -> Iterator[ThrowResult]:
+                     trace_throws: int = 0,
+                     conditions: Conditions | None = None) -> Iterator[ThrowResult]:
     """The throws of ``seeds`` in ``workers`` processes, yielded in campaign order.
 
     Each worker holds its own simulator and handlers (as :func:`in_process_results` does)
@@ -192,7 +208,8 @@ def parallel_results(seeds: list[int], profile: str, workers: int,
 
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no GL context forked
     tasks = throw_tasks(seeds, trace_throws)
-    with ctx.Pool(workers, initializer=worker_init, initargs=(profile, sim_set, backend)) as pool:
+    with ctx.Pool(workers, initializer=worker_init,
+                  initargs=(profile, sim_set, backend, conditions)) as pool:
         for result, trace in pool.imap(worker_throw, tasks, chunksize=1):
             yield keep_trace(result, trace, trace_out)
 
@@ -234,6 +251,9 @@ def summarise(results: list[ThrowResult], profile: str, seed: int) -> dict[str, 
         "median_catch_point_error_m": med([r.catch_point_error for r in results
                                            if r.catch_point_error is not None]),
         "joint_limit_violations": sum(r.joint_limit_violations for r in results),
+        # throws where the hand was commanded closed before the ball left the glove
+        "early_closes": sum(r.early_close for r in results),
+        "frames_dropped": sum(r.frames_dropped for r in results),
     }
 
 
@@ -247,6 +267,8 @@ def result_record(r: ThrowResult) -> dict[str, Any]:
         "arrival_point": r.arrival_point, "flight_time_s": r.flight_time,
         "joint_limit_violations": r.joint_limit_violations,
         "fault": r.fault,
+        "early_close": r.early_close, "frames_dropped": r.frames_dropped,
+        "conditions": None if r.conditions is None else r.conditions.model_dump(),
     }
 
 
@@ -256,7 +278,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
                  on_result: Callable[[ThrowResult], None] | None = None,
                  backend: str = "mujoco",
                  on_start: Callable[[Any, Any], None] | None = None,
-                 workers: int = 1, ray: str | None = None) -> dict[str, Any]:
+                 workers: int = 1, ray: str | None = None,
+                 conditions: Path | None = None) -> dict[str, Any]:
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
@@ -267,9 +290,13 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     processes (:func:`parallel_results`), with the same results. ``ray``: a Ray cluster's
     address (``auto``, ``HOST:PORT``, or ``local`` for a private instance on this machine):
     the throws run as Ray actors (:func:`ballcatch.cluster.ray_results`), same results.
+    ``conditions``: a conditions file (:mod:`sim_service.conditions`; None: the standard
+    campaign); the summary records its content, each result the values its throw drew.
     """
     from ballcatch.traces import TraceRecorder
+    from sim_service.conditions import load_conditions
 
+    cond = load_conditions(conditions)  # a bad file fails before anything runs
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + throws))
     say = progress or (lambda s: print(s, flush=True))
@@ -279,15 +306,16 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
         from ballcatch.cluster import ray_results
 
         source = ray_results(seeds, profile, ray, workers if workers > 1 else None, sim_set,
-                             backend, out, trace_throws)
+                             backend, out, trace_throws, cond)
     elif parallel:
-        source = parallel_results(seeds, profile, workers, sim_set, backend, out, trace_throws)
+        source = parallel_results(seeds, profile, workers, sim_set, backend, out, trace_throws,
+                                  cond)
     elif in_process:
         source = in_process_results(seeds, profile, record, sim_set,
-                                    [tracer] if trace_throws > 0 else None, backend)
+                                    [tracer] if trace_throws > 0 else None, backend, cond)
     else:
         source = multi_process_results(seeds, profile, record, out, sim_set, backend, on_start,
-                                       tracer if trace_throws > 0 else None)
+                                       tracer if trace_throws > 0 else None, conditions)
     results: list[ThrowResult] = []
     t0 = time.monotonic()
     from ballcatch.throw_client import result_line
@@ -308,6 +336,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
         summary["ray"] = ray
     if backend != "mujoco":
         summary["backend"] = backend
+    summary["conditions"] = {"file": None if conditions is None else str(conditions),
+                             "values": cond.model_dump(mode="json")}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -316,7 +346,8 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
                           sim_set: list[str] | None = None,
                           backend: str = "mujoco",
                           on_start: Callable[[Any, Any], None] | None = None,
-                          tap: Tap | None = None) -> Iterator[ThrowResult]:
+                          tap: Tap | None = None,
+                          conditions: Path | None = None) -> Iterator[ThrowResult]:
     """Start router + services as processes (lockstep) and inject the throws.
 
     ``backend="c4g"`` also starts the C4G emulator and links it to the bridge's C4G Open
@@ -324,7 +355,7 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
     service is alive (the client session stays open for the whole campaign). ``tap`` (the
     report's :class:`~ballcatch.traces.TraceRecorder`) sees the ground truth, the estimates
     and the results as they come over Zenoh, so the report has the same figures as an
-    in-process campaign's.
+    in-process campaign's. ``conditions``: the simulator's conditions file (None: standard).
     """
     import zenoh
 
@@ -348,7 +379,8 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
         [s for s in ROLES["all"] if available(s) and (s != "dashboard" or record)], backend)
     spec = ServiceSpec(endpoint, backend=backend, profile=profile, sim_set=sim_set or (),
                        record=record,
-                       c4g_port=free_udp_port() if backend == "c4g" else None)
+                       c4g_port=free_udp_port() if backend == "c4g" else None,
+                       conditions=conditions)
     launch = start_system(run_dir, spec, services)
     try:
         with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
@@ -420,13 +452,16 @@ def main_campaign(ns: Any) -> int:
 
         raise ConfigError("--record writes one Rerun recording from one process: use "
                           "--workers 1 with it")
+    from ballcatch.cli import check_conditions
+
+    check_conditions(getattr(ns, "conditions", None))  # named, before anything runs
     Path(ns.out).mkdir(parents=True, exist_ok=True)  # an unusable --out fails before a throw
     bar = ProgressBar(ns.throws)
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
                            ns.record, progress=bar.line, sim_set=ns.sim_set,
                            trace_throws=getattr(ns, "traces", 3), on_result=bar.update,
                            backend=getattr(ns, "backend", "mujoco"), workers=workers,
-                           ray=ray)
+                           ray=ray, conditions=getattr(ns, "conditions", None))
     bar.close()
     print(json.dumps(summary, indent=2))
     print(success_table(summary))

@@ -53,6 +53,7 @@ def _up(ns: argparse.Namespace) -> int:
         print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
     service_configs = _service_configs(ns.service_config)
     _check_configs(service_configs, ns.sim_set)  # a bad field fails here, named, not in a log
+    check_conditions(ns.conditions)
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
     services = [s for s in ROLES[ns.role] if available(s)]
@@ -75,7 +76,7 @@ def _up(ns: argparse.Namespace) -> int:
                        c4g_port=free_udp_port() if ns.backend == "c4g" else None,
                        participants=everyone if ns.role != "all" else (),
                        sim_set=ns.sim_set, record=ns.record, configs=configs,
-                       service_configs=service_configs)
+                       service_configs=service_configs, conditions=ns.conditions)
     launch = Launch(run_dir)
     print(f"run folder: {run_dir}")
     try:
@@ -164,6 +165,23 @@ def _check_configs(files: dict[str, Path], sim_set: list[str]) -> None:
             flags = ([f"--service-config {name}={file}"] if file is not None else []) + \
                 (["--sim-set"] if sets else [])
             raise ConfigError(f"{' '.join(flags)}: {exc}") from exc
+
+
+def check_conditions(path: Path | None) -> None:
+    """Load a ``--conditions`` file here, before anything starts (None: nothing to check).
+
+    Raises:
+        ConfigError: unreadable, an unknown field or a value out of range, the flag named.
+    """
+    from schemas.errors import ConfigError
+    from sim_service.conditions import load_conditions
+
+    if path is None:
+        return
+    try:
+        load_conditions(path)
+    except ConfigError as exc:
+        raise ConfigError(f"--conditions {path}: {exc}") from exc
 
 
 class StartupFailed(BallCatchError):
@@ -392,6 +410,13 @@ def _add_inspection(sub: Any) -> None:
     vi.set_defaults(func=view.main_view)
 
 
+CONDITIONS_HELP = ("JSON5 conditions of the throws and the scene (distance_m, flight_time_s, "
+                   "arrival_y_m, arrival_z_m, release_height_m, light_scale, blur_px, "
+                   "pixel_noise, frame_drop_prob, ball_radius_m: a number or [lo, hi] drawn "
+                   "per seed), e.g. deploy/conditions/stress.json5; docs/config.md "
+                   "(default: the standard campaign)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ballcatch`` argument parser."""
     p = argparse.ArgumentParser(prog="ballcatch", description=__doc__)
@@ -446,6 +471,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "default mujoco")
     up.add_argument("--service-config", action="append", default=[], metavar="NAME=FILE",
                     help="a service's JSON5 config, e.g. bridge=deploy/bridge-c4g.json5")
+    up.add_argument("--conditions", type=Path, default=None, metavar="FILE",
+                    help=CONDITIONS_HELP)
     up.set_defaults(func=_up)
 
     th = sub.add_parser("throw", help="inject one throw into a running system")
@@ -499,6 +526,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --in-process: run the throws on a Ray cluster (auto, "
                     "HOST:PORT, or local for a private instance here; pip install "
                     "'.[cluster]'); --workers actors (default: the cluster's CPUs)")
+    ca.add_argument("--conditions", type=Path, default=None, metavar="FILE",
+                    help=CONDITIONS_HELP)
     ca.set_defaults(func=lambda ns: __import__("ballcatch.campaign").campaign.main_campaign(ns))
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "

@@ -29,10 +29,11 @@ PROJECT_ROOT = Path(__file__).resolve().parents[1]
 class _Runner:
     """One worker on a Ray node: a simulator and the handlers, whole throws."""
 
-    def __init__(self, profile: str, sim_set: list[str] | None, backend: str) -> None:
+    def __init__(self, profile: str, sim_set: list[str] | None, backend: str,
+                 conditions: Any = None) -> None:
         from ballcatch.campaign import worker_init
 
-        worker_init(profile, sim_set, backend)
+        worker_init(profile, sim_set, backend, conditions)
 
     def run(self, task: tuple[int, int, bool]) -> tuple[str, str | None]:
         """One throw ``(index, seed, traced)``: result and trace as JSON."""
@@ -65,11 +66,12 @@ def connect(address: str) -> Any:
 
 def ray_results(seeds: list[int], profile: str, address: str, actors: int | None = None,
                 sim_set: list[str] | None = None, backend: str = "mujoco",
-                trace_out: Path | None = None, trace_throws: int = 0
-                ) -> Iterator[ThrowResult]:
+                trace_out: Path | None = None, trace_throws: int = 0,
+                conditions: Any = None) -> Iterator[ThrowResult]:
     """The throws of ``seeds`` on ``actors`` Ray actors (default: the cluster's CPUs).
 
     Yields the results in campaign order (as :func:`ballcatch.campaign.parallel_results`).
+    ``conditions``: the campaign's :class:`~sim_service.conditions.Conditions` (None: standard).
     """
     from ballcatch.campaign import keep_trace, throw_tasks
 
@@ -79,7 +81,8 @@ def ray_results(seeds: list[int], profile: str, address: str, actors: int | None
 
         n = actors or max(int(ray.cluster_resources().get("CPU", 1)), 1)
         runner = ray.remote(num_cpus=1)(_Runner)
-        pool = ActorPool([runner.remote(profile, sim_set, backend) for _ in range(n)])
+        pool = ActorPool([runner.remote(profile, sim_set, backend, conditions)
+                          for _ in range(n)])
         tasks = throw_tasks(seeds, trace_throws)
         for result, trace in pool.map(lambda a, t: a.run.remote(t), tasks):
             yield keep_trace(result, trace, trace_out)

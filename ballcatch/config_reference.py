@@ -39,6 +39,9 @@ SERVICES: tuple[tuple[str, str, str, str], ...] = (
      "(`--service-config estimator=FILE`)"),
     ("controller", "controller_service.config", "ControllerConfig", "controller "
      "(`--service-config controller=FILE`)"),
+    ("conditions", "sim_service.conditions", "Conditions", "campaign's throws and scene "
+     "(`ballcatch campaign --conditions FILE`, `ballcatch up --conditions FILE`; each field "
+     "a number or `[lo, hi]`, drawn per throw from its seed; deploy/conditions/)"),
 )
 """(service, module, model, where it is set) of every documented config."""
 
@@ -161,6 +164,9 @@ def _constraints(info: Any) -> list[tuple[str, Any]]:
 
 
 def _bounds(info: Any) -> str:
+    extra = info.json_schema_extra  # limits a validator checks (sim_service.conditions)
+    if isinstance(extra, dict) and "lo" in extra and "hi" in extra:
+        return f"{_fmt(extra['lo'])} to {_fmt(extra['hi'])}"
     parts = []
     for prefix, m in _constraints(info):
         for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"),

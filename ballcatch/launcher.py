@@ -264,6 +264,7 @@ class ServiceSpec:
     configs: Mapping[str, Path] = field(default_factory=dict)  # per-service --config (Zenoh)
     service_configs: Mapping[str, Path] = field(default_factory=dict)  # --service-config
     extra: Mapping[str, Sequence[str]] = field(default_factory=dict)  # per-service flags
+    conditions: Path | None = None  # the simulator's --conditions file (None: standard)
 
     def argv(self, name: str, started: Sequence[str] = ()) -> list[str]:
         """``python -m`` arguments of service ``name`` (``started``: the run's services)."""
@@ -280,6 +281,8 @@ class ServiceSpec:
         if name == "sim":  # (the simulator ignores the participants with --clock wall)
             argv += ["--participants", rounds_arg(list(self.participants or started))]
             argv += [f"--set={s}" for s in self.sim_set]
+            if self.conditions is not None:
+                argv += ["--conditions", str(self.conditions)]
         if name == "controller" and self.profile is not None:
             argv += ["--profile", self.profile]
         if name == "estimator" and self.profile is not None:

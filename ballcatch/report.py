@@ -351,6 +351,31 @@ def medians_table(summary: dict[str, Any]) -> str:
     ])
 
 
+def conditions_table(summary: dict[str, Any], results: list[dict[str, Any]]) -> str:
+    """Which conditions ran (markdown): each field as the file set it, and as drawn.
+
+    ``summary["conditions"]``: the file and its values (:mod:`sim_service.conditions`);
+    each result's ``conditions``: the values its throw drew. A campaign from before the
+    conditions were recorded says so.
+    """
+    cond = summary.get("conditions")
+    if not isinstance(cond, dict):
+        return "Not recorded (a campaign from before conditions were recorded)."
+    drawn: dict[str, list[float]] = {}
+    for r in results:
+        for k, v in (r.get("conditions") or {}).items():
+            drawn.setdefault(k, []).append(float(v))
+    where = f"`{cond['file']}`" if cond.get("file") else "none (the standard campaign)"
+    rows = [f"Conditions file: {where}.", "",
+            "| field | set to | drawn over the throws (min .. max) |", "| --- | --- | --- |"]
+    for k, v in (cond.get("values") or {}).items():
+        got = drawn.get(k)
+        span = "n/a" if not got else f"{min(got):.4g} .. {max(got):.4g}"
+        shown = "the simulator's config" if v is None else json.dumps(v)
+        rows.append(f"| `{k}` | {shown} | {span} |")
+    return "\n".join(rows)
+
+
 def throws_table(results: list[dict[str, Any]], limit: int = 50) -> str:
     """One row per throw (at most ``limit``), markdown."""
     rows = ["| throw | seed | outcome | miss [cm] | catch-point err [mm] | catch-time err [ms] "
@@ -366,6 +391,11 @@ def throws_table(results: list[dict[str, Any]], limit: int = 50) -> str:
     if len(results) > limit:
         rows.append(f"\n({len(results) - limit} more in results.jsonl)")
     return "\n".join(rows)
+
+
+def _count(summary: dict[str, Any], key: str) -> str:
+    v = summary.get(key)
+    return "not recorded" if v is None else str(v)
 
 
 def _save(fig: Figure, path: Path) -> str:
@@ -391,6 +421,10 @@ def write_report(out_dir: Path) -> Path:
           "Paper: 80% interception and 50% catch over 50 throws (the hand's closing time "
           "limits catching).", "", "## Medians", "", medians_table(summary), "",
           f"Joint-limit violations: {summary.get('joint_limit_violations', 0)}.", "",
+          "Early closes (the hand commanded closed before the ball had left the pitcher's "
+          f"glove): {_count(summary, 'early_closes')} of {summary['throws']} throws; frames "
+          f"never delivered: {_count(summary, 'frames_dropped')}.", "",
+          "## Conditions", "", conditions_table(summary, results), "",
           "## Outcome map", "",
           f"![outcomes]({_save(fig_outcomes(results), figs / 'outcomes.png')})", ""]
     best = _pick_trace(traces)

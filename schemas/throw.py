@@ -33,6 +33,27 @@ class ThrowRequest(Message):
         return self
 
 
+class ThrowConditions(FrozenModel):
+    """The conditions one throw ran under, as sampled from its seed (the simulator's record).
+
+    The throw's own values (``distance_m``, ``flight_time_s``, ``arrival_y_m``,
+    ``arrival_z_m``, ``release_height_m``) and the scene's (``light_scale``, ``blur_px``,
+    ``pixel_noise``, ``frame_drop_prob``, ``ball_radius_m``); the ranges they were drawn
+    from are the campaign's conditions file (``sim_service.conditions.Conditions``).
+    """
+
+    distance_m: Annotated[Finite, Field(ge=0.0, le=50.0)]  # [m] release x - camera home x
+    flight_time_s: Annotated[Finite, Field(gt=0.0, le=10.0)]  # [s] release -> goal plane
+    arrival_y_m: Finite  # [m] on the goal plane
+    arrival_z_m: Finite  # [m] on the goal plane
+    release_height_m: Finite  # [m] world z of the release
+    light_scale: Annotated[Finite, Field(gt=0.0, le=100.0)] = 1.0  # [-] scene lights' diffuse
+    blur_px: Annotated[Finite, Field(ge=0.0, le=100.0)] = 0.0  # [px] Gaussian blur sigma
+    pixel_noise: Annotated[Finite, Field(ge=0.0, le=255.0)] = 2.0  # [grey levels] noise sigma
+    frame_drop_prob: Annotated[Finite, Field(ge=0.0, lt=1.0)] = 0.0  # [-] per frame
+    ball_radius_m: Annotated[Finite, Field(gt=0.0, le=1.0)] = 0.06  # [m]
+
+
 class ThrowResult(Message):
     """How a throw ended, judged by the simulator from ground truth."""
 
@@ -51,3 +72,8 @@ class ThrowResult(Message):
     joint_limit_violations: Annotated[int, Field(ge=0)] = 0
     # what went wrong during the throw (a lost service, the servo watchdog), None: nothing
     fault: Annotated[str, Field(max_length=2000)] | None = None
+    # the hand was commanded closed (its fingers started closing) before the ball had left
+    # the pitcher's glove (before the true release time): judged by the simulator
+    early_close: bool = False
+    conditions: ThrowConditions | None = None  # what the throw ran under (None: not recorded)
+    frames_dropped: Annotated[int, Field(ge=0)] = 0  # camera frames never delivered

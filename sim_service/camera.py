@@ -24,6 +24,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import numpy.typing as npt
+from scipy.ndimage import gaussian_filter
 
 from schemas.errors import BallCatchError
 from services.robot.description import CAMERA_FRAME
@@ -71,6 +72,19 @@ def block_mean(img: npt.NDArray[np.uint8], k: int) -> npt.NDArray[np.uint8]:
         for dx in range(k):
             acc += img[dy::k, dx::k]
     return ((2 * acc + k * k) // (2 * k * k)).astype(np.uint8)
+
+
+def blur(img: npt.NDArray[np.uint8], sigma_px: float) -> npt.NDArray[np.uint8]:
+    """The image blurred by an isotropic Gaussian of ``sigma_px`` pixels, rounded to uint8.
+
+    Each colour channel separately, kernel cut at 3 sigma, the window's edge pixels
+    repeated outwards (a window is rendered alone: what lies outside it is not known). A
+    stand-in for motion blur (a ball moving 2 px in an exposure smears about as much as a
+    sigma of 1 px) and defocus alike: the blur does not follow the image motion.
+    """
+    out = gaussian_filter(img.astype(np.float32), sigma=(sigma_px, sigma_px, 0.0),
+                          mode="nearest", truncate=3.0)
+    return np.clip(np.rint(out), 0.0, 255.0).astype(np.uint8)
 
 
 MAX_RENDERERS = 12
@@ -154,14 +168,18 @@ class PalmCamera:
         self.model.cam_intrinsic[i] = (c.fx * PIXEL_PITCH, c.fy * PIXEL_PITCH, px, py)
 
     def render(
-        self, roi: Roi | None = None, rng: np.random.Generator | None = None
+        self, roi: Roi | None = None, rng: np.random.Generator | None = None,
+        blur_px: float = 0.0, noise_sigma: float | None = None,
     ) -> npt.NDArray[np.uint8]:
         """Render the full frame or a window of it.
 
         Args:
             roi: (x0, y0, w, h) window in full-frame pixels, or None for the full frame. It must
                 lie inside the frame (see :func:`clamp_roi`).
-            rng: when given and ``pixel_noise_sigma`` > 0, Gaussian sensor noise is added.
+            rng: when given and the noise sigma > 0, Gaussian sensor noise is added.
+            blur_px: sigma [px] of a Gaussian blur of the window (after the supersampling,
+                before the noise; a stand-in for motion blur: :func:`blur`); 0: none.
+            noise_sigma: the noise's sigma [grey levels]; None: ``pixel_noise_sigma``.
 
         Returns:
             (h, w, 3) uint8 RGB image, row 0 at the top (v down), column 0 at the left (u right).
@@ -181,7 +199,9 @@ class PalmCamera:
         img = r.render()
         if k > 1:  # each pixel integrates the light over its area, as a sensor's does
             img = block_mean(img, k)
-        sigma = self.cfg.pixel_noise_sigma
+        if blur_px > 0.0:
+            img = blur(img, blur_px)
+        sigma = self.cfg.pixel_noise_sigma if noise_sigma is None else noise_sigma
         if rng is not None and sigma > 0.0:
             noise = rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sigma)
             img = np.clip(img.astype(np.float32) + noise, 0.0, 255.0).astype(np.uint8)

@@ -86,6 +86,11 @@ class SimConfig(FrozenModel):
     glove_turn_dir: Vec3 = (0.0, 0.0, -1.0)  # [-] world direction the hand turns towards
     glove_rgba: Vec4 = (0.1, 0.6, 0.2, 1.0)  # pitcher's glove colour (green)
     pitcher_x: float = Field(7.8, gt=0.0, le=50.0)  # [m] where the pitcher's body stands
+    # [m] the release lies this far in front of (-x) the pitcher's stance, from
+    # pitcher_reach_min to pitcher_reach_max: a release outside that band moves the stance
+    # (and the glove's wind-up start) with it (SimCore.stance_shift)
+    pitcher_reach_min: float = Field(0.4, ge=-2.0, le=5.0)
+    pitcher_reach_max: float = Field(0.9, ge=-2.0, le=5.0)  # [m] see pitcher_reach_min
     distractors: bool = True  # orange-ish distractor objects in the background
     seed: int = Field(0, ge=0)  # seeds lighting, noise and the background layout
     camera: CameraConfig = CameraConfig()
@@ -98,6 +103,13 @@ class SimConfig(FrozenModel):
     def _check_turn_dir(self) -> SimConfig:
         if math.hypot(*self.glove_turn_dir) < 1e-6:
             raise ValueError(f"glove_turn_dir {self.glove_turn_dir} must be a non-zero vector")
+        return self
+
+    @model_validator(mode="after")
+    def _check_reach(self) -> SimConfig:
+        if self.pitcher_reach_min > self.pitcher_reach_max:
+            raise ValueError(f"pitcher_reach_min ({self.pitcher_reach_min}) must not exceed "
+                             f"pitcher_reach_max ({self.pitcher_reach_max})")
         return self
 
     @model_validator(mode="after")

@@ -35,6 +35,7 @@ from sim_service.config import SimConfig
 from sim_service.judge import Judge, ThrowOutcome
 from sim_service.world import (
     BALL_BODY,
+    BALL_GEOM,
     BALL_JOINT,
     FINGER_ACTUATORS,
     GLOVE_BODY,
@@ -251,6 +252,7 @@ class SimCore:
         self._ball_q = int(m.jnt_qposadr[jb])
         self._ball_v = int(m.jnt_dofadr[jb])
         self._ball_body = m.body(BALL_BODY).id
+        self._ball_geom = m.geom(BALL_GEOM).id
         self._glove_mocap = int(m.body_mocapid[m.body(GLOVE_BODY).id])
         self._pitcher_mocap = int(m.body_mocapid[m.body("pitcher").id])
         self._lights = [m.light(f"{LIGHT_PREFIX}{i}").id for i in range(self.cfg.lighting.n_lights)]
@@ -262,6 +264,7 @@ class SimCore:
         self._zeta = self.cfg.servo_damping
         self._camera: PalmCamera | None = None
         self._rng = np.random.default_rng(self.cfg.seed)
+        self._scene_defaults()
         self.judge = Judge(
             palm_side=self.cfg.robot.palm_side, ball_radius=self.cfg.ball.radius,
             hold_time=self.cfg.hold_time,
@@ -309,6 +312,7 @@ class SimCore:
         self._hold_ball()
         self._roi: Roi = self._default_roi()
         self._next_frame = 0
+        self.frames_dropped = 0
         self._new_lighting()
         self.judge.reset(None)
         mujoco.mj_forward(m, d)
@@ -382,15 +386,40 @@ class SimCore:
         self._roi = (0, 0, c.width, c.height) if roi is None else clamp_roi(roi, c.width, c.height)
 
     # ------------------------------------------------------------------ throw
+    def stance_shift(self, release_x: float) -> float:
+        """How far [m] along x the pitcher stands from ``pitcher_x`` for a release at x.
+
+        The release lies ``pitcher_reach_min`` to ``pitcher_reach_max`` in front of the
+        pitcher's stance (the hand's reach, leaning forward or back): a release inside
+        that band is thrown from ``pitcher_x`` (0: the standard campaign's releases all
+        are), one outside moves the stance with it, so that a shorter or longer throw is
+        thrown from nearer or further and the glove's wind-up starts as far from the
+        release as a standard throw's does (not a lunge of a metre towards the robot).
+        """
+        c = self.cfg
+        ahead = c.pitcher_x - release_x  # [m] release in front of the standard stance
+        if ahead > c.pitcher_reach_max:
+            return release_x + c.pitcher_reach_max - c.pitcher_x
+        if ahead < c.pitcher_reach_min:
+            return release_x + c.pitcher_reach_min - c.pitcher_x
+        return 0.0
+
     def start_throw(self, spec: ThrowSpec) -> None:
         """The pitcher winds up for ``spec.windup_s`` and releases at the spec's state.
 
-        The world's drag constant (``cfg.ball.drag_k``) is the one the ball feels.
+        The world's drag constant (``cfg.ball.drag_k``) is the one the ball feels. The
+        wind-up starts from the glove's place moved along x by :meth:`stance_shift`; the
+        scene of ``spec.conditions`` (light, blur, noise, frame drops, ball radius) holds
+        for the whole throw (none: the config's).
         """
         t0 = self.time
         rel_pos = np.array(spec.release_pos, dtype=np.float64)
         rel_vel = np.array(spec.release_vel, dtype=np.float64)
         start = np.array(self.data.mocap_pos[self._glove_mocap])
+        shift = self.stance_shift(float(rel_pos[0]))
+        if shift != 0.0:
+            start[0] += shift
+        self._apply_scene(spec)
         c = self.cfg
         self._glove = GlovePath(start, t0, t0 + float(spec.windup_s), rel_pos, rel_vel,
                                 c.release_accel_time, c.glove_stop_time, c.glove_arc_radius,
@@ -407,6 +436,33 @@ class SimCore:
             self._set_glove(*self._glove.state(t0))
             self._hold_ball()
         mujoco.mj_forward(self.model, self.data)
+
+    def _scene_defaults(self) -> None:
+        """The scene of the config: no light scale, no blur, the camera's noise, no drops."""
+        self.light_scale = 1.0
+        self.blur_px = 0.0
+        self.pixel_noise = self.cfg.camera.pixel_noise_sigma
+        self.frame_drop_prob = 0.0
+        self.ball_radius = self.cfg.ball.radius
+
+    def _apply_scene(self, spec: ThrowSpec) -> None:
+        """Take the scene of a throw's conditions (every value set: none carries over)."""
+        self._scene_defaults()
+        cond = spec.conditions
+        if cond is not None:
+            self.light_scale = cond.light_scale
+            self.blur_px = cond.blur_px
+            self.pixel_noise = cond.pixel_noise
+            self.frame_drop_prob = cond.frame_drop_prob
+            self.ball_radius = cond.ball_radius_m
+        m, g = self.model, self._ball_geom
+        r = self.ball_radius
+        if float(m.geom_size[g][0]) != r:  # collision, broad phase and rendering alike
+            m.geom_size[g][0] = r
+            m.geom_rbound[g] = r
+            m.geom_aabb[g][3:] = r
+        self.judge.ball_radius = r
+        self.judge.hand_depth = self.cfg.robot.finger_length + r
 
     def _set_glove(self, p: NDArrayF, v: NDArrayF) -> None:
         self.data.mocap_pos[self._glove_mocap] = p
@@ -466,6 +522,7 @@ class SimCore:
         self._violation = not brake and bool(np.any(qr < self.q_min) or np.any(qr > self.q_max)
                                              or np.any(np.abs(qdr) > self.qd_max))
         self._hand_close = bool(hand_close)
+        self.judge.hand_command(self.time, self._hand_close)
         r = self.cfg.robot
         self.data.ctrl[self._fing_act] = r.finger_closed if hand_close else r.finger_open
         frames: list[Frame] = []
@@ -552,11 +609,16 @@ class SimCore:
             return
         fps_dt = self.cfg.camera.fps * self.dt
         while math.floor(self._next_frame / fps_dt + 0.5) == self._k:
+            if self.frame_drop_prob > 0.0 and self._rng.random() < self.frame_drop_prob:
+                self.frames_dropped += 1  # never delivered: a gap in the frame numbers
+                self._next_frame += 1
+                continue
             self._sync_kinematics()
             self._update_lights(self.time)
             if self._camera is None:
                 self._camera = PalmCamera(self.model, self.data, self.cfg)
-            img = self._camera.render(self._roi, self._rng)
+            img = self._camera.render(self._roi, self._rng, blur_px=self.blur_px,
+                                      noise_sigma=self.pixel_noise)
             frames.append(Frame(self._next_frame, self.time, self._roi, img))
             self._next_frame += 1
         while math.floor(self._next_frame / fps_dt + 0.5) < self._k:
@@ -603,10 +665,11 @@ class SimCore:
         self._light_t0 = self._rng.uniform(0.0, 100.0)
 
     def light_factors(self, t: float) -> NDArrayF:
-        """Diffuse scale of each varying light at time t, within 1 +- variation."""
+        """Diffuse scale of each varying light at time t (1 +- variation, x light_scale)."""
         s = np.sin(2 * math.pi * self._light_freq * (t + self._light_t0) + self._light_phase)
         var = self.cfg.lighting.variation
-        return np.asarray(1.0 + var * np.sum(self._light_weight * s, axis=1))
+        f = 1.0 + var * np.sum(self._light_weight * s, axis=1)
+        return np.asarray(f * self.light_scale if self.light_scale != 1.0 else f)
 
     def _update_lights(self, t: float) -> None:
         f = self.light_factors(t)

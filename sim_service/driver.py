@@ -242,6 +242,9 @@ class SimDriver:
             n_estimates=self._log.n_estimates,
             joint_limit_violations=self._log.limit_violations,
             fault=self.fault,
+            early_close=bool(oc.early_close),  # type: ignore[attr-defined]
+            conditions=spec.conditions,
+            frames_dropped=self.core.frames_dropped,
         )
 
 

@@ -11,6 +11,9 @@
   plane and the throw is decided once the ball is well past it, on the floor, or too late.
 - The miss distance is the smallest distance from the ball's centre to the palm centre over
   the flight (whatever the outcome).
+- An *early close*: the hand was commanded closed (its fingers started closing) while the
+  ball was still in the pitcher's glove, i.e. at a time before the true release (whatever
+  the outcome: such a throw may still be caught, if the hand opened again in time).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ class ThrowOutcome:
     arrival_pos: tuple[float, float, float]  # [m] world ball centre at arrival
     arrival_offset: tuple[float, float]  # [m] ball centre in palm axes (x, y) at arrival
     decided_at: float  # [s] time of the decision
+    early_close: bool = False  # the hand was commanded closed before the release
 
 
 class Judge:
@@ -85,6 +89,22 @@ class Judge:
         self._intercepted = False
         self._plane_crossing: tuple[float, NDArrayF] | None = None
         self._outcome: ThrowOutcome | None = None
+        self._early_close = False
+
+    @property
+    def early_close(self) -> bool:
+        """Whether the hand was commanded closed before the release (this throw so far)."""
+        return self._early_close
+
+    def hand_command(self, t: float, close: bool) -> None:
+        """The hand's command from time ``t`` on (call when it is applied, each period).
+
+        A close commanded at a time before the release time is an early close: the
+        fingers start closing while the ball is still in the glove (a time within 1 ns of
+        the release is the release: times are sums of physics substeps).
+        """
+        if close and self.release_time is not None and t < self.release_time - 1e-9:
+            self._early_close = True
 
     @property
     def arrived(self) -> bool:
@@ -182,4 +202,5 @@ class Judge:
             arrival_pos=(float(ba[0]), float(ba[1]), float(ba[2])),
             arrival_offset=(float(pa[0]), float(pa[1])),
             decided_at=float(t),
+            early_close=self._early_close,
         )

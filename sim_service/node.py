@@ -14,6 +14,7 @@ import queue
 import sys
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
@@ -29,12 +30,13 @@ from services.log import log_event, setup_logging
 from services.node import ZenohNode
 from services.process import ScaledWallClock, base_parser, install_stop
 from services.zenoh_config import zenoh_args_from
+from sim_service.conditions import ConditionedThrows, load_conditions
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
-from sim_service.throws import ThrowDistribution, ThrowGenerator, ThrowSpec
+from sim_service.throws import ThrowGenerator, ThrowSpec
 
 
-def spec_for(request: ThrowRequest, gen: ThrowGenerator) -> ThrowSpec:
+def spec_for(request: ThrowRequest, gen: ThrowGenerator | ConditionedThrows) -> ThrowSpec:
     """The throw a request asks for: a seeded draw or explicit parameters."""
     if request.seed is not None:
         return gen.sample(request.seed)
@@ -48,7 +50,8 @@ def spec_for(request: ThrowRequest, gen: ThrowGenerator) -> ThrowSpec:
 class SimNode:
     """Zenoh side of the simulator."""
 
-    def __init__(self, node: ZenohNode, driver: SimDriver, gen: ThrowGenerator,
+    def __init__(self, node: ZenohNode, driver: SimDriver,
+                 gen: ThrowGenerator | ConditionedThrows,
                  rounds: tuple[tuple[str, ...], ...],
                  ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S) -> None:
         """Declare the throw queryable and the driver's subscriptions.
@@ -275,12 +278,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ack-timeout", type=float, default=DEFAULT_ACK_TIMEOUT_S, metavar="S",
                    help="lockstep: seconds (wall clock) after which a participant that does "
                    f"not acknowledge is declared lost (default {DEFAULT_ACK_TIMEOUT_S})")
+    p.add_argument("--conditions", type=Path, default=None, metavar="FILE",
+                   help="JSON5 conditions of the throws and the scene, drawn per seed "
+                   "(sim_service.conditions; default: the standard campaign)")
     ns = p.parse_args(argv)
     log = setup_logging("sim", ns.log_level)
     stop = install_stop()
     keys = Keys(ns.robot)
     try:
         cfg = load_config(SimConfig, ns.service_config, ns.set)
+        throws = ConditionedThrows(load_conditions(ns.conditions), cfg)
         rounds = tuple(tuple(n for n in r.split(",") if n) for r in ns.participants.split("|"))
         node = ZenohNode("sim", zenoh_args_from(ns), keys, log, table_sources=True)
     except BallCatchError as exc:
@@ -292,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
                   "outside [0.05, 600] s")
         node.close()
         return 2
-    sim = SimNode(node, driver, ThrowGenerator(ThrowDistribution()), rounds or DEFAULT_ROUNDS,
+    sim = SimNode(node, driver, throws, rounds or DEFAULT_ROUNDS,
                   ack_timeout_s=ns.ack_timeout)
     log_event(log, logging.INFO, "started", clock=ns.clock, time_scale=ns.time_scale)
     node.now = lambda: driver.core.time + driver.t_offset  # for the stamp-skew check

@@ -18,6 +18,7 @@ from scipy.optimize import root
 
 from schemas.base import FrozenModel, Vec3
 from schemas.errors import BallCatchError
+from schemas.throw import ThrowConditions
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -39,6 +40,9 @@ class ThrowSpec(FrozenModel):
     flight_time: float  # [s] release -> goal plane (nominal, with drag)
     drag_k: float  # [1/m]
     windup_s: float  # [s] pitcher's wind-up before release
+    # what the scene is like during this throw (light, blur, noise, frame drops, ball
+    # radius) and the values drawn for it; None: the simulator's config as it is
+    conditions: ThrowConditions | None = None
 
 
 class ThrowDistribution(FrozenModel):
@@ -225,18 +229,28 @@ class ThrowGenerator:
         """Keep the distribution (default: the standard campaign)."""
         self.dist = dist if dist is not None else ThrowDistribution()
 
-    def sample(self, seed: int) -> ThrowSpec:
-        """The throw of ``seed``: uniform release point, flight time and arrival point."""
+    def draw(self, seed: int) -> dict[str, float]:
+        """The values the throw of ``seed`` is drawn with (uniform over each range).
+
+        Keys: ``distance`` (from the camera's home x), ``height``, ``lateral``,
+        ``flight_time``, ``arrival_y``, ``arrival_z``.
+        """
         d = self.dist
         rng = np.random.default_rng(seed)
-        distance = rng.uniform(d.release_distance_min, d.release_distance_max)
-        height = rng.uniform(d.release_height_min, d.release_height_max)
-        lateral = rng.uniform(-d.release_lateral_max, d.release_lateral_max)
-        flight_time = rng.uniform(d.flight_time_min, d.flight_time_max)
-        arrival_y = rng.uniform(d.arrival_y_min, d.arrival_y_max)
-        arrival_z = rng.uniform(d.arrival_z_min, d.arrival_z_max)
-        release = (d.camera_home_x + distance, lateral, height)
-        return self._build(release, flight_time, arrival_y, arrival_z, seed)
+        return {
+            "distance": float(rng.uniform(d.release_distance_min, d.release_distance_max)),
+            "height": float(rng.uniform(d.release_height_min, d.release_height_max)),
+            "lateral": float(rng.uniform(-d.release_lateral_max, d.release_lateral_max)),
+            "flight_time": float(rng.uniform(d.flight_time_min, d.flight_time_max)),
+            "arrival_y": float(rng.uniform(d.arrival_y_min, d.arrival_y_max)),
+            "arrival_z": float(rng.uniform(d.arrival_z_min, d.arrival_z_max)),
+        }
+
+    def sample(self, seed: int) -> ThrowSpec:
+        """The throw of ``seed``: uniform release point, flight time and arrival point."""
+        v = self.draw(seed)
+        release = (self.dist.camera_home_x + v["distance"], v["lateral"], v["height"])
+        return self._build(release, v["flight_time"], v["arrival_y"], v["arrival_z"], seed)
 
     def explicit(
         self,
