@@ -78,6 +78,7 @@ def _up(ns: argparse.Namespace) -> int:
                        sim_set=ns.sim_set, record=ns.record, configs=configs,
                        service_configs=service_configs, conditions=ns.conditions)
     launch = Launch(run_dir)
+    watch: Any = None  # the session that watches the simulator's pace (--clock wall)
     print(f"run folder: {run_dir}")
     try:
         if not ns.no_router:
@@ -95,6 +96,8 @@ def _up(ns: argparse.Namespace) -> int:
                 return 1
         start_services(launch, spec, services)
         print("started: " + ", ".join(services), flush=True)
+        if ns.clock == "wall" and "sim" in services:
+            watch = _watch_sim_clock(ns, endpoint)
         if ns.throws == 0:
             return _wait_forever(launch)
         # across hosts the throw needs every lockstep participant, not only this host's
@@ -104,9 +107,29 @@ def _up(ns: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
+        if watch is not None:
+            watch.close()
         codes = launch.stop()
         bad = {n: c for n, c in codes.items() if c not in (0, None, -15)}
         print("stopped" + (f" (exit codes {bad})" if bad else ""), flush=True)
+
+
+def _watch_sim_clock(ns: argparse.Namespace, endpoint: str) -> Any:
+    """Warn at the console when the simulator falls behind the wall clock.
+
+    :func:`~ballcatch.launcher.watch_sim_clock` on an operator session; returns the session
+    to close (None: no router to watch through).
+    """
+    import zenoh
+
+    from ballcatch.launcher import service_config, watch_sim_clock
+
+    conf = build_config(ZenohArgs(mode="client", connect=(endpoint,),
+                                  config=service_config(ns.secure, ns.role, "operator")))
+    try:
+        return watch_sim_clock(conf, Keys(ns.robot), lambda line: print(line, flush=True))
+    except zenoh.ZError:
+        return None
 
 
 def _service_configs(items: list[str]) -> dict[str, Path]:
@@ -461,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--robot", default="smartsix",
                     help="robot name: every key is bc/<robot>/... (default smartsix)")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="simulator config override, e.g. ball.drag_k=0 (repeatable; fields, "
+                    help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; fields, "
                     "units and ranges: docs/config.md)")
     up.add_argument("--backend", choices=("mujoco", "c4g", "c4g-robot"), default="mujoco",
                     help="robot backend of the bridge: c4g drives the simulated robot over "
@@ -514,7 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--record", type=Path, default=None,
                     help="write a Rerun recording to this .rrd file (default: none)")
     ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="simulator config override, e.g. ball.drag_k=0 (repeatable; fields, "
+                    help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; fields, "
                     "units and ranges: docs/config.md)")
     ca.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
                     help="robot backend of the bridge: mujoco (default), or c4g: over C4G "
@@ -552,10 +575,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
-                                     "c4g", "campaign"),
+                                     "c4g", "campaign", "shutdown"),
                     help="which benchmark (docs/benchmarks.md)")
     be.add_argument("--json", action="store_true", help="one line of JSON")
-    be.add_argument("--n", type=int, default=0, help="samples / throws (0: default)")
+    be.add_argument("--n", type=int, default=0,
+                    help="samples / throws / shutdown: stops per service (0: default)")
     be.add_argument("--seconds", type=float, default=10.0,
                     help="[s] loop and c4g: how long to run (default 10)")
     be.add_argument("--first-seed", type=int, default=0,

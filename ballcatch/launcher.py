@@ -14,9 +14,10 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 SERVICE_MODULES: dict[str, str] = {
     "sim": "sim_service",
@@ -332,3 +333,71 @@ def start_system(run_dir: Path, spec: ServiceSpec, services: Sequence[str],
         launch.stop()
         raise
     return launch
+
+
+class ClockLagWarning:
+    """One console line when the simulator falls behind the (scaled) wall clock.
+
+    In ``--clock wall`` the simulator reports its pace once a second in its health
+    (``rt_factor_permille``: simulated seconds per clock second x1000; ``realtime_resync``:
+    how often it skipped ahead, :meth:`sim_service.node.SimNode.serve_realtime`). A run
+    whose simulator cannot keep up judges throws on a world that jumps; this says so, with
+    a ``--time-scale`` that would fit, at most once every ``every_s`` seconds.
+    """
+
+    def __init__(self, every_s: float = 30.0, keep_up_permille: int = 950,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        """Warn below ``keep_up_permille`` of the clock's pace or at a new resync."""
+        self.every_s = every_s
+        self.keep_up_permille = keep_up_permille
+        self.clock = clock
+        self._last: float | None = None
+        self._resyncs = 0
+
+    def line(self, counters: Mapping[str, int]) -> str | None:
+        """The warning for one health report of the simulator, or None (on pace, or said)."""
+        rt, scale = counters.get("rt_factor_permille"), counters.get("time_scale_permille")
+        if rt is None or scale is None:  # lockstep, or no full second reported yet
+            return None
+        resyncs = counters.get("realtime_resync", 0)
+        behind = rt < self.keep_up_permille or resyncs > self._resyncs
+        self._resyncs = max(self._resyncs, resyncs)
+        now = self.clock()
+        if not behind or (self._last is not None and now - self._last < self.every_s):
+            return None
+        self._last = now
+        pace = max(rt, 1) / 1000.0
+        fit = max(0.01, int(100 * 0.8 * pace * scale / 1000.0) / 100)  # 20 % headroom
+        return (f"warning: the simulator falls behind the wall clock: {pace:.0%} of its pace "
+                f"at --time-scale {scale / 1000:g} (lag {counters.get('lag_max_ms', 0)} ms, "
+                f"{resyncs} skips ahead so far); throws are judged on a world that jumps. "
+                f"Try --time-scale {fit:g} (or lockstep, the default)")
+
+
+def watch_sim_clock(conf: Any, keys: Any, say: Callable[[str], None],
+                    warning: ClockLagWarning | None = None) -> Any:
+    """Subscribe to the simulator's health; ``say`` each :class:`ClockLagWarning` line.
+
+    ``conf`` is the ``zenoh.Config`` of the session to open, ``keys`` the robot's
+    :class:`~schemas.keys.Keys`. Returns the session (close it to stop watching).
+    """
+    import zenoh
+
+    from schemas.errors import BallCatchError
+    from schemas.health import ServiceHealth
+    from services.codec import decode
+
+    warn = warning or ClockLagWarning()
+
+    def on_health(sample: zenoh.Sample) -> None:
+        try:
+            health = decode(ServiceHealth, sample.payload.to_bytes())
+        except BallCatchError:
+            return
+        line = warn.line(health.counters)
+        if line is not None:
+            say(line)
+
+    session = zenoh.open(conf)
+    session.declare_subscriber(keys.health("sim"), on_health)
+    return session

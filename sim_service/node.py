@@ -160,9 +160,9 @@ class SimNode:
         # references travel through the OS scheduler here: tolerate its jitter (50 ms)
         d.servo_watchdog_periods = max(d.servo_watchdog_periods, round(0.05 / period))
         clock = ScaledWallClock(time_scale)
-        d.t_offset = clock.now() - d.core.time
         d.core.render_full()  # build the renderer now: the first frame costs ~0.3 s
         d.core.render_enabled = False
+        d.t_offset = clock.now() - d.core.time  # after it: that build is no lag
         query: zenoh.Query | None = None
         reported = False
         health = _RealtimeHealth(self.node, time_scale)
