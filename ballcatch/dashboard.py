@@ -34,10 +34,11 @@ from schemas.robot import JointState
 from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from schemas.vision import BallMeasurement, PitcherHandState
+from services.ballistics import goal_plane_crossing, positions_at
 from services.handler import Sub
 from services.robot.urdf import build_urdf, matrix_from_rpy, rpy_from_matrix
+from services.world import WorldConfig
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
 JOINT_PLOTS = (("track_m", "track_m_s"), *((f"j{i}_rad", f"j{i}_rad_s") for i in range(1, 7)))
 """Entity names of the joints' position and rate series, with their units."""
 BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=4 << 20,
@@ -196,7 +197,7 @@ class DashboardRecorder:
     """Logs bus messages to a Rerun recording stream."""
 
     def __init__(self, keys: Keys, rec: rr.RecordingStream, image_every: int = 2,
-                 joints_every: int = 5, goal_x: float = 1.0) -> None:
+                 joints_every: int = 5, world: WorldConfig | None = None) -> None:
         """Log the static scene (goal plane) and remember the decimation factors."""
         self.keys = keys
         self.rec = rec
@@ -209,14 +210,12 @@ class DashboardRecorder:
         self._last_stamp = 0.0
         self._run_base = 0.0
         self._throw = 0
-        self.goal_x = goal_x
+        self.world = world if world is not None else WorldConfig()  # truth: the true crossing
+        self.goal_x = self.world.goal.x
         self._truth_n = 0
-        from sim_service.config import SimConfig
-
-        self._drag_k = SimConfig().ball.drag_k  # [1/m] the world's: truth for the dashboard
         self.robot = UrdfRobot(rec)
         self.robot.fingers_open()
-        rec.log("world/goal_plane", rr.Boxes3D(centers=[[goal_x, 0.0, 1.3]],
+        rec.log("world/goal_plane", rr.Boxes3D(centers=[[self.goal_x, 0.0, 1.3]],
                                               half_sizes=[[0.002, 0.5, 0.4]],
                                               colors=[[80, 80, 200]]), static=True)
 
@@ -301,10 +300,8 @@ class DashboardRecorder:
 
     def _log_true_crossing(self, msg: GroundTruth) -> None:
         """Where the true ball will cross the goal plane (drag, from ground truth)."""
-        from sim_service.throws import goal_plane_crossing
-
-        hit = goal_plane_crossing(np.array(msg.ball_pos), np.array(msg.ball_vel), self._drag_k,
-                                  GRAVITY, self.goal_x, t_max=2.0)
+        hit = goal_plane_crossing(np.array(msg.ball_pos), np.array(msg.ball_vel),
+                                  self.world.ball.drag_k, self.world.g, self.goal_x, t_max=2.0)
         if hit is not None:
             self.rec.log("plots/catch/true_y", rr.Scalars(float(hit[1][1])))
             self.rec.log("plots/catch/true_z", rr.Scalars(float(hit[1][2])))
@@ -315,7 +312,7 @@ class DashboardRecorder:
         self._estimates += 1
         p0, v0 = np.array(msg.p0), np.array(msg.v0)
         ts = np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
-        pts = p0 + np.outer(ts, v0) + 0.5 * np.outer(ts * ts, GRAVITY)
+        pts = positions_at(p0, v0, msg.drag_k, np.array(msg.gravity), ts)  # its own model
         hue = (self._estimates * 37) % 255
         self.rec.log("world/estimates", rr.LineStrips3D([pts], colors=[[hue, 80, 255 - hue]],
                                                         radii=[0.004]))

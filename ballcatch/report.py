@@ -33,12 +33,12 @@ from matplotlib.figure import Figure
 from ballcatch.traces import EstimateSample, ThrowTrace, load_traces
 from schemas.errors import BallCatchError
 from schemas.throw import ThrowResult
+from services.ballistics import positions_at
 
 PAPER_INTERCEPTION_RATE = 0.80
 """Interception rate reported by the paper (50 throws, 2 pitchers)."""
 PAPER_CATCH_RATE = 0.50
 """Catch rate reported by the paper (limited by the hand's closing time)."""
-GRAVITY = np.array([0.0, 0.0, -9.81])  # [m/s^2]
 OUTCOME_COLOURS = {"caught": "tab:green", "intercepted": "tab:orange", "missed": "tab:red",
                    "aborted": "tab:gray"}
 METHOD_COLOURS = {"paper": "tab:blue", "best": "tab:purple", "prior": "tab:gray"}
@@ -74,42 +74,11 @@ def read_summary(out_dir: Path) -> dict[str, Any]:
 # trajectories
 
 
-def propagate(p0: npt.ArrayLike, v0: npt.ArrayLike, drag_k: float,
-              ts: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Ball positions at times ``ts`` (relative to the state's time, either sign), RK4.
-
-    Dynamics a = g - k |v| v (quadratic drag, DESIGN.md section 5); ``ts`` must be sorted.
-    Returns (len(ts), 3) positions [m].
-    """
-    out = np.zeros((len(ts), 3))
-    state0 = np.concatenate([np.asarray(p0, float), np.asarray(v0, float)])
-
-    def f(s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        v = s[3:]
-        return np.concatenate([v, GRAVITY - drag_k * np.linalg.norm(v) * v])
-
-    for sign, idx in ((1.0, np.flatnonzero(ts >= 0.0)), (-1.0, np.flatnonzero(ts < 0.0)[::-1])):
-        s, t = state0.copy(), 0.0
-        for i in idx:
-            target = abs(float(ts[i]))
-            n = max(1, int(np.ceil((target - t) / 0.005)))
-            h = (target - t) / n * sign
-            for _ in range(n):
-                k1 = f(s)
-                k2 = f(s + 0.5 * h * k1)
-                k3 = f(s + 0.5 * h * k2)
-                k4 = f(s + h * k3)
-                s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            t = target
-            out[i] = s[:3]
-    return out
-
-
 def estimate_curve(e: EstimateSample, t_start: float, n: int = 60) -> npt.NDArray[np.float64]:
     """The estimated trajectory from ``t_start`` (e.g. release) to its catch time, (n, 3) [m]."""
     t_end = max(e.catch_time, e.t_ref + 0.02)
     ts = np.linspace(min(t_start, e.t_ref), t_end, n) - e.t_ref
-    return propagate(e.p0, e.v0, e.drag_k, ts)
+    return positions_at(np.array(e.p0), np.array(e.v0), e.drag_k, np.array(e.gravity), ts)
 
 
 def flight_truth(trace: ThrowTrace) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:

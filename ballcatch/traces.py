@@ -44,6 +44,7 @@ class EstimateSample(FrozenModel):
     p0: Vec3  # [m] position at t_ref
     v0: Vec3  # [m/s] velocity at t_ref
     drag_k: Annotated[float, Field(ge=0.0)]  # [1/m]
+    gravity: Vec3  # [m/s^2] of the estimate's flight model
     catch_point: Vec3  # [m]
     catch_time: float  # [s]
     residual_rms: Annotated[float, Field(ge=0.0)]  # [-] normalised image units
@@ -119,6 +120,7 @@ def estimate_sample(msg: TrajectoryEstimate) -> EstimateSample:
     """The report's view of one valid estimate."""
     return EstimateSample(stamp=msg.stamp, method=msg.method, n_samples=msg.n_samples,
                           t_ref=msg.t_ref, p0=msg.p0, v0=msg.v0, drag_k=msg.drag_k,
+                          gravity=msg.gravity,
                           catch_point=msg.catch_point, catch_time=msg.catch_time,
                           residual_rms=msg.residual_rms)
 

@@ -8,7 +8,8 @@ Input: a JSON-lines file, one camera frame a line::
 ``t`` [s] the exposure time (strictly increasing), ``camera_position`` [m] the camera origin
 in the world frame, ``camera_rotation`` the rotation from the OpenCV camera frame (x right,
 y down, z along the optical axis) to the world frame, ``pixel`` the ball's centre [px] on the
-undistorted image, or ``null`` for a frame without the ball. Gravity is (0, 0, -9.81): world z
+undistorted image, or ``null`` for a frame without the ball. Gravity is the standard world's
+(``services.world.WorldConfig.gravity``, docs/config.md): world z
 up.
 
 The goal plane's normal is taken facing the incoming ball: if ``--goal-normal`` points away

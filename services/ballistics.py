@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+from scipy.integrate import solve_ivp
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -270,3 +271,149 @@ def ballistic_state(
         return p0 + v0 * tau + 0.5 * g * tau * tau, v0 + g * tau
     x = drag_state_at(np.concatenate((p0, v0)), k, g, tau, h, None if no_spin else w)
     return x[:3], x[3:]
+
+
+# --- the reference propagator (adaptive DOP853, rtol = atol = 1e-12) ------------------------
+# The throw generator's shooting method, the report, the dashboard and the tests' truth use
+# this one: it is exact to ~1e-12 m, where the fixed-step RK4 above is tuned for the fit's speed.
+
+
+def ballistic_accel(v: FloatArray, k: float, g: FloatArray) -> FloatArray:
+    """Acceleration of the ball with quadratic drag: a = g - k |v| v.
+
+    Args:
+        v: velocity [m/s], shape (..., 3).
+        k: drag constant rho Cd A / (2 m) [1/m].
+        g: gravity vector [m/s^2], shape (3,).
+
+    Returns:
+        The acceleration [m/s^2], same shape as ``v``.
+    """
+    speed = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))  # [m/s]
+    return np.asarray(np.asarray(g, dtype=np.float64) - k * speed * v, np.float64)
+
+
+def _rhs(_t: float, y: FloatArray, k: float, g: FloatArray) -> FloatArray:
+    return np.concatenate((y[3:], ballistic_accel(y[3:], k, g)))
+
+
+def propagate(
+    p0: FloatArray, v0: FloatArray, k: float, g: FloatArray, t: float
+) -> tuple[FloatArray, FloatArray]:
+    """Position and velocity after ``t`` seconds (negative: backwards) under drag and gravity.
+
+    Integrated with DOP853 at rtol = atol = 1e-12.
+
+    Args:
+        p0: initial position [m] (3,).
+        v0: initial velocity [m/s] (3,).
+        k: drag constant [1/m].
+        g: gravity [m/s^2] (3,).
+        t: elapsed time [s].
+
+    Returns:
+        (p, v) at time t.
+    """
+    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
+    if t == 0.0:
+        return y0[:3].copy(), y0[3:].copy()
+    g_arr = np.asarray(g, np.float64)
+    sol = solve_ivp(_rhs, (0.0, t), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(k, g_arr))
+    y = sol.y[:, -1]
+    return np.array(y[:3]), np.array(y[3:])
+
+
+def sample_trajectory(
+    p0: FloatArray, v0: FloatArray, k: float, g: FloatArray, times: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Positions and velocities at the sorted, non-negative ``times`` after release.
+
+    Args:
+        p0: initial position [m] (3,).
+        v0: initial velocity [m/s] (3,).
+        k: drag constant [1/m].
+        g: gravity [m/s^2] (3,).
+        times: sample times after release [s], sorted ascending, (n,).
+
+    Returns:
+        (P, V), each (n, 3).
+    """
+    times = np.asarray(times, np.float64)
+    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
+    t_end = float(max(times[-1], 1e-9))
+    sol = solve_ivp(
+        _rhs,
+        (0.0, t_end),
+        y0,
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        args=(k, np.asarray(g, np.float64)),
+        t_eval=times,
+    )
+    return np.array(sol.y[:3].T), np.array(sol.y[3:].T)
+
+
+def goal_plane_crossing(
+    p0: FloatArray,
+    v0: FloatArray,
+    k: float,
+    g: FloatArray,
+    plane_x: float,
+    t_max: float = 5.0,
+) -> tuple[float, FloatArray] | None:
+    """First time and point where the ball's centre crosses x = ``plane_x`` moving towards -x.
+
+    Args:
+        p0: release position [m] (3,).
+        v0: release velocity [m/s] (3,).
+        k: drag constant [1/m].
+        g: gravity [m/s^2] (3,).
+        plane_x: the goal plane's x [m].
+        t_max: longest flight considered [s].
+
+    Returns:
+        (t, p) of the crossing, or None if the ball does not cross within ``t_max``.
+    """
+
+    def event(_t: float, y: FloatArray, _k: float, _g: FloatArray) -> float:
+        return float(y[0] - plane_x)
+
+    event.terminal = True  # type: ignore[attr-defined]
+    event.direction = -1.0  # type: ignore[attr-defined]
+    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
+    sol = solve_ivp(
+        _rhs,
+        (0.0, t_max),
+        y0,
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        args=(k, np.asarray(g, np.float64)),
+        events=event,
+    )
+    if len(sol.t_events[0]) == 0:
+        return None
+    return float(sol.t_events[0][0]), np.array(sol.y_events[0][0][:3])
+
+
+def positions_at(p0: FloatArray, v0: FloatArray, k: float, g: FloatArray,
+                 ts: npt.ArrayLike) -> FloatArray:
+    """Positions [m] (n, 3) at the times ``ts`` [s] (any order, either sign) after (p0, v0).
+
+    The flight a = g - k |v| v by the reference propagator, forwards and backwards from 0.
+    """
+    ts = np.asarray(ts, np.float64)
+    out = np.zeros((ts.size, 3))
+    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
+    for side in (ts >= 0.0, ts < 0.0):
+        idx = np.flatnonzero(side)
+        if idx.size == 0:
+            continue
+        order = idx[np.argsort(np.abs(ts[idx]))]
+        t_eval = ts[order]
+        t_end = float(t_eval[-1]) if t_eval[-1] != 0.0 else 1e-9
+        sol = solve_ivp(_rhs, (0.0, t_end), y0, method="DOP853", rtol=1e-12, atol=1e-12,
+                        args=(k, np.asarray(g, np.float64)), t_eval=t_eval)
+        out[order] = sol.y[:3].T
+    return out

@@ -43,6 +43,7 @@ from pydantic.config import JsonDict
 from schemas.base import Finite, FrozenModel
 from schemas.throw import ThrowConditions
 from services.config_io import load_config
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.throws import ThrowDistribution, ThrowGenerator, ThrowSpec
 
@@ -90,7 +91,7 @@ class Conditions(FrozenModel):
     pixel_noise: Range | None = Field(None, json_schema_extra=_limits(0.0, 100.0))
     # [-] probability that a frame is never delivered (a gap in the frame numbers)
     frame_drop_prob: Range = Field(0.0, json_schema_extra=_limits(0.0, 0.9))
-    # [m] the ball's radius (mass and drag unchanged); None: ball.radius (0.06)
+    # [m] the ball's radius (mass and drag unchanged); None: the world's ball.radius_m
     ball_radius_m: Range | None = Field(None, json_schema_extra=_limits(0.02, 0.2))
 
     @field_validator("*")
@@ -147,11 +148,12 @@ class ConditionedThrows:
     """Draws throws and their scene from :class:`Conditions`, deterministically per seed."""
 
     def __init__(self, conditions: Conditions | None = None,
-                 sim: SimConfig | None = None) -> None:
-        """Keep the conditions (default: standard) and the simulator config (its defaults)."""
+                 sim: SimConfig | None = None, world: WorldConfig | None = None) -> None:
+        """Keep the conditions (default: standard), the simulator config and the world."""
         self.conditions = conditions if conditions is not None else Conditions()
         self.sim = sim if sim is not None else SimConfig()
-        self.gen = ThrowGenerator(self.conditions.distribution())
+        self.world = world if world is not None else WorldConfig()
+        self.gen = ThrowGenerator(self.conditions.distribution(), self.world)
 
     def scene(self, seed: int | None) -> dict[str, float]:
         """The scene's values for ``seed`` (None: the middle of each range)."""
@@ -161,7 +163,8 @@ class ConditionedThrows:
             "pixel_noise": self.sim.camera.pixel_noise_sigma if c.pixel_noise is None
             else c.pixel_noise,
             "frame_drop_prob": c.frame_drop_prob,
-            "ball_radius_m": self.sim.ball.radius if c.ball_radius_m is None else c.ball_radius_m,
+            "ball_radius_m": self.world.ball.radius_m if c.ball_radius_m is None
+            else c.ball_radius_m,
         }
         rng = None if seed is None else np.random.default_rng([seed, SCENE_STREAM])
         out = {}

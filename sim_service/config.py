@@ -35,11 +35,8 @@ class CameraConfig(FrozenModel):
 
 
 class BallConfig(FrozenModel):
-    """The thrown ball."""
+    """The thrown ball's look and contact (its radius, mass and drag are the world's)."""
 
-    radius: float = Field(0.06, gt=0.0, le=0.5)  # [m]
-    mass: float = Field(0.15, gt=0.0, le=10.0)  # [kg]
-    drag_k: float = Field(0.0213, ge=0.0, le=1.0)  # [1/m] a = g - k |v| v
     rgba: Vec4 = (1.0, 0.45, 0.0, 1.0)  # ball colour (orange)
     friction: float = Field(1.2, ge=0.0, le=5.0)  # [-] sliding friction with palm and fingers
     contact_timeconst: float = Field(0.01, gt=0.0, le=0.1)  # [s] soft padded contact
@@ -73,7 +70,6 @@ class SimConfig(FrozenModel):
 
     timestep: float = Field(0.0005, gt=0.0, le=0.01)  # [s] physics substep
     control_period: float = Field(0.002, gt=0.0, le=0.1)  # [s] one SimCore.step
-    gravity: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world
     servo_bandwidth_hz: float = Field(25.0, gt=0.0, le=500.0)  # [Hz] joint servo natural freq.
     servo_damping: float = Field(1.0, gt=0.0, le=5.0)  # [-] servo damping ratio (1: critical)
     hold_time: float = Field(0.5, gt=0.0, le=10.0)  # [s] caught = still held this long after

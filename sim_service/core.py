@@ -30,6 +30,7 @@ import numpy.typing as npt
 from schemas.errors import SafetyError
 from services.robot.description import FINGER_NAMES, JOINT_NAMES, limits
 from services.robot.mjcf import CV_TO_MJ_CAMERA
+from services.world import WorldConfig
 from sim_service.camera import PalmCamera, Roi, clamp_roi
 from sim_service.config import SimConfig
 from sim_service.judge import Judge, ThrowOutcome
@@ -232,16 +233,20 @@ def _poly_acc(c: NDArrayF, s: float) -> NDArrayF:
 class SimCore:
     """The simulated world, stepped one control period at a time."""
 
-    def __init__(self, cfg: SimConfig | None = None, render: bool = True) -> None:
+    def __init__(self, cfg: SimConfig | None = None, render: bool = True,
+                 world: WorldConfig | None = None) -> None:
         """Build the MuJoCo model.
 
         Args:
             cfg: simulation config (defaults if None).
             render: produce camera frames in :meth:`step` (False for fast physics-only runs).
+            world: gravity, the ball (radius, mass, drag) and the goal plane (the standard
+                world if None): the truth the ball obeys.
         """
         self.cfg = cfg or SimConfig()
+        self.world = world or WorldConfig()
         self.render_enabled = render
-        self.model = mujoco.MjModel.from_xml_string(build_world_mjcf(self.cfg))
+        self.model = mujoco.MjModel.from_xml_string(build_world_mjcf(self.cfg, self.world))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._arm_qadr = np.array([m.jnt_qposadr[m.joint(n).id] for n in JOINT_NAMES])
@@ -266,9 +271,10 @@ class SimCore:
         self._rng = np.random.default_rng(self.cfg.seed)
         self._scene_defaults()
         self.judge = Judge(
-            palm_side=self.cfg.robot.palm_side, ball_radius=self.cfg.ball.radius,
+            palm_side=self.cfg.robot.palm_side, ball_radius=self.world.ball.radius_m,
             hold_time=self.cfg.hold_time,
-            hand_depth=self.cfg.robot.finger_length + self.cfg.ball.radius,
+            hand_depth=self.cfg.robot.finger_length + self.world.ball.radius_m,
+            goal_plane_x=self.world.goal.x,
         )
         self.reset()
 
@@ -407,7 +413,7 @@ class SimCore:
     def start_throw(self, spec: ThrowSpec) -> None:
         """The pitcher winds up for ``spec.windup_s`` and releases at the spec's state.
 
-        The world's drag constant (``cfg.ball.drag_k``) is the one the ball feels. The
+        The world's drag constant (``world.ball.drag_k``) is the one the ball feels. The
         wind-up starts from the glove's place moved along x by :meth:`stance_shift`; the
         scene of ``spec.conditions`` (light, blur, noise, frame drops, ball radius) holds
         for the whole throw (none: the config's).
@@ -443,7 +449,7 @@ class SimCore:
         self.blur_px = 0.0
         self.pixel_noise = self.cfg.camera.pixel_noise_sigma
         self.frame_drop_prob = 0.0
-        self.ball_radius = self.cfg.ball.radius
+        self.ball_radius = self.world.ball.radius_m
 
     def _apply_scene(self, spec: ThrowSpec) -> None:
         """Take the scene of a throw's conditions (every value set: none carries over)."""
@@ -482,7 +488,7 @@ class SimCore:
             return
         s = t - g.release_time  # [s] 0 <= s < dt
         v = g.release_vel
-        a = np.array(self.cfg.gravity) - self.cfg.ball.drag_k * np.linalg.norm(v) * v
+        a = self.world.g - self.world.ball.drag_k * np.linalg.norm(v) * v
         d = self.data
         d.qpos[self._ball_q:self._ball_q + 3] = g.release_pos + v * s + 0.5 * a * s * s
         d.qpos[self._ball_q + 3:self._ball_q + 7] = (1.0, 0.0, 0.0, 0.0)
@@ -578,7 +584,7 @@ class SimCore:
         self._write_arm()
         if self._released:
             v = d.qvel[self._ball_v:self._ball_v + 3]
-            f = -self.cfg.ball.mass * self.cfg.ball.drag_k * np.linalg.norm(v) * v
+            f = -self.world.ball.mass_kg * self.world.ball.drag_k * np.linalg.norm(v) * v
             d.xfrc_applied[self._ball_body, :3] = f
         else:
             d.xfrc_applied[self._ball_body, :3] = 0.0

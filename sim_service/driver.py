@@ -24,6 +24,7 @@ from schemas.robot import HandCommand, HandState, JointCommand, JointState
 from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from services.handler import Emitter, Sub
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.core import SimCore
 from sim_service.throws import ThrowSpec
@@ -44,6 +45,7 @@ class SimDriver:
 
     cfg: SimConfig
     keys: Keys
+    world: WorldConfig = field(default_factory=WorldConfig)  # the truth the ball obeys
     core: SimCore = field(init=False)
     step: int = 0
     episode: int = 0
@@ -63,7 +65,7 @@ class SimDriver:
 
     def __post_init__(self) -> None:
         """Build the world."""
-        self.core = SimCore(self.cfg)
+        self.core = SimCore(self.cfg, world=self.world)
         self._q_ref: np.ndarray | None = None
         self._qd_ref = np.zeros(7)
         self._hand_close = False

@@ -1,4 +1,4 @@
-"""Throws: the ballistic model with quadratic drag, the shooting solver and the throw generator.
+"""Throws: the shooting solver and the throw generator (the flight model: services.ballistics).
 
 A throw is fixed by its release point, the point where it crosses the goal plane and the flight
 time to that plane. The release velocity that makes the ball (with drag, a = g - k |v| v) reach
@@ -13,17 +13,15 @@ from typing import Annotated
 import numpy as np
 import numpy.typing as npt
 from pydantic import Field, model_validator
-from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from schemas.base import FrozenModel, Vec3
 from schemas.errors import BallCatchError
 from schemas.throw import ThrowConditions
+from services.ballistics import propagate
+from services.world import WorldConfig
 
 FloatArray = npt.NDArray[np.float64]
-
-GRAVITY: Vec3 = (0.0, 0.0, -9.81)  # [m/s^2] world z up
-DRAG_K = 0.0213  # [1/m] rho Cd A / (2 m) for the 6 cm, 150 g ball (DESIGN.md section 5)
 
 
 class ThrowError(BallCatchError):
@@ -50,7 +48,7 @@ class ThrowDistribution(FrozenModel):
 
     The release x is ``camera_home_x`` plus the release distance; the release lateral offset is
     relative to the camera's home y (= 0); arrival points are uniform over a window of the goal
-    plane x = ``goal_plane_x``.
+    plane (the world's, ``WorldConfig.goal``: x = const, normal +x).
     """
 
     camera_home_x: float = 0.90  # [m] x of the camera at the home pose
@@ -65,10 +63,7 @@ class ThrowDistribution(FrozenModel):
     arrival_y_max: Annotated[float, Field(ge=-5.0, le=5.0)] = 0.5  # [m]
     arrival_z_min: Annotated[float, Field(ge=0.0, le=5.0)] = 0.9  # [m]
     arrival_z_max: Annotated[float, Field(ge=0.0, le=5.0)] = 1.7  # [m]
-    goal_plane_x: float = 1.0  # [m] goal plane x = const, normal +x
-    drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = DRAG_K  # [1/m] quadratic drag constant
     windup_s: Annotated[float, Field(ge=0.0, le=5.0)] = 0.4  # [s] pitcher's wind-up
-    gravity: Vec3 = GRAVITY  # [m/s^2]
 
     @model_validator(mode="after")
     def _ranges(self) -> ThrowDistribution:
@@ -81,85 +76,7 @@ class ThrowDistribution(FrozenModel):
         ):
             if getattr(self, lo) > getattr(self, hi):
                 raise ValueError(f"{lo} must not exceed {hi}")
-        if self.camera_home_x + self.release_distance_min <= self.goal_plane_x:
-            raise ValueError("release_distance_min puts the release behind the goal plane")
         return self
-
-
-def ballistic_accel(v: FloatArray, k: float, g: FloatArray) -> FloatArray:
-    """Acceleration of the ball with quadratic drag: a = g - k |v| v.
-
-    Args:
-        v: velocity [m/s], shape (..., 3).
-        k: drag constant rho Cd A / (2 m) [1/m].
-        g: gravity vector [m/s^2], shape (3,).
-
-    Returns:
-        The acceleration [m/s^2], same shape as ``v``.
-    """
-    speed = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))  # [m/s]
-    return np.asarray(np.asarray(g, dtype=np.float64) - k * speed * v, np.float64)
-
-
-def _rhs(_t: float, y: FloatArray, k: float, g: FloatArray) -> FloatArray:
-    return np.concatenate((y[3:], ballistic_accel(y[3:], k, g)))
-
-
-def propagate(
-    p0: FloatArray, v0: FloatArray, k: float, g: FloatArray, t: float
-) -> tuple[FloatArray, FloatArray]:
-    """Position and velocity after ``t`` seconds (negative: backwards) under drag and gravity.
-
-    Integrated with DOP853 at rtol = atol = 1e-12.
-
-    Args:
-        p0: initial position [m] (3,).
-        v0: initial velocity [m/s] (3,).
-        k: drag constant [1/m].
-        g: gravity [m/s^2] (3,).
-        t: elapsed time [s].
-
-    Returns:
-        (p, v) at time t.
-    """
-    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
-    if t == 0.0:
-        return y0[:3].copy(), y0[3:].copy()
-    g_arr = np.asarray(g, np.float64)
-    sol = solve_ivp(_rhs, (0.0, t), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(k, g_arr))
-    y = sol.y[:, -1]
-    return np.array(y[:3]), np.array(y[3:])
-
-
-def sample_trajectory(
-    p0: FloatArray, v0: FloatArray, k: float, g: FloatArray, times: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Positions and velocities at the sorted, non-negative ``times`` after release.
-
-    Args:
-        p0: initial position [m] (3,).
-        v0: initial velocity [m/s] (3,).
-        k: drag constant [1/m].
-        g: gravity [m/s^2] (3,).
-        times: sample times after release [s], sorted ascending, (n,).
-
-    Returns:
-        (P, V), each (n, 3).
-    """
-    times = np.asarray(times, np.float64)
-    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
-    t_end = float(max(times[-1], 1e-9))
-    sol = solve_ivp(
-        _rhs,
-        (0.0, t_end),
-        y0,
-        method="DOP853",
-        rtol=1e-12,
-        atol=1e-12,
-        args=(k, np.asarray(g, np.float64)),
-        t_eval=times,
-    )
-    return np.array(sol.y[:3].T), np.array(sol.y[3:].T)
 
 
 def vacuum_release_velocity(
@@ -225,9 +142,20 @@ standard campaign's are 8-9 m/s): a faster one cannot come from the simulated pi
 class ThrowGenerator:
     """Draws throws from a :class:`ThrowDistribution`, deterministically per seed."""
 
-    def __init__(self, dist: ThrowDistribution | None = None) -> None:
-        """Keep the distribution (default: the standard campaign)."""
+    def __init__(self, dist: ThrowDistribution | None = None,
+                 world: WorldConfig | None = None) -> None:
+        """Keep the distribution (default: the standard campaign) and the world.
+
+        The world gives the goal plane, gravity and the ball's drag (default: the standard).
+
+        Raises:
+            ThrowError: the nearest release lies behind the goal plane.
+        """
         self.dist = dist if dist is not None else ThrowDistribution()
+        self.world = world if world is not None else WorldConfig()
+        self.goal_x = self.world.goal.x
+        if self.dist.camera_home_x + self.dist.release_distance_min <= self.goal_x:
+            raise ThrowError("release_distance_min puts the release behind the goal plane")
 
     def draw(self, seed: int) -> dict[str, float]:
         """The values the throw of ``seed`` is drawn with (uniform over each range).
@@ -274,7 +202,7 @@ class ThrowGenerator:
             release_lateral: release y [m].
             seed: recorded in the spec, not used.
         """
-        release = (self.dist.goal_plane_x + distance, release_lateral, release_height)
+        release = (self.goal_x + distance, release_lateral, release_height)
         spec = self._build(release, flight_time, arrival_y, arrival_z, seed)
         speed = float(np.linalg.norm(spec.release_vel))
         if speed > MAX_RELEASE_SPEED:
@@ -309,59 +237,16 @@ class ThrowGenerator:
         seed: int | None,
     ) -> ThrowSpec:
         d = self.dist
-        arrival = (d.goal_plane_x, float(arrival_y), float(arrival_z))
-        v0 = solve_release_velocity(
-            np.array(release), np.array(arrival), flight_time, d.drag_k, np.array(d.gravity)
-        )
+        k = self.world.ball.drag_k
+        arrival = (self.goal_x, float(arrival_y), float(arrival_z))
+        v0 = solve_release_velocity(np.array(release), np.array(arrival), flight_time, k,
+                                    self.world.g)
         return ThrowSpec(
             seed=seed,
             release_pos=(float(release[0]), float(release[1]), float(release[2])),
             release_vel=(float(v0[0]), float(v0[1]), float(v0[2])),
             arrival_point=arrival,
             flight_time=float(flight_time),
-            drag_k=d.drag_k,
+            drag_k=k,
             windup_s=d.windup_s,
         )
-
-
-def goal_plane_crossing(
-    p0: FloatArray,
-    v0: FloatArray,
-    k: float,
-    g: FloatArray,
-    plane_x: float,
-    t_max: float = 5.0,
-) -> tuple[float, FloatArray] | None:
-    """First time and point where the ball's centre crosses x = ``plane_x`` moving towards -x.
-
-    Args:
-        p0: release position [m] (3,).
-        v0: release velocity [m/s] (3,).
-        k: drag constant [1/m].
-        g: gravity [m/s^2] (3,).
-        plane_x: the goal plane's x [m].
-        t_max: longest flight considered [s].
-
-    Returns:
-        (t, p) of the crossing, or None if the ball does not cross within ``t_max``.
-    """
-
-    def event(_t: float, y: FloatArray, _k: float, _g: FloatArray) -> float:
-        return float(y[0] - plane_x)
-
-    event.terminal = True  # type: ignore[attr-defined]
-    event.direction = -1.0  # type: ignore[attr-defined]
-    y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
-    sol = solve_ivp(
-        _rhs,
-        (0.0, t_max),
-        y0,
-        method="DOP853",
-        rtol=1e-12,
-        atol=1e-12,
-        args=(k, np.asarray(g, np.float64)),
-        events=event,
-    )
-    if len(sol.t_events[0]) == 0:
-        return None
-    return float(sol.t_events[0][0]), np.array(sol.y_events[0][0][:3])

@@ -6,6 +6,7 @@ import numpy as np
 
 from services.robot.description import FINGER_NAMES
 from services.robot.mjcf import robot_mjcf_body
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 
 BALL_BODY = "ball"
@@ -78,10 +79,10 @@ def _background(cfg: SimConfig) -> str:
     return "".join(parts)
 
 
-def _pitcher(cfg: SimConfig) -> str:
+def _pitcher(cfg: SimConfig, world: WorldConfig) -> str:
     """A static pitcher figure (torso, head, legs) and the mocap glove that holds the ball."""
     x = cfg.pitcher_x
-    r = cfg.ball.radius
+    r = world.ball.radius_m
     # A mocap body placed by the core behind the glove's hold point at each throw.
     body = (
         f'    <body name="pitcher" mocap="true" pos="{x} 0.45 0">\n'
@@ -105,14 +106,15 @@ def _pitcher(cfg: SimConfig) -> str:
     return body + glove
 
 
-def _ball(cfg: SimConfig) -> str:
+def _ball(cfg: SimConfig, world: WorldConfig) -> str:
     b = cfg.ball
-    i = 2.0 / 3.0 * b.mass * b.radius**2  # thin-shell sphere
+    mass, radius = world.ball.mass_kg, world.ball.radius_m
+    i = 2.0 / 3.0 * mass * radius**2  # thin-shell sphere
     return (
         f'    <body name="{BALL_BODY}" pos="{cfg.pitcher_x - 0.5} 0.2 1.7">\n'
         f'      <freejoint name="{BALL_JOINT}"/>\n'
-        f'      <inertial pos="0 0 0" mass="{b.mass!r}" diaginertia="{i!r} {i!r} {i!r}"/>\n'
-        f'      <geom name="{BALL_GEOM}" type="sphere" size="{b.radius!r}"'
+        f'      <inertial pos="0 0 0" mass="{mass!r}" diaginertia="{i!r} {i!r} {i!r}"/>\n'
+        f'      <geom name="{BALL_GEOM}" type="sphere" size="{radius!r}"'
         f' rgba="{_f(b.rgba)}" contype="1" conaffinity="1" condim="4" mass="0"'
         f' {_contact_attrs(cfg)}/>\n'
         f"    </body>\n"
@@ -154,17 +156,19 @@ def _actuators(cfg: SimConfig) -> str:
     return "".join(parts)
 
 
-def build_world_mjcf(cfg: SimConfig | None = None) -> str:
+def build_world_mjcf(cfg: SimConfig | None = None, world: WorldConfig | None = None) -> str:
     """Generate the MJCF of the whole world.
 
     Args:
         cfg: simulation configuration (defaults if None).
+        world: gravity and the ball's radius and mass (the standard world if None).
 
     Returns:
         An MJCF document: world, robot (from :mod:`services.robot.mjcf`), ball with free
         joint ``ball_free``, mocap glove ``pitcher_hand``, finger position actuators.
     """
     cfg = cfg or SimConfig()
+    world = world or WorldConfig()
     c = cfg.camera
     k = c.supersample  # the offscreen buffer holds a supersampled full frame
     cam_attrs = (
@@ -182,7 +186,7 @@ def build_world_mjcf(cfg: SimConfig | None = None) -> str:
     half = cfg.robot.track_half_length
     return f"""<mujoco model="ball_catcher">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{cfg.timestep!r}" gravity="{_f(cfg.gravity)}" integrator="implicitfast"
+  <option timestep="{cfg.timestep!r}" gravity="{_f(world.gravity)}" integrator="implicitfast"
           density="0" viscosity="0"/>
   <statistic extent="10" center="3 0 1"/>
   <visual>
@@ -196,6 +200,6 @@ def build_world_mjcf(cfg: SimConfig | None = None) -> str:
           conaffinity="1"/>
     <geom name="track_rail" type="box" pos="{tx} 0 0.03" size="0.12 {half + 0.3} 0.03"
           rgba="0.3 0.3 0.32 1" contype="0" conaffinity="0"/>
-{_lights(cfg)}{_background(cfg)}{_pitcher(cfg)}{robot}{_ball(cfg)}  </worldbody>
+{_lights(cfg)}{_background(cfg)}{_pitcher(cfg, world)}{robot}{_ball(cfg, world)}  </worldbody>
 {_actuators(cfg)}</mujoco>
 """

@@ -28,8 +28,9 @@ from estimator_service.core import EstimateResult, TrajectoryEstimator
 from estimator_service.paper import fit_paper
 from estimator_service.ray_fit import linear_ray_fit
 from estimator_service.rays import Observation
+from services.ballistics import sample_trajectory
 from services.world import WorldConfig
-from sim_service.throws import ThrowGenerator, ThrowSpec, sample_trajectory
+from sim_service.throws import ThrowGenerator, ThrowSpec
 
 FloatArray = npt.NDArray[np.float64]
 

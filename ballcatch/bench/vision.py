@@ -24,6 +24,7 @@ import numpy as np
 
 from ballcatch.bench.vision_core import LabelledFrame
 from ballcatch.bench.vision_core import bench_vision as bench_frames
+from services.world import WorldConfig
 
 
 def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000) -> list[LabelledFrame]:
@@ -49,10 +50,10 @@ def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000) -> list[Labe
         v = float(rng.uniform(-10.0, cam.height + 10.0))
         p_c = np.array([(u - cam.cx) / cam.fx * depth, (v - cam.cy) / cam.fy * depth, depth])
         core.place_ball(c_w + r_wc @ p_c)
-        r_px = cam.fx * cfg.ball.radius / depth
+        r_px = cam.fx * WorldConfig().ball.radius_m / depth
         inside = r_px + 1 <= u <= cam.width - 1 - r_px and r_px + 1 <= v <= cam.height - 1 - r_px
         p_w = c_w + r_wc @ p_c
-        if not inside or not fully_visible(core, c_w, r_wc, p_w, cfg.ball.radius):
+        if not inside or not fully_visible(core, c_w, r_wc, p_w, WorldConfig().ball.radius_m):
             continue  # partly in view or hidden behind the scene: neither hit nor false alarm
         img = core.render_window(None, light)
         out.append(LabelledFrame(img, (u, v), r_px))

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from ballcatch.campaign import main_campaign, result_record, summarise
-from ballcatch.report import ProgressBar, ReportError, propagate, write_report
+from ballcatch.report import ProgressBar, ReportError, write_report
 from ballcatch.traces import TraceRecorder, load_traces
 from schemas.estimate import TrajectoryEstimate
 from schemas.keys import Keys
@@ -131,21 +131,6 @@ def test_report_needs_a_campaign_folder(tmp_path: Path) -> None:
     """A folder without results raises ReportError naming the missing file."""
     with pytest.raises(ReportError, match=r"summary\.json"):
         write_report(tmp_path)
-
-
-def test_propagate_without_drag_is_a_parabola() -> None:
-    """With k = 0 the propagation is p0 + v0 t + g t^2 / 2, forwards and backwards."""
-    p0, v0 = np.array([4.0, 0.1, 2.0]), np.array([-7.0, 0.3, 1.0])
-    ts = np.array([-0.3, -0.1, 0.0, 0.2, 0.5])
-    want = p0 + np.outer(ts, v0) + 0.5 * np.outer(ts * ts, G)
-    np.testing.assert_allclose(propagate(p0, v0, 0.0, ts), want, atol=1e-9)
-
-
-def test_propagate_with_drag_slows_the_ball() -> None:
-    """Quadratic drag shortens the distance covered in the same time."""
-    p0, v0 = np.zeros(3), np.array([-8.0, 0.0, 3.0])
-    ts = np.array([0.8])
-    assert propagate(p0, v0, 0.0213, ts)[0, 0] > propagate(p0, v0, 0.0, ts)[0, 0]
 
 
 def test_progress_bar_counts_outcomes() -> None:

@@ -15,8 +15,8 @@ from estimator_service.ray_fit import (
     vacuum_positions,
 )
 from estimator_service.rays import RayBuffer
+from services.ballistics import propagate
 from services.world import Ball, WorldConfig
-from sim_service.throws import propagate
 from tests.estimator.synth import G, observe, parabola
 
 P0, V0 = np.array([7.0, 0.2, 1.8]), np.array([-8.0, -0.3, 3.5])

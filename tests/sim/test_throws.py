@@ -6,21 +6,20 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from services.ballistics import ballistic_accel, goal_plane_crossing, propagate
+from services.world import WorldConfig
 from sim_service.throws import (
-    DRAG_K,
-    GRAVITY,
     ThrowDistribution,
     ThrowError,
     ThrowGenerator,
     ThrowSpec,
-    ballistic_accel,
-    goal_plane_crossing,
-    propagate,
     solve_release_velocity,
     vacuum_release_velocity,
 )
 
-G = np.array(GRAVITY)
+WORLD = WorldConfig()
+G = WORLD.g
+DRAG_K = WORLD.ball.drag_k
 
 
 def _crossing(spec: ThrowSpec) -> tuple[float, np.ndarray]:
