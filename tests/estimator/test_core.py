@@ -17,8 +17,9 @@ from estimator_service.core import (
     vacuum_crossing,
 )
 from estimator_service.rays import Observation
+from services.ballistics import goal_plane_crossing, propagate
 from services.world import WorldConfig
-from sim_service.throws import ThrowGenerator, goal_plane_crossing, propagate
+from sim_service.throws import ThrowGenerator
 from tests.estimator.synth import G, observe, parabola
 
 PLANE, NORMAL = np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
