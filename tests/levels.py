@@ -38,8 +38,11 @@ def module_name(path: Path) -> str:
 def imports_of(path: Path) -> frozenset[str]:
     """Absolute names imported by the file (``from a import b`` gives ``a`` and ``a.b``)."""
     tree = ast.parse(path.read_text(), str(path))
-    pkg = module_name(path).rsplit(".", 1)[0] if path.name != "__init__.py" \
-        else module_name(path)
+    try:
+        me = module_name(path)
+    except ValueError:  # a file outside the project (a probe of the layer test)
+        me = ""
+    pkg = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
     out: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
