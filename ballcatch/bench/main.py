@@ -188,6 +188,10 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         from ballcatch.bench.rt import bench_c4g
 
         return bench_c4g(ns.seconds)
+    if what == "shutdown":
+        from ballcatch.bench.shutdown import bench_shutdown
+
+        return bench_shutdown(n or 3)
     if what == "campaign":
         from ballcatch.bench.campaign import bench_campaign
         from ballcatch.campaign import default_workers
