@@ -14,69 +14,100 @@ import statistics
 import sys
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ThrowResult
+from services.world import WorldConfig, load_world
 
 if TYPE_CHECKING:
     from sim_service.conditions import Conditions
 
 
+@dataclass(frozen=True)
+class Overrides:
+    """What a run changes beyond its profile: the world and each service's config.
+
+    The same for every way a campaign runs: in process, in workers, on Ray (it is pickled)
+    and as processes (it becomes the services' ``--world``, ``--service-config`` and ``--set``
+    flags).
+    """
+
+    world_file: Path | None = None  # --world (None: the standard world)
+    world_set: tuple[str, ...] = ()  # --world-set FIELD=VALUE
+    configs: tuple[tuple[str, Path], ...] = ()  # --service-config NAME=FILE
+    sets: tuple[tuple[str, str], ...] = ()  # --set NAME.FIELD=VALUE, as (NAME, FIELD=VALUE)
+
+    def world(self) -> WorldConfig:
+        """The world (raises ConfigError, naming the field, when it is bad)."""
+        return load_world(self.world_file, list(self.world_set))
+
+    def config(self, name: str, profile: str) -> Any:
+        """Service ``name``'s config: the profile's base, its file, its ``--set`` items."""
+        from ballcatch.builders import service_config
+
+        path = dict(self.configs).get(name)
+        return service_config(name, profile, path, [v for n, v in self.sets if n == name])
+
+    def sim_sets(self) -> list[str]:
+        """The ``--set`` items of the simulator."""
+        return [v for n, v in self.sets if n == "sim"]
+
+    def sets_by_service(self) -> dict[str, list[str]]:
+        """The ``--set`` items per service (each service's own ``--set FIELD=VALUE``)."""
+        out: dict[str, list[str]] = {}
+        for n, v in self.sets:
+            out.setdefault(n, []).append(v)
+        return out
+
+
 def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
-                   bridge_cfg: Any = None) -> list[Any]:
+                   bridge_cfg: Any = None, overrides: Overrides | None = None) -> list[Any]:
     """The bridge, vision, estimator and controller handlers of one robot.
 
     ``backend="c4g"``: the bridge drives the robot through a C4G Open server on a free
     loopback UDP port, and a C4G emulator (backed by the simulator) comes first in the
     list, so that in process it sends each step's C4G packet before the bridge waits for
     it. Handlers with a ``close()`` hold sockets: call it when done (:func:`close_handlers`).
-    ``bridge_cfg``: the bridge's :class:`~robot_bridge.config.BridgeConfig` (default one).
+    ``bridge_cfg``: the bridge's :class:`~robot_bridge.config.BridgeConfig` (default: the
+    overrides'). Every handler is made by its service's builder (:mod:`ballcatch.builders`)
+    from the same config and world as ``python -m <service>`` would read.
     """
-    from controller_service.config import best_config, paper_config
-    from controller_service.handler import ControllerHandler
-    from estimator_service.config import EstimatorConfig
-    from estimator_service.handler import EstimatorHandler
-    from robot_bridge.config import BridgeConfig
-    from robot_bridge.handler import BridgeHandler
-    from robot_bridge.limits import JointLimits
+    from ballcatch.builders import builder
     from robot_bridge.mujoco_backend import MujocoBackend
     from services.robot.kinematics import RobotKinematics
-    from vision_service.config import VisionConfig
-    from vision_service.handler import VisionHandler
 
+    ov = overrides if overrides is not None else Overrides()
+    world = ov.world()
     kin = RobotKinematics()
-    limits = JointLimits.of(kin)
-    ctrl = paper_config() if profile == "paper" else best_config()
-    est = EstimatorConfig(method="paper" if profile == "paper" else "best")
-    bcfg = bridge_cfg if bridge_cfg is not None else BridgeConfig()
+    bcfg = bridge_cfg if bridge_cfg is not None else ov.config("bridge", profile)
     front: list[Any] = []
     if backend == "mujoco":
         robot: Any = MujocoBackend(keys)
     elif backend == "c4g":
         from robot_bridge.c4g.backend import C4gBackend
-        from robot_bridge.c4g.config import EmulatorConfig
-        from robot_bridge.c4g.emulator import SIM_FOLLOWING_ERROR, EmulatorHandler
         from robot_bridge.c4g.server import C4gServer
 
         server = C4gServer(bcfg.c4g.model_copy(
             update={"host": "127.0.0.1", "port": 0, "late_cycle_ms": None}))
         server.start()
         robot = C4gBackend(server, keys, cycle_timeout_s=bcfg.cycle_timeout_s)
-        ecfg = EmulatorConfig(following_error=SIM_FOLLOWING_ERROR)
-        front.append(EmulatorHandler(ecfg, keys, server.address, bcfg.c4g.track_m_per_rev))
+        front.append(builder("c4g_emulator").build(
+            world, ov.config("c4g_emulator", profile), keys, server.address,
+            bcfg.c4g.track_m_per_rev))
     else:
         from schemas.errors import ConfigError
 
         raise ConfigError(f"backend {backend!r}: expected 'mujoco' or 'c4g'")
     return [
         *front,
-        BridgeHandler(bcfg, keys, limits, kin.home_q, robot),
-        VisionHandler(VisionConfig(), keys),
-        EstimatorHandler(est, keys, kin),
-        ControllerHandler(ctrl, keys, kin),
+        builder("bridge").build(world, bcfg, keys, backend=robot),
+        builder("vision").build(world, ov.config("vision", profile), keys, kin=kin),
+        builder("estimator").build(world, ov.config("estimator", profile), keys, kin=kin),
+        builder("controller").build(world, ov.config("controller", profile), keys, kin=kin),
     ]
 
 
@@ -95,7 +126,8 @@ def in_process_results(seeds: list[int], profile: str, record: Path | None = Non
                        sim_set: list[str] | None = None,
                        taps: list[Tap] | None = None,
                        backend: str = "mujoco",
-                       conditions: Conditions | None = None) -> Iterator[ThrowResult]:
+                       conditions: Conditions | None = None,
+                       overrides: Overrides | None = None) -> Iterator[ThrowResult]:
     """Run the throws of ``seeds`` in one process; yields each result.
 
     ``taps`` are added to the bus's taps: each sees every message ``(key, msg, payload)``.
@@ -104,7 +136,7 @@ def in_process_results(seeds: list[int], profile: str, record: Path | None = Non
     result depends on its seed and its place in the campaign only (:func:`parallel_results`).
     ``conditions``: what the throws and the scene are like (None: the standard campaign).
     """
-    bus = make_bus(profile, sim_set, backend, conditions)
+    bus = make_bus(profile, sim_set, backend, conditions, overrides)
     try:
         yield from _run_in_process(bus, seeds, record, taps)
     finally:
@@ -112,7 +144,7 @@ def in_process_results(seeds: list[int], profile: str, record: Path | None = Non
 
 
 def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "mujoco",
-             conditions: Conditions | None = None) -> Any:
+             conditions: Conditions | None = None, overrides: Overrides | None = None) -> Any:
     """The simulator driver and every service handler on one in-process bus.
 
     The bus's ``throws`` draws each seed's throw and scene from ``conditions`` (None: the
@@ -124,10 +156,14 @@ def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "muj
     from sim_service.config import SimConfig
     from sim_service.driver import SimDriver
 
+    ov = overrides if overrides is not None else Overrides()
+    world = ov.world()
     keys = Keys("smartsix")
-    driver = SimDriver(load_config(SimConfig, None, sim_set or []), keys)
-    bus = InProcessBus(driver, build_handlers(keys, profile, backend))
-    bus.throws = ConditionedThrows(conditions, driver.cfg)  # type: ignore[attr-defined]
+    sim_path = dict(ov.configs).get("sim")
+    driver = SimDriver(load_config(SimConfig, sim_path, [*(sim_set or []), *ov.sim_sets()]),
+                       keys, world)
+    bus = InProcessBus(driver, build_handlers(keys, profile, backend, overrides=ov))
+    bus.throws = ConditionedThrows(conditions, driver.cfg, world)  # type: ignore[attr-defined]
     return bus
 
 
@@ -163,9 +199,10 @@ _WORKER: dict[str, Any] = {}  # the bus of this worker process (parallel_results
 
 
 def worker_init(profile: str, sim_set: list[str] | None, backend: str,
-                conditions: Conditions | None = None) -> None:
+                conditions: Conditions | None = None,
+                overrides: Overrides | None = None) -> None:
     """Build this worker process's simulator and handlers (a process pool's initializer)."""
-    _WORKER["bus"] = make_bus(profile, sim_set, backend, conditions)
+    _WORKER["bus"] = make_bus(profile, sim_set, backend, conditions, overrides)
 
 
 def worker_throw(task: tuple[int, int, bool]) -> tuple[str, str | None]:
@@ -196,7 +233,8 @@ def parallel_results(seeds: list[int], profile: str, workers: int,
                      sim_set: list[str] | None = None, backend: str = "mujoco",
                      trace_out: Path | None = None,
                      trace_throws: int = 0,
-                     conditions: Conditions | None = None) -> Iterator[ThrowResult]:
+                     conditions: Conditions | None = None,
+                     overrides: Overrides | None = None) -> Iterator[ThrowResult]:
     """The throws of ``seeds`` in ``workers`` processes, yielded in campaign order.
 
     Each worker holds its own simulator and handlers (as :func:`in_process_results` does)
@@ -209,7 +247,7 @@ def parallel_results(seeds: list[int], profile: str, workers: int,
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no GL context forked
     tasks = throw_tasks(seeds, trace_throws)
     with ctx.Pool(workers, initializer=worker_init,
-                  initargs=(profile, sim_set, backend, conditions)) as pool:
+                  initargs=(profile, sim_set, backend, conditions, overrides)) as pool:
         for result, trace in pool.imap(worker_throw, tasks, chunksize=1):
             yield keep_trace(result, trace, trace_out)
 
@@ -279,7 +317,8 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
                  backend: str = "mujoco",
                  on_start: Callable[[Any, Any], None] | None = None,
                  workers: int = 1, ray: str | None = None,
-                 conditions: Path | None = None) -> dict[str, Any]:
+                 conditions: Path | None = None,
+                 overrides: Overrides | None = None) -> dict[str, Any]:
     """Run the campaign and write ``results.jsonl`` and ``summary.json``.
 
     In process, the first ``trace_throws`` throws are also traced into ``out/traces/``
@@ -292,11 +331,15 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
     the throws run as Ray actors (:func:`ballcatch.cluster.ray_results`), same results.
     ``conditions``: a conditions file (:mod:`sim_service.conditions`; None: the standard
     campaign); the summary records its content, each result the values its throw drew.
+    ``overrides``: the world and the services' configs (:class:`Overrides`; None: the
+    profile's configs in the standard world).
     """
     from ballcatch.traces import TraceRecorder
     from sim_service.conditions import load_conditions
 
     cond = load_conditions(conditions)  # a bad file fails before anything runs
+    ov = overrides if overrides is not None else Overrides()
+    world = ov.world()  # a bad world fails before anything runs too
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + throws))
     say = progress or (lambda s: print(s, flush=True))
@@ -306,16 +349,16 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
         from ballcatch.cluster import ray_results
 
         source = ray_results(seeds, profile, ray, workers if workers > 1 else None, sim_set,
-                             backend, out, trace_throws, cond)
+                             backend, out, trace_throws, cond, ov)
     elif parallel:
         source = parallel_results(seeds, profile, workers, sim_set, backend, out, trace_throws,
-                                  cond)
+                                  cond, ov)
     elif in_process:
         source = in_process_results(seeds, profile, record, sim_set,
-                                    [tracer] if trace_throws > 0 else None, backend, cond)
+                                    [tracer] if trace_throws > 0 else None, backend, cond, ov)
     else:
         source = multi_process_results(seeds, profile, record, out, sim_set, backend, on_start,
-                                       tracer if trace_throws > 0 else None, conditions)
+                                       tracer if trace_throws > 0 else None, conditions, ov)
     results: list[ThrowResult] = []
     t0 = time.monotonic()
     from ballcatch.throw_client import result_line
@@ -338,6 +381,11 @@ def run_campaign(throws: int, seed: int, out: Path, profile: str, in_process: bo
         summary["backend"] = backend
     summary["conditions"] = {"file": None if conditions is None else str(conditions),
                              "values": cond.model_dump(mode="json")}
+    summary["world"] = {"file": None if ov.world_file is None else str(ov.world_file),
+                        "set": list(ov.world_set), "identity": world.identity()}
+    if ov.configs or ov.sets:
+        summary["service_configs"] = {n: str(p) for n, p in ov.configs}
+        summary["service_sets"] = [f"{n}.{v}" for n, v in ov.sets]
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -347,7 +395,8 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
                           backend: str = "mujoco",
                           on_start: Callable[[Any, Any], None] | None = None,
                           tap: Tap | None = None,
-                          conditions: Path | None = None) -> Iterator[ThrowResult]:
+                          conditions: Path | None = None,
+                          overrides: Overrides | None = None) -> Iterator[ThrowResult]:
     """Start router + services as processes (lockstep) and inject the throws.
 
     ``backend="c4g"`` also starts the C4G emulator and links it to the bridge's C4G Open
@@ -377,10 +426,12 @@ def multi_process_results(seeds: list[int], profile: str, record: Path | None, o
     run_dir.mkdir(parents=True, exist_ok=True)
     services = with_backend(
         [s for s in ROLES["all"] if available(s) and (s != "dashboard" or record)], backend)
+    ov = overrides if overrides is not None else Overrides()
     spec = ServiceSpec(endpoint, backend=backend, profile=profile, sim_set=sim_set or (),
                        record=record,
                        c4g_port=free_udp_port() if backend == "c4g" else None,
-                       conditions=conditions)
+                       conditions=conditions, world=ov.world_file, world_set=ov.world_set,
+                       service_configs=dict(ov.configs), service_sets=ov.sets_by_service())
     launch = start_system(run_dir, spec, services)
     try:
         with zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,)))) as s:
@@ -452,16 +503,18 @@ def main_campaign(ns: Any) -> int:
 
         raise ConfigError("--record writes one Rerun recording from one process: use "
                           "--workers 1 with it")
-    from ballcatch.cli import check_conditions
+    from ballcatch.cli import check_conditions, overrides_from
 
     check_conditions(getattr(ns, "conditions", None))  # named, before anything runs
+    overrides = overrides_from(ns, ns.profile)  # the world and the configs, checked here
     Path(ns.out).mkdir(parents=True, exist_ok=True)  # an unusable --out fails before a throw
     bar = ProgressBar(ns.throws)
     summary = run_campaign(ns.throws, ns.seed, Path(ns.out), ns.profile, ns.in_process,
                            ns.record, progress=bar.line, sim_set=ns.sim_set,
                            trace_throws=getattr(ns, "traces", 3), on_result=bar.update,
                            backend=getattr(ns, "backend", "mujoco"), workers=workers,
-                           ray=ray, conditions=getattr(ns, "conditions", None))
+                           ray=ray, conditions=getattr(ns, "conditions", None),
+                           overrides=overrides)
     bar.close()
     print(json.dumps(summary, indent=2))
     print(success_table(summary))

@@ -51,8 +51,7 @@ def _up(ns: argparse.Namespace) -> int:
 
         ns.secure = local_credentials(Path(ns.run_dir))  # made once, kept for later runs
         print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
-    service_configs = _service_configs(ns.service_config)
-    _check_configs(service_configs, ns.sim_set)  # a bad field fails here, named, not in a log
+    ov = overrides_from(ns, ns.profile)  # a bad field fails here, named, not in a log
     check_conditions(ns.conditions)
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -76,7 +75,9 @@ def _up(ns: argparse.Namespace) -> int:
                        c4g_port=free_udp_port() if ns.backend == "c4g" else None,
                        participants=everyone if ns.role != "all" else (),
                        sim_set=ns.sim_set, record=ns.record, configs=configs,
-                       service_configs=service_configs, conditions=ns.conditions)
+                       service_configs=dict(ov.configs), conditions=ns.conditions,
+                       profile=ns.profile, world=ov.world_file, world_set=ov.world_set,
+                       service_sets=ov.sets_by_service())
     launch = Launch(run_dir)
     watch: Any = None  # the session that watches the simulator's pace (--clock wall)
     print(f"run folder: {run_dir}")
@@ -153,41 +154,62 @@ def _service_configs(items: list[str]) -> dict[str, Path]:
     return out
 
 
-CONFIG_MODELS: dict[str, tuple[str, str]] = {
-    "sim": ("sim_service.config", "SimConfig"),
-    "bridge": ("robot_bridge.config", "BridgeConfig"),
-    "vision": ("vision_service.config", "VisionConfig"),
-    "estimator": ("estimator_service.config", "EstimatorConfig"),
-    "controller": ("controller_service.config", "ControllerConfig"),
-    "c4g_emulator": ("robot_bridge.c4g.config", "EmulatorConfig"),
-}
-"""The config model of each service that reads one (``--service-config NAME=FILE``)."""
+CONFIGURABLE = ("sim", "bridge", "vision", "estimator", "controller", "c4g_emulator")
+"""The services that read a config (``--service-config NAME=FILE``, ``--set NAME.F=V``)."""
 
 
-def _check_configs(files: dict[str, Path], sim_set: list[str]) -> None:
-    """Load every given service config (and ``--sim-set``) here, before anything starts.
+def add_override_flags(p: argparse.ArgumentParser, service_config: bool = True) -> None:
+    """``--world``, ``--world-set``, ``--set NAME.FIELD=VALUE`` (and ``--service-config``)."""
+    from services.world import add_world_flags
+
+    add_world_flags(p)
+    p.add_argument("--set", action="append", default=[], metavar="NAME.FIELD=VALUE",
+                   help="override one field of a service's config, e.g. estimator.drag=off "
+                   f"(NAME: {', '.join(CONFIGURABLE)}; fields: docs/config.md)")
+    if service_config:
+        p.add_argument("--service-config", action="append", default=[], metavar="NAME=FILE",
+                       help="a service's JSON5 config, e.g. bridge=deploy/bridge-c4g.json5")
+
+
+def overrides_from(ns: argparse.Namespace, profile: str) -> Any:
+    """The run's :class:`~ballcatch.campaign.Overrides`, every part loaded once here.
+
+    A bad world, file or field fails here, before anything starts, with the flag named (the
+    services would each fail the same way, but only in their own logs).
 
     Raises:
-        ConfigError: the first bad file or field, named (the services would each fail the
-            same way, but only in their own logs).
+        ConfigError: the first bad flag, named.
     """
-    import importlib
-
+    from ballcatch.builders import split_overrides
+    from ballcatch.campaign import Overrides
     from schemas.errors import ConfigError
     from services.config_io import load_config
+    from sim_service.config import SimConfig
 
-    for name in sorted(set(files) | ({"sim"} if sim_set else set())):
-        if name not in CONFIG_MODELS:
+    files = _service_configs(ns.service_config)
+    sets = split_overrides(list(ns.set), CONFIGURABLE)
+    sim_set = list(getattr(ns, "sim_set", []) or [])
+    ov = Overrides(world_file=ns.world, world_set=tuple(ns.world_set),
+                   configs=tuple(sorted(files.items())),
+                   sets=tuple((n, v) for n in sorted(sets) for v in sets[n]))
+    try:
+        ov.world()
+    except ConfigError as exc:
+        raise ConfigError(f"--world/--world-set: {exc}") from exc
+    for name in sorted(set(files) | set(sets) | ({"sim"} if sim_set else set())):
+        if name not in CONFIGURABLE:
             continue
-        module, cls = CONFIG_MODELS[name]
-        model = getattr(importlib.import_module(module), cls)
-        file, sets = files.get(name), sim_set if name == "sim" else []
+        flags = ([f"--service-config {name}={files[name]}"] if name in files else []) + \
+            ([f"--set {name}.*"] if name in sets else []) + \
+            (["--sim-set"] if name == "sim" and sim_set else [])
         try:
-            load_config(model, file, sets)  # the file and the overrides together
+            if name == "sim":
+                load_config(SimConfig, files.get("sim"), [*sim_set, *sets.get("sim", [])])
+            else:
+                ov.config(name, profile)
         except ConfigError as exc:
-            flags = ([f"--service-config {name}={file}"] if file is not None else []) + \
-                (["--sim-set"] if sets else [])
             raise ConfigError(f"{' '.join(flags)}: {exc}") from exc
+    return ov
 
 
 def check_conditions(path: Path | None) -> None:
@@ -484,7 +506,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--robot", default="smartsix",
                     help="robot name: every key is bc/<robot>/... (default smartsix)")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; fields, "
+                    help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; "
+                    "fields, "
                     "units and ranges: docs/config.md)")
     up.add_argument("--backend", choices=("mujoco", "c4g", "c4g-robot"), default="mujoco",
                     help="robot backend of the bridge: c4g drives the simulated robot over "
@@ -492,8 +515,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "c4g-robot drives a real C4G in real time (--clock wall, the C4G's "
                     "address in the bridge's --service-config, deploy/bridge-c4g.json5); "
                     "default mujoco")
-    up.add_argument("--service-config", action="append", default=[], metavar="NAME=FILE",
-                    help="a service's JSON5 config, e.g. bridge=deploy/bridge-c4g.json5")
+    up.add_argument("--profile", choices=("best", "paper"), default="best",
+                    help="best (default): this project's estimator and controller; paper: "
+                    "the paper's method (docs/paper_profile.md)")
+    add_override_flags(up)
     up.add_argument("--conditions", type=Path, default=None, metavar="FILE",
                     help=CONDITIONS_HELP)
     up.set_defaults(func=_up)
@@ -537,7 +562,8 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--record", type=Path, default=None,
                     help="write a Rerun recording to this .rrd file (default: none)")
     ca.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; fields, "
+                    help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; "
+                    "fields, "
                     "units and ranges: docs/config.md)")
     ca.add_argument("--backend", choices=("mujoco", "c4g"), default="mujoco",
                     help="robot backend of the bridge: mujoco (default), or c4g: over C4G "
@@ -551,6 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "'.[cluster]'); --workers actors (default: the cluster's CPUs)")
     ca.add_argument("--conditions", type=Path, default=None, metavar="FILE",
                     help=CONDITIONS_HELP)
+    add_override_flags(ca)
     ca.set_defaults(func=lambda ns: __import__("ballcatch.campaign").campaign.main_campaign(ns))
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "

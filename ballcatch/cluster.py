@@ -30,10 +30,10 @@ class _Runner:
     """One worker on a Ray node: a simulator and the handlers, whole throws."""
 
     def __init__(self, profile: str, sim_set: list[str] | None, backend: str,
-                 conditions: Any = None) -> None:
+                 conditions: Any = None, overrides: Any = None) -> None:
         from ballcatch.campaign import worker_init
 
-        worker_init(profile, sim_set, backend, conditions)
+        worker_init(profile, sim_set, backend, conditions, overrides)
 
     def run(self, task: tuple[int, int, bool]) -> tuple[str, str | None]:
         """One throw ``(index, seed, traced)``: result and trace as JSON."""
@@ -67,7 +67,7 @@ def connect(address: str) -> Any:
 def ray_results(seeds: list[int], profile: str, address: str, actors: int | None = None,
                 sim_set: list[str] | None = None, backend: str = "mujoco",
                 trace_out: Path | None = None, trace_throws: int = 0,
-                conditions: Any = None) -> Iterator[ThrowResult]:
+                conditions: Any = None, overrides: Any = None) -> Iterator[ThrowResult]:
     """The throws of ``seeds`` on ``actors`` Ray actors (default: the cluster's CPUs).
 
     Yields the results in campaign order (as :func:`ballcatch.campaign.parallel_results`).
@@ -81,7 +81,7 @@ def ray_results(seeds: list[int], profile: str, address: str, actors: int | None
 
         n = actors or max(int(ray.cluster_resources().get("CPU", 1)), 1)
         runner = ray.remote(num_cpus=1)(_Runner)
-        pool = ActorPool([runner.remote(profile, sim_set, backend, conditions)
+        pool = ActorPool([runner.remote(profile, sim_set, backend, conditions, overrides)
                           for _ in range(n)])
         tasks = throw_tasks(seeds, trace_throws)
         for result, trace in pool.map(lambda a, t: a.run.remote(t), tasks):

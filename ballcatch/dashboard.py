@@ -372,7 +372,9 @@ def main(argv: list[str] | None = None) -> int:
     stop = install_stop()
     keys = Keys(ns.robot)
     rec = open_recording(ns.save, ns.spawn, ns.serve, log)
-    recorder = DashboardRecorder(keys, rec)
+    from services.world import world_from
+
+    recorder = DashboardRecorder(keys, rec, world=world_from(ns))
     node = ZenohNode("dashboard", zenoh_args_from(ns), keys, log, table_sources=True)
     for s in recorder.subscriptions():
         node.subscribe(s)

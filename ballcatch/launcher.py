@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ballcatch.builders import BUILDERS, lockstep_rounds
+from services.world import world_args
+
 SERVICE_MODULES: dict[str, str] = {
     "sim": "sim_service",
     "bridge": "robot_bridge",
@@ -37,11 +40,6 @@ ROLES: dict[str, tuple[str, ...]] = {
     "sim-host": ("sim",),
 }
 
-LOCKSTEP_ROUNDS = (("c4g_emulator", "bridge", "vision", "estimator"), ("controller",),
-                   ("bridge",))
-"""Participants of each lockstep round; ``c4g_emulator`` runs only with ``--backend c4g``
-(listed before the bridge: in process it sends the step's C4G packet before the bridge
-waits for it)."""
 
 BACKENDS = ("mujoco", "c4g", "c4g-robot")
 """Robot backends of the bridge: the simulator's robot over Zenoh; the C4G Open link to the
@@ -115,7 +113,7 @@ def available(name: str) -> bool:
 
 def rounds_arg(services: list[str]) -> str:
     """The ``--participants`` flag of the simulator for the services that run."""
-    rounds = [",".join(n for n in r if n in services) for r in LOCKSTEP_ROUNDS]
+    rounds = [",".join(n for n in r if n in services) for r in lockstep_rounds()]
     return "|".join(rounds)
 
 
@@ -259,7 +257,10 @@ class ServiceSpec:
     backend: str = "mujoco"
     c4g_port: int | None = None  # the C4G Open UDP port (backend c4g)
     participants: Sequence[str] = ()  # lockstep participants (empty: the services started)
-    profile: str | None = None  # controller profile and estimator method ("best"/"paper")
+    profile: str | None = None  # every service's --profile ("best"/"paper"; None: theirs)
+    world: Path | None = None  # every service's --world file (None: the standard world)
+    world_set: Sequence[str] = ()  # every service's --world-set overrides
+    service_sets: Mapping[str, Sequence[str]] = field(default_factory=dict)  # per-service --set
     sim_set: Sequence[str] = ()  # --set overrides of the simulator
     record: Path | None = None  # the dashboard's --save file
     configs: Mapping[str, Path] = field(default_factory=dict)  # per-service --config (Zenoh)
@@ -284,10 +285,10 @@ class ServiceSpec:
             argv += [f"--set={s}" for s in self.sim_set]
             if self.conditions is not None:
                 argv += ["--conditions", str(self.conditions)]
-        if name == "controller" and self.profile is not None:
+        if name in BUILDERS and self.profile is not None:
             argv += ["--profile", self.profile]
-        if name == "estimator" and self.profile is not None:
-            argv += ["--set", f"method={'paper' if self.profile == 'paper' else 'best'}"]
+        argv += [f"--set={s}" for s in self.service_sets.get(name, ())]
+        argv += world_args(self.world, list(self.world_set))
         if name == "dashboard" and self.record is not None:
             argv += ["--save", str(self.record)]
         return argv + list(self.extra.get(name, ()))

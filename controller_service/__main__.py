@@ -5,31 +5,27 @@ from __future__ import annotations
 import argparse
 import sys
 
-from controller_service.config import best_config, paper_config
-from controller_service.handler import ControllerHandler, run_realtime
+from controller_service import service
+from controller_service.realtime import run_realtime
 from schemas.keys import Keys
-from services.config_io import load_config
+from services.builder import load_service_config
 from services.handler import ServiceHandler
 from services.process import base_parser, service_main
-from services.robot.kinematics import RobotKinematics
+from services.world import world_from
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     """Build the controller for the chosen profile (file and --set override it)."""
-    from controller_service.config import ControllerConfig
-
-    base = paper_config() if ns.profile == "paper" else best_config()
-    cfg = load_config(ControllerConfig, ns.service_config, ns.set,
-                      base=base.model_dump(mode="json"))
-    return ControllerHandler(cfg, keys, RobotKinematics())
+    cfg = load_service_config(service.CONFIG, service.base_config(ns.profile),
+                              ns.service_config, ns.set)
+    return service.build(world_from(ns), cfg, keys)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse flags (plus ``--profile``) and serve."""
-    p = base_parser("controller")
-    p.add_argument("--profile", choices=("paper", "best"), default="best")
+    """Parse flags (plus ``--stats-out``) and serve."""
+    p = base_parser(service.NAME)
     p.add_argument("--stats-out", default=None, help="real time: write loop statistics (JSON)")
-    return service_main("controller", make, argv, parser=p, realtime=run_realtime)
+    return service_main(service.NAME, make, argv, parser=p, realtime=run_realtime)
 
 
 if __name__ == "__main__":

@@ -4,15 +4,11 @@ Inputs (latest of each): joint state, ball measurement, pitcher state, trajector
 Outputs every step: a joint command for the bridge, the hand command when it changes, and
 a (decimated) status for the dashboard. In lockstep the step runs in round 1, after the
 bridge has published the joint state of the same step; in real time it runs on its own
-absolute-deadline loop (:func:`run_realtime`).
+absolute-deadline loop (:func:`controller_service.realtime.run_realtime`).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import logging
-import threading
 import time
 
 import numpy as np
@@ -28,10 +24,7 @@ from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.ballistics import ballistic_state
 from services.handler import Emitter, ServiceHandler, Sub
-from services.lockstep import deliver
-from services.log import log_event
-from services.node import ZenohNode
-from services.rtloop import LoopStats, run_periodic, try_realtime
+from services.rtloop import LoopStats
 from services.world import WorldConfig
 
 
@@ -46,6 +39,7 @@ class EstimateView:
         self.catch_time = msg.catch_time
         self.stable_paper = msg.stable_paper
         self.stable_cov = msg.stable_cov
+        self.free_flight = msg.free_flight
         self._x0 = np.array([*msg.p0, *msg.v0])
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -72,10 +66,12 @@ class ControllerHandler(ServiceHandler):
         self._joint: JointState | None = None
         self._ball: CoreBall | None = None
         self._thrown: bool | None = None
+        self._withdrawn: set[float] = set()  # [s] releases taken back this throw
         self._estimate: EstimateView | None = None
         self._prior: EstimateView | None = None
         self._hand: bool | None = None
         self._phase = ""
+        self.n_withdrawn = 0
         self.stats: LoopStats | None = None
         self.n_estimates = 0
 
@@ -93,6 +89,7 @@ class ControllerHandler(ServiceHandler):
         self._joint = None
         self._ball = None
         self._thrown = None
+        self._withdrawn = set()
         self._estimate = None
         self._prior = None
         self._hand = None
@@ -106,12 +103,33 @@ class ControllerHandler(ServiceHandler):
             if msg.found:
                 self._ball = CoreBall(found=True, X=msg.x_n, Y=msg.y_n, stamp=msg.stamp)
         elif isinstance(msg, PitcherHandState):
-            self._thrown = msg.state == "thrown"
+            self._on_pitcher(msg)
+        elif isinstance(msg, TrajectoryEstimate) and msg.release_withdrawn:
+            self._withdraw(msg.release_time)
         elif isinstance(msg, TrajectoryEstimate) and msg.valid:
             self._estimate = EstimateView(msg)
             self.n_estimates += 1
         elif isinstance(msg, TrajectoryEstimate) and msg.method == "prior":
             self._prior = EstimateView(msg)
+
+    def _on_pitcher(self, msg: PitcherHandState) -> None:
+        """Thrown, held, or held again after thrown (the vision withdrew the release)."""
+        if msg.state == "thrown":
+            if msg.release_time not in self._withdrawn:
+                self._thrown = True
+        elif self._thrown:
+            self._withdraw(msg.withdrawn_release)
+        else:
+            self._thrown = False
+
+    def _withdraw(self, release_time: float | None) -> None:
+        """A release taken back: the core returns to waiting; its estimates are dropped."""
+        if release_time is not None:
+            self._withdrawn.add(release_time)
+        if self._thrown:
+            self.n_withdrawn += 1
+        self._thrown = False
+        self._estimate = None
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """One control step."""
@@ -142,56 +160,3 @@ class ControllerHandler(ServiceHandler):
                      compute_s=time.perf_counter() - t0,
                      detail=f"entered {phase}" if changed else "")
         self._phase = phase
-
-
-def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
-                 ns: argparse.Namespace) -> None:
-    """The real-time 2 ms loop: absolute deadlines, statistics, RT scheduling if allowed.
-
-    The period is 2 ms of the common time base: ``2 ms / time_scale`` on the wall
-    (``--time-scale``, see :mod:`services.process`). The handler is reset when the simulator
-    announces a new episode, as in lockstep.
-    """
-    from services.process import EpisodeWatch, ScaledWallClock
-
-    scale = float(getattr(ns, "time_scale", 1.0))
-    for sub in handler.subscriptions():
-        node.subscribe(sub)
-    episodes = EpisodeWatch(node, handler)
-    node.announce()
-    try_realtime(node.log, cpu=None)
-    clock = ScaledWallClock(scale)
-    stats = LoopStats()
-    if isinstance(handler, ControllerHandler):
-        handler.stats = stats
-
-    def body(cycle: int, deadline_ns: int) -> None:
-        episodes.poll()
-        deliver(node, handler)
-        handler.on_tick(cycle, clock.now(), -1, node.emitter)
-
-    log_event(node.log, logging.INFO, "real-time loop", period_s=0.002, time_scale=scale,
-              wall_period_s=0.002 / scale)
-    run_periodic(0.002 / scale, body, stop.is_set, stats)
-    summary = loop_summary(stats)
-    summary["time_scale"] = scale
-    log_event(node.log, logging.INFO, "loop stopped", **summary)
-    out = getattr(ns, "stats_out", None)
-    if out:
-        with open(out, "w") as f:
-            json.dump(summary, f)
-
-
-def loop_summary(stats: LoopStats) -> dict[str, float]:
-    """Period error and compute time percentiles of a loop run [us]."""
-    late = np.asarray(stats.lateness_ns[100:] or stats.lateness_ns or [0], dtype=float) / 1e3
-    comp = np.asarray(stats.compute_ns[100:] or stats.compute_ns or [0], dtype=float) / 1e3
-    return {
-        "cycles": stats.cycles, "late_cycles": stats.late_cycles, "skipped": stats.skipped,
-        "period_err_us_p50": float(np.percentile(late, 50)),
-        "period_err_us_p99": float(np.percentile(late, 99)),
-        "period_err_us_max": float(np.max(late)),
-        "compute_us_p50": float(np.percentile(comp, 50)),
-        "compute_us_p99": float(np.percentile(comp, 99)),
-        "cycles_over_1ms_late": int(np.sum(late > 1000.0)),
-    }

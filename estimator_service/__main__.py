@@ -5,20 +5,20 @@ from __future__ import annotations
 import argparse
 import sys
 
-from estimator_service.config import EstimatorConfig
-from estimator_service.handler import EstimatorHandler
+from estimator_service import service
 from schemas.keys import Keys
-from services.config_io import load_config
+from services.builder import load_service_config
 from services.handler import ServiceHandler
 from services.process import service_main
-from services.robot.kinematics import RobotKinematics
+from services.world import world_from
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
-    """Build the estimator from its config."""
-    return EstimatorHandler(load_config(EstimatorConfig, ns.service_config, ns.set), keys,
-                            RobotKinematics())
+    """Build the estimator of the world and config the flags name."""
+    cfg = load_service_config(service.CONFIG, service.base_config(ns.profile),
+                              ns.service_config, ns.set)
+    return service.build(world_from(ns), cfg, keys)
 
 
 if __name__ == "__main__":
-    sys.exit(service_main("estimator", make))
+    sys.exit(service_main(service.NAME, make))

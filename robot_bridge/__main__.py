@@ -15,56 +15,26 @@ import argparse
 import sys
 import threading
 
-from robot_bridge.backend import RobotBackend
-from robot_bridge.config import BridgeConfig
+from robot_bridge import service
 from robot_bridge.handler import BridgeHandler
-from robot_bridge.limits import JointLimits
-from robot_bridge.mujoco_backend import MujocoBackend
 from schemas.errors import ConfigError
 from schemas.keys import Keys
-from services.config_io import load_config
+from services.builder import load_service_config
 from services.handler import ServiceHandler
 from services.node import ZenohNode
 from services.process import service_main
-from services.robot.kinematics import RobotKinematics
 from services.timesync import serve_time
-
-
-def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool,
-                 limits: JointLimits | None = None) -> RobotBackend:
-    """The configured backend; for ``c4g`` its server is started (port bound) here.
-
-    ``limits``: the joints' limits of the C4G session's slew gate and sample check (the
-    robot's by default).
-
-    Raises:
-        ConfigError: the C4G server's port cannot be bound.
-    """
-    if cfg.backend == "mujoco":
-        return MujocoBackend(keys)
-    from robot_bridge.c4g.backend import C4gBackend
-    from robot_bridge.c4g.server import C4gServer
-
-    c4g = cfg.c4g.model_copy(update={"late_cycle_ms": None}) if lockstep else cfg.c4g
-    server = C4gServer(c4g, lim=limits)
-    try:
-        server.start(realtime=not lockstep)
-    except OSError as exc:
-        raise ConfigError(f"BridgeConfig.c4g: cannot bind UDP {c4g.host}:{c4g.port}: {exc}") \
-            from exc
-    return C4gBackend(server, keys, cycle_timeout_s=cfg.cycle_timeout_s)
+from services.world import world_from
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     """Build the bridge for the configured backend."""
-    cfg = load_config(BridgeConfig, ns.service_config, ns.set)
+    cfg = load_service_config(service.CONFIG, service.base_config(ns.profile),
+                              ns.service_config, ns.set)
     if cfg.backend == "c4g" and ns.clock == "wall" and ns.time_scale != 1.0:
         raise ConfigError("BridgeConfig.backend: c4g runs the robot in real time; "
                           f"--time-scale {ns.time_scale} is for the simulator only")
-    kin = RobotKinematics()
-    limits = JointLimits.of(kin)
-    backend = make_backend(cfg, keys, lockstep=ns.clock == "lockstep", limits=limits)
-    return BridgeHandler(cfg, keys, limits, kin.home_q, backend)
+    return service.build(world_from(ns), cfg, keys, lockstep=ns.clock == "lockstep")
 
 
 def setup(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
@@ -88,4 +58,4 @@ def realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
 
 
 if __name__ == "__main__":
-    sys.exit(service_main("bridge", make, setup=setup, realtime=realtime))
+    sys.exit(service_main(service.NAME, make, setup=setup, realtime=realtime))

@@ -49,12 +49,6 @@ from services.handler import M, ServiceHandler, Sub
 from services.log import log_event
 from services.node import Inbox, ZenohEmitter, ZenohNode
 
-DEFAULT_ROUNDS: tuple[tuple[str, ...], ...] = (
-    ("bridge", "vision", "estimator"),
-    ("controller",),
-    ("bridge",),
-)
-
 DEFAULT_ACK_TIMEOUT_S = 2.0  # [s] wall clock: a participant silent this long is lost
 JOIN_WAIT_S = 0.5  # [s] a joining participant's wait for data announced by its first tick
 SEQ_RESUME_GAP = 100_000  # sequence numbers skipped by a restarted service on each stream
@@ -209,7 +203,7 @@ class LockstepMaster:
     def __init__(
         self,
         node: ZenohNode,
-        rounds: tuple[tuple[str, ...], ...] = DEFAULT_ROUNDS,
+        rounds: tuple[tuple[str, ...], ...],
         dt: float = 0.002,
         timeout_s: float = DEFAULT_ACK_TIMEOUT_S,
     ) -> None:

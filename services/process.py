@@ -31,11 +31,13 @@ from pathlib import Path
 from schemas.clock import ClockTick
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
+from services.builder import add_profile_flag
 from services.clock import Clock
 from services.handler import ServiceHandler, Sub
 from services.lockstep import deliver, run_participant
 from services.log import log_event, setup_logging
 from services.node import Inbox, ZenohNode
+from services.world import add_world_flags
 from services.zenoh_config import add_zenoh_flags, zenoh_args_from
 
 
@@ -49,6 +51,8 @@ def base_parser(name: str) -> argparse.ArgumentParser:
     p.add_argument("--service-config", type=Path, default=None, help="JSON5 config file")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="override one config field")
+    add_world_flags(p)
+    add_profile_flag(p)
     p.add_argument("--log-level", default="INFO")
     p.add_argument("--time-scale", type=_time_scale, default=_time_scale(
                    os.environ.get(TIME_SCALE_ENV, "1.0")),

@@ -19,16 +19,17 @@ from pathlib import Path
 import zenoh
 
 from schemas.clock import ClockTick
-from schemas.errors import BallCatchError, MessageError
+from schemas.errors import BallCatchError, ConfigError, MessageError
 from schemas.health import ServiceHealth
 from schemas.keys import Keys
 from schemas.throw import ThrowRequest, ThrowResult
 from services.codec import decode, encode
 from services.config_io import load_config
-from services.lockstep import DEFAULT_ACK_TIMEOUT_S, DEFAULT_ROUNDS, LockstepMaster, deliver
+from services.lockstep import DEFAULT_ACK_TIMEOUT_S, LockstepMaster, deliver
 from services.log import log_event, setup_logging
 from services.node import ZenohNode
 from services.process import ScaledWallClock, base_parser, install_stop
+from services.world import world_from
 from services.zenoh_config import zenoh_args_from
 from sim_service.conditions import ConditionedThrows, load_conditions
 from sim_service.config import SimConfig
@@ -273,8 +274,9 @@ def _health_loop(node: ZenohNode, sim: SimNode, stop: threading.Event) -> None:
 def main(argv: list[str] | None = None) -> int:
     """``python -m sim_service``."""
     p: argparse.ArgumentParser = base_parser("sim")
-    p.add_argument("--participants", default="bridge,vision,estimator|controller|bridge",
-                   help="lockstep rounds: names separated by ',' and rounds by '|'")
+    p.add_argument("--participants", default="",
+                   help="lockstep rounds: names separated by ',' and rounds by '|' (required "
+                   "with --clock lockstep; ballcatch up derives it from the handlers' rounds)")
     p.add_argument("--ack-timeout", type=float, default=DEFAULT_ACK_TIMEOUT_S, metavar="S",
                    help="lockstep: seconds (wall clock) after which a participant that does "
                    f"not acknowledge is declared lost (default {DEFAULT_ACK_TIMEOUT_S})")
@@ -287,19 +289,24 @@ def main(argv: list[str] | None = None) -> int:
     keys = Keys(ns.robot)
     try:
         cfg = load_config(SimConfig, ns.service_config, ns.set)
-        throws = ConditionedThrows(load_conditions(ns.conditions), cfg)
+        world = world_from(ns)
+        throws = ConditionedThrows(load_conditions(ns.conditions), cfg, world)
         rounds = tuple(tuple(n for n in r.split(",") if n) for r in ns.participants.split("|"))
+        if ns.clock == "lockstep" and not any(rounds):
+            raise ConfigError("--participants: lockstep needs the rounds, e.g. "
+                              "'bridge,vision,estimator|controller|bridge' (ballcatch up "
+                              "passes them)")
         node = ZenohNode("sim", zenoh_args_from(ns), keys, log, table_sources=True)
     except BallCatchError as exc:
         log_event(log, logging.ERROR, "cannot start", error=str(exc))
         return 2
-    driver = SimDriver(cfg, keys)
+    driver = SimDriver(cfg, keys, world)
     if not 0.05 <= ns.ack_timeout <= 600.0:
         log_event(log, logging.ERROR, "cannot start", error=f"--ack-timeout {ns.ack_timeout} "
                   "outside [0.05, 600] s")
         node.close()
         return 2
-    sim = SimNode(node, driver, throws, rounds or DEFAULT_ROUNDS,
+    sim = SimNode(node, driver, throws, rounds,
                   ack_timeout_s=ns.ack_timeout)
     log_event(log, logging.INFO, "started", clock=ns.clock, time_scale=ns.time_scale)
     node.now = lambda: driver.core.time + driver.t_offset  # for the stamp-skew check

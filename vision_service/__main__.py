@@ -18,22 +18,23 @@ import time
 from schemas.camera import RoiRequest
 from schemas.errors import ConfigError, MessageError
 from schemas.keys import Keys
+from services.builder import load_service_config
 from services.codec import decode
-from services.config_io import load_config
 from services.handler import ServiceHandler
 from services.log import log_event
 from services.node import ZenohNode
 from services.process import base_parser, service_main
 from services.timesync import estimate_offset
+from services.world import world_from
+from vision_service import service
 from vision_service.cameras import CameraDriver, CameraPump, OpenCvCamera, VideoFileCamera
-from vision_service.config import VisionConfig
-from vision_service.handler import VisionHandler
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     """Build the vision handler; in real time only the newest frame is kept."""
-    cfg = load_config(VisionConfig, ns.service_config, ns.set)
-    return VisionHandler(cfg, keys, latest_only=ns.clock == "wall")
+    cfg = load_service_config(service.CONFIG, service.base_config(ns.profile),
+                              ns.service_config, ns.set)
+    return service.build(world_from(ns), cfg, keys, latest_only=ns.clock == "wall")
 
 
 def open_camera(spec: str, now: object) -> CameraDriver:
@@ -76,13 +77,13 @@ def setup(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
 
 def main(argv: list[str] | None = None) -> int:
     """Parse flags (plus the camera ones) and serve."""
-    p = base_parser("vision")
+    p = base_parser(service.NAME)
     p.add_argument("--camera", default="sim", help="sim | device:N | file:PATH")
     p.add_argument("--time-server", default="bridge",
                    help="service whose clock is the time base (local cameras only)")
     p.add_argument("--clock-offset", type=float, default=0.0,
                    help="[s] known offset added to this host's clock (local cameras)")
-    return service_main("vision", make, argv, parser=p, setup=setup)
+    return service_main(service.NAME, make, argv, parser=p, setup=setup)
 
 
 if __name__ == "__main__":

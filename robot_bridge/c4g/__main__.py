@@ -12,13 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from robot_bridge.c4g.config import EmulatorConfig
-from robot_bridge.c4g.emulator import SIM_FOLLOWING_ERROR, EmulatorHandler
+from robot_bridge.c4g import service
 from schemas.errors import ConfigError
 from schemas.keys import Keys
-from services.config_io import load_config
+from services.builder import load_service_config
 from services.handler import ServiceHandler
 from services.process import service_main
+from services.world import world_from
 
 
 def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
@@ -30,10 +30,10 @@ def make(ns: argparse.Namespace, keys: Keys) -> ServiceHandler:
     if ns.clock != "lockstep":
         raise ConfigError("c4g_emulator: only --clock lockstep is supported (its axes are "
                           "the simulator's, stepped by the lockstep)")
-    cfg = load_config(EmulatorConfig, ns.service_config, ns.set,
-                      base={"following_error": SIM_FOLLOWING_ERROR})
-    return EmulatorHandler(cfg, keys, (cfg.server_host, cfg.server_port), cfg.track_m_per_rev)
+    cfg = load_service_config(service.CONFIG, service.base_config(ns.profile),
+                              ns.service_config, ns.set)
+    return service.build(world_from(ns), cfg, keys)
 
 
 if __name__ == "__main__":
-    sys.exit(service_main("c4g_emulator", make))
+    sys.exit(service_main(service.NAME, make))

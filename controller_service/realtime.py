@@ -1,0 +1,74 @@
+"""The controller's real-time loop (``--clock wall``) over Zenoh.
+
+The handler on a 2 ms absolute-deadline loop; the handler itself
+(:mod:`controller_service.handler`) knows no transport.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+
+import numpy as np
+
+from controller_service.handler import ControllerHandler
+from services.handler import ServiceHandler
+from services.lockstep import deliver
+from services.log import log_event
+from services.node import ZenohNode
+from services.rtloop import LoopStats, run_periodic, try_realtime
+
+
+def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
+                 ns: argparse.Namespace) -> None:
+    """The real-time 2 ms loop: absolute deadlines, statistics, RT scheduling if allowed.
+
+    The period is 2 ms of the common time base: ``2 ms / time_scale`` on the wall
+    (``--time-scale``, see :mod:`services.process`). The handler is reset when the simulator
+    announces a new episode, as in lockstep.
+    """
+    from services.process import EpisodeWatch, ScaledWallClock
+
+    scale = float(ns.time_scale)
+    for sub in handler.subscriptions():
+        node.subscribe(sub)
+    episodes = EpisodeWatch(node, handler)
+    node.announce()
+    try_realtime(node.log, cpu=None)
+    clock = ScaledWallClock(scale)
+    stats = LoopStats()
+    if isinstance(handler, ControllerHandler):
+        handler.stats = stats
+
+    def body(cycle: int, deadline_ns: int) -> None:
+        episodes.poll()
+        deliver(node, handler)
+        handler.on_tick(cycle, clock.now(), -1, node.emitter)
+
+    log_event(node.log, logging.INFO, "real-time loop", period_s=0.002, time_scale=scale,
+              wall_period_s=0.002 / scale)
+    run_periodic(0.002 / scale, body, stop.is_set, stats)
+    summary = loop_summary(stats)
+    summary["time_scale"] = scale
+    log_event(node.log, logging.INFO, "loop stopped", **summary)
+    out = ns.stats_out
+    if out:
+        with open(out, "w") as f:
+            json.dump(summary, f)
+
+
+def loop_summary(stats: LoopStats) -> dict[str, float]:
+    """Period error and compute time percentiles of a loop run [us]."""
+    late = np.asarray(stats.lateness_ns[100:] or stats.lateness_ns or [0], dtype=float) / 1e3
+    comp = np.asarray(stats.compute_ns[100:] or stats.compute_ns or [0], dtype=float) / 1e3
+    return {
+        "cycles": stats.cycles, "late_cycles": stats.late_cycles, "skipped": stats.skipped,
+        "period_err_us_p50": float(np.percentile(late, 50)),
+        "period_err_us_p99": float(np.percentile(late, 99)),
+        "period_err_us_max": float(np.max(late)),
+        "compute_us_p50": float(np.percentile(comp, 50)),
+        "compute_us_p99": float(np.percentile(comp, 99)),
+        "cycles_over_1ms_late": int(np.sum(late > 1000.0)),
+    }
