@@ -33,11 +33,12 @@ What the scene's fields do in the simulator (:mod:`sim_service.core`,
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic.config import JsonDict
 
 from schemas.base import Finite, FrozenModel
@@ -45,7 +46,13 @@ from schemas.throw import ThrowConditions
 from services.config_io import load_config
 from services.world import WorldConfig
 from sim_service.config import SimConfig
-from sim_service.throws import ThrowDistribution, ThrowGenerator, ThrowSpec
+from sim_service.throws import (
+    MAX_RELEASE_SPEED,
+    ThrowDistribution,
+    ThrowGenerator,
+    ThrowSpec,
+    vacuum_release_velocity,
+)
 
 Range = Finite | tuple[Finite, Finite]
 """A number, or ``[lo, hi]`` drawn uniformly per throw."""
@@ -110,6 +117,30 @@ class Conditions(FrozenModel):
             raise ValueError(f"{list(v) if isinstance(v, tuple) else v}: expected values "
                              f"from {lo_ok:g} to {hi_ok:g}")
         return v
+
+    @model_validator(mode="after")
+    def _throwable(self) -> Conditions:
+        """Refuse ranges whose fastest throw no pitcher throws (as an explicit throw is).
+
+        The drag-free release speed (Eq. (9) inverted) at the corners of the ranges, the
+        standard world's gravity and goal plane; drag asks a few per cent more.
+        """
+        world, d = WorldConfig(), self.distribution()
+        worst, at = 0.0, (0.0, 0.0)
+        for dist, t, h, y, z, lat in itertools.product(
+                bounds(self.distance_m), bounds(self.flight_time_s)[:1],
+                bounds(self.release_height_m), bounds(self.arrival_y_m),
+                bounds(self.arrival_z_m), (-d.release_lateral_max, d.release_lateral_max)):
+            v = vacuum_release_velocity(np.array([d.camera_home_x + dist, lat, h]),
+                                        np.array([world.goal.x, y, z]), t, world.g)
+            if float(np.linalg.norm(v)) > worst:
+                worst, at = float(np.linalg.norm(v)), (dist, t)
+        if worst > MAX_RELEASE_SPEED:
+            raise ValueError(
+                f"distance_m, flight_time_s: the fastest throw ({at[0]:g} m in {at[1]:g} s) "
+                f"leaves the hand at {worst:.1f} m/s, at most {MAX_RELEASE_SPEED:g} m/s (a "
+                "hard human throw): a longer flight_time_s or a shorter distance_m")
+        return self
 
     def distribution(self, base: ThrowDistribution | None = None) -> ThrowDistribution:
         """The throw distribution these conditions give (``base``'s other fields kept)."""

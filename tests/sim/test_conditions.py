@@ -73,6 +73,8 @@ def test_the_scene_draws_leave_the_throw_as_it_was(tmp_path: Path) -> None:
     ("{ frame_drop_prob: 1.0 }", "frame_drop_prob: Value error, 1.0: expected values from 0 "
      "to 0.9"),
     ('{ blur_px: "x" }', "blur_px"),
+    ("{ distance_m: 9.5, flight_time_s: [0.3, 1.0] }", "distance_m, flight_time_s: the fastest "
+     "throw (9.5 m in 0.3 s) leaves the hand at 31.5 m/s"),
     ("{ broken", "cannot read"),
 ])
 def test_bad_conditions_are_named(text: str, says: str, tmp_path: Path) -> None:
