@@ -27,7 +27,7 @@ Arr = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class JointCommand:
+class JointStep:
     """Result of one mapping step.
 
     Attributes:
@@ -179,7 +179,7 @@ def map_twist(
     cfg: ControllerConfig,
     limits: bool = True,
     secondary: bool = True,
-) -> JointCommand:
+) -> JointStep:
     """Eq. (7): the joint velocity and position references for a camera twist v_c.
 
     Args:
@@ -226,7 +226,7 @@ def map_twist(
     if limits:
         qd, scale = limit_command(qd, qd_prev, q_ref_prev, lim, cfg)
     q_new = np.clip(q_ref_prev + qd * cfg.dt, lim.q_min, lim.q_max)
-    return JointCommand(
+    return JointStep(
         qd=np.asarray(qd, dtype=np.float64),
         q=np.asarray(q_new, dtype=np.float64),
         scale=scale,

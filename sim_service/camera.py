@@ -37,7 +37,7 @@ Roi = tuple[int, int, int, int]
 """(x0, y0, w, h) [px]: top-left pixel (OpenCV), width and height."""
 
 
-class CameraError(BallCatchError):
+class RenderError(BallCatchError):
     """The camera cannot render the requested window."""
 
 
@@ -114,7 +114,7 @@ class PalmCamera:
         self.cfg: CameraConfig = cfg.camera if isinstance(cfg, SimConfig) else cfg
         cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_FRAME)
         if cam_id < 0:
-            raise CameraError(f"model has no camera {CAMERA_FRAME!r}")
+            raise RenderError(f"model has no camera {CAMERA_FRAME!r}")
         self.cam_id = int(cam_id)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._option = mujoco.MjvOption()
@@ -185,13 +185,13 @@ class PalmCamera:
             (h, w, 3) uint8 RGB image, row 0 at the top (v down), column 0 at the left (u right).
 
         Raises:
-            CameraError: the window does not lie inside the full frame.
+            RenderError: the window does not lie inside the full frame.
         """
         win = self.full_roi if roi is None else tuple(int(v) for v in roi)
         x0, y0, w, h = win
         inside = x0 >= 0 and y0 >= 0 and x0 + w <= self.cfg.width and y0 + h <= self.cfg.height
         if w < 1 or h < 1 or not inside:
-            raise CameraError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
+            raise RenderError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
         k = self.supersample_of(w, h)
         self.set_window((x0, y0, w, h), k)
         r = self._renderer(w * k, h * k)

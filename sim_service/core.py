@@ -62,7 +62,7 @@ class Frame:
 
 
 @dataclass(frozen=True)
-class HandState:
+class SimHand:
     """Finger angles [rad] (0 = straight, open < 0 < closed) and how closed the hand is."""
 
     finger_angles: NDArrayF  # (4,) [rad]
@@ -338,12 +338,12 @@ class SimCore:
         """Measured joint positions [m, rad] and velocities (7 each), copies."""
         return self._q.copy(), self._qd.copy()
 
-    def hand_state(self) -> HandState:
+    def hand_state(self) -> SimHand:
         """Finger angles and closed fraction."""
         r = self.cfg.robot
         a = np.array(self.data.qpos[self._fing_qadr])
         frac = np.clip((a - r.finger_open) / (r.finger_closed - r.finger_open), 0.0, 1.0)
-        return HandState(a, float(np.mean(frac)), self._hand_close)
+        return SimHand(a, float(np.mean(frac)), self._hand_close)
 
     def camera_pose(self) -> tuple[NDArrayF, NDArrayF]:
         """World <- camera rotation (OpenCV axes) and camera origin [m], from MuJoCo."""

@@ -112,7 +112,7 @@ _MAX_MOTOR = 1.0e7  # [rot] beyond this a float32 target is meaningless
 _log = logging.getLogger("bridge.c4g")
 
 
-class Phase(Enum):
+class LinkPhase(Enum):
     """Where the session is in the protocol."""
 
     SYNC = "sync"
@@ -243,7 +243,7 @@ class C4gSession:
     # ----------------------------------------------------------------- state
     def _restart(self, first_sync: bool = False) -> None:
         """Back to the start of a handshake (``first_sync``: this packet is its sync 1)."""
-        self.phase = Phase.SYNC
+        self.phase = LinkPhase.SYNC
         self._syncs = 1 if first_sync else 0
         self._direct = False  # the init comes directly (client restart)
 
@@ -359,7 +359,7 @@ class C4gSession:
             InitPacketError: the init packet does not fit this robot or config.
         """
         try:
-            if self.phase is Phase.RUNNING:
+            if self.phase is LinkPhase.RUNNING:
                 return self._running(data, t)
             return self._handshake(data)
         except PacketLengthError:
@@ -374,7 +374,7 @@ class C4gSession:
         return peek_seq(data) == 1 and self._prev_seq() != SEQ_MAX
 
     def _prev_seq(self) -> int | None:
-        return self._last_seq if self.phase is Phase.RUNNING else None
+        return self._last_seq if self.phase is LinkPhase.RUNNING else None
 
     def _handshake(self, data: bytes) -> bytes:
         if len(data) == INIT_SIZE:
@@ -382,21 +382,21 @@ class C4gSession:
         axes_in(data)  # length check: 12 + 36 n, n <= 20
         if _is_client_restart(data):
             self._restart()
-            self.phase, self._direct = Phase.INIT, True
+            self.phase, self._direct = LinkPhase.INIT, True
             self._note("handshake", "client restart (506): waiting for the init packet")
             return echo(data)
         if peek_seq(data) == 1:  # a (new) handshake begins: its counts afresh
             self._restart(first_sync=True)
             return echo(data, SYNC_REPLY_SIZE)
-        if self.phase is Phase.INIT:
+        if self.phase is LinkPhase.INIT:
             self._restart()
             raise HandshakeError(f"expected the {INIT_SIZE}-byte init packet after "
                                  f"{SYNC_BEFORE_INIT} syncs, got {len(data)} bytes (seq "
                                  f"{peek_seq(data)}): waiting for a new handshake")
         self._syncs += 1
-        if self.phase is Phase.SYNC and self._syncs >= SYNC_BEFORE_INIT:
-            self.phase = Phase.INIT
-        elif self.phase is Phase.POST_SYNC and self._syncs >= SYNC_AFTER_INIT:
+        if self.phase is LinkPhase.SYNC and self._syncs >= SYNC_BEFORE_INIT:
+            self.phase = LinkPhase.INIT
+        elif self.phase is LinkPhase.POST_SYNC and self._syncs >= SYNC_AFTER_INIT:
             self._open_link()
         return echo(data, SYNC_REPLY_SIZE)
 
@@ -405,7 +405,7 @@ class C4gSession:
         if init.seq != INIT_SEQ:
             raise HandshakeError(f"init packet with sequence number {init.seq}, expected 10")
         setup = setup_from_init(init, self.cfg)
-        direct = self._direct or self._syncs == 0 or self.phase is Phase.RUNNING
+        direct = self._direct or self._syncs == 0 or self.phase is LinkPhase.RUNNING
         self.setup, self.init = setup, init
         if setup.sample_time_ms != self.cfg.sample_time_ms:
             self._note("init", f"sampleTime {setup.sample_time_ms} ms, configured "
@@ -418,12 +418,12 @@ class C4gSession:
         if direct:  # client restart: the cycles follow at once
             self._open_link()
         else:
-            self.phase, self._syncs = Phase.POST_SYNC, 0
+            self.phase, self._syncs = LinkPhase.POST_SYNC, 0
         return echo(data)
 
     def _open_link(self) -> None:
         self._new_link()
-        self.phase = Phase.RUNNING
+        self.phase = LinkPhase.RUNNING
         self.counters["links"] += 1
         self.link += 1  # references computed for the old link are stale from here
 
@@ -811,7 +811,7 @@ class C4gServer:
         reply: bytes | None = None
         with self._cond:
             session = self.session
-            if (addr != self._peer and session.phase is Phase.RUNNING
+            if (addr != self._peer and session.phase is LinkPhase.RUNNING
                     and t - self._peer_t < self.cfg.peer_timeout_s):
                 self.foreign += 1
                 session.notes.append(("dropped", f"{len(data)} bytes from {addr[0]}:{addr[1]}"
@@ -830,7 +830,7 @@ class C4gServer:
                 except Exception as exc:  # a bug in the PC side must stop the robot, not the link
                     self.internal_errors += 1
                     session.notes.append(("internal", f"{type(exc).__name__}: {exc}"))
-                    if session.phase is Phase.RUNNING:
+                    if session.phase is LinkPhase.RUNNING:
                         session.raise_fault("internal_error", f"{type(exc).__name__}: {exc}")
                         reply = session.drive_off_reply(data)
                 if session.cycles > before:

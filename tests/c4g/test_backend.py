@@ -12,7 +12,7 @@ from robot_bridge.c4g.backend import C4gBackend
 from robot_bridge.c4g.config import C4gConfig, EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, ServoAxes
 from robot_bridge.c4g.packets import C4gTimeoutError
-from robot_bridge.c4g.server import C4gServer, Phase
+from robot_bridge.c4g.server import C4gServer, LinkPhase
 from schemas.keys import Keys
 from schemas.robot import HandCommand
 from services.handler import M, SeqEmitterBase
@@ -49,7 +49,7 @@ def test_ramp_reaches_axes_within_servo_lag(link):
     server, emu, axes = link
     backend = C4gBackend(server)
     emu.handshake()
-    assert server.session.phase is Phase.RUNNING
+    assert server.session.phase is LinkPhase.RUNNING
     v = np.array([0.2, 0.5, -0.4, 0.6, 0.8, -0.7, 1.0])  # [m/s, rad/s]
     out = ListEmitter()
     errs = []

@@ -10,7 +10,7 @@ import pytest
 from robot_bridge.c4g.config import C4gConfig, EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, EmulatorHandler, Fault, ServoAxes
 from robot_bridge.c4g.packets import C4gError, C4gTimeoutError
-from robot_bridge.c4g.server import C4gServer, Phase
+from robot_bridge.c4g.server import C4gServer, LinkPhase
 from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from services.handler import M, SeqEmitterBase
@@ -118,7 +118,7 @@ def test_client_restart_path_over_udp(running):
     assert _modes(emu) == {508}
     emu.clear_following_error()
     emu.handshake(client_restart=True)
-    assert server.session.phase is Phase.RUNNING
+    assert server.session.phase is LinkPhase.RUNNING
     emu.step()
     assert _modes(emu) == {4} and emu.drive_on
 
@@ -149,7 +149,7 @@ def test_handler_publishes_answered_targets():
                 stamp=k * 0.002, seq=k, source="sim", step=k, q=tuple(Q0), qd=(0.0,) * 7), None)
             h.on_tick(k, k * 0.002, 0, out)
             server.set_reference(ref, np.zeros(7))
-        assert server.session.phase is Phase.RUNNING
+        assert server.session.phase is LinkPhase.RUNNING
         cmds = [m for key, m in out.sent
                 if key == keys.sim_joint_ref and isinstance(m, JointCommand)]
         assert len(cmds) == len(out.sent) == 60

@@ -16,7 +16,7 @@ import pytest
 
 from robot_bridge.c4g.config import C4gConfig
 from robot_bridge.c4g.packets import C4gError, HandshakeError, InitPacketError, PacketLengthError
-from robot_bridge.c4g.server import C4gSession, Phase, default_limits
+from robot_bridge.c4g.server import C4gSession, LinkPhase, default_limits
 from tests.c4g import peer
 from tests.c4g.fakes import (
     DT,
@@ -63,7 +63,7 @@ def test_full_handshake_from_the_public_layout():
     """
     s = C4gSession()
     for seq in range(1, 10):
-        assert s.phase is Phase.SYNC
+        assert s.phase is LinkPhase.SYNC
         r = s.handle(sync_bytes(seq), 0.0)
         assert r is not None and len(r) == 732 and _seq(r) == seq + 1
         assert r[4:264] == sync_bytes(seq)[4:] and r[264:] == bytes(732 - 264)
@@ -72,7 +72,7 @@ def test_full_handshake_from_the_public_layout():
     for seq in (11, 12):
         r = s.handle(sync_bytes(seq), 0.0)
         assert r is not None and len(r) == 732
-    assert s.phase is Phase.RUNNING
+    assert s.phase is LinkPhase.RUNNING
     assert s.setup is not None and s.setup.index == peer.SLOT
     assert s.init is not None and s.init.version == (4, 2, 17)
     np.testing.assert_allclose(s.setup.scales.tx_rate, peer.TX, rtol=1e-6)
@@ -93,7 +93,7 @@ def test_syncs_in_any_mode(sync_mode):
     s.handle(INIT_BYTES, 0.0)
     for seq in (11, 12):
         assert len(s.handle(sync_bytes(seq, mode=sync_mode), 0.0) or b"") == 732
-    assert s.phase is Phase.RUNNING
+    assert s.phase is LinkPhase.RUNNING
     assert len(s.handle(cycle_bytes(13), 0.0) or b"") == 264
 
 
@@ -103,9 +103,9 @@ def test_client_restart_then_cycles_directly():
     s.handle(cycle_bytes(13), 0.0)
     r = s.handle(cycle_bytes(14, mode=peer.MODE_RESTART), DT)
     assert r is not None and len(r) == 264 and _seq(r) == 15
-    assert modes(r) == {506} and s.phase is Phase.INIT
+    assert modes(r) == {506} and s.phase is LinkPhase.INIT
     assert len(s.handle(INIT_BYTES, 2 * DT) or b"") == 1200
-    assert s.phase is Phase.RUNNING
+    assert s.phase is LinkPhase.RUNNING
     for seq in (11, 12, 13):  # answered as cycles, not as syncs
         r = s.handle(cycle_bytes(seq), 3 * DT)
         assert r is not None and len(r) == 264 and modes(r) == {ABS}
@@ -116,7 +116,7 @@ def test_init_as_first_packet_is_the_client_restart_path():
     s = C4gSession()
     assert len(s.handle(INIT_BYTES, 0.0) or b"") == 1200
     r = s.handle(cycle_bytes(11), 0.0)
-    assert s.phase is Phase.RUNNING and r is not None and len(r) == 264
+    assert s.phase is LinkPhase.RUNNING and r is not None and len(r) == 264
 
 
 @pytest.mark.parametrize("seq", [9, 11, 0, -1])
@@ -131,7 +131,7 @@ def test_init_seq_not_10_is_error(seq):
     s2 = running_session()
     with pytest.raises(HandshakeError):  # nor while running: the link goes on
         s2.handle(peer.init_packet(seq=seq), 0.0)
-    assert s2.phase is Phase.RUNNING
+    assert s2.phase is LinkPhase.RUNNING
 
 
 def test_a_new_handshake_starts_its_counts_afresh():
@@ -140,7 +140,7 @@ def test_a_new_handshake_starts_its_counts_afresh():
     for k in range(1, 6):
         s.handle(sync_bytes(k), 0.0)
     running_session(s)  # seq 1..9 again, init, 2 syncs
-    assert s.phase is Phase.RUNNING and s.counters["handshake_errors"] == 0
+    assert s.phase is LinkPhase.RUNNING and s.counters["handshake_errors"] == 0
 
 
 def test_init_missing_joint_is_error():
@@ -190,7 +190,7 @@ def test_cycle_of_another_axis_count_gets_no_reply():
     s = running_session()
     with pytest.raises(PacketLengthError):
         s.handle(cycle_bytes(13)[:-36], 0.0)
-    assert s.phase is Phase.RUNNING and not s.faulted
+    assert s.phase is LinkPhase.RUNNING and not s.faulted
 
 
 def _extreme_packets():
@@ -234,7 +234,7 @@ def test_extreme_values_in_every_field_never_escape():
             n_bad += 1
             assert modes(r) == {505}, name
             assert s.fault_detail is not None and "slot" in s.fault_detail
-        if s.phase is Phase.RUNNING and s.last_cycle is not None:
+        if s.phase is LinkPhase.RUNNING and s.last_cycle is not None:
             q = s.last_cycle.q
             assert np.all(np.isfinite(q)) and np.all(np.isfinite(s.last_cycle.qd)), name
             assert np.all(q >= LIM.q_min - 0.1) and np.all(q <= LIM.q_max + 0.1), name
@@ -452,7 +452,7 @@ def test_monitor_mode_wrap_to_1_is_not_a_restart():
     s = running_session()
     s.handle(cycle_bytes(0x7FFF), 0.0)
     r = s.handle(cycle_bytes(1), DT)
-    assert s.phase is Phase.RUNNING and s.counters["restarts"] == 0
+    assert s.phase is LinkPhase.RUNNING and s.counters["restarts"] == 0
     assert r is not None and len(r) == 264 and _seq(r) == 2
 
 

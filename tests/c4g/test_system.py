@@ -19,7 +19,7 @@ from ballcatch.launcher import ROLES, backend_args, rounds_arg, with_backend
 from robot_bridge.c4g.backend import C4gBackend
 from robot_bridge.c4g.config import C4gConfig, EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, EmulatorHandler, Fault, ServoAxes
-from robot_bridge.c4g.server import C4gServer, Phase
+from robot_bridge.c4g.server import C4gServer, LinkPhase
 from robot_bridge.config import BridgeConfig
 from robot_bridge.handler import BridgeHandler
 from schemas.keys import Keys
@@ -122,7 +122,7 @@ def test_missing_cycle_drives_off_then_next_throw_works(system, caplog):
     bus.taps.remove(tap)
     second = bus.run_episode(spec)
     assert emu.handshakes == 2 and emu.emulator.drive_on
-    assert backend.fault() is None and backend.server.session.phase is Phase.RUNNING
+    assert backend.fault() is None and backend.server.session.phase is LinkPhase.RUNNING
     assert second.outcome in ("caught", "intercepted")
     assert second.joint_limit_violations == 0
     assert backend.missed_cycles == 1 and len(bridge.events) == 1
