@@ -12,9 +12,9 @@ from ballcatch.campaign import build_handlers, multi_process_results
 from ballcatch.inprocess import InProcessBus
 from schemas.keys import Keys
 from schemas.truth import GroundTruth
+from sim_service.conditions import ConditionedThrows
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
-from sim_service.throws import ThrowGenerator
 
 SEED = 4
 
@@ -25,7 +25,8 @@ def _in_process(seed: int):
     truth: list[tuple[float, tuple[float, float, float]]] = []
     bus.taps.append(lambda k, m, p: truth.append((m.stamp, m.ball_pos))
                     if isinstance(m, GroundTruth) else None)
-    result = bus.run_episode(ThrowGenerator().sample(seed))
+    # the standard conditions, drawn and recorded as the simulator service does
+    result = bus.run_episode(ConditionedThrows().sample(seed))
     return result, truth
 
 
