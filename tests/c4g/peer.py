@@ -155,6 +155,7 @@ class Peer:
         except TimeoutError:
             return None
         except ConnectionRefusedError:  # nothing bound there (yet): the ICMP answer
+            # as long as an unanswered datagram would take: the caller's retry stays bounded
             time.sleep(self.timeout_s if timeout_s is None else timeout_s)
             return None
 
@@ -215,7 +216,7 @@ class Peer:
         while deadline < end:
             self.cycle()
             deadline += self.dt
-            time.sleep(max(0.0, deadline - time.perf_counter()))
+            time.sleep(max(0.0, deadline - time.perf_counter()))  # the C4G's 2 ms pace
         return self.replies[start:]
 
 

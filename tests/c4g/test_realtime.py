@@ -79,7 +79,7 @@ def wait_until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
     while time.monotonic() < deadline:
         if cond():
             return
-        time.sleep(0.05)
+        time.sleep(0.05)  # bounded polling
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
@@ -137,8 +137,10 @@ def test_smooth_command_moves_the_axes(rig: Rig) -> None:
         i += 1
         if time.time() - t_start > dur + 0.3:
             break
-        time.sleep(0.002)
-    time.sleep(0.2)
+        time.sleep(0.002)  # the controller's period: the command stream's pace
+    t_last = time.time()
+    # the bridge's joint states of 10 C4G cycles after the last command are in
+    wait_until(lambda: len(rig.since(t_last)) >= 10, 30.0, "joint states after the last command")
     pub.undeclare()
     moved = rig.since(t_start)
     assert moved, "joint states during the move"
@@ -157,7 +159,7 @@ def test_frozen_c4g_is_driven_off_then_the_link_reopens(rig: Rig) -> None:
     proc = rig.launch.procs[name]
     wait_until(lambda: len(rig.since(time.time() - 0.5)) > 10, 30.0, "running cycles")
     os.kill(proc.pid, signal.SIGSTOP)
-    time.sleep(0.6)
+    time.sleep(0.6)  # the fault itself: frozen this long (not a synchronisation)
     os.kill(proc.pid, signal.SIGCONT)
     t_back = time.time()
 

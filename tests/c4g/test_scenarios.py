@@ -212,7 +212,7 @@ def test_pause_then_fresh_handshake_with_j3_moved_20_degrees(pc: Pc, sync_mode: 
     try:
         _handshake(p)
         before = p.run(1.0)
-        time.sleep(0.75)
+        time.sleep(0.75)  # the fault itself: the C4G silent this long (not a synchronisation)
         old = p.q.copy()
         p.q[3] += 20 * math.pi / 180  # jogged meanwhile
         moved = p.q.copy()

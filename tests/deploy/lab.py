@@ -34,7 +34,7 @@ def wait(pred: Callable[[], bool], timeout_s: float = 10.0) -> bool:
     while time.monotonic() < deadline:
         if pred():
             return True
-        time.sleep(0.02)
+        time.sleep(0.02)  # bounded polling
     return bool(pred())
 
 

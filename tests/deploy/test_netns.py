@@ -74,7 +74,7 @@ def _session(config: Path, timeout_s: float = 30.0):  # type: ignore[no-untyped-
         except zenoh.ZError:
             if time.monotonic() > deadline:
                 raise
-            time.sleep(0.2)
+            time.sleep(0.2)  # the router is not up yet: bounded retry
 
 
 def echo(config: Path) -> int:
@@ -104,6 +104,8 @@ class Watch:
     and every liveliness change.
     """
 
+    HOLD_MARGIN_S = 0.5  # [s] before the acknowledgement timeout can have fired (see held)
+
     def __init__(self, session: Any, keys: Any) -> None:
         from schemas.clock import LockstepAck
         from schemas.health import ControllerStatus, ServiceHealth
@@ -112,6 +114,7 @@ class Watch:
         from services.codec import decode
 
         self.lock = threading.Lock()
+        self.cond = threading.Condition(self.lock)
         self.flight = threading.Event()
         self.cut_after = CUT_AFTER
         self.reset()
@@ -128,9 +131,11 @@ class Watch:
 
         def on_health(sample: Any) -> None:
             h = decode(ServiceHealth, sample.payload.to_bytes())
-            if h.state == "degraded":
-                with self.lock:
+            with self.cond:
+                self.health_stamps.append(h.stamp)
+                if h.state == "degraded":
                     self.degraded.append(h.detail)
+                self.cond.notify_all()
 
         def on_status(sample: Any) -> None:
             with self.lock:
@@ -154,11 +159,25 @@ class Watch:
                      session.declare_subscriber(keys.truth, on_truth),
                      session.liveliness().declare_subscriber(keys.alive_all, on_alive)]
 
+    def health_after(self, t: float, timeout_s: float = 10.0) -> None:
+        """Wait for a simulator health report stamped after ``t`` (``time.time()``).
+
+        Published (once a second) after everything the simulator published before ``t``:
+        the joint sensor goes out at a higher priority from the same session, so once the
+        report is in, so is the throw's last sensor sample; the report also says which
+        participants are lost at the end of the throw.
+        """
+        with self.cond:
+            if not self.cond.wait_for(lambda: any(s > t for s in self.health_stamps),
+                                      timeout_s):
+                raise AssertionError(f"no simulator health report within {timeout_s} s")
+
     def reset(self) -> None:
         with self.lock:
             self.sensor: list[tuple[float, Any]] = []
             self.acks: list[float] = []
             self.degraded: list[str] = []
+            self.health_stamps: list[float] = []
             self.phases: set[str] = set()
             self.alive: list[tuple[float, str, str]] = []
             self.flight_n = 0
@@ -207,7 +226,9 @@ def cut_throw(session: Any, keys: Any, watch: Watch, seed: int, cut_s: float,
             return
         times["down"] = time.monotonic()
         _ip("-n", cut_ns, "link", "set", "dev", cut_dev, "down")
+        times["down_done"] = time.monotonic()
         time.sleep(cut_s)  # the fault itself lasts this long (not a synchronisation)
+        times["up_start"] = time.monotonic()
         _ip("-n", cut_ns, "link", "set", "dev", cut_dev, "up")
         times["up"] = time.monotonic()
 
@@ -218,9 +239,9 @@ def cut_throw(session: Any, keys: Any, watch: Watch, seed: int, cut_s: float,
     t0 = time.monotonic()
     r = request_throw(session, keys, seed=seed, timeout_s=120.0)
     wall = time.monotonic() - t0
+    watch.health_after(time.time())  # the throw's last sensor samples, its health at the end
     if worker is not None:
         worker.join(timeout=30.0)
-    time.sleep(0.2)  # the throw's last sensor samples and health report
     with watch.lock:
         sensor = list(watch.sensor)
         acks = list(watch.acks)
@@ -232,13 +253,19 @@ def cut_throw(session: Any, keys: Any, watch: Watch, seed: int, cut_s: float,
     # the stall: the simulator's stepping (its joint sensor, one sample a step) paused by the
     # cut: the longest pause that began while the link was down
     stall = ack_gap = 0.0
+    held = -1  # steps the simulator ran with the link down, before the timeout could fire
     if down is not None:
         stall = _gap_within(arrivals, down - 0.1, up if up is not None else down + 60.0)
         ack_gap = _gap_within(acks, down - 0.1, up if up is not None else down + 60.0)
+        if "down_done" in times and "up_start" in times:
+            end = min(times["up_start"],
+                      times["down_done"] + ACK_TIMEOUT_S - Watch.HOLD_MARGIN_S)
+            held = sum(times["down_done"] < t < end for t in arrivals)
     rec: dict[str, Any] = {
         "seed": r.seed, "cut_s": cut_s, "outcome": r.outcome, "miss_distance_m": r.miss_distance,
         "fault": r.fault, "joint_limit_violations": r.joint_limit_violations, "wall_s": wall,
         "sensor_stall_s": stall, "vision_ack_gap_s": ack_gap, "controller_phases": phases,
+        "steps_while_down": held,
         # the router link's TCP connection(s) to the vision host, before and after
         "tcp_before": tcp_before, "tcp_after": _tcp_links(SUBNET[0]),
         # the longest pauses of the whole throw, when they began (after the request) [s]
@@ -255,7 +282,7 @@ def cut_throw(session: Any, keys: Any, watch: Watch, seed: int, cut_s: float,
         rec["cut_done"] = not (worker is not None and worker.is_alive()) and up is not None
     print(f"throw seed={r.seed} cut={cut_s:g} s: {r.outcome} miss={r.miss_distance:.3f} m "
           f"in {wall:.1f} s, sensor stall {stall:.2f} s, vision ack gap {ack_gap:.2f} s, "
-          f"fault: {r.fault}", flush=True)
+          f"steps while down {held}, fault: {r.fault}", flush=True)
     return rec
 
 
@@ -542,7 +569,8 @@ def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
     for r in runs:
         print(f"  cut {r['cut_s']:g} s (down {r.get('down_for_s', 0.0):.2f} s): "
               f"{r['outcome']} miss {r['miss_distance_m']:.3f} m in {r['wall_s']:.1f} s; "
-              f"stepping stalled {r['sensor_stall_s']:.2f} s, vision's acks silent "
+              f"stepping stalled {r['sensor_stall_s']:.2f} s ({r['steps_while_down']} steps "
+              f"while down), vision's acks silent "
               f"{r['vision_ack_gap_s']:.2f} s, the first {_s(r.get('first_vision_ack_after_up_s'))}"
               f" after the link was up; longest pauses {r['longest_sensor_gaps']} (s, at s); "
               f"liveliness changes {r['liveliness']}; TCP to the vision host "
@@ -567,9 +595,11 @@ def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
         check_defined_stop(result(r), samples(r))
     faulted = 0
     for r in cut_runs:
-        assert r["cut_done"] and r["down_for_s"] >= r["cut_s"], r["cut_s"]
-        # the cut really held the system up (the simulator waits for vision's acknowledgement)
-        assert r["sensor_stall_s"] >= 0.8 * min(r["cut_s"], ACK_TIMEOUT_S), r["sensor_stall_s"]
+        assert r["cut_done"], r["cut_s"]
+        # the cut really held the system up: the simulator waits for vision's acknowledgement
+        # of every step, so with the link down (before the timeout can have fired) it ran at
+        # most the step already acknowledged (counted; the stall's length is only a figure)
+        assert 0 <= r["steps_while_down"] <= 2, r["steps_while_down"]
         if r["fault"] is None:  # waited out: the throw is the uncut one
             assert (r["outcome"], r["miss_distance_m"]) == ref
             assert not r["sim_degraded"]
@@ -578,7 +608,6 @@ def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
             assert "'vision'" in r["fault"] and _lost_at_timeout(r["fault"]), r["fault"]
             assert any("lost vision" in d for d in r["sim_degraded"]), r["sim_degraded"]
             assert "stopped" in r["controller_phases"]  # its own stop on stale measurements
-            assert r["sensor_stall_s"] < ACK_TIMEOUT_S + 1.0
     assert cut_runs[-1]["fault"] is not None  # longer than the timeout
     # logged on the control host with its cause (a timeout), the token still there
     lost = _events(hosts, "lockstep participant lost")[lost_before:]

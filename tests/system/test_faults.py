@@ -119,7 +119,7 @@ class System:
                     if r.ok is not None}
             if name not in seen:
                 return
-            time.sleep(0.1)
+            time.sleep(0.1)  # bounded polling of the liveliness tokens
         raise AssertionError(f"{name}'s liveliness token outlived its process")
 
     def throw(self, seed: int, fault: Callable[[], None] | None = None, fault_after: int = 20

@@ -121,7 +121,10 @@ def test_malformed_payloads_are_counted_and_harmless(tmp_path: Path):
                                            congestion_control=zenoh.CongestionControl.BLOCK,
                                            reliability=zenoh.Reliability.RELIABLE)
                     for t in topics}
-            time.sleep(1.0)
+            # every service declared its subscriptions before its liveliness token: once each
+            # publisher matches, the router routes to all of them
+            unmatched = _wait_matched(pubs)
+            assert not unmatched, f"no subscriber matched {unmatched}"
             sent_bad: dict[str, int] = {}
             for t in topics:
                 if t == "camera/frame":
@@ -143,7 +146,7 @@ def test_malformed_payloads_are_counted_and_harmless(tmp_path: Path):
                            if health.get(k[0], {}).get(f"{k[1]}:rejected") != v}
                 if not missing:
                     break
-                time.sleep(0.5)
+                time.sleep(0.5)  # bounded polling of the health reports (one a second)
             assert not missing, f"(service, topic): (sent, counted) {missing}"
             assert launch.dead() == [], "a service died under malformed input"
             # the robot never moved: the bridge took no command (no tick ran)
@@ -153,6 +156,16 @@ def test_malformed_payloads_are_counted_and_harmless(tmp_path: Path):
             assert r.outcome in ("caught", "intercepted", "missed")
     finally:
         launch.stop()
+
+
+def _wait_matched(pubs: dict[str, zenoh.Publisher], timeout_s: float = 60.0) -> list[str]:
+    """Wait (bounded) until every publisher has a matching subscriber; the topics without."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        unmatched = [t for t, p in pubs.items() if not p.matching_status.matching]
+        if not unmatched or time.monotonic() > deadline:
+            return unmatched
+        time.sleep(0.05)
 
 
 def _fuzz_frames(pub: zenoh.Publisher, rng: random.Random) -> int:
