@@ -131,10 +131,12 @@ def urdf_with_visuals(urdf: str | None = None) -> str:
 class UrdfRobot:
     """The robot drawn from its URDF with Rerun's URDF support, posed by joint values.
 
-    The model (geometry under ``/world/<robot>/`` and the fixed joint origins on
+    The model (geometry under ``/world/<robot>/`` and every joint's transform at zero on
     ``/tf_static``) is logged once, static; its root frame is tied to the ``world``
-    entity, and each pose logs one :class:`rerun.Transform3D` per joint, computed by
-    Rerun's :meth:`rerun.urdf.UrdfJoint.compute_transform`, on ``/tf/<joint>``.
+    entity, and each pose logs one :class:`rerun.Transform3D` per arm joint, computed by
+    Rerun's :meth:`rerun.urdf.UrdfJoint.compute_transform`, on ``/tf/<joint>`` (temporal,
+    over the static one). The fingers stay at zero, open: the hand's state is not among
+    the streams the dashboard may read.
     """
 
     def __init__(self, rec: rr.RecordingStream, urdf: str | None = None) -> None:
@@ -154,19 +156,12 @@ class UrdfRobot:
         if missing:
             raise ValueError(f"the robot's URDF has no joints {missing}")
         self.arm = [joints[n] for n in ARM_JOINTS]
-        self.fingers = [j for n, j in sorted(joints.items()) if n.startswith("finger_")]
 
     def pose(self, q: tuple[float, ...] | list[float]) -> None:
         """Log the arm's joint transforms for joint values ``q`` [m, rad] (track, j1..j6)."""
         for joint, value in zip(self.arm, q, strict=True):
             self.rec.log(f"{JOINT_TF}/{joint.name}",
                          joint.compute_transform(float(value), clamp=False))
-
-    def fingers_open(self) -> None:
-        """Log the finger joints at 0 rad, open (the dashboard does not read the hand state)."""
-        for joint in self.fingers:
-            self.rec.log(f"{JOINT_TF}/{joint.name}", joint.compute_transform(0.0, clamp=False),
-                         static=True)
 
 
 def blueprint() -> rrb.Blueprint:
@@ -189,6 +184,7 @@ def blueprint() -> rrb.Blueprint:
             ),
             row_shares=[3, 2],
         ),
+        rrb.TimePanel(state="collapsed", timeline="sim_time"),  # one time over all throws
         collapse_panels=True,
     )
 
@@ -213,8 +209,7 @@ class DashboardRecorder:
         self.world = world if world is not None else WorldConfig()  # truth: the true crossing
         self.goal_x = self.world.goal.x
         self._truth_n = 0
-        self.robot = UrdfRobot(rec)
-        self.robot.fingers_open()
+        self.robot = UrdfRobot(rec)  # fingers open: the URDF's zero, in its /tf_static
         rec.log("world/goal_plane", rr.Boxes3D(centers=[[self.goal_x, 0.0, 1.3]],
                                               half_sizes=[[0.002, 0.5, 0.4]],
                                               colors=[[80, 80, 200]]), static=True)
@@ -347,6 +342,11 @@ def open_recording(save: Path | None, spawn: bool, serve: bool,
                 fallback.parent.mkdir(parents=True, exist_ok=True)
                 sinks.append(rr.FileSink(str(fallback)))  # type: ignore[attr-defined]
         else:
+            import shutil
+
+            venv_bin = str(Path(sys.executable).parent)  # the viewer installed beside us
+            if shutil.which("rerun") is None and (Path(venv_bin) / "rerun").exists():
+                os.environ["PATH"] = venv_bin + os.pathsep + os.environ.get("PATH", "")
             rec.spawn(connect=False)
             sinks.append(rr.GrpcSink())  # type: ignore[attr-defined]
     if sinks:
