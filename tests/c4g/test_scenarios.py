@@ -155,6 +155,7 @@ def test_start_with_j3_at_its_limit(pc: Pc) -> None:
         p.close()
 
 
+@pytest.mark.slow
 def test_plain_handshake_and_ten_seconds_of_cycles(pc: Pc) -> None:
     """A full handshake and 10 s of cycles: every one answered, seq + 1, in mode 4."""
     p = _connect(pc, HOME_LIKE)
@@ -281,6 +282,7 @@ def test_extreme_values_in_one_sample(pc: Pc) -> None:
         p.close()
 
 
+@pytest.mark.slow
 def test_control_pc_script_runs_the_real_robot_command(tmp_path: Path) -> None:
     """``BALLCATCH_C4G=<bridge JSON5> deploy/control-pc.sh``: the same PC side, answering."""
     udp, port = _free_udp(), free_port()

@@ -52,6 +52,7 @@ def system() -> Iterator[tuple[InProcessBus, EmulatorHandler, BridgeHandler]]:
     close_handlers(handlers)
 
 
+@pytest.mark.slow
 def test_throw_caught_through_c4g(system):
     """A throw the MuJoCo backend catches is caught through C4G Open, within joint limits."""
     bus, emu, bridge = system
@@ -64,6 +65,7 @@ def test_throw_caught_through_c4g(system):
     assert emu.emulator.drive_on and bridge.link_faults == 0
 
 
+@pytest.mark.slow
 def test_missing_cycle_drives_off_then_next_throw_works(system, caplog):
     """A C4G cycle missing during a throw drives off, stops the robot, and recovers.
 

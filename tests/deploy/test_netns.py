@@ -507,6 +507,7 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hosts]:
         subprocess.run(["ip", "link", "del", veth[0]], capture_output=True, timeout=10)
 
 
+@pytest.mark.slow
 def test_campaign_across_two_namespaced_hosts(hosts: Hosts) -> None:
     """A 2-throw lockstep campaign is caught across the veth link; latency is reported."""
     out = hosts.tmp / "cross_host_latency.json"
@@ -538,6 +539,7 @@ def _lost_at_timeout(cause: str) -> bool:
     return "no acknowledgement" in cause or "announced data did not arrive" in cause
 
 
+@pytest.mark.slow
 def test_link_cut_between_the_hosts(hosts: Hosts) -> None:
     """The link between the hosts is cut during a throw: a defined end, then a catch again.
 

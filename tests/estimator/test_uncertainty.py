@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator
@@ -45,6 +46,7 @@ def coverage(n: int, spin_accel: float, **kw: object) -> tuple[float, float, int
     return float(np.mean(inside)), float(np.mean(valid)), len(inside)
 
 
+@pytest.mark.slow
 def test_drag_flights_two_sigma_coverage_is_near_95_percent() -> None:
     """Drag flights, drag estimated: about 95 % of the errors fall inside 2 sigma."""
     frac, valid, m = coverage(30, 0.0)
@@ -52,6 +54,7 @@ def test_drag_flights_two_sigma_coverage_is_near_95_percent() -> None:
     assert 0.88 <= frac <= 0.99
 
 
+@pytest.mark.slow
 def test_spin_flights_stay_honest_with_the_spin_term() -> None:
     """Drag and spin (1.5-4.5 m/s^2 Magnus): the F-tested spin term keeps the coverage high.
 

@@ -37,6 +37,7 @@ def _key_fields(r):
     return d
 
 
+@pytest.mark.slow
 def test_two_lockstep_runs_give_identical_ground_truth():
     """Two in-process runs of the same seeded throw produce bit-identical truth and results."""
     r1, t1 = _in_process(SEED)
@@ -46,6 +47,7 @@ def test_two_lockstep_runs_give_identical_ground_truth():
     assert _key_fields(r1) == _key_fields(r2)
 
 
+@pytest.mark.slow
 def test_multi_process_runs_equal_in_process_runs(tmp_path: Path):
     """Separate processes over Zenoh (lockstep) give the in-process results, throw after throw.
 
@@ -61,6 +63,7 @@ def test_multi_process_runs_equal_in_process_runs(tmp_path: Path):
         assert np.isfinite(mp.miss_distance)
 
 
+@pytest.mark.slow
 def test_worker_processes_give_the_one_process_results(tmp_path: Path):
     """``campaign --workers 2``: results.jsonl and the traces equal a one-process run's.
 
@@ -86,6 +89,7 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
     assert runs[1][2] == runs[2][2]
 
 
+@pytest.mark.slow
 def test_a_local_ray_instance_gives_the_one_process_results(tmp_path: Path):
     """``campaign --ray local``: two throws as Ray actors equal the one-process run's."""
     pytest.importorskip("ray", reason="the cluster extra: BALLCATCH_EXTRAS=cluster bootstrap")

@@ -212,6 +212,7 @@ def lost_logged(system: System, name: str) -> dict[str, object]:
     return events[-1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["vision", "estimator", "controller", "bridge"])
 def test_service_killed_mid_throw(system: System, name: str) -> None:
     """A service killed mid-throw is lost; the robot stops; restarted, it catches again.
@@ -249,6 +250,7 @@ def test_service_killed_mid_throw(system: System, name: str) -> None:
     check_caught(system)
 
 
+@pytest.mark.slow
 def test_frozen_publisher_then_short_cut(system: System) -> None:
     """A frozen publisher is lost and the robot stops; a short link cut changes nothing.
 

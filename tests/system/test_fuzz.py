@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from ballcatch.launcher import ServiceSpec, start_system
@@ -103,6 +104,7 @@ def _health(session: zenoh.Session, keys: Keys) -> tuple[dict[str, dict[str, int
     return out, session.declare_subscriber(keys.health("*"), on)
 
 
+@pytest.mark.slow
 def test_malformed_payloads_are_counted_and_harmless(tmp_path: Path):
     """10,000 bad payloads per topic: all rejected and counted, nothing crashes, throws run."""
     keys = Keys(ROBOT)

@@ -110,12 +110,14 @@ def stuck_throw(system: Secured) -> ThrowResult:
         stuck.close()
 
 
+@pytest.mark.slow
 def test_a_stuck_dashboard_does_not_stop_a_throw(stuck_throw: ThrowResult):
     """Seed 0 is caught, fault-free, with the dashboard's session stuck all along."""
     assert stuck_throw.fault is None, stuck_throw.fault
     assert stuck_throw.outcome == "caught", stuck_throw
 
 
+@pytest.mark.slow
 def test_commands_from_every_other_identity_never_reach_the_robot(system: Secured,
                                                                   stuck_throw: ThrowResult):
     """The same throw under a stream of forged commands is the clean one exactly."""
