@@ -167,7 +167,7 @@ def _wait_matched(pubs: dict[str, zenoh.Publisher], timeout_s: float = 60.0) -> 
         unmatched = [t for t, p in pubs.items() if not p.matching_status.matching]
         if not unmatched or time.monotonic() > deadline:
             return unmatched
-        time.sleep(0.05)
+        time.sleep(0.05)  # bounded polling
 
 
 def _fuzz_frames(pub: zenoh.Publisher, rng: random.Random) -> int:
