@@ -5,7 +5,6 @@ The emulator (backed by the simulator), the bridge's C4G Open server, and the ca
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import logging
 from collections.abc import Iterator
@@ -187,20 +186,23 @@ def test_service_factories_build_the_c4g_pair():
     ``python -m robot_bridge`` with backend=c4g starts the server (lockstep: no wall-clock
     late check); ``python -m robot_bridge.c4g`` builds the emulator on its port.
     """
+    from robot_bridge import service as bridge_service
     from robot_bridge.__main__ import make as make_bridge
+    from robot_bridge.c4g import service as emulator_service
     from robot_bridge.c4g.__main__ import make as make_emulator
+    from services.process import base_parser
 
     keys = Keys("test")
-    ns = argparse.Namespace(service_config=None, clock="lockstep",
-                            set=["backend=c4g", "c4g.host=127.0.0.1", "c4g.port=0"])
+    # the flags as each `python -m` parses them (services.process.service_main)
+    ns = base_parser(bridge_service.NAME).parse_args(
+        ["--set", "backend=c4g", "--set", "c4g.host=127.0.0.1", "--set", "c4g.port=0"])
     bridge = make_bridge(ns, keys)
     assert isinstance(bridge, BridgeHandler) and isinstance(bridge.backend, C4gBackend)
     try:
         server = bridge.backend.server
         assert server.cfg.late_cycle_ms is None
         port = server.address[1]
-        ens = argparse.Namespace(service_config=None, clock="lockstep",
-                                 set=[f"server_port={port}"])
+        ens = base_parser(emulator_service.NAME).parse_args(["--set", f"server_port={port}"])
         emu = make_emulator(ens, keys)
         assert isinstance(emu, EmulatorHandler) and emu.rounds == (0,)
         emu.close()
