@@ -91,6 +91,11 @@ class BallEstimate(Protocol):
         """The covariance-based stability test."""
         ...
 
+    @property
+    def free_flight(self) -> bool:
+        """The fit's samples are the ball's free flight (not the ball still in the glove)."""
+        ...
+
     def predict(self, t: float) -> tuple[Any, Any]:
         """Ball (position, velocity) at time t, world."""
         ...
@@ -231,9 +236,14 @@ class ControllerCore:
             self._armed = True
 
     def _stable(self) -> bool:
-        """The configured stability test on the latest valid estimate."""
+        """The configured stability test on the latest valid estimate, on free flight.
+
+        An estimate whose samples the estimator has not found to be the ball's free flight
+        (one consistent arc, seen to leave the glove or long enough) never passes: no hand
+        closes on a fit of the ball still in the pitcher's hand.
+        """
         e = self._est
-        if e is None or e.catch_point is None or e.catch_time is None:
+        if e is None or e.catch_point is None or e.catch_time is None or not e.free_flight:
             return False
         return bool(e.stable_paper if self.cfg.stability_test == "paper" else e.stable_cov)
 
@@ -252,6 +262,7 @@ class ControllerCore:
         )
         return PhaseEvents(
             throw_reported=self._armed and inp.pitcher_thrown is True,
+            throw_withdrawn=inp.pitcher_thrown is False and not self._hand_close,
             estimate_stable=self._stable(),
             catch_time_passed=catch_passed,
             hold_done=in_phase >= cfg.hold_duration and at_rest,
@@ -296,6 +307,7 @@ class ControllerCore:
             self._hand_close = False
             self._return = None
             self._catch = None
+            self._est = None  # a withdrawn release's estimates are not this throw's
 
     # --------------------------------------------------------------- estimates
     def _ball_world(self, t: float) -> tuple[Arr, Arr] | None:

@@ -1,10 +1,13 @@
 """The controller's phases and their transitions (a pure function of events).
 
 IDLE -> INTERCEPT (throw reported) -> CATCH (stable estimate) -> HOLD (after the catch
-time) -> RETURN (after the hold) -> IDLE (home reached). STOPPED is entered from any
-phase when the joint state goes stale, and from INTERCEPT when the ball measurement goes
-stale or interception lasts too long; it decelerates to rest within the acceleration
-limits, then (with a fresh joint state) hands over to RETURN.
+time) -> RETURN (after the hold) -> IDLE (home reached). A release taken back (the vision
+service's pitcher tracker HELD again, or the estimator's ``release_withdrawn``) returns
+INTERCEPT, and CATCH before the hand closes, to IDLE: waiting for the throw, the arm
+decelerating where it is. STOPPED is entered from any phase when the joint state goes
+stale, and from INTERCEPT when the ball measurement goes stale or interception lasts too
+long; it decelerates to rest within the acceleration limits, then (with a fresh joint
+state) hands over to RETURN.
 """
 
 from __future__ import annotations
@@ -29,7 +32,9 @@ class PhaseEvents:
     """What the core observed this step (booleans only; the core computes them)."""
 
     throw_reported: bool = False  # pitcher reported "thrown" and the core is armed
-    estimate_stable: bool = False  # a valid estimate passed the configured stability test
+    throw_withdrawn: bool = False  # the reported release was taken back, hand still open
+    # a valid estimate on free-flight samples passed the configured stability test
+    estimate_stable: bool = False
     catch_time_passed: bool = False  # t >= planned catch time + hold_after_catch
     hold_done: bool = False  # HOLD lasted hold_duration and the arm is at rest
     return_done: bool = False  # RETURN reached home and the arm is at rest
@@ -45,6 +50,8 @@ def next_phase(phase: Phase, ev: PhaseEvents) -> Phase:
         return Phase.STOPPED
     if phase is Phase.IDLE:
         return Phase.INTERCEPT if ev.throw_reported else phase
+    if phase in (Phase.INTERCEPT, Phase.CATCH) and ev.throw_withdrawn:
+        return Phase.IDLE
     if phase is Phase.INTERCEPT:
         if ev.estimate_stable:
             return Phase.CATCH

@@ -57,6 +57,18 @@ class EstimatorConfig(FrozenModel):
     min_depth_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.05  # [m] ball in front of camera
     max_cond: Annotated[float, Field(gt=1.0, le=1e16)] = 1e10  # "rays nearly parallel"
     max_samples: Annotated[int, Field(ge=10, le=100000)] = 400  # oldest dropped beyond this
+    # --- the free flight in the samples (estimator_service.free_flight) --------------------
+    # [-] a fit with rss / dof above this (noise units) is searched for a glove-bound prefix
+    free_flight_chi2: Annotated[float, Field(gt=0.0, le=1e6)] = 2.0
+    # [-] an older sample further than this (noise units) from the tail's arc is not its flight
+    free_flight_gate_sigma: Annotated[float, Field(gt=0.0, le=1000.0)] = 6.0
+    free_flight_min_samples: Annotated[int, Field(ge=6, le=10000)] = 16  # shortest tail fitted
+    free_flight_search_every: Annotated[int, Field(ge=1, le=1000)] = 3  # updates between searches
+    # [s] a consistent fit is on free flight once its samples span this (or the vision
+    # service has seen the ball leave the glove)
+    free_flight_min_span_s: Annotated[float, Field(ge=0.0, le=10.0)] = 0.4
+    # [s] a declared release with no consistent fit this long after it is withdrawn
+    withdraw_after_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.35
 
     @property
     def sigma_norm(self) -> float:

@@ -16,7 +16,8 @@ import numpy as np
 import numpy.typing as npt
 
 from estimator_service.config import EstimatorConfig
-from estimator_service.fitter import BestFitter
+from estimator_service.fitter import BestFitter, RayFit
+from estimator_service.free_flight import consistent, find_start
 from estimator_service.paper import fit_paper
 from estimator_service.ray_fit import ray_residuals
 from estimator_service.rays import Observation, RayBuffer
@@ -63,6 +64,10 @@ class EstimateResult:
     stable_cov: bool  # catch-point standard deviation below stable_max_std_m
     # [1/s] (3,) Magnus term w of a = g - k |v| v + w x v (zeros: none)
     spin: FloatArray = field(default_factory=lambda: np.zeros(3))
+    # the fit's samples are the ball's free flight (estimator_service.free_flight): one
+    # consistent arc, spanning free_flight_min_span_s or seen to leave the glove
+    free_flight: bool = False
+    t_free: float = math.nan  # [s] exposure of the first sample of the free flight in use
 
     def predict(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Ball position [m] and velocity [m/s] at time t from this estimate's model."""
@@ -257,10 +262,23 @@ class TrajectoryEstimator:
         self._last_catch: FloatArray | None = None
         self._streak = 0
         self._t_release: float | None = None
+        self._since_search = 0  # updates since the last free-flight search
+        self._separated = False  # the vision service saw the ball leave the glove
+        self._t_consistent: float | None = None  # [s] newest sample of a consistent fit
+        self.n_dropped = 0  # samples found glove-bound and dropped, this throw
 
     def set_release_time(self, t_release: float | None) -> None:
         """The release time of this throw if known (the prior's epoch; default: first sample)."""
         self._t_release = t_release
+
+    def set_separated(self, flag: bool) -> None:
+        """The vision service saw the ball leave the glove (it confirmed the release)."""
+        self._separated = flag
+
+    @property
+    def t_consistent(self) -> float | None:
+        """[s] newest sample of the last consistent fit of this throw (None: none yet)."""
+        return self._t_consistent
 
     @property
     def n_samples(self) -> int:
@@ -276,6 +294,10 @@ class TrajectoryEstimator:
         self._last_catch = None
         self._streak = 0
         self._t_release = None
+        self._since_search = 0
+        self._separated = False
+        self._t_consistent = None
+        self.n_dropped = 0
 
     def add(self, obs: Observation) -> EstimateResult:
         """Add one ray and return the estimate from all rays so far (never raises on bad data)."""
@@ -308,10 +330,21 @@ class TrajectoryEstimator:
                 return _invalid("rays nearly parallel", "paper", n, self._g)
             e, _ = ray_residuals(buf, vacuum_positions(sol.x, self._g, buf.t - t_ref))
             rms = float(np.sqrt(np.mean(e * e)))
-            return self._finish("paper", t_ref, sol.x, 0.0, None, sol.cov, (False, False), rms, n)
+            out = self._finish("paper", t_ref, sol.x, 0.0, None, sol.cov, (False, False), rms, n)
+            # the paper's estimator has no free-flight search: its samples count as free
+            # flight once the vision saw the ball leave the glove, or they span long enough
+            t0 = float(buf.t[0])
+            free = self._separated or t_ref - t0 >= cfg.free_flight_min_span_s
+            return replace(out, free_flight=free, t_free=t0)
         if n < cfg.best_min_samples:
             return _invalid("too few samples", "best", n, self._g)
         fit = self._fitter.update(buf, self._t_release)
+        self._since_search += 1
+        if not consistent(fit, cfg) and self._since_search >= cfg.free_flight_search_every:
+            fit = self._drop_glove_bound(fit)
+            n = buf.n
+            if n < cfg.best_min_samples:
+                return _invalid("too few samples", "best", n, self._g)
         if not fit.ok:
             return _invalid(fit.reason, "best", n, self._g)
         k = fit.k if cfg.drag != "off" else 0.0
@@ -319,7 +352,43 @@ class TrajectoryEstimator:
         cols = (fit.k_col, fit.w_cols)
         out = self._finish("best", t_ref, fit.x, k, w, fit.cov_full, cols, fit.rms, n)
         self._fitter.mark_unreliable(not out.valid)
-        return out
+        return self._free_flight(out, fit)
+
+    def _drop_glove_bound(self, fit: RayFit) -> RayFit:
+        """Search the samples for the free flight; drop a glove-bound prefix and re-fit.
+
+        Returns the fit to use (``fit`` itself when nothing is dropped).
+        """
+        cfg, buf = self.cfg, self._buf
+        self._since_search = 0
+        if buf.n < cfg.free_flight_min_samples + 2:
+            return fit
+        found = find_start(buf, cfg, self.world)
+        if found is None or found.start == 0:
+            return fit
+        buf.drop_first(found.start)
+        self.n_dropped += found.start
+        self._fitter.reset()
+        self._last_catch = None  # the stability test starts again on the free flight
+        self._streak = 0
+        self._c_first = buf.c[0].copy()
+        self._baseline = float(np.max(np.linalg.norm(buf.c - self._c_first, axis=1)))
+        if buf.n < cfg.best_min_samples:
+            return fit
+        return self._fitter.update(buf, self._t_release)
+
+    def _free_flight(self, out: EstimateResult, fit: RayFit) -> EstimateResult:
+        """Mark an estimate whose samples are one consistent arc of the free flight."""
+        cfg, buf = self.cfg, self._buf
+        t0 = float(buf.t[0])
+        if not consistent(fit, cfg):
+            return replace(out, t_free=t0)
+        self._t_consistent = float(buf.t[-1])
+        span = float(buf.t[-1]) - t0
+        free = self._separated or span >= cfg.free_flight_min_span_s
+        if not free:
+            return replace(out, t_free=t0)
+        return replace(out, free_flight=True, t_free=t0)
 
     def _finish(
         self,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -49,7 +50,10 @@ def estimate_fields(res: EstimateResult, stamp: float, update_s: float) -> dict[
         stamp=stamp, valid=res.valid, reason=res.reason[:200],
         method=res.method if res.method in ("paper", "best", "prior") else "best",
         n_samples=res.n_samples, update_s=min(update_s, 10.0), gravity=_v3(res.gravity),
+        free_flight=bool(res.free_flight),
     )
+    if math.isfinite(res.t_free):
+        fields["release_time"] = max(res.t_free, 0.0)
     finite = bool(np.all(np.isfinite(res.p0)) and np.all(np.isfinite(res.v0)))
     if finite:
         fields.update(t_ref=max(res.t_ref, 0.0), p0=_v3(res.p0), v0=_v3(res.v0),
@@ -84,6 +88,11 @@ class EstimatorHandler(ServiceHandler):
         self.history = JointHistory(capacity=2000)
         self.est = TrajectoryEstimator(cfg, self.world)
         self._pending: list[BallMeasurement] = []
+        self._recent: deque[BallMeasurement] = deque(maxlen=self.HOLD_BACK)
+        self._withdrawn: set[float] = set()  # [s] releases withdrawn this throw
+        self._newest: float | None = None  # [s] newest sample added since the release
+        self.n_withdrawn = 0
+        self.n_glove_bound = 0
         self._release: float | None = None
         self._prior_sent = False
         self.n_out_of_history = 0
@@ -102,8 +111,12 @@ class EstimatorHandler(ServiceHandler):
     def reset(self, episode: int) -> None:
         """A new throw: forget samples and history."""
         self.history.clear()
+        self.n_glove_bound += self.est.n_dropped
         self.est.reset()
         self._pending = []
+        self._recent.clear()
+        self._withdrawn = set()
+        self._newest = None
         self._release = None
         self._prior_sent = False
 
@@ -117,10 +130,35 @@ class EstimatorHandler(ServiceHandler):
         elif isinstance(msg, BallMeasurement):
             if msg.found:
                 self._pending.append(msg)
-        elif (isinstance(msg, PitcherHandState) and msg.state == "thrown"
-              and msg.release_time is not None and self._release is None):
-            self._release = msg.release_time
-            self.est.set_release_time(msg.release_time)
+                self._recent.append(msg)
+        elif isinstance(msg, PitcherHandState):
+            self._on_pitcher(msg)
+
+    def _on_pitcher(self, msg: PitcherHandState) -> None:
+        """A declared release starts the flight; "held" after it withdraws it."""
+        if msg.state == "thrown" and msg.release_time is not None:
+            if self._release is None and msg.release_time not in self._withdrawn:
+                self._release = msg.release_time
+                self.est.set_release_time(msg.release_time)
+            if self._release is not None and msg.separated:
+                self.est.set_separated(True)
+        elif msg.state == "held" and self._release is not None:
+            self._withdraw()  # the vision saw the ball still move with the glove
+
+    def _withdraw(self) -> None:
+        """Forget the declared release and its samples; wait for the next one.
+
+        The recent measurements are kept: those after the next declared release are used.
+        """
+        if self._release is not None:
+            self._withdrawn.add(self._release)
+        self.n_glove_bound += self.est.n_dropped
+        self._release = None
+        self._newest = None
+        self.est.reset()
+        self._prior_sent = False
+        self._pending = list(self._recent)
+        self.n_withdrawn += 1
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Turn pending measurements into rays and publish every update."""
@@ -149,9 +187,31 @@ class EstimatorHandler(ServiceHandler):
             res = self.est.add(obs)
             dt = time.perf_counter() - t0
             self.n_updates += 1
+            self._newest = m.stamp
             if res.n_samples >= 2:
                 out.emit(self.keys.estimate, TrajectoryEstimate,
                          **estimate_fields(res, m.stamp, dt))
+        self._maybe_withdraw(out)
+
+    def _maybe_withdraw(self, out: Emitter) -> None:
+        """Withdraw a declared release whose samples never made one consistent arc.
+
+        Once ``withdraw_after_s`` of samples after the declared release gave no consistent
+        fit (:mod:`estimator_service.free_flight`), a ``release_withdrawn`` estimate is
+        published (the vision service re-arms its pitcher tracker, the controller returns
+        to waiting) and the estimator waits for the next declared release.
+        """
+        rel, newest = self._release, self._newest
+        if rel is None or newest is None or self.est.t_consistent is not None:
+            return
+        if newest - rel < self.cfg.withdraw_after_s:
+            return
+        out.emit(self.keys.estimate, TrajectoryEstimate, stamp=newest, valid=False,
+                 reason="release withdrawn: its samples make no ballistic arc",
+                 method=self.cfg.method, n_samples=self.est.n_samples,
+                 gravity=_v3(self.world.g), release_time=max(rel, 0.0),
+                 release_withdrawn=True)
+        self._withdraw()
 
     def _joints_not_yet(self, stamp: float, now: float) -> bool:
         """Real time: ``stamp`` is after the newest joint state, which may still come."""
@@ -165,4 +225,5 @@ class EstimatorHandler(ServiceHandler):
         """Rejected measurements and updates."""
         return {"out_of_history": self.n_out_of_history, "bad_history": self.n_bad_history,
                 "updates": self.n_updates, "before_release": self.n_before_release,
-                "waited_for_joints": self.n_waited}
+                "waited_for_joints": self.n_waited, "withdrawn": self.n_withdrawn,
+                "glove_bound_dropped": self.n_glove_bound + self.est.n_dropped}

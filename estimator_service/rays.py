@@ -177,7 +177,7 @@ class RayBuffer:
     def append(self, obs: Observation) -> None:
         """Add one (finite) observation."""
         if self._b == 2 * self.capacity:
-            keep = self.capacity - 1
+            keep = min(self.capacity - 1, self.n)  # dropped rays stay dropped
             for arr in (self._t, self._c, self._r, self._d, self._u):
                 arr[:keep] = arr[self._b - keep : self._b]
             self._a, self._b = 0, keep
@@ -224,3 +224,17 @@ class RayBuffer:
     def U(self) -> FloatArray:
         """Perpendicular bases (n, 2, 3)."""
         return self._u[self._a : self._b]
+
+    def drop_first(self, k: int) -> None:
+        """Forget the ``k`` oldest rays (a prefix found not to be free flight)."""
+        self._a = min(self._a + max(k, 0), self._b)
+
+    def tail(self, i: int) -> RayBuffer:
+        """A copy holding the rays from index ``i`` on (the newest ``n - i``)."""
+        out = RayBuffer(self.capacity)
+        m = self.n - i
+        for src, dst in ((self._t, out._t), (self._c, out._c), (self._r, out._r),
+                         (self._d, out._d), (self._u, out._u)):
+            dst[:m] = src[self._a + i : self._b]
+        out._b = m
+        return out

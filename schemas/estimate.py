@@ -34,3 +34,9 @@ class TrajectoryEstimate(Message):
     stable_paper: bool = False  # successive catch points within half the palm side
     stable_cov: bool = False  # catch-point standard deviation below the bound
     update_s: Annotated[Finite, Field(ge=0.0, le=10.0)] = 0.0  # [s] compute time
+    # the release as the estimator sees it (estimator_service.free_flight): the fit's samples
+    # are one arc of free flight (consistent, and seen to leave the glove or long enough)
+    free_flight: bool = False
+    release_time: Stamp | None = None  # [s] first sample of the free flight in use
+    # the declared release ``release_time`` is withdrawn: its samples kept failing to fit
+    release_withdrawn: bool = False

@@ -39,3 +39,8 @@ class PitcherHandState(Message):
     glove_u: PxCoord | None = None  # [px]
     glove_v: PxCoord | None = None  # [px]
     release_time: Stamp | None = None  # [s] estimated release time
+    # after "thrown": the ball was seen leaving the glove (the release is confirmed)
+    separated: bool = False
+    # "held" again after "thrown": the release at this time is withdrawn (the ball still
+    # moved with the glove, or the estimator withdrew it)
+    withdrawn_release: Stamp | None = None  # [s]

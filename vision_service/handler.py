@@ -70,7 +70,10 @@ class VisionHandler(ServiceHandler):
         self._prediction: Prediction | None = None
         self._requested: tuple[int, int, int, int] | None = None
         self._pitcher_state = "unknown"
-        self.counts = {"frames": 0, "found": 0, "bad_frames": 0, "out_of_order": 0,
+        self._pitcher_sep = False
+        self._glove: tuple[float, float] | None = None  # [px] while HELD, last frame's
+        self.counts = {"releases_withdrawn_by_estimator": 0, "releases_withdrawn": 0,
+                       "frames": 0, "found": 0, "bad_frames": 0, "out_of_order": 0,
                        "dropped_frames": 0, "roi_requests": 0, "estimate_predictions": 0,
                        "roi_from_estimate": 0, "found_in_estimate_window": 0}
 
@@ -80,10 +83,11 @@ class VisionHandler(ServiceHandler):
         subs = [Sub(k.camera_frame, CameraFrameHeader, frames=True,
                     latest_only=self.latest_only, sources=("sim", "vision"))]
         if self.cfg.use_estimate:
-            subs += [Sub(k.joint_state, JointState, latest_only=self.latest_only,
-                         sources=("bridge",)),
-                     Sub(k.estimate, TrajectoryEstimate, latest_only=self.latest_only,
-                         sources=("estimator",))]
+            subs.append(Sub(k.joint_state, JointState, latest_only=self.latest_only,
+                            sources=("bridge",)))
+        # estimates: the ROI's prediction, and a release the estimator withdrew
+        subs.append(Sub(k.estimate, TrajectoryEstimate, latest_only=self.latest_only,
+                        sources=("estimator",)))
         return subs
 
     def reset(self, episode: int) -> None:
@@ -97,6 +101,8 @@ class VisionHandler(ServiceHandler):
         self._prediction = None
         self._requested = None
         self._pitcher_state = "unknown"
+        self._pitcher_sep = False
+        self._glove = None
 
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
         """Queue frames for processing; keep the newest estimate and joint state."""
@@ -105,7 +111,19 @@ class VisionHandler(ServiceHandler):
         elif isinstance(msg, JointState):
             self.projector.set_joint_state(msg)
         elif isinstance(msg, TrajectoryEstimate):
-            self.projector.set_estimate(msg)
+            if msg.release_withdrawn:
+                self._withdrawn_by_estimator(msg)
+            elif self.cfg.use_estimate:
+                self.projector.set_estimate(msg)
+
+    def _withdrawn_by_estimator(self, msg: TrajectoryEstimate) -> None:
+        """The estimator found no ballistic flight after our release: re-arm the tracker."""
+        rel = self.pitcher.release_time
+        if rel is not None and msg.release_time is not None and (
+                abs(max(rel, 0.0) - msg.release_time) < 1e-9):
+            self.pitcher.withdraw()
+            self.projector.reset()
+            self.counts["releases_withdrawn_by_estimator"] += 1
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """Process the queued frames in order."""
@@ -126,8 +144,9 @@ class VisionHandler(ServiceHandler):
         t0 = time.perf_counter()
         r = h.roi
         img = np.frombuffer(payload, np.uint8).reshape(r.h, r.w, 3)
-        det = self.detector.detect(img, (r.x0, r.y0), self._prediction)
+        det = self.detector.detect(img, (r.x0, r.y0), self._held_prediction())
         pstate = self.pitcher.update(h.frame_number, h.stamp, img, (r.x0, r.y0), det)
+        self._glove = pstate.glove if pstate.state is ThrowState.HELD else None
         self._set_external(self.tracker.next_exposure(h.stamp))
         decision = self.tracker.update(h.frame_number, h.stamp, det)
         self._prediction = decision.prediction
@@ -142,15 +161,22 @@ class VisionHandler(ServiceHandler):
         out.emit(self.keys.ball, BallMeasurement, stamp=h.stamp, frame_number=h.frame_number,
                  roi=r, processing_s=min(time.perf_counter() - t0, 10.0), **fields)
         state = pstate.state.value if pstate.state is ThrowState.THROWN else "held"
-        if state != self._pitcher_state or h.frame_number % 10 == 0:
+        if (state != self._pitcher_state or pstate.separated != self._pitcher_sep
+                or h.frame_number % 10 == 0):
+            if state == "held" and self._pitcher_state == "thrown":
+                self.counts["releases_withdrawn"] += 1
             self._pitcher_state = state
+            self._pitcher_sep = pstate.separated
             glove = pstate.glove
+            wr = pstate.withdrawn_release if state == "held" else None
             out.emit(self.keys.pitcher, PitcherHandState, stamp=h.stamp,
                      frame_number=h.frame_number, state=state,
                      glove_u=None if glove is None else float(glove[0]),
                      glove_v=None if glove is None else float(glove[1]),
                      release_time=None if pstate.release_time is None
-                     else max(pstate.release_time, 0.0))
+                     else max(pstate.release_time, 0.0),
+                     separated=pstate.separated,
+                     withdrawn_release=None if wr is None else max(wr, 0.0))
         roi = decision.roi
         want = (roi.x0, roi.y0, roi.width, roi.height)
         if want != self._requested:
@@ -159,6 +185,17 @@ class VisionHandler(ServiceHandler):
             out.emit(self.keys.camera_roi, _roi_request(), stamp=h.stamp,
                      roi=Roi(x0=roi.x0, y0=roi.y0, w=roi.width, h=roi.height),
                      from_frame=h.frame_number + 1)
+
+    def _held_prediction(self) -> Prediction | None:
+        """The detector's prior: while the pitcher holds the ball, the glove (last frame's).
+
+        Until the throw the ball is in the glove, wherever the track was: an orange blob
+        elsewhere (a distractor under bright light) is not the ball. Otherwise the ROI
+        tracker's prediction.
+        """
+        if self._glove is not None:
+            return Prediction(self._glove[0], self._glove[1], None)
+        return self._prediction
 
     def _set_external(self, t_next: float) -> None:
         """Give the tracker the estimate's projection at ``t_next`` (or none)."""

@@ -27,7 +27,10 @@ sub-pixel precision (see `_fine`):
    its prediction (off the median offset, on a short history) by more than
    ``throw_disp_radii`` ball radii, ``throw_margin_px`` and sqrt(2) times test 1's
    threshold, and growing; or the ball separated from the glove's silhouette by more than
-   ``max(throw_margin_px, throw_margin_radii * r)``.
+   ``max(throw_margin_px, throw_margin_radii * r)`` beyond the held gap (the median gap of
+   the recent held frames: a blurred glove leaves a gap of a pixel or two round the ball
+   it holds, a ball detected off the glove a constant one) and opening by at least
+   ``_GAP_GROWTH_PX`` a frame.
 
 Frames where the glove or the ball's neighbourhood touch the window's border are not
 measured (cut blobs have biased centroids); frames without the ball (hidden) break the runs.
@@ -36,7 +39,12 @@ The release time is estimated from the departure's quadratic growth (sqrt(d) is 
 t - t_release) through the departing frames, or, for test 3, by a line through the
 displacement or the gap extrapolated back to zero. THROWN is latched: after the throw the
 ROI follows the ball and the glove may leave the window, which must not flip the state back;
-`reset()` starts a new throw.
+`reset()` starts a new throw. The decision can be taken back, though, on evidence: for
+``_CONFIRM_FRAMES`` frames after it the gap is still measured; the release is *separated*
+(confirmed) once the gap opens as in test 3, and *withdrawn* (HELD again, the held history
+kept) when the ball stayed on the glove in ``_WITHDRAW_HELD_FRAMES`` of those frames without
+leaving it; `withdraw()` does the same when the estimator finds no ballistic flight in the
+samples after the declared release (it publishes ``release_withdrawn``).
 """
 
 from __future__ import annotations
@@ -58,6 +66,10 @@ _BALL_PAD_PX = 1.0  # [px] the ball's centroid is taken over the disc of radius 
 _OCCLUDE_PAD_PX = 2.0  # [px] glove pixels within r + this of the ball are left out (occluded)
 _HELD_PAD_PX = 2.5  # [px] ... and within r + this of where the ball is held (a wider disc)
 _HELD_ITERATIONS = 4  # fixed-point steps placing the held disc relative to the glove
+_HELD_GAPS = 20  # held frames whose median gap is the held gap (a blurred glove leaves one)
+_GAP_GROWTH_PX = 0.2  # [px] a frame: how much a separating gap must open (noise: ~0.05)
+_CONFIRM_FRAMES = 16  # frames after THROWN watched for the ball leaving the glove (0.14 s)
+_WITHDRAW_HELD_FRAMES = 12  # of those, frames with the ball on the glove that withdraw it
 
 
 class ThrowState(enum.Enum):
@@ -77,6 +89,8 @@ class PitcherState:
     release_frame: int | None = None  # frame at which THROWN was decided
     gap_px: float | None = None  # [px] ball-to-glove surface gap in this frame, if measured
     departure_px: float | None = None  # [px] offset residual along the held direction
+    separated: bool = False  # after THROWN: the ball was seen leaving the glove
+    withdrawn_release: float | None = None  # [s] a release taken back (HELD again)
 
 
 @dataclass(frozen=True)
@@ -122,6 +136,34 @@ class PitcherHandTracker:
         self._t_contact: float | None = None  # [s] last frame seen touching the glove
         self._release_time: float | None = None
         self._release_frame: int | None = None
+        self._gaps: list[float] = []  # [px] gaps of the recent held frames
+        self._confirming = 0  # frames watched since THROWN (0: not watching)
+        self._on_glove = 0  # of those, frames with the ball on the glove
+        self._sep_run: list[float] = []  # [px] growing gaps beyond the held gap, since THROWN
+        self._separated = False
+        self._withdrawn: float | None = None
+
+    def withdraw(self) -> None:
+        """Take the THROWN decision back (HELD again), keeping the held history.
+
+        Called when the ball still moves with the glove after the decision, or when the
+        estimator found no ballistic flight in the samples after the declared release.
+        """
+        if self._state is not ThrowState.THROWN:
+            return
+        self._withdrawn = self._release_time
+        self._state = ThrowState.HELD
+        self._release_time = None
+        self._release_frame = None
+        self._run = []
+        self._confirming = 0
+        self._separated = False
+        self._sep_run = []
+
+    @property
+    def release_time(self) -> float | None:
+        """[s] the release time of the current THROWN decision (None while HELD)."""
+        return self._release_time
 
     @property
     def state(self) -> ThrowState:
@@ -146,7 +188,9 @@ class PitcherHandTracker:
             ball: the ball detector's result on this window (full-frame coordinates).
         """
         if self._state is ThrowState.THROWN:
-            return self._out(None, None)
+            if self._confirming == 0:
+                return self._out(None, None)
+            return self._confirm(image, origin, ball)
         mask = self.segmenter.mask(image)
         glove, gap, gmask = self._measure(mask, origin, ball)
         if gap is None or glove is None or gmask is None:
@@ -155,11 +199,13 @@ class PitcherHandTracker:
             return self._out(glove, gap)
         r_ball = _radius(ball)
         margin = max(self.cfg.throw_margin_px, self.cfg.throw_margin_radii * r_ball)
-        if gap > margin:
-            self._run.append((t, gap))
+        if gap > self._held_gap(margin) and (
+                not self._run or gap > self._run[-1][1] + _GAP_GROWTH_PX):
+            self._run.append((t, gap))  # separated beyond the held gap, and opening
         else:
             self._run = []
             self._t_contact = t
+            self._gaps = [*self._gaps, gap][-_HELD_GAPS:]
         obs = self._departure(frame_number, t, image, origin, ball, gmask)
         dep = None if obs is None else obs.departure
         how = None if obs is None else self._departed(obs)
@@ -178,7 +224,53 @@ class PitcherHandTracker:
         self._state = ThrowState.THROWN
         self._release_frame = frame_number
         self._release_time = release
+        self._confirming = 1
+        self._on_glove = 0
+        self._sep_run = []
+        self._separated = False
         return self._out(glove, gap, departure)
+
+    def _held_gap(self, margin: float) -> float:
+        """[px] the gap a separation must exceed: the held frames' median gap plus the margin.
+
+        A sharp glove touches the ball it holds (gap about 0); a blurred one leaves a gap of
+        a pixel or two all the time, and a ball detected off the glove (a distractor in
+        bright light) a constant gap: neither is a ball leaving the hand.
+        """
+        held = float(np.median(self._gaps)) if self._gaps else 0.0
+        return max(margin, held + margin)
+
+    def _confirm(self, image: npt.NDArray[np.uint8], origin: tuple[int, int],
+                 ball: Detection) -> PitcherState:
+        """After THROWN: watch the ball leave the glove, or take the decision back.
+
+        For ``_CONFIRM_FRAMES`` frames the gap is measured as while HELD: separated (the
+        release confirmed) once it exceeds the held gap and grows for
+        ``throw_confirm_frames`` frames; withdrawn (HELD again) when the ball was on the
+        glove (gap within the held gap) in ``_WITHDRAW_HELD_FRAMES`` of them and never
+        left. A glove out of the window says nothing either way.
+        """
+        mask = self.segmenter.mask(image)
+        glove, gap, _ = self._measure(mask, origin, ball)
+        self._confirming += 1
+        if gap is not None:
+            r_ball = _radius(ball)
+            margin = max(self.cfg.throw_margin_px, self.cfg.throw_margin_radii * r_ball)
+            if gap > self._held_gap(margin) and (
+                    not self._sep_run or gap > self._sep_run[-1] + _GAP_GROWTH_PX):
+                self._sep_run.append(gap)
+            else:
+                self._sep_run = []
+                self._on_glove += 1
+            if len(self._sep_run) >= self.cfg.throw_confirm_frames:
+                self._separated = True
+                self._confirming = 0
+                return self._out(glove, gap)
+        if self._confirming > _CONFIRM_FRAMES:
+            self._confirming = 0
+            if self._on_glove >= _WITHDRAW_HELD_FRAMES:
+                self.withdraw()
+        return self._out(glove, gap)
 
     # ------------------------------------------------------------ departure test
     def _departure(
@@ -361,7 +453,7 @@ class PitcherHandTracker:
     def _out(self, glove: tuple[float, float] | None, gap: float | None,
              departure: float | None = None) -> PitcherState:
         return PitcherState(self._state, glove, self._release_time, self._release_frame, gap,
-                            departure)
+                            departure, self._separated, self._withdrawn)
 
     def _measure(
         self, mask: npt.NDArray[np.uint8], origin: tuple[int, int], ball: Detection

@@ -97,6 +97,7 @@ class FakeEstimate:
     catch_time: float | None
     stable_paper: bool
     stable_cov: bool
+    free_flight: bool = True  # the fit's samples are the ball's free flight
 
     def predict(self, t: float) -> tuple[Arr, Arr]:
         """(p, v) at t (drag-free)."""

@@ -8,7 +8,8 @@ whose start position error shrinks, flagged stable from ``stable_after``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -61,8 +62,14 @@ def run_throw(
     drop_camera_after: float | None = None,
     drop_joints_after: float | None = None,
     est_error: float = 0.05,
+    pitcher: Callable[[float], bool | None] | None = None,
+    free_flight: bool = True,
 ) -> tuple[Log, ControllerCore]:
-    """Run the core from t = 0 to ``t_end``; the throw happens at ``ball.t0``."""
+    """Run the core from t = 0 to ``t_end``; the throw happens at ``ball.t0``.
+
+    ``pitcher``: the pitcher state reported at t (default: thrown from ``ball.t0`` on);
+    ``free_flight``: the estimates' flag (False: fits of the ball still in the glove).
+    """
     core = ControllerCore(cfg, kin)
     q, qd = np.array(kin.home_q, dtype=np.float64), np.zeros(7)
     log = Log()
@@ -91,6 +98,7 @@ def run_throw(
                 tau >= stable_after,
                 np.array([0.0, 1.0, -1.0]) * est_error * shrink,
             )
+            est = replace(est, free_flight=free_flight)
         joint_stamp = t if drop_joints_after is None or t < drop_joints_after else drop_joints_after
         inp = ControllerInput(
             t=t,
@@ -98,7 +106,7 @@ def run_throw(
             qd=qd,
             joint_stamp=joint_stamp,
             ball=latest,
-            pitcher_thrown=t >= ball.t0,
+            pitcher_thrown=t >= ball.t0 if pitcher is None else pitcher(t),
             estimate=est,
         )
         out = core.step(inp)

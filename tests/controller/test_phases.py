@@ -29,6 +29,12 @@ P = Phase
         (P.STOPPED, PhaseEvents(at_rest=True, joint_stale=True), P.STOPPED),
         (P.CATCH, PhaseEvents(joint_stale=True, catch_time_passed=True), P.STOPPED),
         (P.IDLE, PhaseEvents(joint_stale=True, throw_reported=True), P.STOPPED),
+        (P.INTERCEPT, PhaseEvents(throw_withdrawn=True), P.IDLE),
+        (P.INTERCEPT, PhaseEvents(throw_withdrawn=True, estimate_stable=True), P.IDLE),
+        (P.CATCH, PhaseEvents(throw_withdrawn=True), P.IDLE),
+        (P.HOLD, PhaseEvents(throw_withdrawn=True), P.HOLD),
+        (P.IDLE, PhaseEvents(throw_withdrawn=True), P.IDLE),
+        (P.RETURN, PhaseEvents(throw_withdrawn=True), P.RETURN),
     ],
 )
 def test_transitions(phase: Phase, events: PhaseEvents, expected: Phase) -> None:

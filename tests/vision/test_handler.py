@@ -158,7 +158,8 @@ def test_without_the_estimate_a_miss_searches_the_full_frame():
     assert all(windows[n] == (0, 0, 500, 375) for n in range(5, 11))
     assert meas[10].found
     assert h.counters()["roi_from_estimate"] == 0
-    assert [s.key for s in h.subscriptions()] == [KEYS.camera_frame]
+    # the estimates still come: a release the estimator withdraws re-arms the pitcher tracker
+    assert [s.key for s in h.subscriptions()] == [KEYS.camera_frame, KEYS.estimate]
 
 
 def test_estimate_and_joint_state_sources_are_restricted():

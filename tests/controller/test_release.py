@@ -1,0 +1,58 @@
+"""The controller and a release that can be wrong: withdrawn, or not yet free flight."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller_service.config import best_config
+from controller_service.phases import Phase
+from tests.controller.fakes import Ball, FakeKinematics
+from tests.controller.loop import run_throw
+
+T0 = 0.5  # [s] the real release
+
+
+def _throw() -> Ball:
+    return Ball.aimed(np.array([7.15, -0.2, 1.8]), np.array([1.0, 0.3, 1.1]), 0.8, T0)
+
+
+def test_no_catch_on_an_estimate_not_on_free_flight() -> None:
+    """Stable but not free-flight estimates (the ball still in the glove): no CATCH, no close."""
+    log, _ = run_throw(best_config(), FakeKinematics(), _throw(), 2.5, free_flight=False)
+    assert Phase.CATCH not in log.phases()
+    assert not any(log.hand)
+
+
+def test_a_withdrawn_release_returns_to_waiting_then_catches_the_real_one() -> None:
+    """Thrown at 0.10 s (early), withdrawn at 0.18 s: IDLE again, then the real throw."""
+
+    def pitcher(t: float) -> bool:
+        return 0.10 <= t < 0.18 or t >= T0
+
+    ball = _throw()
+    log, _ = run_throw(best_config(), FakeKinematics(), ball, 4.5, pitcher=pitcher)
+    assert log.phases()[:5] == [Phase.IDLE, Phase.INTERCEPT, Phase.IDLE, Phase.INTERCEPT,
+                                Phase.CATCH]
+    k_idle = log.phase.index(Phase.IDLE, log.first(Phase.INTERCEPT))
+    assert abs(log.t[k_idle] - 0.18) < 0.003
+    k_again = log.phase.index(Phase.INTERCEPT, k_idle)
+    assert abs(log.t[k_again] - T0) < 0.003
+    t_close = log.t[log.hand.index(True)]
+    t_c = ball.crossing(1.0)[1]
+    assert abs(t_close - (t_c - best_config().hand_close_time)) < 0.003
+
+
+def test_a_withdrawal_after_the_hand_closed_is_ignored() -> None:
+    """Once the hand closes the ball is arriving: a late "held" does not open it."""
+    ball = _throw()
+    t_c = float(ball.crossing(1.0)[1])
+    t_late = t_c - 0.02  # after the close command (0.05 s before the catch time)
+
+    def pitcher(t: float) -> bool:
+        return bool(T0 <= t < t_late)
+
+    log, _ = run_throw(best_config(), FakeKinematics(), ball, 4.5, pitcher=pitcher)
+    k = log.hand.index(True)
+    assert log.phases()[:4] == [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.HOLD]
+    k_idle = log.phase.index(Phase.IDLE, k)
+    assert all(log.hand[k:k_idle])
