@@ -7,6 +7,14 @@ the camera pose interpolated at its exposure time (a measurement outside the buf
 history is rejected and counted, never guessed), is added to the
 :class:`~estimator_service.core.TrajectoryEstimator`, and every update is published as a
 :class:`~schemas.estimate.TrajectoryEstimate`.
+
+The reported release is not taken on trust (docs/architecture.md, "The release
+decision"): the estimator finds the free flight in its samples itself
+(:mod:`estimator_service.free_flight`); the vision's "held" after "thrown" withdraws the
+release, and so does the estimator when the samples after it make no consistent arc for
+``withdraw_after_s`` (a ``release_withdrawn`` estimate). A withdrawn release's samples are
+forgotten and its later "thrown" messages ignored; the recent measurements are kept for
+the next declared release.
 """
 
 from __future__ import annotations
@@ -199,10 +207,12 @@ class EstimatorHandler(ServiceHandler):
         Once ``withdraw_after_s`` of samples after the declared release gave no consistent
         fit (:mod:`estimator_service.free_flight`), a ``release_withdrawn`` estimate is
         published (the vision service re-arms its pitcher tracker, the controller returns
-        to waiting) and the estimator waits for the next declared release.
+        to waiting) and the estimator waits for the next declared release. The paper's
+        method has no consistency test (and needs 50 samples): it never withdraws.
         """
         rel, newest = self._release, self._newest
-        if rel is None or newest is None or self.est.t_consistent is not None:
+        if (rel is None or newest is None or self.est.t_consistent is not None
+                or self.cfg.method == "paper"):
             return
         if newest - rel < self.cfg.withdraw_after_s:
             return
