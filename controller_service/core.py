@@ -20,7 +20,7 @@ from controller_service import ibvs
 from controller_service.config import ControllerConfig
 from controller_service.joint_map import JointLimits, decelerate, map_twist
 from controller_service.phases import Phase, PhaseEvents, next_phase
-from controller_service.quintic import Quintic, rest_to_rest_duration
+from services.quintic import Quintic, rest_to_rest_duration
 from services.world import WorldConfig
 
 Arr = npt.NDArray[np.float64]
@@ -102,7 +102,7 @@ class BallEstimate(Protocol):
 
 
 @dataclass(frozen=True)
-class BallMeasurement:
+class MeasuredPoint:
     """Latest ball measurement: normalised image coordinates (X, Y) at exposure ``stamp``."""
 
     found: bool
@@ -119,7 +119,7 @@ class ControllerInput:
     q: Arr | None = None  # joint positions (7,)
     qd: Arr | None = None  # joint velocities (7,)
     joint_stamp: float | None = None  # [s] sample time of q, qd
-    ball: BallMeasurement | None = None
+    ball: MeasuredPoint | None = None
     pitcher_thrown: bool | None = None  # False: held, True: thrown, None: unknown
     estimate: BallEstimate | None = None  # the latest valid estimate
     prior: BallEstimate | None = None  # the estimator's prior (Appendix B) of this throw

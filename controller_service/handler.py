@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 from controller_service.config import ControllerConfig
-from controller_service.core import BallMeasurement as CoreBall
 from controller_service.core import ControllerCore, ControllerInput, Kinematics
+from controller_service.core import MeasuredPoint as CoreBall
 from schemas.base import Message
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus

@@ -4,7 +4,8 @@
 solved again, or the warm-started "best" fit) and returns an :class:`EstimateResult`; degenerate
 input never raises, it gives ``valid=False`` with the reason. The catch point is the crossing
 of the estimated trajectory with the goal plane (closed form for the parabola, root finding on
-the drag ODE). ``prior_estimate`` and ``relative_to_camera`` are Appendix B.
+the drag ODE). ``prior_estimate`` is Appendix B's prior (the controller's own
+:func:`controller_service.ibvs.ball_relative` turns it into the camera frame).
 """
 
 from __future__ import annotations
@@ -516,28 +517,3 @@ def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None,
         stable_cov=False,
     )
 
-
-def relative_to_camera(
-    result: EstimateResult, t: float, c: FloatArray, R: FloatArray
-) -> tuple[FloatArray, FloatArray, float, FloatArray]:
-    """Appendix B: the ball relative to the camera at time t.
-
-    p_o^c = R^T (p(t) - c(t)), v_o^c = R^T v(t) (the ball's absolute velocity in camera axes),
-    z_hat = third component of p_o^c (the depth of L_sp in (4)), w_o = p x v / |p|^2 in camera
-    axes. The paper's formula omits c(t); it is needed for a camera not at the goal origin.
-
-    Args:
-        result: an estimate with finite p0, v0 (a fit or the prior).
-        t: time [s].
-        c: camera origin at t [m] (3,).
-        R: world <- camera rotation at t (3, 3).
-
-    Returns:
-        (p_o^c (3,), v_o^c (3,), z_hat, w_o (3,)).
-    """
-    p, v = result.predict(t)
-    p_c = R.T @ (p - np.asarray(c, np.float64))
-    v_c = R.T @ v
-    n2 = float(p_c @ p_c)
-    w = np.cross(p_c, v_c) / n2 if n2 > 0.0 else np.zeros(3)
-    return p_c, v_c, float(p_c[2]), w

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from schemas.errors import SafetyError
+from services.quintic import Quintic
 from services.robot.description import FINGER_NAMES, JOINT_NAMES, limits
 from services.robot.mjcf import CV_TO_MJ_CAMERA
 from services.world import WorldConfig
@@ -87,18 +88,11 @@ class Truth:
 
 def quintic(p0: NDArrayF, v0: NDArrayF, a0: NDArrayF, p1: NDArrayF, v1: NDArrayF,
             a1: NDArrayF, duration: float) -> NDArrayF:
-    """Coefficients (6, 3) c_0..c_5 of p(s) = sum c_i s^i meeting the boundary states at 0, T."""
-    t = duration
-    m = np.array([
-        [1, 0, 0, 0, 0, 0],
-        [0, 1, 0, 0, 0, 0],
-        [0, 0, 2, 0, 0, 0],
-        [1, t, t**2, t**3, t**4, t**5],
-        [0, 1, 2 * t, 3 * t**2, 4 * t**3, 5 * t**4],
-        [0, 0, 2, 6 * t, 12 * t**2, 20 * t**3],
-    ], dtype=np.float64)
-    rhs = np.stack([p0, v0, a0, p1, v1, a1])
-    return np.asarray(np.linalg.solve(m, rhs), dtype=np.float64)
+    """Coefficients (6, 3) c_0..c_5 of p(s) = sum c_i s^i meeting the boundary states at 0, T.
+
+    The controller's Eq. (12)-(13) (:class:`services.quintic.Quintic`), in local time.
+    """
+    return Quintic.plan(0.0, duration, p0, v0, a0, p1, v1, a1, min_duration=1e-9).coeffs
 
 
 def _poly(c: NDArrayF, s: float) -> tuple[NDArrayF, NDArrayF]:

@@ -12,6 +12,12 @@ service keeps running.
 
 In lockstep the estimate and joint state used for a frame are those published before the
 current tick (the previous control step's at the latest), the same in one process or many.
+
+While the pitcher holds the ball the detector's prior is the glove (last frame's centroid):
+the held ball is there, not at an orange blob elsewhere. The pitcher state is published on
+every change (a withdrawn release is "held" again with ``withdrawn_release``; the ball seen
+leaving the glove sets ``separated``) and every 10th frame; an estimate with
+``release_withdrawn`` for the current release re-arms the pitcher tracker.
 """
 
 from __future__ import annotations
@@ -36,8 +42,7 @@ from vision_service.detector import BallDetector, Detection, Prediction
 from vision_service.feedback import EstimateProjector
 from vision_service.intrinsics import normalise
 from vision_service.pitcher import PitcherHandTracker, ThrowState
-from vision_service.roi import Roi as RoiBox
-from vision_service.roi import RoiTracker
+from vision_service.roi import RoiTracker, Window
 
 
 class VisionHandler(ServiceHandler):
@@ -155,7 +160,7 @@ class VisionHandler(ServiceHandler):
             self.counts["found_in_estimate_window"] += 1
         if decision.from_external:
             self.counts["roi_from_estimate"] += 1
-        self._ext_window = decision.from_external and decision.roi != RoiBox.full(
+        self._ext_window = decision.from_external and decision.roi != Window.full(
             self.cfg.image_size)
         fields = self._ball_fields(det)
         out.emit(self.keys.ball, BallMeasurement, stamp=h.stamp, frame_number=h.frame_number,

@@ -35,7 +35,7 @@ class TrackState(enum.Enum):
 
 
 @dataclass(frozen=True)
-class Roi:
+class Window:
     """A window of the frame: top-left pixel index and size [px]."""
 
     x0: int
@@ -44,9 +44,9 @@ class Roi:
     height: int
 
     @staticmethod
-    def full(size: tuple[int, int]) -> Roi:
+    def full(size: tuple[int, int]) -> Window:
         """The whole frame of (width, height)."""
-        return Roi(0, 0, size[0], size[1])
+        return Window(0, 0, size[0], size[1])
 
     @property
     def origin(self) -> tuple[int, int]:
@@ -69,7 +69,7 @@ class Roi:
 class RoiDecision:
     """What to grab and where to expect the ball in the next frame."""
 
-    roi: Roi
+    roi: Window
     predicted: tuple[float, float, float] | None  # (u, v, r) [px] at t_next, None if unknown
     state: TrackState
     t_next: float  # [s] exposure time the prediction is for
@@ -170,7 +170,8 @@ class RoiTracker:
         self._state = TrackState.LOST if self._lost else TrackState.SEARCHING
         if predicted is not None and from_ext and self._misses % self.cfg.full_search_every:
             return RoiDecision(self._window(predicted), predicted, self._state, t_next, True)
-        return RoiDecision(Roi.full(self.cfg.image_size), predicted, self._state, t_next, from_ext)
+        full = Window.full(self.cfg.image_size)
+        return RoiDecision(full, predicted, self._state, t_next, from_ext)
 
     def _measure(self, frame_number: int, t: float, d: Detection) -> None:
         z = np.array([d.u, d.v, d.radius_px], dtype=np.float64)
@@ -213,12 +214,12 @@ class RoiTracker:
         else:
             du = dv = 0.0
         u, v = ext.u + float(du), ext.v + float(dv)
-        if not Roi.full(self.cfg.image_size).contains(u, v):
+        if not Window.full(self.cfg.image_size).contains(u, v):
             return own, False  # off the image: nothing to window there
         r = ext.r if ext.r is not None else (own[2] if own is not None else math.nan)
         return (u, v, float(r)), True
 
-    def _window(self, predicted: tuple[float, float, float]) -> Roi:
+    def _window(self, predicted: tuple[float, float, float]) -> Window:
         """Window of side max(roi_size, roi_radius_factor * r) centred on the prediction."""
         w_img, h_img = self.cfg.image_size
         u, v, r = predicted
@@ -231,7 +232,7 @@ class RoiTracker:
         # pixels x0 .. x0 + w - 1 are centred on x0 + (w - 1) / 2 (OpenCV convention)
         x0 = _clamped_start(u, w, w_img)
         y0 = _clamped_start(v, h, h_img)
-        return Roi(x0, y0, w, h)
+        return Window(x0, y0, w, h)
 
 
 def _clamped_start(c: float, n: int, n_img: int) -> int:

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller_service.config import ControllerConfig
-from controller_service.core import BallMeasurement, ControllerCore, ControllerInput
+from controller_service.core import ControllerCore, ControllerInput, MeasuredPoint
 from controller_service.phases import Phase
 from services.world import WorldConfig
 from tests.controller.fakes import Ball, FakeEstimate, project
@@ -75,7 +75,7 @@ def run_throw(
     log = Log()
     frame_dt = 1.0 / 112.0
     next_frame, pending = 0.0, []  # (deliver time, measurement)
-    latest: BallMeasurement | None = None
+    latest: MeasuredPoint | None = None
     n = round(t_end / cfg.dt)
     for k in range(n):
         t = k * cfg.dt
@@ -85,7 +85,7 @@ def run_throw(
             if t >= ball.t0 and (drop_camera_after is None or t < drop_camera_after):
                 s, z = project(ball.state(t)[0], r, c)
                 seen = z > 0.1 and abs(s[0]) < 0.5 and abs(s[1]) < 0.375
-                pending.append((t + latency, BallMeasurement(bool(seen), s[0], s[1], t)))
+                pending.append((t + latency, MeasuredPoint(bool(seen), s[0], s[1], t)))
         while pending and pending[0][0] <= t + 1e-12:
             latest = pending.pop(0)[1]
         est = None

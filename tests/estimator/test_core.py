@@ -13,7 +13,6 @@ from estimator_service.core import (
     TrajectoryEstimator,
     drag_crossing,
     prior_estimate,
-    relative_to_camera,
     vacuum_crossing,
 )
 from estimator_service.rays import Observation
@@ -157,19 +156,6 @@ def test_prior_is_the_mean_throw() -> None:
     assert pr.method == "prior" and not pr.valid
     assert pr.catch_time == pytest.approx(2.8, abs=1e-3)
     np.testing.assert_allclose(pr.catch_point, [1.0, 0.0, 1.3], atol=1e-3)
-
-
-def test_relative_to_camera_is_appendix_b() -> None:
-    """p_o^c = R^T (p - c), v_o^c = R^T v, z = p_o^c[2], w_o = p x v / |p|^2."""
-    pr = prior_estimate(0.0, EstimatorConfig(drag="off"))
-    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    c = np.array([0.9, 0.1, 1.3])
-    p_c, v_c, z, w = relative_to_camera(pr, 0.2, c, R)
-    p, v = pr.predict(0.2)
-    np.testing.assert_allclose(p_c, R.T @ (p - c), atol=1e-12)
-    np.testing.assert_allclose(v_c, R.T @ v, atol=1e-12)
-    assert z == pytest.approx(p[0] - 0.9)
-    np.testing.assert_allclose(w, np.cross(p_c, v_c) / (p_c @ p_c), atol=1e-12)
 
 
 def test_config_rejects_bad_values() -> None:

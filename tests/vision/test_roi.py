@@ -6,7 +6,7 @@ import pytest
 
 from vision_service.config import VisionConfig
 from vision_service.detector import Detection
-from vision_service.roi import Roi, RoiTracker, TrackState
+from vision_service.roi import RoiTracker, TrackState, Window
 
 DT = 1.0 / 112.0
 
@@ -22,7 +22,7 @@ def test_starts_searching_full_frame() -> None:
     """Before any detection the window is the full frame and there is no prediction."""
     d = RoiTracker().update(0, 0.0, MISS)
     assert d.state is TrackState.SEARCHING
-    assert d.roi == Roi(0, 0, 500, 375)
+    assert d.roi == Window(0, 0, 500, 375)
     assert d.predicted is None
 
 
@@ -30,7 +30,7 @@ def test_window_centred_on_detection() -> None:
     """After a detection the 150x150 window is centred on the ball."""
     d = RoiTracker().update(0, 0.0, seen(260.0, 190.0))
     assert d.state is TrackState.TRACKING
-    assert d.roi == Roi(186, 116, 150, 150)
+    assert d.roi == Window(186, 116, 150, 150)
     assert d.roi.contains(260.0, 190.0)
 
 
@@ -62,7 +62,7 @@ def test_miss_widens_then_lost_after_n() -> None:
     tr.update(1, DT, seen(203.0, 200.0))
     for k in range(2, 5):
         d = tr.update(k, k * DT, MISS)
-        assert d.state is TrackState.SEARCHING and d.roi == Roi.full((500, 375))
+        assert d.state is TrackState.SEARCHING and d.roi == Window.full((500, 375))
         assert d.predicted is not None
     d = tr.update(5, 5 * DT, MISS)
     assert d.state is TrackState.LOST and d.predicted is None
@@ -85,7 +85,7 @@ def test_fresh_external_prediction_leads_a_young_track() -> None:
     tr.set_external_prediction(2 * DT, 300.0, 120.0, 9.0)
     d = tr.update(1, DT, seen(201.0, 200.0))
     assert d.predicted == pytest.approx((300.0, 120.0, 9.0), abs=1e-9)
-    assert d.roi == Roi(226, 46, 150, 150)
+    assert d.roi == Window(226, 46, 150, 150)
     tr.set_external_prediction(0.5, 300.0, 120.0)  # far from t_next: stale
     d = tr.update(2, 2 * DT, seen(202.0, 200.0))
     assert d.predicted is not None and d.predicted[0] == pytest.approx(203.0, abs=0.5)
@@ -126,7 +126,7 @@ def test_external_prediction_windows_the_search_after_a_miss() -> None:
         d = tr.update(k, k * DT, MISS)
         assert d.from_external and d.state is TrackState.SEARCHING
         assert d.predicted == pytest.approx((300.0 + k, 150.0, 9.0))
-        assert (d.roi == Roi.full((500, 375))) is full
+        assert (d.roi == Window.full((500, 375))) is full
         if not full:
             assert d.roi.width == 150 and d.roi.contains(300.0 + k, 150.0)
     d = tr.update(10, 10 * DT, seen(310.0, 151.0))  # found in the window: tracking again
@@ -139,7 +139,7 @@ def test_full_search_every_miss_when_configured() -> None:
     _established(tr)
     tr.set_external_prediction(5 * DT, 300.0, 150.0, 9.0)
     d = tr.update(4, 4 * DT, MISS)
-    assert d.from_external and d.roi == Roi.full((500, 375))
+    assert d.from_external and d.roi == Window.full((500, 375))
     assert d.prediction is not None and d.prediction.u == pytest.approx(300.0)
 
 
@@ -160,7 +160,7 @@ def test_external_prediction_off_the_image_is_ignored() -> None:
     _established(tr)
     tr.set_external_prediction(5 * DT, 520.0, 150.0, 9.0)
     d = tr.update(4, 4 * DT, MISS)
-    assert not d.from_external and d.roi == Roi.full((500, 375))
+    assert not d.from_external and d.roi == Window.full((500, 375))
     assert d.predicted is not None and d.predicted[0] == pytest.approx(215.0, abs=0.5)
 
 

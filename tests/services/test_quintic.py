@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller_service.quintic import PlanningError, Quintic, paper_system, rest_to_rest_duration
+from services.quintic import PlanningError, Quintic, paper_system, rest_to_rest_duration
 
 RNG = np.random.default_rng(11)
 
@@ -75,3 +75,22 @@ def test_rest_to_rest_duration_respects_limits() -> None:
     a = np.array([qn.evaluate(x)[2] for x in ts])
     assert np.all(np.abs(v) <= vm * (1 + 1e-6)) and np.all(np.abs(a) <= am * (1 + 1e-4))
     assert np.max(np.abs(v) / vm) > 0.99 or np.max(np.abs(a) / am) > 0.99
+
+
+def test_closed_form_equals_the_six_by_six_boundary_system() -> None:
+    """The closed form of Eq. (12)-(13) solves the 6x6 system of the six boundary states."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        T = float(rng.uniform(0.05, 2.0))
+        p0, v0, a0, p1, v1, a1 = (rng.normal(size=3) for _ in range(6))
+        m = np.array([
+            [1, 0, 0, 0, 0, 0],
+            [0, 1, 0, 0, 0, 0],
+            [0, 0, 2, 0, 0, 0],
+            [1, T, T**2, T**3, T**4, T**5],
+            [0, 1, 2 * T, 3 * T**2, 4 * T**3, 5 * T**4],
+            [0, 0, 2, 6 * T, 12 * T**2, 20 * T**3],
+        ], dtype=np.float64)
+        want = np.linalg.solve(m, np.stack([p0, v0, a0, p1, v1, a1]))
+        got = Quintic.plan(0.0, T, p0, v0, a0, p1, v1, a1).coeffs
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)

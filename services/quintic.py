@@ -1,4 +1,6 @@
-"""Eq. (12)-(13): fifth-order polynomial from the current state to a rest at t_f.
+"""Eq. (12)-(13): the fifth-order polynomial from one state to another at t_f.
+
+Shared: the controller's catch and return, and the simulated pitcher's glove path.
 
 The paper writes p(t) = a5 t^5 + ... + a0 with absolute time and a 6x6 system per axis;
 here the same polynomial is written in local time tau = t - t_i (better conditioned) and
