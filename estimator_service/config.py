@@ -64,11 +64,14 @@ class EstimatorConfig(FrozenModel):
     free_flight_gate_sigma: Annotated[float, Field(gt=0.0, le=1000.0)] = 6.0
     free_flight_min_samples: Annotated[int, Field(ge=6, le=10000)] = 16  # shortest tail fitted
     free_flight_search_every: Annotated[int, Field(ge=1, le=1000)] = 3  # updates between searches
-    # [s] a consistent fit is on free flight once its samples span this (or the vision
-    # service has seen the ball leave the glove)
+    # [s] a consistent fit is on free flight once its samples span this (while the vision
+    # service has not seen the ball leave the glove)
     free_flight_min_span_s: Annotated[float, Field(ge=0.0, le=10.0)] = 0.4
     # [s] a declared release with no consistent fit this long after it is withdrawn
     withdraw_after_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.35
+    # [s] ... and once the vision service saw the ball leave the glove, they span this (a
+    # segment found after a dropped prefix starts its span again)
+    free_flight_min_span_separated_s: Annotated[float, Field(ge=0.0, le=10.0)] = 0.2
 
     @property
     def sigma_norm(self) -> float:

@@ -335,7 +335,7 @@ class TrajectoryEstimator:
             # the paper's estimator has no free-flight search: its samples count as free
             # flight once the vision saw the ball leave the glove, or they span long enough
             t0 = float(buf.t[0])
-            free = self._separated or t_ref - t0 >= cfg.free_flight_min_span_s
+            free = self._free_span(t_ref - t0)
             return replace(out, free_flight=free, t_free=t0)
         if n < cfg.best_min_samples:
             return _invalid("too few samples", "best", n, self._g)
@@ -378,6 +378,13 @@ class TrajectoryEstimator:
             return fit
         return self._fitter.update(buf, self._t_release)
 
+    def _free_span(self, span: float) -> bool:
+        """Samples spanning ``span`` [s] are enough: a shorter span once seen to separate."""
+        cfg = self.cfg
+        if self._separated:
+            return span >= cfg.free_flight_min_span_separated_s
+        return span >= cfg.free_flight_min_span_s
+
     def _free_flight(self, out: EstimateResult, fit: RayFit) -> EstimateResult:
         """Mark an estimate whose samples are one consistent arc of the free flight."""
         cfg, buf = self.cfg, self._buf
@@ -386,7 +393,7 @@ class TrajectoryEstimator:
             return replace(out, t_free=t0)
         self._t_consistent = float(buf.t[-1])
         span = float(buf.t[-1]) - t0
-        free = self._separated or span >= cfg.free_flight_min_span_s
+        free = self._free_span(span)
         if not free:
             return replace(out, t_free=t0)
         return replace(out, free_flight=True, t_free=t0)

@@ -90,13 +90,14 @@ def test_a_held_ball_alone_is_not_free_flight_before_the_span() -> None:
     estimate counts as free flight only once the vision service saw the ball leave the
     glove, or after ``free_flight_min_span_s`` of consistent samples.
     """
-    times = np.arange(0, round(0.2 * FPS)) / FPS
+    times = np.arange(0, round(0.3 * FPS)) / FPS
     obs = observe(held_then_flight(0.5), times, sigma=0.1 / 500.0, seed=5)
     est = TrajectoryEstimator(CFG)
     assert not any(est.add(o).free_flight for o in obs)
     est = TrajectoryEstimator(CFG)
-    est.set_separated(True)
-    assert any(est.add(o).free_flight for o in obs)  # the vision's word, not the rays'
+    est.set_separated(True)  # the vision's word, not the rays'; and a span of 0.2 s
+    free = [o.t for o in obs if est.add(o).free_flight]
+    assert free and free[0] >= times[0] + CFG.free_flight_min_span_separated_s
 
 
 def test_prefix_end_skips_a_single_stray_sample() -> None:
