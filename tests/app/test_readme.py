@@ -280,6 +280,7 @@ def _id(cmd: str) -> str:
     return re.sub(r"[^\w.=-]+", "_", cmd.replace(".venv/bin/", ""))[:70]
 
 
+@pytest.mark.slow  # the whole README: about 8 min on 2 cores with other work
 @pytest.mark.parametrize("readme_cmd", COMMANDS, ids=[_id(c) for c in COMMANDS])
 def test_readme_command(readme_cmd: str, ctx: Ctx) -> None:
     """Run one README line with the small sizes; it exits 0 and does what it says."""
