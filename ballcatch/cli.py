@@ -186,10 +186,12 @@ def overrides_from(ns: argparse.Namespace, profile: str) -> Any:
     from services.config_io import load_config
     from sim_service.config import SimConfig
 
-    files = _service_configs(ns.service_config)
-    sets = split_overrides(list(ns.set), CONFIGURABLE)
-    sim_set = list(getattr(ns, "sim_set", []) or [])
-    ov = Overrides(world_file=ns.world, world_set=tuple(ns.world_set),
+    # (a Namespace built by a caller, not by the parser, may lack the flags: none given)
+    files = _service_configs(list(getattr(ns, "service_config", None) or []))
+    sets = split_overrides(list(getattr(ns, "set", None) or []), CONFIGURABLE)
+    sim_set = list(getattr(ns, "sim_set", None) or [])
+    ov = Overrides(world_file=getattr(ns, "world", None),
+                   world_set=tuple(getattr(ns, "world_set", None) or ()),
                    configs=tuple(sorted(files.items())),
                    sets=tuple((n, v) for n in sorted(sets) for v in sets[n]))
     try:

@@ -17,18 +17,23 @@ import tempfile
 from pathlib import Path
 
 
-def write_world(out: Path | None, sim_set: list[str], config: Path | None = None) -> Path:
+def write_world(out: Path | None, sim_set: list[str], config: Path | None = None,
+                world_file: Path | None = None, world_set: list[str] | None = None) -> Path:
     """Write the world's MJCF to ``out`` (None: a new temporary file); returns its path.
 
+    ``world_file`` / ``world_set``: the :class:`~services.world.WorldConfig` (gravity, the
+    ball's radius and mass) as every service reads it (``--world``, ``--world-set``).
+
     Raises:
-        ConfigError: a bad ``--sim-set`` or config file (the field named).
+        ConfigError: a bad ``--sim-set``, world or config file (the field named).
     """
     from services.config_io import load_config
+    from services.world import load_world
     from sim_service.config import SimConfig
     from sim_service.world import build_world_mjcf
 
     cfg = load_config(SimConfig, config, sim_set)
-    text = build_world_mjcf(cfg)
+    text = build_world_mjcf(cfg, load_world(world_file, world_set or []))
     if out is None:
         fd, name = tempfile.mkstemp(prefix="ballcatch-world-", suffix=".xml")
         os.close(fd)
@@ -51,7 +56,7 @@ def has_display(env: dict[str, str] | None = None) -> bool:
 
 def main_view(ns: argparse.Namespace) -> int:
     """``ballcatch view``: write the MJCF, then run the viewer on it (unless ``--write-only``)."""
-    path = write_world(ns.out, ns.sim_set, ns.sim_config)
+    path = write_world(ns.out, ns.sim_set, ns.sim_config, ns.world, ns.world_set)
     cmd = viewer_command(path)
     print(f"world: {path}")
     if ns.write_only or not has_display():
@@ -66,6 +71,9 @@ def main_view(ns: argparse.Namespace) -> int:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``ballcatch view``."""
+    from services.world import add_world_flags
+
+    add_world_flags(p)
     p.add_argument("--out", type=Path, default=None, metavar="FILE.xml",
                    help="write the MJCF here (default: a new file in the temporary folder)")
     p.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",

@@ -13,8 +13,8 @@ from sim_service.world import BALL_GEOM
 
 
 def test_the_written_world_loads_in_mujoco_with_the_overrides(tmp_path: Path):
-    """The file is a complete MJCF (it compiles) and carries the ``--sim-set`` values."""
-    path = write_world(tmp_path / "w.xml", ["ball.radius=0.08"])
+    """The file is a complete MJCF (it compiles) and carries the world's and sim's values."""
+    path = write_world(tmp_path / "w.xml", ["camera.fx=520"], world_set=["ball.radius_m=0.08"])
     model = mujoco.MjModel.from_xml_path(str(path))
     ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, BALL_GEOM)
     assert ball >= 0 and model.geom_size[ball][0] == 0.08
