@@ -194,12 +194,12 @@ class VisionHandler(ServiceHandler):
     def _held_prediction(self) -> Prediction | None:
         """The detector's prior: while the pitcher holds the ball, the glove (last frame's).
 
-        Until the throw the ball is in the glove, wherever the track was: an orange blob
-        elsewhere (a distractor under bright light) is not the ball. Otherwise the ROI
-        tracker's prediction.
+        Until the throw the ball is in the glove, wherever the track was, and of the size it
+        had there: an orange blob elsewhere and bigger (a distractor under bright light) is
+        not the ball. Otherwise the ROI tracker's prediction.
         """
         if self._glove is not None:
-            return Prediction(self._glove[0], self._glove[1], None)
+            return Prediction(self._glove[0], self._glove[1], self.pitcher.held_radius)
         return self._prediction
 
     def _set_external(self, t_next: float) -> None:

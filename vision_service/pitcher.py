@@ -67,6 +67,7 @@ _OCCLUDE_PAD_PX = 2.0  # [px] glove pixels within r + this of the ball are left 
 _HELD_PAD_PX = 2.5  # [px] ... and within r + this of where the ball is held (a wider disc)
 _HELD_ITERATIONS = 4  # fixed-point steps placing the held disc relative to the glove
 _HELD_GAPS = 20  # held frames whose median gap is the held gap (a blurred glove leaves one)
+_OTHER_BLOB_RATIO = 2.0  # a "ball" this many times the held radius (or 1 / it) is not it
 _GAP_GROWTH_PX = 0.2  # [px] a frame: how much a separating gap must open (noise: ~0.05)
 _CONFIRM_FRAMES = 16  # frames after THROWN watched for the ball leaving the glove (0.14 s)
 _WITHDRAW_HELD_FRAMES = 12  # of those, frames with the ball on the glove that withdraw it
@@ -161,6 +162,11 @@ class PitcherHandTracker:
         self._sep_run = []
 
     @property
+    def held_radius(self) -> float | None:
+        """[px] mean radius of the ball's recent detections while HELD (None: none yet)."""
+        return float(np.mean(self._radii)) if self._radii else None
+
+    @property
     def release_time(self) -> float | None:
         """[s] the release time of the current THROWN decision (None while HELD)."""
         return self._release_time
@@ -191,6 +197,8 @@ class PitcherHandTracker:
             if self._confirming == 0:
                 return self._out(None, None)
             return self._confirm(image, origin, ball)
+        if self._other_blob(ball):
+            ball = Detection.missing(ball.n_candidates)  # not the ball the glove holds
         mask = self.segmenter.mask(image)
         glove, gap, gmask = self._measure(mask, origin, ball)
         if gap is None or glove is None or gmask is None:
@@ -229,6 +237,18 @@ class PitcherHandTracker:
         self._sep_run = []
         self._separated = False
         return self._out(glove, gap, departure)
+
+    def _other_blob(self, ball: Detection) -> bool:
+        """A detection of another size than the held ball's: another blob, not the ball.
+
+        While held the ball's apparent radius changes by about 1 % a frame (it is as far as
+        the glove); a detection of half or twice the held radius is an orange blob elsewhere
+        (a distractor in bright light), whose offset from the glove says nothing of a throw.
+        """
+        held = self.held_radius
+        if not ball.found or held is None or not math.isfinite(ball.radius_px):
+            return False
+        return not held / _OTHER_BLOB_RATIO <= ball.radius_px <= _OTHER_BLOB_RATIO * held
 
     def _held_gap(self, margin: float) -> float:
         """[px] the gap a separation must exceed: the held frames' median gap plus the margin.

@@ -70,3 +70,24 @@ def test_after_a_withdrawal_the_real_release_is_decided_as_fast() -> None:
     k_again = next(k for k, s in enumerate(states) if k > k_held
                    and s.state is ThrowState.THROWN)
     assert k_rel <= k_again <= k_rel + 2, k_again
+
+
+def test_a_blob_of_another_size_away_from_the_glove_is_not_a_release() -> None:
+    """The held ball hidden, a bigger orange blob off the glove: still HELD (another blob).
+
+    In bright light a distractor passes the ball's colour test; without this check its
+    offset from the glove (a jump of tens of pixels) fires the departure test.
+    """
+    det, tr = BallDetector(), PitcherHandTracker()
+    states = []
+    for k in range(30):
+        glove = (270.0 + 0.8 * k, 165.0 - 0.3 * k)
+        big = k >= 20
+        ball = (glove[0] - 40.0, glove[1] - 30.0) if big else (glove[0], glove[1] - 14.0)
+        img = glove_scene(glove, ball, 13.0 if big else 6.0, seed=k)
+        win = img[Y0 : Y0 + 150, X0 : X0 + 150]
+        d = det.detect(win, (X0, Y0))
+        if big:
+            assert d.found and d.radius_px > 2.0 * 6.0  # the detector does see it
+        states.append(tr.update(k, k * DT, win, (X0, Y0), d))
+    assert all(s.state is ThrowState.HELD for s in states)
