@@ -252,7 +252,7 @@ class BallDetector:
             return Detection.missing(0)
         x0, y0 = origin
         pred_w = None
-        if prediction is not None:  # to window pixel-index coordinates
+        if prediction is not None and _finite(prediction):  # window pixel-index coordinates
             pred_w = (prediction.u - x0, prediction.v - y0, prediction.radius_px)
         candidates = _preselect(blobs, pred_w, self.cfg.pred_gate_radii)
         h, w = mask.shape
@@ -310,9 +310,15 @@ def _preselect(
     if pred is None or len(blobs) <= _MAX_REFINED:
         return blobs[:_MAX_REFINED]
     px, py, _ = pred
-    d2 = [(b.centroid[0] - px) ** 2 + (b.centroid[1] - py) ** 2 for b in blobs]
+    d2 = [math.hypot(b.centroid[0] - px, b.centroid[1] - py) for b in blobs]  # no overflow
     order = np.argsort(d2, kind="stable")[:_MAX_REFINED]
     return [blobs[int(i)] for i in order]
+
+
+def _finite(p: Prediction) -> bool:
+    """A prediction with finite numbers (a NaN or infinite one is no prediction at all)."""
+    return math.isfinite(p.u) and math.isfinite(p.v) and (
+        p.radius_px is None or math.isfinite(p.radius_px))
 
 
 def _proximity(fit: _Fit, pred: tuple[float, float, float | None] | None, gate: float) -> float:
@@ -321,9 +327,9 @@ def _proximity(fit: _Fit, pred: tuple[float, float, float | None] | None, gate: 
         return 1.0
     px, py, pr = pred
     scale = gate * max(pr if pr is not None else fit.radius, 2.0)  # [px]
-    d2 = ((fit.x - px) ** 2 + (fit.y - py) ** 2) / scale**2
+    d = math.hypot(fit.x - px, fit.y - py) / scale  # (hypot: no overflow for far predictions)
     size = math.log(max(fit.radius, 0.5) / max(pr, 0.5)) / math.log(2.0) if pr else 0.0
-    return math.exp(-0.5 * (d2 + size**2))
+    return math.exp(-0.5 * (d * d + size * size))  # (products: inf, never OverflowError)
 
 
 def _score(

@@ -131,3 +131,16 @@ def test_wrapping_hue_window() -> None:
     draw_ball(img, (90.3, 110.8), 10.0, rgb=(0.9, 0.05, 0.1))
     d = BallDetector(cfg).detect(finish(img, np.random.default_rng(2), 1.0, 2.0))
     assert d.found and math.hypot(d.u - 90.3, d.v - 110.8) < 0.5
+
+
+@pytest.mark.parametrize("pred", [Prediction(1e200, -1e200, 1e180), Prediction(1e200, 5.0),
+                                  Prediction(math.inf, 3.0, 5.0), Prediction(math.nan, 3.0)])
+def test_an_absurd_prediction_never_raises(det: BallDetector, pred: Prediction) -> None:
+    """A prediction far off or not a number (a world that skipped ahead): nothing raises.
+
+    The ball in view is still found, with its confidence in [0, 1].
+    """
+    c = (321.37, 141.82)
+    d = det.detect(scene(5, c, 10.0), prediction=pred)
+    assert d.found and math.hypot(d.u - c[0], d.v - c[1]) < 0.5
+    assert 0.0 <= d.confidence <= 1.0
