@@ -171,7 +171,8 @@ def run_throw(bus: Any, index: int, seed: int) -> ThrowResult:
     """Throw ``index`` (0-based) of a campaign, seeded ``seed``, on ``bus``: its result."""
     from sim_service.conditions import ConditionedThrows
 
-    throws = getattr(bus, "throws", None) or ConditionedThrows(None, bus.driver.cfg)
+    throws = getattr(bus, "throws", None) or ConditionedThrows(
+        None, bus.driver.cfg, getattr(bus.driver, "world", None))
     bus.driver.throw_id = index  # begin() makes it index + 1
     return bus.run_episode(throws.sample(seed))  # type: ignore[no-any-return]
 
