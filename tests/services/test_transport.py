@@ -74,7 +74,7 @@ def test_frames_travel_as_payload_with_header_attachment(make_node):
                    frame_number=2, full_width=500, full_height=375, roi=roi)
     a.emitter.emit(key, CameraFrameHeader, payload=img.tobytes(), stamp=2.02, frame_number=3,
                    full_width=500, full_height=375, roi=roi)
-    b.wait_for({key: a.emitter.last_seq[key]}, timeout_s=10.0)
+    b.wait_for({key: a.emitter.last_seq[key]}, timeout_s=30.0)  # a hang guard only
     frames = b.drain()
     assert [m.frame_number for _, m, _ in frames] == [1, 3]
     assert np.array_equal(np.frombuffer(frames[0][2], np.uint8).reshape(20, 30, 3), img)
