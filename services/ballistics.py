@@ -340,18 +340,16 @@ def sample_trajectory(
     """
     times = np.asarray(times, np.float64)
     y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
-    t_end = float(max(times[-1], 1e-9))
-    sol = solve_ivp(
-        _rhs,
-        (0.0, t_end),
-        y0,
-        method="DOP853",
-        rtol=1e-12,
-        atol=1e-12,
-        args=(k, np.asarray(g, np.float64)),
-        t_eval=times,
-    )
-    return np.array(sol.y[:3].T), np.array(sol.y[3:].T)
+    y = _reference_solve(y0, k, g, times)
+    return np.array(y[:3].T), np.array(y[3:].T)
+
+
+def _reference_solve(y0: FloatArray, k: float, g: FloatArray, t_eval: FloatArray) -> FloatArray:
+    """States (6, n) at ``t_eval`` (from 0, one sign, by |t| ascending), DOP853 at 1e-12."""
+    t_end = float(t_eval[-1]) if t_eval[-1] != 0.0 else 1e-9
+    sol = solve_ivp(_rhs, (0.0, t_end), y0, method="DOP853", rtol=1e-12, atol=1e-12,
+                    args=(k, np.asarray(g, np.float64)), t_eval=t_eval)
+    return np.asarray(sol.y, np.float64)
 
 
 def goal_plane_crossing(
@@ -411,9 +409,5 @@ def positions_at(p0: FloatArray, v0: FloatArray, k: float, g: FloatArray,
         if idx.size == 0:
             continue
         order = idx[np.argsort(np.abs(ts[idx]))]
-        t_eval = ts[order]
-        t_end = float(t_eval[-1]) if t_eval[-1] != 0.0 else 1e-9
-        sol = solve_ivp(_rhs, (0.0, t_end), y0, method="DOP853", rtol=1e-12, atol=1e-12,
-                        args=(k, np.asarray(g, np.float64)), t_eval=t_eval)
-        out[order] = sol.y[:3].T
+        out[order] = _reference_solve(y0, k, g, ts[order])[:3].T
     return out
