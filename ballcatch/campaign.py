@@ -54,7 +54,7 @@ class Overrides:
 
     def sim_sets(self) -> list[str]:
         """The ``--set`` items of the simulator."""
-        return [v for n, v in self.sets if n == "sim"]
+        return self.sets_by_service().get("sim", [])
 
     def sets_by_service(self) -> dict[str, list[str]]:
         """The ``--set`` items per service (each service's own ``--set FIELD=VALUE``)."""

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ballcatch.builders import BUILDERS
 from ballcatch.launcher import Launch
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
@@ -154,7 +155,7 @@ def _service_configs(items: list[str]) -> dict[str, Path]:
     return out
 
 
-CONFIGURABLE = ("sim", "bridge", "vision", "estimator", "controller", "c4g_emulator")
+CONFIGURABLE = ("sim", *BUILDERS)
 """The services that read a config (``--service-config NAME=FILE``, ``--set NAME.F=V``)."""
 
 
