@@ -41,11 +41,22 @@ class EstimateView:
         self.stable_cov = msg.stable_cov
         self.free_flight = msg.free_flight
         self._x0 = np.array([*msg.p0, *msg.v0])
+        self._memo: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Ball position and velocity at ``t`` (drag model when the estimate has one)."""
-        return ballistic_state(self._x0[:3], self._x0[3:], self.msg.drag_k,
-                               np.asarray(self.msg.gravity, np.float64), t - self.msg.t_ref)
+        """Ball position and velocity at ``t`` (drag model when the estimate has one).
+
+        Remembered per ``t`` (the core asks for the catch time every step, and for the
+        step's time more than once): the same arrays as computing them again.
+        """
+        hit = self._memo.get(t)
+        if hit is None:
+            if len(self._memo) >= 8:
+                self._memo.clear()
+            hit = ballistic_state(self._x0[:3], self._x0[3:], self.msg.drag_k,
+                                  np.asarray(self.msg.gravity, np.float64), t - self.msg.t_ref)
+            self._memo[t] = hit
+        return hit[0].copy(), hit[1].copy()
 
 
 class ControllerHandler(ServiceHandler):

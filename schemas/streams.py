@@ -73,7 +73,7 @@ def _data() -> list[Stream]:
         Stream("robot/joint_cmd", (CONTROLLER,), (BRIDGE,)),
         Stream("hand/cmd", (CONTROLLER,), (BRIDGE,)),
         Stream("hand/state", (SIM,), ()),
-        Stream("controller/status", (CONTROLLER,), (DASHBOARD, OPERATOR)),
+        Stream("controller/status", (CONTROLLER,), (SIM, DASHBOARD, OPERATOR)),
         Stream("sim/joint_sensor", (SIM,), (BRIDGE, C4G_EMULATOR, OPERATOR)),
         Stream("sim/joint_ref", (BRIDGE, C4G_EMULATOR), (SIM,)),
         Stream("sim/hand_ref", (BRIDGE,), (SIM,)),

@@ -32,6 +32,12 @@ class CameraConfig(FrozenModel):
     # blob is found, not measured to a tenth of a pixel; the tracking and the pitcher's
     # windows (roi_size) keep it. 0: supersample every window
     supersample_max_side: int = Field(150, ge=0, le=4096)
+    # frames exposed while the controller holds a caught ball or returns home (its phases
+    # hold and return, from its status) are rendered only when true: in those phases the
+    # controller reads nothing of the vision (controller_service.phases), so no outcome
+    # depends on them, and a throw's last 0.5 s (the judge's hold) then costs no rendering
+    # (docs/benchmarks.md); true: rendered as in every other phase, e.g. for the dashboard
+    render_while_holding: bool = False
 
 
 class BallConfig(FrozenModel):

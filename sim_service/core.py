@@ -313,6 +313,7 @@ class SimCore:
         self._roi: Roi = self._default_roi()
         self._next_frame = 0
         self.frames_dropped = 0
+        self.acquiring = True  # the camera exposes frames (set_acquiring)
         self._new_lighting()
         self.judge.reset(None)
         mujoco.mj_forward(m, d)
@@ -379,6 +380,14 @@ class SimCore:
     def limit_violation(self) -> bool:
         """Whether the last step's reference left the position or velocity limits."""
         return self._violation
+
+    def set_acquiring(self, on: bool) -> None:
+        """Start or stop the camera's exposures (until :meth:`reset`, which starts them).
+
+        Stopped, the exposure times pass without a frame (and without a frame number: the
+        next frame is numbered by its exposure time, as if dropped).
+        """
+        self.acquiring = bool(on)
 
     def set_roi(self, roi: Roi | None) -> None:
         """Window of the following frames (clamped into the frame); None: the full frame."""
@@ -605,7 +614,7 @@ class SimCore:
 
     # ------------------------------------------------------------------ camera
     def _maybe_render(self, frames: list[Frame]) -> None:
-        if not self.render_enabled:
+        if not (self.render_enabled and self.acquiring):
             return
         fps_dt = self.cfg.camera.fps * self.dt
         while math.floor(self._next_frame / fps_dt + 0.5) == self._k:

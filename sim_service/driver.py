@@ -19,6 +19,7 @@ import numpy as np
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader, Roi, RoiRequest
 from schemas.estimate import TrajectoryEstimate
+from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import HandCommand, HandState, JointCommand, JointState
 from schemas.throw import ThrowResult
@@ -28,6 +29,10 @@ from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.core import SimCore
 from sim_service.throws import ThrowSpec
+
+HOLDING_PHASES = ("hold", "return")
+"""The controller's phases that read nothing of the vision (``controller_service.phases``:
+they end on time, rest and joint states alone)."""
 
 
 @dataclass
@@ -92,6 +97,7 @@ class SimDriver:
             Sub(self.keys.sim_hand_ref, HandCommand, sources=servo),
             Sub(self.keys.camera_roi, RoiRequest, sources=("vision",)),
             Sub(self.keys.estimate, TrajectoryEstimate, sources=("estimator",)),
+            Sub(self.keys.controller_status, ControllerStatus, sources=("controller",)),
         ]
 
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
@@ -105,6 +111,15 @@ class SimDriver:
         elif isinstance(msg, RoiRequest):
             r = msg.roi
             self.core.set_roi((r.x0, r.y0, r.w, r.h))
+        elif isinstance(msg, ControllerStatus):
+            # the ball has reached the hand (or the goal plane) and the controller holds it
+            # or goes home, reading no vision: the rest of the episode's frames are rendered
+            # only on request (render_while_holding). A status of the previous throw (a
+            # real-time controller still going home) cannot stop the camera before arrival.
+            if (msg.phase in HOLDING_PHASES and self._spec is not None
+                    and self.core.judge.arrived
+                    and not self.cfg.camera.render_while_holding):
+                self.core.set_acquiring(False)
         elif (isinstance(msg, TrajectoryEstimate) and msg.valid and self._spec is not None
               and self.result is None):
             self._log.last_estimate = msg

@@ -35,6 +35,13 @@ CLUTTER_RGB: tuple[tuple[float, float, float], ...] = (
 """Neutral background colours (no orange, no glove green)."""
 
 
+FLOOR_GRID_M = 2.0
+"""[m] the floor plane's rendering grid: MuJoCo draws a plane as cells of this side (at
+most 200 a side). The pixels do not depend on it (lighting is per pixel: every frame of
+a throw is byte for byte the same at 0.1 m), the cost does: at 0.1 m the 40 m floor was
+40,000 cells in every frame, a third of a 150 px window's rendering time."""
+
+
 def _f(values: object) -> str:
     return " ".join(f"{float(v):.6g}" for v in values)  # type: ignore[attr-defined]
 
@@ -196,7 +203,7 @@ def build_world_mjcf(cfg: SimConfig | None = None, world: WorldConfig | None = N
     <quality shadowsize="0"/>
   </visual>
   <worldbody>
-    <geom name="floor" type="plane" size="20 20 0.1" rgba="0.42 0.42 0.4 1" contype="0"
+    <geom name="floor" type="plane" size="20 20 {FLOOR_GRID_M}" rgba="0.42 0.42 0.4 1" contype="0"
           conaffinity="1"/>
     <geom name="track_rail" type="box" pos="{tx} 0 0.03" size="0.12 {half + 0.3} 0.03"
           rgba="0.3 0.3 0.32 1" contype="0" conaffinity="0"/>

@@ -133,6 +133,27 @@ def test_frames_at_112_fps_with_the_roi() -> None:
         assert f.roi == (300, 100, 150, 150) and f.image.shape == (150, 150, 3)
 
 
+def test_a_stopped_camera_exposes_nothing_and_resumes_on_its_clock() -> None:
+    """set_acquiring(False): no frames; on again: frames numbered by exposure time; reset: on."""
+    core = SimCore(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0)))
+    q, _ = core.joint_state()
+
+    def run(n: int) -> list[int]:
+        return [f.number for _ in range(n) for f in core.step(q, np.zeros(7), False)]
+
+    first = run(50)  # 0.1 s
+    core.set_acquiring(False)
+    assert run(100) == []  # 0.2 s without an exposure
+    core.set_acquiring(True)
+    resumed = run(50)
+    assert first == list(range(len(first))) and first[-1] == 11
+    assert resumed[0] == 34 and resumed == list(range(34, 34 + len(resumed)))  # 0.3 s * 112
+    assert core.frames_dropped == 0  # not a dropped frame: nothing was exposed
+    core.set_acquiring(False)
+    core.reset()
+    assert core.acquiring and run(5) == [0, 1]
+
+
 def test_closing_time_is_the_ax12_figure() -> None:
     """Open -> closed takes about 0.3 s (90 deg sweep at the AX-12's speed)."""
     assert 0.22 < SimCore(render=False).measure_closing_time() < 0.35
