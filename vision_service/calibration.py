@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from schemas.errors import ConfigError
 from vision_service.config import VisionConfig
+from vision_service.detector import chroma_saturation
 
 BallLabel = tuple[float, float, float] | npt.NDArray[np.bool_]
 _GAINS = (0.6, 0.8, 1.0, 1.2, 1.4)  # lighting changes the test must survive
@@ -48,9 +49,14 @@ def _regions(
 
 
 def _hls(rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.float64]:
-    """(N, 3) pixels as (hue [deg], L [0-1], S [0-1])."""
-    hls = cv2.cvtColor(rgb.reshape(-1, 1, 3), cv2.COLOR_RGB2HLS_FULL).reshape(-1, 3)
-    return np.column_stack([hls[:, 0] * (360.0 / 256.0), hls[:, 1] / 255.0, hls[:, 2] / 255.0])
+    """(N, 3) pixels as (hue [deg], L [0-1], S [0-1]), S the detector's exposure-invariant one.
+
+    S is `chroma_saturation` ((max - min) / (max + min)), which the detector tests, not HLS's.
+    """
+    px = rgb.reshape(-1, 1, 3)
+    hls = cv2.cvtColor(px, cv2.COLOR_RGB2HLS_FULL).reshape(-1, 3)
+    return np.column_stack([hls[:, 0] * (360.0 / 256.0), hls[:, 1] / 255.0,
+                            chroma_saturation(px).reshape(-1)])
 
 
 def _relit(rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:

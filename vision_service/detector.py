@@ -6,8 +6,14 @@ Pipeline of `BallDetector.detect` on an RGB window (or the full frame):
 2. The equalised test: one look-up table per channel. The hue table is the ball's hue
    histogram normalised to a peak of 1 (learned by `calibration.py`, or a trapezoidal window
    around the configured hue) and thresholded at `hue_weight_min`; the S and L tables are
-   min/max bounds. Hue and saturation do not change when the light is scaled, so the test
-   holds under +-40 % lighting; the L bounds only drop black and specular pixels.
+   min/max bounds. The saturation tested is the exposure-invariant chroma ratio
+   (max - min) / (max + min) of the RGB channels (`chroma_saturation`), not HLS's S: the two
+   agree for L <= 0.5, but above it HLS divides by 2 - max - min, so a colour's S grows as
+   the light brightens it (the brown panel (0.5, 0.3, 0.15), S 0.54 at the standard light,
+   reaches the ball's 0.72 at x1.5 with the ball's hue). Hue and this saturation do not
+   change when the light is scaled, until a channel clips (a clipped channel only lowers
+   the ratio, and turns the ball's hue towards yellow: the outer contour of the unclipped
+   rim still gives its disc, step 7); the L bounds only drop black and specular pixels.
 3. Morphological closing (fills the pinholes a saturated specular highlight leaves, whose hue
    drifts to yellow) then opening (removes noise and the thin orange-like seams that
    anti-aliasing leaves between red and yellow regions).
@@ -138,15 +144,15 @@ class ColourSegmenter:
         """
         h_ok = hue_lut_weights >= weight_min
         lo_l, hi_l = _code_range(l_range)
-        lo_s, hi_s = _code_range(s_range)
+        self._s_range = (float(s_range[0]), float(s_range[1]))
         run = _single_run(h_ok)
-        if run is not None:  # a contiguous hue interval: one inRange does the whole test
-            self._lo = (float(run[0]), lo_l, lo_s)
-            self._hi = (float(run[1]), hi_l, hi_s)
+        if run is not None:  # a contiguous hue interval: one inRange does hue and L
+            self._lo = (float(run[0]), lo_l, 0.0)
+            self._hi = (float(run[1]), hi_l, 255.0)
             self._hue_lut: npt.NDArray[np.uint8] | None = None
-        else:  # learned or wrapping histogram: S/L by inRange, hue by a look-up table
-            self._lo = (0.0, lo_l, lo_s)
-            self._hi = (255.0, hi_l, hi_s)
+        else:  # learned or wrapping histogram: L by inRange, hue by a look-up table
+            self._lo = (0.0, lo_l, 0.0)
+            self._hi = (255.0, hi_l, 255.0)
             self._hue_lut = (h_ok.astype(np.uint8) * 255).reshape(256, 1)
         shape = cv2.MORPH_CROSS if kernel_px <= 3 else cv2.MORPH_ELLIPSE
         self._kernel = (
@@ -159,6 +165,7 @@ class ColourSegmenter:
         _check_image(image_rgb)
         hls = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HLS_FULL)
         mask = cv2.inRange(hls, self._lo, self._hi)
+        mask = cv2.bitwise_and(mask, _saturation_mask(image_rgb, self._s_range))
         if self._hue_lut is not None:
             hue_ok = cv2.LUT(cv2.extractChannel(hls, 0), self._hue_lut)
             mask = cv2.bitwise_and(mask, hue_ok)
@@ -277,6 +284,38 @@ class BallDetector:
             area_px=blob.area_px,
             n_candidates=len(blobs),
         )
+
+
+def chroma_saturation(rgb: npt.NDArray[np.uint8]) -> npt.NDArray[np.float64]:
+    """(max - min) / (max + min) of each pixel's RGB channels, in [0, 1] (0 for black).
+
+    HLS's saturation below L = 0.5; unlike it above, unchanged when the pixel's channels are
+    all scaled by one exposure or light factor (until one clips).
+    """
+    f = np.asarray(rgb, dtype=np.float64)
+    mx, mn = f.max(axis=-1), f.min(axis=-1)
+    tot = mx + mn
+    return np.divide(mx - mn, tot, out=np.zeros_like(tot), where=tot > 0.0)
+
+
+def _saturation_mask(image_rgb: npt.NDArray[np.uint8], s_range: tuple[float, float]
+                     ) -> npt.NDArray[np.uint8]:
+    """0/255 mask of the pixels whose `chroma_saturation` lies in ``s_range`` (ends included).
+
+    s_min <= (mx - mn) / (mx + mn) is (1 - s_min) mx - (1 + s_min) mn >= 0: no division.
+    """
+    r, g, b = cv2.split(image_rgb)
+    mx = cv2.max(cv2.max(r, g), b)
+    mn = cv2.min(cv2.min(r, g), b)
+    lo, hi = s_range
+    big = 4.0 * 255.0  # above any weighted sum of two 8-bit values
+    ok = cv2.inRange(cv2.addWeighted(mx, 1.0 - lo, mn, -(1.0 + lo), 0.0, dtype=cv2.CV_32F),
+                     0.0, big)
+    ok = cv2.bitwise_and(ok, cv2.inRange(mx, 1, 255))  # black has no saturation
+    if hi < 1.0:
+        ok = cv2.bitwise_and(ok, cv2.inRange(
+            cv2.addWeighted(mx, 1.0 - hi, mn, -(1.0 + hi), 0.0, dtype=cv2.CV_32F), -big, 0.0))
+    return cast(npt.NDArray[np.uint8], ok)
 
 
 def _code_range(r: tuple[float, float]) -> tuple[float, float]:

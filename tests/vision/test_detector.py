@@ -11,7 +11,13 @@ import pytest
 from ballcatch.bench.vision_core import draw_ball, finish
 from tests.vision.scenes import scene
 from vision_service.config import VisionConfig
-from vision_service.detector import BallDetector, Detection, ImageFormatError, Prediction
+from vision_service.detector import (
+    BallDetector,
+    Detection,
+    ImageFormatError,
+    Prediction,
+    chroma_saturation,
+)
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +54,34 @@ def test_brown_ball_is_not_the_ball(det: BallDetector) -> None:
     img = np.full((375, 500, 3), 0.4)
     draw_ball(img, (200.3, 150.7), 12.0, rgb=(0.5, 0.3, 0.15))
     assert not det.detect(finish(img, np.random.default_rng(0), 1.3, 3.0)).found
+
+
+@pytest.mark.parametrize("gain", [1.5, 1.8, 2.0])
+def test_brown_under_bright_light_is_not_the_ball(det: BallDetector, gain: float) -> None:
+    """Brightened, a brown disc keeps its chroma ratio (0.54): still rejected.
+
+    HLS's S of the same pixels rises with the light above L = 0.5 (0.76 at x1.8, over the
+    ball's 0.72: the brown poster of the simulated scene at light x1.5-2.0 was taken for the
+    ball); the detector's saturation does not.
+    """
+    img = np.full((375, 500, 3), 0.4)
+    cv2.circle(img, (200, 150), 12, (0.5, 0.3, 0.15), -1, cv2.LINE_AA)  # a flat brown poster
+    frame = finish(img, np.random.default_rng(1), gain, 3.0)
+    assert not det.detect(frame).found
+    core = frame[146:155, 196:205].reshape(-1, 1, 3)
+    hls_s = cv2.cvtColor(core, cv2.COLOR_RGB2HLS_FULL)[:, 0, 2] / 255.0
+    if gain >= 1.8:  # what the HLS test saw
+        assert float(np.median(hls_s)) > det.cfg.s_min
+
+
+def test_chroma_saturation_is_exposure_invariant() -> None:
+    """(max - min) / (max + min) is the same under any exposure until a channel clips."""
+    base = np.array([[[0.5, 0.3, 0.15], [1.0, 0.45, 0.02], [0.1, 0.6, 0.2]]])
+    ref = chroma_saturation(np.rint(base * 120).astype(np.uint8))
+    for gain in (60, 180, 250):
+        got = chroma_saturation(np.rint(base * gain).astype(np.uint8))
+        np.testing.assert_allclose(got, ref, atol=0.02)
+    np.testing.assert_allclose(ref[0], [0.538, 0.96, 0.714], atol=0.01)
 
 
 def test_window_origin_gives_full_frame_coordinates(det: BallDetector) -> None:
