@@ -174,8 +174,10 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         return bench_vision(n or 0)
     if what == "release":
         from ballcatch.bench.vision import release_figures
+        from ballcatch.campaign import default_workers
 
-        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)))
+        workers = ns.workers if ns.workers is not None else default_workers()
+        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)), workers)
     if what == "estimator":
         from ballcatch.bench.estimator import run_estimator_bench
 

@@ -15,6 +15,7 @@ handler on another, measurements received back.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 import time
@@ -166,21 +167,23 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
     return out
 
 
-def release_figures(n_throws: int = 100, first_seed: int = 0) -> dict[str, float]:
+def release_figures(n_throws: int = 100, first_seed: int = 0,
+                    workers: int = 1) -> dict[str, float]:
     """The held / thrown figures (``ballcatch bench release``) on seeds ``first_seed`` ....
 
     :func:`release_delays` at the standard release phase (``release_*`` keys) and at random
-    phases (``release_jitter_*``).
+    phases (``release_jitter_*``), each over ``workers`` processes.
     """
-    out = release_delays(n_throws, first_seed=first_seed)
-    jitter = release_delays(n_throws, phase_jitter=True, first_seed=first_seed)
+    out = release_delays(n_throws, first_seed=first_seed, workers=workers)
+    jitter = release_delays(n_throws, phase_jitter=True, first_seed=first_seed,
+                            workers=workers)
     out.update({k.replace("release_", "release_jitter_", 1): v for k, v in jitter.items()})
     out["release_first_seed"] = first_seed
     return out
 
 
 def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = False,
-                   first_seed: int = 0) -> dict[str, float]:
+                   first_seed: int = 0, workers: int = 1) -> dict[str, float]:
     """How many frames after the real release the pitcher tracker declares the throw.
 
     Each seeded standard throw (seeds ``first_seed`` ...) is simulated with the robot still
@@ -189,6 +192,43 @@ def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = Fa
     (published release time - true release time) likewise. The standard wind-up (0.4 s)
     puts every release 0.2 frame periods before an exposure; ``phase_jitter`` adds a seeded
     uniform 0-1 frame period to each wind-up, so releases fall anywhere between exposures.
+    A throw's figures depend on its seed alone: ``workers`` processes (each its own
+    simulator, seeds dealt out in turn) give the figures of one.
+    """
+    seeds = list(range(first_seed, first_seed + n_throws))
+    if workers <= 1 or n_throws < 2:
+        per_seed = _release_runs(seeds, cfg, phase_jitter)
+    else:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no GL context forked
+        parts = [seeds[i::workers] for i in range(workers)]
+        with ctx.Pool(workers) as pool:
+            runs = pool.starmap(_release_runs, [(p, cfg, phase_jitter) for p in parts])
+        by_seed = {s: r for part, run in zip(parts, runs, strict=True)
+                   for s, r in zip(part, run, strict=True)}
+        per_seed = [by_seed[s] for s in seeds]
+    delays = [d for d, _ in per_seed]
+    errors = [e for d, e in per_seed if e is not None and math.isfinite(d)]
+    early = sum(int(d < 0) for d in delays)
+    arr = np.asarray(delays)
+    err = np.abs(np.asarray(errors)) if errors else np.asarray([np.nan])
+    return {"release_throws": n_throws,
+            "release_delay_frames_p50": float(np.percentile(arr, 50)),
+            "release_delay_frames_p95": float(np.percentile(arr, 95)),
+            "release_within_2_frames_rate": float(np.mean((arr >= 0) & (arr <= 2.0))),
+            "release_within_3_frames_rate": float(np.mean((arr >= 0) & (arr <= 3.0))),
+            "release_early": early,
+            "release_time_err_frames_p50": float(np.percentile(err, 50)),
+            "release_time_err_frames_p95": float(np.percentile(err, 95))}
+
+
+def _release_runs(seeds: list[int], cfg: Any, phase_jitter: bool
+                  ) -> list[tuple[float, float | None]]:
+    """(delay, release error) in frame periods of each seed's throw (:func:`release_delays`).
+
+    The delay is inf when the tracker never declared the throw; the error None when the
+    decision published no release time.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     from ballcatch.inprocess import InProcessBus
@@ -204,16 +244,14 @@ def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = Fa
     driver = SimDriver(SimConfig(), keys)
     gen = ThrowGenerator()
     period = 1.0 / driver.cfg.camera.fps
-    delays: list[float] = []
-    errors: list[float] = []
-    early = 0
-    for seed in range(first_seed, first_seed + n_throws):
+    out: list[tuple[float, float | None]] = []
+    for seed in seeds:
         decided: list[tuple[float, float | None]] = []
 
         def tap(key: str, msg: object, payload: bytes | None,
-                out: list[tuple[float, float | None]] = decided) -> None:
-            if isinstance(msg, PitcherHandState) and msg.state == "thrown" and not out:
-                out.append((msg.stamp, msg.release_time))
+                got: list[tuple[float, float | None]] = decided) -> None:
+            if isinstance(msg, PitcherHandState) and msg.state == "thrown" and not got:
+                got.append((msg.stamp, msg.release_time))
 
         bus = InProcessBus(driver, [VisionHandler(cfg or VisionConfig(), keys)])
         bus.taps.append(tap)
@@ -232,20 +270,9 @@ def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = Fa
             driver.advance()
         release = driver.core.truth().release_time
         if not decided or release is None:
-            delays.append(float("inf"))
+            out.append((float("inf"), None))
             continue
-        d = (decided[0][0] - release) / period
-        early += int(d < 0)
-        delays.append(d)
-        if decided[0][1] is not None:
-            errors.append((decided[0][1] - release) / period)
-    arr = np.asarray(delays)
-    err = np.abs(np.asarray(errors)) if errors else np.asarray([np.nan])
-    return {"release_throws": n_throws,
-            "release_delay_frames_p50": float(np.percentile(arr, 50)),
-            "release_delay_frames_p95": float(np.percentile(arr, 95)),
-            "release_within_2_frames_rate": float(np.mean((arr >= 0) & (arr <= 2.0))),
-            "release_within_3_frames_rate": float(np.mean((arr >= 0) & (arr <= 3.0))),
-            "release_early": early,
-            "release_time_err_frames_p50": float(np.percentile(err, 50)),
-            "release_time_err_frames_p95": float(np.percentile(err, 95))}
+        err = None if decided[0][1] is None else (decided[0][1] - release) / period
+        out.append(((decided[0][0] - release) / period, err))
+    driver.core.close()
+    return out

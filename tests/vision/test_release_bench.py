@@ -21,3 +21,13 @@ def test_bench_release_reports_both_phases_on_the_given_seeds(
         assert out[prefix + "throws"] == 1
         assert out[prefix + "early"] == 0
         assert 0.0 < out[prefix + "delay_frames_p50"] <= 3.0  # decided, after the release
+
+
+def test_bench_release_workers_give_the_figures_of_one_process() -> None:
+    """Seeds dealt out to two worker processes: the same figures as one process."""
+    from ballcatch.bench.vision import release_delays
+
+    one = release_delays(3, first_seed=5, workers=1)
+    two = release_delays(3, first_seed=5, workers=2)
+    assert one == two
+    assert one["release_throws"] == 3 and one["release_within_3_frames_rate"] > 0.0
