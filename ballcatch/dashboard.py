@@ -34,7 +34,7 @@ from schemas.robot import JointState
 from schemas.throw import ThrowResult
 from schemas.truth import GroundTruth
 from schemas.vision import BallMeasurement, PitcherHandState
-from services.ballistics import goal_plane_crossing, positions_at
+from services.ballistics import estimate_positions, goal_plane_crossing
 from services.handler import Sub
 from services.robot.urdf import build_urdf, matrix_from_rpy, rpy_from_matrix
 from services.world import WorldConfig
@@ -305,9 +305,8 @@ class DashboardRecorder:
         if not msg.valid:
             return
         self._estimates += 1
-        p0, v0 = np.array(msg.p0), np.array(msg.v0)
-        ts = np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
-        pts = positions_at(p0, v0, msg.drag_k, np.array(msg.gravity), ts)  # its own model
+        ts = msg.t_ref + np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
+        pts = estimate_positions(msg, ts)  # its own model: gravity, drag, spin
         hue = (self._estimates * 37) % 255
         self.rec.log("world/estimates", rr.LineStrips3D([pts], colors=[[hue, 80, 255 - hue]],
                                                         radii=[0.004]))

@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 from ballcatch.traces import EstimateSample, ThrowTrace, load_traces
 from schemas.errors import BallCatchError
 from schemas.throw import ThrowResult
-from services.ballistics import positions_at
+from services.ballistics import estimate_positions
 
 PAPER_INTERCEPTION_RATE = 0.80
 """Interception rate reported by the paper (50 throws, 2 pitchers)."""
@@ -77,8 +77,7 @@ def read_summary(out_dir: Path) -> dict[str, Any]:
 def estimate_curve(e: EstimateSample, t_start: float, n: int = 60) -> npt.NDArray[np.float64]:
     """The estimated trajectory from ``t_start`` (e.g. release) to its catch time, (n, 3) [m]."""
     t_end = max(e.catch_time, e.t_ref + 0.02)
-    ts = np.linspace(min(t_start, e.t_ref), t_end, n) - e.t_ref
-    return positions_at(np.array(e.p0), np.array(e.v0), e.drag_k, np.array(e.gravity), ts)
+    return estimate_positions(e, np.linspace(min(t_start, e.t_ref), t_end, n))
 
 
 def flight_truth(trace: ThrowTrace) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:

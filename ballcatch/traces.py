@@ -45,6 +45,7 @@ class EstimateSample(FrozenModel):
     v0: Vec3  # [m/s] velocity at t_ref
     drag_k: Annotated[float, Field(ge=0.0)]  # [1/m]
     gravity: Vec3  # [m/s^2] of the estimate's flight model
+    spin: Vec3 = (0.0, 0.0, 0.0)  # [1/s] its Magnus term w x v (traces before it: none)
     catch_point: Vec3  # [m]
     catch_time: float  # [s]
     residual_rms: Annotated[float, Field(ge=0.0)]  # [-] normalised image units
@@ -120,7 +121,7 @@ def estimate_sample(msg: TrajectoryEstimate) -> EstimateSample:
     """The report's view of one valid estimate."""
     return EstimateSample(stamp=msg.stamp, method=msg.method, n_samples=msg.n_samples,
                           t_ref=msg.t_ref, p0=msg.p0, v0=msg.v0, drag_k=msg.drag_k,
-                          gravity=msg.gravity,
+                          gravity=msg.gravity, spin=msg.spin,
                           catch_point=msg.catch_point, catch_time=msg.catch_time,
                           residual_rms=msg.residual_rms)
 

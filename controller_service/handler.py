@@ -22,7 +22,7 @@ from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
-from services.ballistics import ballistic_state
+from services.ballistics import estimate_state
 from services.handler import Emitter, ServiceHandler, Sub
 from services.rtloop import LoopStats
 from services.world import WorldConfig
@@ -40,11 +40,10 @@ class EstimateView:
         self.stable_paper = msg.stable_paper
         self.stable_cov = msg.stable_cov
         self.free_flight = msg.free_flight
-        self._x0 = np.array([*msg.p0, *msg.v0])
         self._memo: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Ball position and velocity at ``t`` (drag model when the estimate has one).
+        """Ball position and velocity at ``t`` from the estimate's model (drag, spin).
 
         Remembered per ``t`` (the core asks for the catch time every step, and for the
         step's time more than once): the same arrays as computing them again.
@@ -53,8 +52,7 @@ class EstimateView:
         if hit is None:
             if len(self._memo) >= 8:
                 self._memo.clear()
-            hit = ballistic_state(self._x0[:3], self._x0[3:], self.msg.drag_k,
-                                  np.asarray(self.msg.gravity, np.float64), t - self.msg.t_ref)
+            hit = estimate_state(self.msg, t)  # its gravity, drag and spin
             self._memo[t] = hit
         return hit[0].copy(), hit[1].copy()
 

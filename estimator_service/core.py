@@ -23,12 +23,10 @@ from estimator_service.paper import fit_paper
 from estimator_service.ray_fit import ray_residuals
 from estimator_service.rays import Observation, RayBuffer
 from services.ballistics import (
-    EPS_K,
-    EPS_V,
-    EPS_W,
-    ballistic_state,
+    estimate_state,
+    inverse_steps,
     perturbed_batch,
-    rk4_grid,
+    rk4_nodes,
     vacuum_positions,
 )
 from services.world import WorldConfig
@@ -71,11 +69,12 @@ class EstimateResult:
     t_free: float = math.nan  # [s] exposure of the first sample of the free flight in use
 
     def predict(self, t: float) -> tuple[FloatArray, FloatArray]:
-        """Ball position [m] and velocity [m/s] at time t from this estimate's model."""
-        w = self.spin if np.all(np.isfinite(self.spin)) and np.any(self.spin) else None
-        return ballistic_state(
-            self.p0, self.v0, self.drag_k, self.gravity, t - self.t_ref, w=w
-        )
+        """Ball position [m] and velocity [m/s] at time t from this estimate's model.
+
+        :func:`services.ballistics.estimate_state`, as every consumer of the published
+        estimate propagates it (gravity, drag and spin).
+        """
+        return estimate_state(self, t)
 
 
 @dataclass(frozen=True)
@@ -121,6 +120,33 @@ def vacuum_crossing(
     return Crossing(True, tau, p, x[3:] + g * tau, jac)
 
 
+def _hermite_root(step: float, fs: float, fn: float, ds: float, dn: float) -> float:
+    """Root in [0, step] of the cubic Hermite through (0, fs, ds) and (step, fn, dn).
+
+    fs >= 0 > fn (a bracket); Newton on the cubic from the linear interpolation, kept in the
+    bracket (the linear root when the cubic is not monotonic enough).
+    """
+    lin = step * fs / (fs - fn)
+    t = lin
+    for _ in range(4):
+        u = t / step
+        u2 = u * u
+        u3 = u2 * u
+        f = ((2 * u3 - 3 * u2 + 1) * fs + (u3 - 2 * u2 + u) * step * ds
+             + (-2 * u3 + 3 * u2) * fn + (u3 - u2) * step * dn)
+        d = ((6 * u2 - 6 * u) * (fs - fn) / step + (3 * u2 - 4 * u + 1) * ds
+             + (3 * u2 - 2 * u) * dn)
+        if not d < 0.0:
+            return lin
+        t_new = t - f / d
+        if not 0.0 <= t_new <= step:
+            return lin
+        if abs(t_new - t) < 1e-12 * step:
+            return t_new
+        t = t_new
+    return t
+
+
 def drag_crossing(
     x: FloatArray,
     k: float,
@@ -137,9 +163,12 @@ def drag_crossing(
 
     The model is a = g - k |v| v (+ w x v). The trajectory is integrated (RK4, step h) from
     the state's time forwards (or backwards if the ball is already past the plane) until the
-    signed distance changes sign; the root is refined by Newton on single RK4 steps from the
-    bracketing node. The sensitivity of the position is from finite differences of a batch of
-    perturbed trajectories (columns [p0, v0 (, k) (, w)]).
+    signed distance changes sign; the root is started at the root of the cubic Hermite
+    between the bracketing nodes and refined by Newton on single RK4 steps from the earlier
+    node (the nominal trajectory first, then the whole batch: the Hermite start is within
+    the interpolation error, about 1e-4 m at h = 0.1 s for the strongest drag, so one Newton
+    step brings the time to 1e-9 s). The sensitivity of the position is from finite
+    differences of a batch of perturbed trajectories (columns [p0, v0 (, k) (, w)]).
     """
     P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
     f0 = float(normal @ (x[:3] - point))
@@ -149,8 +178,8 @@ def drag_crossing(
     if forward and vac.ok and 0.0 < vac.tau < horizon:
         spans = [min(horizon, 1.3 * vac.tau + 0.1), horizon]
     for span in spans:
-        dt, PP, VV = rk4_grid(P0, V0, ks, g, span if forward else -span, h, W)
-        f = (PP[0] - point) @ normal
+        dt, PP, VV = rk4_nodes(P0, V0, ks, g, span if forward else -span, h, W)
+        f = (PP[:, 0] - point) @ normal
         if forward:
             idx = np.nonzero((f[:-1] >= 0.0) & (f[1:] < 0.0))[0]
             start = int(idx[0]) if idx.size else -1
@@ -164,30 +193,27 @@ def drag_crossing(
     nxt = start + 1 if forward else start - 1
     step = abs(dt)
     fs, fn = float(f[start]), float(f[nxt])
-    delta = step * fs / (fs - fn)  # [s] after the earlier node
-    tau_s = start * dt
-    Ps, Vs = PP[:, start], VV[:, start]
+    Ps, Vs = PP[start], VV[start]
+    delta = _hermite_root(step, fs, fn, float(normal @ Vs[0]), float(normal @ VV[nxt, 0]))
+    W1 = None if W is None else W[:1]
     p = v = _NAN3
-    Pd = PP[:, start]
-    for _ in range(3):
+    Pd = Ps
+    for rows in (1, Ps.shape[0]):  # Newton: the nominal, then every row (the sensitivities)
         if delta == 0.0:
-            Pd, Vd = Ps, Vs
+            Pd, Vd = Ps[:rows], Vs[:rows]
         else:
-            _, Pg, Vg = rk4_grid(Ps, Vs, ks, g, delta, step + 1.0, W)
-            Pd, Vd = Pg[:, -1], Vg[:, -1]
+            _, Pg, Vg = rk4_nodes(Ps[:rows], Vs[:rows], ks[:rows], g, delta, step + 1.0,
+                                  W1 if rows == 1 else W)
+            Pd, Vd = Pg[-1], Vg[-1]
         p, v = Pd[0], Vd[0]
         vn = float(normal @ v)
         if not vn < 0.0:
             return _no_crossing()
         delta -= float(normal @ (p - point)) / vn
-    jac = np.zeros((3, 6 + int(with_k) + 3 * int(with_w)))
+    jac = np.empty((3, 6 + int(with_k) + 3 * int(with_w)))
     jac[:, :3] = np.eye(3)
-    jac[:, 3:6] = ((Pd[1:4] - Pd[0]) / EPS_V).T
-    if with_k:
-        jac[:, 6] = (Pd[4] - Pd[0]) / EPS_K
-    if with_w:
-        jac[:, 6 + int(with_k) :] = ((Pd[-3:] - Pd[0]) / EPS_W).T
-    return Crossing(True, tau_s + delta, p, v, jac)
+    jac[:, 3:] = (Pd[1:] - Pd[0]).T * inverse_steps(with_k, with_w)
+    return Crossing(True, start * dt + delta, p, v, jac)
 
 
 def crossing_covariance(

@@ -119,6 +119,8 @@ class _Problem:
         self.buf, self.tau, self.g, self.mask = buf, buf.t - t_ref, g, mask
         self.model, self.k_fixed, self.cfg = model, k_fixed, cfg
         self.sigma = cfg.sigma_norm
+        self.all_in = bool(mask.all())
+        self.Q = np.concatenate((buf.U, buf.d[:, None, :]), axis=1)  # (n, 3, 3) rows u1, u2, d
         self._key: bytes = b""
         self._r = np.zeros(0)
         self._J = np.zeros((0, 0))
@@ -149,18 +151,27 @@ class _Problem:
             J3[:, :, 3:] = np.eye(3)[None] * self.tau[:, None, None]
         dmin = max(cfg.min_depth_m, 1e-3)
         dp = P - buf.c
-        rho_raw = np.einsum("ni,ni->n", buf.d, dp)
+        q = np.matmul(self.Q, dp[:, :, None])[:, :, 0]  # (n, 3): U dp, then d . dp
+        rho_raw = q[:, 2]
         front = rho_raw >= dmin
-        rho = np.where(front, rho_raw, dmin)
-        e = np.einsum("nki,ni->nk", buf.U, dp) / rho[:, None]
-        G = (buf.U - (e * front[:, None])[:, :, None] * buf.d[:, None, :]) / rho[:, None, None]
-        Je = np.einsum("nki,nij->nkj", G, J3)[mask] / self.sigma  # (m, 2, npar)
-        pen = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
-        Jp = np.zeros((pen.size, m.npar))
-        if not bool(np.all(front[mask])):  # the barrier's gradient, where a sample is behind
+        all_front = bool(front.all())
+        rho = rho_raw if all_front else np.where(front, rho_raw, dmin)
+        e = q[:, :2] / rho[:, None]
+        ef = e if all_front else e * front[:, None]
+        G = (buf.U - ef[:, :, None] * buf.d[:, None, :]) / rho[:, None, None]
+        Je = np.matmul(G, J3)  # (n, 2, npar)
+        if not self.all_in:
+            Je = Je[mask]
+        Je /= self.sigma
+        n_in = Je.shape[0]
+        if all_front:
+            pen = np.zeros(n_in)
+            Jp = np.zeros((n_in, m.npar))
+        else:  # the barrier and its gradient, where a sample is behind
+            pen = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
             behind = (~front[mask])[:, None] / (dmin * self.sigma)
             Jp = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
-        rows_r = [e[mask].reshape(-1) / self.sigma, pen]
+        rows_r = [(e if self.all_in else e[mask]).reshape(-1) / self.sigma, pen]
         rows_J = [Je.reshape(-1, m.npar), Jp]
         if m.est_k:
             rows_r.append(np.array([(k - self.k_fixed) / cfg.drag_k_prior_std]))

@@ -36,7 +36,7 @@ from estimator_service.rays import (
     camera_ray,
 )
 from schemas.base import Message
-from schemas.estimate import TrajectoryEstimate
+from schemas.estimate import MAX_SPIN_PER_S, TrajectoryEstimate
 from schemas.keys import Keys
 from schemas.robot import JointState
 from schemas.vision import BallMeasurement, PitcherHandState
@@ -63,10 +63,15 @@ def estimate_fields(res: EstimateResult, stamp: float, update_s: float) -> dict[
     if math.isfinite(res.t_free):
         fields["release_time"] = max(res.t_free, 0.0)
     finite = bool(np.all(np.isfinite(res.p0)) and np.all(np.isfinite(res.v0)))
+    spin_ok = bool(np.all(np.isfinite(res.spin)) and np.max(np.abs(res.spin)) <= MAX_SPIN_PER_S)
     if finite:
         fields.update(t_ref=max(res.t_ref, 0.0), p0=_v3(res.p0), v0=_v3(res.v0),
                       drag_k=float(res.drag_k),
                       residual_rms=_finite_or(res.residual_rms, 0.0))
+        if spin_ok:
+            fields["spin"] = _v3(res.spin)
+        elif res.valid:  # a catch point the published model could not reproduce
+            fields.update(valid=False, reason="spin out of range")
     if finite and np.all(np.isfinite(res.catch_point)) and math.isfinite(res.catch_time):
         cov = res.catch_cov if np.all(np.isfinite(res.catch_cov)) else np.zeros((3, 3))
         fields.update(catch_point=_v3(res.catch_point), catch_time=max(res.catch_time, 0.0),

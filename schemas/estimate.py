@@ -8,13 +8,21 @@ from pydantic import Field
 
 from schemas.base import Finite, Mat3, Message, Stamp, Vec3
 
+MAX_SPIN_PER_S = 50.0
+"""[1/s] largest accepted component of an estimate's spin vector w (a table-tennis ball's is
+about 0.5 1/s: a Magnus acceleration of a few m/s^2 at 10 m/s)."""
+
+SpinComponent = Annotated[Finite, Field(ge=-MAX_SPIN_PER_S, le=MAX_SPIN_PER_S)]
+
 
 class TrajectoryEstimate(Message):
     """State of the ball's flight at ``t_ref`` and where/when it crosses the goal plane.
 
     All vectors in the world frame. ``stamp`` is the exposure time of the newest sample used.
-    When ``valid`` is False only ``reason`` and ``n_samples`` are meaningful. ``gravity`` and
-    ``drag_k`` are the model the estimate was fitted with: a consumer propagates it with them.
+    When ``valid`` is False only ``reason`` and ``n_samples`` are meaningful. ``gravity``,
+    ``drag_k`` and ``spin`` are the model the estimate was fitted with,
+    a = gravity - drag_k |v| v + spin x v: a consumer propagates it with them, through
+    :func:`services.ballistics.estimate_state` (or ``estimate_positions``), never on its own.
     """
 
     valid: bool
@@ -25,7 +33,10 @@ class TrajectoryEstimate(Message):
     p0: Vec3 = (0.0, 0.0, 0.0)  # [m] position at t_ref
     v0: Vec3 = (0.0, 0.0, 0.0)  # [m/s] velocity at t_ref
     drag_k: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0  # [1/m] of the flight model
-    gravity: Vec3  # [m/s^2] of the flight model: p0, v0 propagate with a = g - k |v| v
+    gravity: Vec3  # [m/s^2] of the flight model: p0, v0 propagate with a = g - k |v| v + w x v
+    # [1/s] w of the Magnus term w x v (the spin axis times the Magnus coefficient, world
+    # frame; zeros: no spin term, the model of messages before it existed)
+    spin: tuple[SpinComponent, SpinComponent, SpinComponent] = (0.0, 0.0, 0.0)
     residual_rms: Annotated[float, Field(ge=0.0)] = 0.0  # [-] normalised image units
     catch_point: Vec3 = (0.0, 0.0, 0.0)  # [m]
     catch_time: Stamp = 0.0  # [s]

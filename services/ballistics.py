@@ -17,7 +17,9 @@ At tau = 0 every propagator returns the starting state exactly.
 
 from __future__ import annotations
 
+import functools
 import math
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -45,10 +47,55 @@ def _skew(W: FloatArray) -> FloatArray:
     return S
 
 
-def _accel(v: FloatArray, k: FloatArray, S: FloatArray, g: FloatArray) -> FloatArray:
-    """Acceleration g - k |v| v + w x v for a batch: v (B, 3), k (B, 1), S = S(w) (B, 3, 3)."""
-    speed = np.sqrt(np.einsum("bi,bi->b", v, v))[:, None]
-    return np.asarray(g - (k * speed) * v + np.einsum("bij,bj->bi", S, v), np.float64)
+def rk4_nodes(
+    P0: FloatArray,
+    V0: FloatArray,
+    k: FloatArray,
+    g: FloatArray,
+    tau_end: float,
+    h: float,
+    W: FloatArray | None = None,
+) -> tuple[float, FloatArray, FloatArray]:
+    """:func:`rk4_grid` with node-major arrays: P, V (m + 1, B, 3), P[j] the batch at node j.
+
+    The hot path of the fit: the batch is small (the nominal trajectory and its perturbations),
+    so the cost is the number of array operations, not their size. Each RK4 stage is one
+    acceleration a = g - k |v| v (+ w x v, as v S(w)^T: one batched product); the position
+    update uses p_{j+1} = p + dt v + dt^2 / 6 (a1 + a2 + a3), the classical RK4 for p'' = a(p')
+    (the same as integrating p' = v with the stage velocities).
+    """
+    m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
+    dt = tau_end / m
+    B = P0.shape[0]
+    P = np.empty((m + 1, B, 3))
+    V = np.empty((m + 1, B, 3))
+    P[0], V[0] = P0, V0
+    half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
+    nk = -np.asarray(k, np.float64).reshape(B, 1)
+    red, sqrt, matmul = np.add.reduce, np.sqrt, np.matmul
+    if W is not None:
+        ST = np.ascontiguousarray(np.transpose(_skew(np.asarray(W, np.float64)), (0, 2, 1)))
+
+        def accel(v: FloatArray) -> FloatArray:
+            a: FloatArray = g + (nk * sqrt(red(v * v, 1, keepdims=True))) * v
+            return a + matmul(v[:, None, :], ST)[:, 0]
+    else:
+
+        def accel(v: FloatArray) -> FloatArray:
+            a: FloatArray = g + (nk * sqrt(red(v * v, 1, keepdims=True))) * v
+            return a
+
+    p, v = P[0], V[0]
+    for j in range(1, m + 1):
+        a1 = accel(v)
+        a2 = accel(v + half * a1)
+        a3 = accel(v + half * a2)
+        a4 = accel(v + dt * a3)
+        s = a1 + a2 + a3
+        P[j] = p + dt * v + c2 * s
+        V[j] = v + sixth * (s + a2 + a3 + a4)
+        p, v = P[j], V[j]
+    return dt, P, V
 
 
 def rk4_grid(
@@ -73,42 +120,10 @@ def rk4_grid(
 
     Returns:
         (step, P, V): the signed step [s] and positions, velocities at the m + 1 nodes,
-        each (B, m + 1, 3).
+        each (B, m + 1, 3) (views of :func:`rk4_nodes`' arrays).
     """
-    m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
-    dt = tau_end / m
-    B = P0.shape[0]
-    P = np.empty((B, m + 1, 3))
-    V = np.empty((B, m + 1, 3))
-    P[:, 0], V[:, 0] = P0, V0
-    half, sixth = 0.5 * dt, dt / 6.0
-    if W is not None:
-        S = _skew(W)
-        for j in range(1, m + 1):
-            p, v = P[:, j - 1], V[:, j - 1]
-            a1 = _accel(v, k, S, g)
-            v2 = v + half * a1
-            a2 = _accel(v2, k, S, g)
-            v3 = v + half * a2
-            a3 = _accel(v3, k, S, g)
-            v4 = v + dt * a3
-            a4 = _accel(v4, k, S, g)
-            P[:, j] = p + sixth * (v + 2.0 * (v2 + v3) + v4)
-            V[:, j] = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-        return dt, P, V
-    einsum, sqrt = np.einsum, np.sqrt  # drag only, inlined: this loop is the fit's hot path
-    for j in range(1, m + 1):
-        p, v = P[:, j - 1], V[:, j - 1]
-        a1 = g - k * sqrt(einsum("bi,bi->b", v, v))[:, None] * v
-        v2 = v + half * a1
-        a2 = g - k * sqrt(einsum("bi,bi->b", v2, v2))[:, None] * v2
-        v3 = v + half * a2
-        a3 = g - k * sqrt(einsum("bi,bi->b", v3, v3))[:, None] * v3
-        v4 = v + dt * a3
-        a4 = g - k * sqrt(einsum("bi,bi->b", v4, v4))[:, None] * v4
-        P[:, j] = p + sixth * (v + 2.0 * (v2 + v3) + v4)
-        V[:, j] = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-    return dt, P, V
+    dt, P, V = rk4_nodes(P0, V0, k, g, tau_end, h, W)
+    return dt, P.transpose(1, 0, 2), V.transpose(1, 0, 2)
 
 
 def hermite(
@@ -148,23 +163,28 @@ def hermite(
     return np.asarray(p, np.float64), np.asarray(v, np.float64)
 
 
-def hermite_positions(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) -> FloatArray:
-    """The positions of :func:`hermite` alone (B, n, 3): the fit needs no velocities."""
+def hermite_nodes(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) -> FloatArray:
+    """Positions (n, B, 3) at ``tau`` (n,) of node-major grids P, V (m + 1, B, 3) (Hermite)."""
     if dt == 0.0:
-        return np.asarray(P[:, np.zeros(tau.size, dtype=np.int64)], np.float64)
-    m = P.shape[1] - 1
+        return np.asarray(P[np.zeros(tau.size, dtype=np.int64)], np.float64)
+    m = P.shape[0] - 1
     s = tau / dt
     j = np.clip(np.floor(s).astype(np.int64), 0, m - 1)
     u = s - j
     u2 = u * u
     u3 = u2 * u
-    h01 = (3.0 * u2 - 2.0 * u3)[None, :, None]
-    h10 = (dt * (u3 - 2.0 * u2 + u))[None, :, None]
-    h11 = (dt * (u3 - u2))[None, :, None]
-    Pj = P[:, j]
-    return np.asarray(
-        Pj + h01 * (P[:, j + 1] - Pj) + h10 * V[:, j] + h11 * V[:, j + 1], np.float64
-    )
+    h01 = (3.0 * u2 - 2.0 * u3)[:, None, None]
+    h10 = (dt * (u3 - 2.0 * u2 + u))[:, None, None]
+    h11 = (dt * (u3 - u2))[:, None, None]
+    Pj = P[j]
+    return np.asarray(Pj + h01 * (P[j + 1] - Pj) + h10 * V[j] + h11 * V[j + 1], np.float64)
+
+
+def hermite_positions(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) -> FloatArray:
+    """The positions of :func:`hermite` alone (B, n, 3): the fit needs no velocities."""
+    Pn = np.transpose(P, (1, 0, 2))
+    Vn = np.transpose(V, (1, 0, 2))
+    return np.asarray(np.transpose(hermite_nodes(dt, Pn, Vn, tau), (1, 0, 2)), np.float64)
 
 
 def perturbed_batch(
@@ -187,6 +207,15 @@ def perturbed_batch(
         if with_w:
             W[B - 3 :] += EPS_W * np.eye(3)
     return P0, V0, ks, W
+
+
+@functools.cache
+def inverse_steps(with_k: bool, with_w: bool) -> FloatArray:
+    """1 / step of each perturbed row of :func:`perturbed_batch` after the nominal (read-only)."""
+    steps = [EPS_V] * 3 + [EPS_K] * int(with_k) + [EPS_W] * 3 * int(with_w)
+    out = 1.0 / np.array(steps)
+    out.flags.writeable = False
+    return out
 
 
 def model_positions(
@@ -216,21 +245,14 @@ def model_positions(
     """
     P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
     tau_end = float(tau[np.argmax(np.abs(tau))]) if tau.size else 0.0
-    dt, PP, VV = rk4_grid(P0, V0, ks, g, tau_end, h, W)
-    Pq = hermite_positions(dt, PP, VV, tau)
+    dt, PP, VV = rk4_nodes(P0, V0, ks, g, tau_end, h, W)
+    Pq = hermite_nodes(dt, PP, VV, tau)  # (n, B, 3)
     n = tau.size
     npar = 6 + int(with_k) + 3 * int(with_w)
-    J = np.zeros((n, 3, npar))
+    J = np.empty((n, 3, npar))
     J[:, :, :3] = np.eye(3)
-    J[:, :, 3:6] = np.transpose((Pq[1:4] - Pq[0]) / EPS_V, (1, 2, 0))
-    col = 6
-    if with_k:
-        J[:, :, 6] = (Pq[4] - Pq[0]) / EPS_K
-        col = 7
-    if with_w:
-        b = Pq.shape[0] - 3
-        J[:, :, col : col + 3] = np.transpose((Pq[b:] - Pq[0]) / EPS_W, (1, 2, 0))
-    return Pq[0], J
+    J[:, :, 3:] = np.transpose(Pq[:, 1:] - Pq[:, :1], (0, 2, 1)) * inverse_steps(with_k, with_w)
+    return Pq[:, 0], J
 
 
 def drag_positions(
@@ -293,8 +315,14 @@ def ballistic_accel(v: FloatArray, k: float, g: FloatArray) -> FloatArray:
     return np.asarray(np.asarray(g, dtype=np.float64) - k * speed * v, np.float64)
 
 
-def _rhs(_t: float, y: FloatArray, k: float, g: FloatArray) -> FloatArray:
-    return np.concatenate((y[3:], ballistic_accel(y[3:], k, g)))
+def _rhs(_t: float, y: FloatArray, k: float, g: FloatArray,
+         w: FloatArray | None = None) -> FloatArray:
+    a = ballistic_accel(y[3:], k, g)
+    if w is not None:  # the Magnus term w x v
+        v = y[3:]
+        a = a + np.array([w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2],
+                          w[0] * v[1] - w[1] * v[0]])
+    return np.concatenate((y[3:], a))
 
 
 def propagate(
@@ -318,7 +346,8 @@ def propagate(
     if t == 0.0:
         return y0[:3].copy(), y0[3:].copy()
     g_arr = np.asarray(g, np.float64)
-    sol = solve_ivp(_rhs, (0.0, t), y0, method="DOP853", rtol=1e-12, atol=1e-12, args=(k, g_arr))
+    sol = solve_ivp(_rhs, (0.0, t), y0, method="DOP853", rtol=1e-12, atol=1e-12,
+                    args=(k, g_arr, None))
     y = sol.y[:, -1]
     return np.array(y[:3]), np.array(y[3:])
 
@@ -344,11 +373,12 @@ def sample_trajectory(
     return np.array(y[:3].T), np.array(y[3:].T)
 
 
-def _reference_solve(y0: FloatArray, k: float, g: FloatArray, t_eval: FloatArray) -> FloatArray:
+def _reference_solve(y0: FloatArray, k: float, g: FloatArray, t_eval: FloatArray,
+                     w: FloatArray | None = None) -> FloatArray:
     """States (6, n) at ``t_eval`` (from 0, one sign, by |t| ascending), DOP853 at 1e-12."""
     t_end = float(t_eval[-1]) if t_eval[-1] != 0.0 else 1e-9
     sol = solve_ivp(_rhs, (0.0, t_end), y0, method="DOP853", rtol=1e-12, atol=1e-12,
-                    args=(k, np.asarray(g, np.float64)), t_eval=t_eval)
+                    args=(k, np.asarray(g, np.float64), w), t_eval=t_eval)
     return np.asarray(sol.y, np.float64)
 
 
@@ -374,7 +404,7 @@ def goal_plane_crossing(
         (t, p) of the crossing, or None if the ball does not cross within ``t_max``.
     """
 
-    def event(_t: float, y: FloatArray, _k: float, _g: FloatArray) -> float:
+    def event(_t: float, y: FloatArray, _k: float, _g: FloatArray, _w: None) -> float:
         return float(y[0] - plane_x)
 
     event.terminal = True  # type: ignore[attr-defined]
@@ -387,7 +417,7 @@ def goal_plane_crossing(
         method="DOP853",
         rtol=1e-12,
         atol=1e-12,
-        args=(k, np.asarray(g, np.float64)),
+        args=(k, np.asarray(g, np.float64), None),
         events=event,
     )
     if len(sol.t_events[0]) == 0:
@@ -396,18 +426,88 @@ def goal_plane_crossing(
 
 
 def positions_at(p0: FloatArray, v0: FloatArray, k: float, g: FloatArray,
-                 ts: npt.ArrayLike) -> FloatArray:
+                 ts: npt.ArrayLike, w: FloatArray | None = None) -> FloatArray:
     """Positions [m] (n, 3) at the times ``ts`` [s] (any order, either sign) after (p0, v0).
 
-    The flight a = g - k |v| v by the reference propagator, forwards and backwards from 0.
+    The flight a = g - k |v| v (+ w x v, w [1/s]) by the reference propagator, forwards and
+    backwards from 0.
     """
     ts = np.asarray(ts, np.float64)
     out = np.zeros((ts.size, 3))
     y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
+    w_arr = None if w is None or not np.any(w) else np.asarray(w, np.float64)
     for side in (ts >= 0.0, ts < 0.0):
         idx = np.flatnonzero(side)
         if idx.size == 0:
             continue
         order = idx[np.argsort(np.abs(ts[idx]))]
-        out[order] = _reference_solve(y0, k, g, ts[order])[:3].T
+        out[order] = _reference_solve(y0, k, g, ts[order], w_arr)[:3].T
     return out
+
+
+# --- a published estimate's flight -----------------------------------------------------------
+# Every consumer of an estimate (the controller, the vision's ROI feedback, the report, the
+# dashboard, the estimator's own EstimateResult.predict) propagates it here, with its whole
+# model: gravity, drag and spin.
+
+
+class FlightEstimate(Protocol):
+    """What an estimate carries of its flight: its state and its model.
+
+    ``schemas.estimate.TrajectoryEstimate``, the estimator's ``EstimateResult`` and the
+    report's ``EstimateSample`` are such: the state (p0, v0) at t_ref and the model
+    a = gravity - drag_k |v| v + spin x v.
+    """
+
+    @property
+    def t_ref(self) -> float:
+        """[s] time of the state."""
+
+    @property
+    def p0(self) -> npt.ArrayLike:
+        """[m] (3,) position at t_ref."""
+
+    @property
+    def v0(self) -> npt.ArrayLike:
+        """[m/s] (3,) velocity at t_ref."""
+
+    @property
+    def drag_k(self) -> float:
+        """[1/m] drag constant."""
+
+    @property
+    def gravity(self) -> npt.ArrayLike:
+        """[m/s^2] (3,) gravity."""
+
+    @property
+    def spin(self) -> npt.ArrayLike:
+        """[1/s] (3,) w of the Magnus term w x v (zeros: none)."""
+
+
+def _estimate_model(e: FlightEstimate) -> tuple[FloatArray, FloatArray, float, FloatArray,
+                                                 FloatArray | None]:
+    w = np.asarray(e.spin, np.float64)
+    spin = w if w.shape == (3,) and np.all(np.isfinite(w)) and np.any(w) else None
+    return (np.asarray(e.p0, np.float64), np.asarray(e.v0, np.float64), float(e.drag_k),
+            np.asarray(e.gravity, np.float64), spin)
+
+
+def estimate_state(e: FlightEstimate, t: float,
+                   h: float = PREDICT_STEP_S) -> tuple[FloatArray, FloatArray]:
+    """Ball position [m] and velocity [m/s] at time ``t`` [s] from the estimate ``e``.
+
+    :func:`ballistic_state` over t - t_ref with the estimate's gravity, drag and spin (Eq. (9)
+    when both are zero); (p0, v0) exactly at t = t_ref.
+    """
+    p0, v0, k, g, w = _estimate_model(e)
+    return ballistic_state(p0, v0, k, g, t - float(e.t_ref), h, w=w)
+
+
+def estimate_positions(e: FlightEstimate, ts: npt.ArrayLike) -> FloatArray:
+    """Positions [m] (n, 3) at the times ``ts`` [s] (any order) from the estimate ``e``.
+
+    The reference propagator (:func:`positions_at`) with the estimate's gravity, drag and
+    spin: a curve to draw, the same flight as :func:`estimate_state` to ~1e-7 m.
+    """
+    p0, v0, k, g, w = _estimate_model(e)
+    return positions_at(p0, v0, k, g, np.asarray(ts, np.float64) - float(e.t_ref), w)

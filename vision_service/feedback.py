@@ -5,7 +5,7 @@ the newest measured :class:`~schemas.robot.JointState` (encoder positions and ve
 a real robot gives, no simulator truth). For an exposure time t it predicts
 
 - the ball's world position from the estimate's model (``p0``, ``v0`` at ``t_ref``, with its
-  ``drag_k``): :func:`estimator_service.ray_fit.ballistic_state`, the controller's model;
+  ``drag_k`` and ``spin``): :func:`services.ballistics.estimate_state`, the controller's model;
 - the camera pose from the joint state extrapolated with its measured velocities,
   q(t) = q + qd (t - t_q), through the robot's direct kinematics (``camera_pose``, the pose
   the estimator's rays use);
@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from schemas.estimate import TrajectoryEstimate
 from schemas.robot import JointState
-from services.ballistics import ballistic_state
+from services.ballistics import estimate_state
 from services.robot.kinematics import CameraPoseModel
 from services.world import WorldConfig
 from vision_service.config import VisionConfig
@@ -49,14 +49,12 @@ class EstimateProjector:
     def reset(self) -> None:
         """A new throw: forget the estimate and the joint state."""
         self._est: TrajectoryEstimate | None = None
-        self._x0: FloatArray = np.zeros(6)  # [p0; v0] of the estimate
         self._joint: JointState | None = None
 
     def set_estimate(self, msg: TrajectoryEstimate) -> None:
         """Keep ``msg`` if it is a valid fit (the prior and invalid fits are ignored)."""
         if msg.valid and msg.method != "prior":
             self._est = msg
-            self._x0 = np.array([*msg.p0, *msg.v0], np.float64)
 
     def set_joint_state(self, msg: JointState) -> None:
         """Keep the newest measured joint state."""
@@ -72,8 +70,7 @@ class EstimateProjector:
         e = self._est
         if e is None or abs(t - e.stamp) > self.cfg.estimate_max_age_s:
             return None
-        g = np.asarray(e.gravity, np.float64)  # the estimate's own model
-        p, _ = ballistic_state(self._x0[:3], self._x0[3:], e.drag_k, g, t - e.t_ref)
+        p, _ = estimate_state(e, t)  # the estimate's own model: gravity, drag, spin
         return np.asarray(p, np.float64)
 
     def camera_pose(self, t: float) -> tuple[FloatArray, FloatArray] | None:
