@@ -66,9 +66,10 @@ class ThrowResult(Message):
     arrival_point: Vec3  # [m]
     flight_time: Finite  # [s]
     arrival_time: Finite  # [s] when the ball reached the goal plane / the hand
-    catch_time_error: Finite | None = None  # [s] last estimated catch time minus truth
-    catch_point_error: Finite | None = None  # [m] last estimated catch point minus truth
-    n_estimates: Annotated[int, Field(ge=0)] = 0
+    # the last valid estimate received before the ball's arrival (a prediction), minus truth
+    catch_time_error: Finite | None = None  # [s] its catch time minus the true crossing's
+    catch_point_error: Finite | None = None  # [m] its catch point minus the true crossing
+    n_estimates: Annotated[int, Field(ge=0)] = 0  # valid estimates received before arrival
     joint_limit_violations: Annotated[int, Field(ge=0)] = 0
     # what went wrong during the throw (a lost service, the servo watchdog), None: nothing
     fault: Annotated[str, Field(max_length=2000)] | None = None

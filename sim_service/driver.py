@@ -121,7 +121,7 @@ class SimDriver:
                     and not self.cfg.camera.render_while_holding):
                 self.core.set_acquiring(False)
         elif (isinstance(msg, TrajectoryEstimate) and msg.valid and self._spec is not None
-              and self.result is None):
+              and not self.core.judge.arrived):  # a prediction: made before the arrival
             self._log.last_estimate = msg
             self._log.n_estimates += 1
 
