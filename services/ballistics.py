@@ -59,10 +59,11 @@ def rk4_nodes(
     """:func:`rk4_grid` with node-major arrays: P, V (m + 1, B, 3), P[j] the batch at node j.
 
     The hot path of the fit: the batch is small (the nominal trajectory and its perturbations),
-    so the cost is the number of array operations, not their size. Each RK4 stage is one
-    acceleration a = g - k |v| v (+ w x v, as v S(w)^T: one batched product); the position
-    update uses p_{j+1} = p + dt v + dt^2 / 6 (a1 + a2 + a3), the classical RK4 for p'' = a(p')
-    (the same as integrating p' = v with the stage velocities).
+    so the cost is the number of array operations, not their size: each RK4 stage is one
+    acceleration a = g - k |v| v (+ w x v, as v S(w)^T: one batched product) into buffers
+    reused across the steps; the position update uses p_{j+1} = p + dt v + dt^2 / 6 (a1 + a2
+    + a3), the classical RK4 for p'' = a(p') (the same as integrating p' = v with the stage
+    velocities).
     """
     m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
     dt = tau_end / m
@@ -72,29 +73,49 @@ def rk4_nodes(
     P[0], V[0] = P0, V0
     half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
     nk = -np.asarray(k, np.float64).reshape(B, 1)
-    red, sqrt, matmul = np.add.reduce, np.sqrt, np.matmul
+    red, sqrt, matmul, mul = np.add.reduce, np.sqrt, np.matmul, np.multiply
+    ST = None
     if W is not None:
         ST = np.ascontiguousarray(np.transpose(_skew(np.asarray(W, np.float64)), (0, 2, 1)))
+    tmp, vs = np.empty((B, 3)), np.empty((B, 3))
+    s = np.empty((B, 1))
+    a1, a2, a3, a4 = (np.empty((B, 3)) for _ in range(4))
 
-        def accel(v: FloatArray) -> FloatArray:
-            a: FloatArray = g + (nk * sqrt(red(v * v, 1, keepdims=True))) * v
-            return a + matmul(v[:, None, :], ST)[:, 0]
-    else:
-
-        def accel(v: FloatArray) -> FloatArray:
-            a: FloatArray = g + (nk * sqrt(red(v * v, 1, keepdims=True))) * v
-            return a
+    def accel(v: FloatArray, out: FloatArray) -> None:  # out = g - k |v| v (+ v S^T)
+        mul(v, v, tmp)
+        red(tmp, 1, keepdims=True, out=s)
+        sqrt(s, s)
+        mul(s, nk, s)
+        mul(s, v, out)
+        out += g
+        if ST is not None:
+            out += matmul(v[:, None, :], ST)[:, 0]
 
     p, v = P[0], V[0]
     for j in range(1, m + 1):
-        a1 = accel(v)
-        a2 = accel(v + half * a1)
-        a3 = accel(v + half * a2)
-        a4 = accel(v + dt * a3)
-        s = a1 + a2 + a3
-        P[j] = p + dt * v + c2 * s
-        V[j] = v + sixth * (s + a2 + a3 + a4)
-        p, v = P[j], V[j]
+        accel(v, a1)
+        mul(a1, half, vs)
+        vs += v
+        accel(vs, a2)
+        mul(a2, half, vs)
+        vs += v
+        accel(vs, a3)
+        mul(a3, dt, vs)
+        vs += v
+        accel(vs, a4)
+        a1 += a2
+        a1 += a3  # a1 + a2 + a3
+        Pj, Vj = P[j], V[j]
+        mul(v, dt, Pj)
+        Pj += p
+        mul(a1, c2, tmp)
+        Pj += tmp  # p + dt v + dt^2 / 6 (a1 + a2 + a3)
+        a1 += a2
+        a1 += a3
+        a1 += a4
+        mul(a1, sixth, Vj)
+        Vj += v  # v + dt / 6 (a1 + 2 a2 + 2 a3 + a4)
+        p, v = Pj, Vj
     return dt, P, V
 
 
@@ -187,6 +208,21 @@ def hermite_positions(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) 
     return np.asarray(np.transpose(hermite_nodes(dt, Pn, Vn, tau), (1, 0, 2)), np.float64)
 
 
+@functools.cache
+def _offsets(with_k: bool, with_w: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The perturbations of :func:`perturbed_batch` (read-only): on v0, on k, on w."""
+    B = 4 + int(with_k) + 3 * int(with_w)
+    dv, dk, dw = np.zeros((B, 3)), np.zeros((B, 1)), np.zeros((B, 3))
+    dv[1:4] = EPS_V * np.eye(3)
+    if with_k:
+        dk[4, 0] = EPS_K
+    if with_w:
+        dw[B - 3 :] = EPS_W * np.eye(3)
+    for a in (dv, dk, dw):
+        a.flags.writeable = False
+    return dv, dk, dw
+
+
 def perturbed_batch(
     x: FloatArray, k: float, w: FloatArray | None, with_k: bool, with_w: bool
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
@@ -194,18 +230,14 @@ def perturbed_batch(
 
     Rows: 0 nominal, 1-3 v0 + EPS_V e_j, then k + EPS_K (with_k), then w + EPS_W e_j (with_w).
     """
-    B = 4 + int(with_k) + 3 * int(with_w)
+    dv, dk, dw = _offsets(with_k, with_w)
+    B = dv.shape[0]
     P0 = np.repeat(x[None, :3], B, axis=0)
-    V0 = np.repeat(x[None, 3:6], B, axis=0)
-    V0[1:4] += EPS_V * np.eye(3)
-    ks = np.full((B, 1), k)
-    if with_k:
-        ks[4, 0] += EPS_K
+    V0 = x[3:6] + dv
+    ks = k + dk
     W = None
     if w is not None or with_w:
-        W = np.repeat(np.zeros((1, 3)) if w is None else w[None, :], B, axis=0)
-        if with_w:
-            W[B - 3 :] += EPS_W * np.eye(3)
+        W = dw.copy() if w is None else w + dw
     return P0, V0, ks, W
 
 
