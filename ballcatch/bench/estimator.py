@@ -134,8 +134,11 @@ def run_estimator_bench(
         200,100}ms``, ``pos_err_m_p95_at_...``, ``time_err_s_p50_at_...``,
         ``time_err_s_p95_at_...``, ``valid_frac_at_...``, ``stable_frac_at_...``,
         ``update_ms_p50_n50``, ``update_ms_p50_n120``, ``update_ms_p95_n120`` (a whole
-        ``add``) and ``linear_fit_ms_p50_n120`` (the linear solve alone); then the
-        ``flights_...`` keys of the real-flight-like sections.
+        ``add``), ``linear_fit_ms_p50_n120`` (the linear solve alone), ``update_ms_p50_all``,
+        ``update_ms_p95_all`` (every ``add`` of the n_throws throws, wall time) and
+        ``update_cpu_ms_p50_all``, ``update_cpu_ms_p95_all`` (the same, thread CPU time: what
+        the update costs, without the waits of a shared machine); then the ``flights_...`` keys
+        of the real-flight-like sections.
     """
     gen = ThrowGenerator()
     methods: tuple[Literal["paper"], Literal["best"]] = ("paper", "best")
@@ -144,6 +147,8 @@ def run_estimator_bench(
     tim: dict[str, list[float]] = {f"{m}_{h}": [] for m in methods for h in HORIZONS_MS}
     stab: dict[str, list[float]] = {f"{m}_{h}": [] for m in methods for h in HORIZONS_MS}
     upd: dict[str, list[float]] = {f"{m}_{n}": [] for m in methods for n in (50, 120)}
+    every: dict[str, list[float]] = {m: [] for m in methods}  # [ms] every update, wall
+    every_cpu: dict[str, list[float]] = {m: [] for m in methods}  # [ms] thread CPU time
     fits: dict[str, list[float]] = {m: [] for m in methods}
     for i in range(n_throws):
         spec = gen.sample(seed + i)
@@ -154,10 +159,14 @@ def run_estimator_bench(
             est = TrajectoryEstimator(cfgs[m])
             results: list[EstimateResult] = []
             for o in obs:
+                c0 = time.thread_time()
                 t0 = time.perf_counter()
                 results.append(est.add(o))
+                dt = 1e3 * (time.perf_counter() - t0)
+                every_cpu[m].append(1e3 * (time.thread_time() - c0))
+                every[m].append(dt)
                 if est.n_samples == 50:
-                    upd[f"{m}_50"].append(1e3 * (time.perf_counter() - t0))
+                    upd[f"{m}_50"].append(dt)
             for h in HORIZONS_MS:
                 t_cut = spec.flight_time - h / 1000.0
                 avail = [r for r, o in zip(results, obs, strict=True) if o.t <= t_cut]
@@ -193,6 +202,10 @@ def run_estimator_bench(
         out[f"{m}_update_ms_p50_n120"] = _pct(upd[f"{m}_120"], 50)
         out[f"{m}_update_ms_p95_n120"] = _pct(upd[f"{m}_120"], 95)
         out[f"{m}_linear_fit_ms_p50_n120"] = _pct(fits[m], 50)
+        out[f"{m}_update_ms_p50_all"] = _pct(every[m], 50)
+        out[f"{m}_update_ms_p95_all"] = _pct(every[m], 95)
+        out[f"{m}_update_cpu_ms_p50_all"] = _pct(every_cpu[m], 50)
+        out[f"{m}_update_cpu_ms_p95_all"] = _pct(every_cpu[m], 95)
     if n_flights > 0:
         out.update(run_flight_bench(n_flights))
     return out

@@ -134,7 +134,8 @@ def run_flight_bench(n_flights: int = 60) -> dict[str, float]:
 
     Per section and method: ``valid_frac_at_{200,100}ms``, ``pos_err_m_p50_at_...``,
     ``pos_err_m_p95_at_...``, ``time_err_s_p50_at_...``, ``cover2_at_...`` (2-sigma coverage
-    of the valid estimates), ``update_ms_p50``, ``update_ms_p95`` (every ``add``), and
+    of the valid estimates), ``update_ms_p50``, ``update_ms_p95`` (every ``add``, wall time),
+    ``update_cpu_ms_p50``, ``update_cpu_ms_p95`` (the same in thread CPU time), and
     ``flights`` (the count).
     """
     out: dict[str, float] = {"flights": float(n_flights)}
@@ -146,13 +147,16 @@ def run_flight_bench(n_flights: int = 60) -> dict[str, float]:
             tim: dict[int, list[float]] = {h: [] for h in HORIZONS_MS}
             cov: dict[int, list[float]] = {h: [] for h in HORIZONS_MS}
             upd: list[float] = []
+            upd_cpu: list[float] = []
             for f in flights:
                 est = TrajectoryEstimator(_config(f, m), _world(f))
                 res = []
                 for o in f.obs:
+                    c0 = time.thread_time()
                     t0 = time.perf_counter()
                     res.append(est.add(o))
                     upd.append(1e3 * (time.perf_counter() - t0))
+                    upd_cpu.append(1e3 * (time.thread_time() - c0))
                 for h in HORIZONS_MS:
                     t_cut = f.catch_time - h / 1000.0
                     avail = [r for r, o in zip(res, f.obs, strict=True) if o.t <= t_cut]
@@ -173,4 +177,6 @@ def run_flight_bench(n_flights: int = 60) -> dict[str, float]:
                 out[f"{pre}cover2_at_{h}ms"] = float(np.mean(cov[h])) if cov[h] else np.nan
             out[f"{pre}update_ms_p50"] = _pct(upd, 50)
             out[f"{pre}update_ms_p95"] = _pct(upd, 95)
+            out[f"{pre}update_cpu_ms_p50"] = _pct(upd_cpu, 50)
+            out[f"{pre}update_cpu_ms_p95"] = _pct(upd_cpu, 95)
     return out
