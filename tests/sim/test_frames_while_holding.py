@@ -63,3 +63,27 @@ def test_no_frame_after_the_catch_and_the_same_result() -> None:
     frames_full = [t for kind, t in ev_full if kind == "frame"]
     assert max(frames_full) > lean.arrival_time + 0.4
     assert len(frames_full) > len([1 for kind, _ in ev_lean if kind == "frame"]) + 40
+
+
+def test_holding_and_returning_read_no_vision() -> None:
+    """From hold and return, the next phase does not depend on what the vision gives.
+
+    Every event that comes from the ball's measurements, the pitcher tracker or the
+    estimates is toggled; only time, the arm's rest and the joint states may decide. This
+    is what lets the simulator stop the camera in these phases.
+    """
+    import itertools
+    from dataclasses import fields
+
+    from controller_service.phases import Phase, PhaseEvents, next_phase
+
+    own = {"catch_time_passed", "hold_done", "return_done", "joint_stale", "at_rest"}
+    seen = [f.name for f in fields(PhaseEvents) if f.name not in own]
+    assert "estimate_stable" in seen and "measurement_stale" in seen
+    for phase in (Phase.HOLD, Phase.RETURN):
+        for base in itertools.product((False, True), repeat=len(own)):
+            ref = next_phase(phase, PhaseEvents(**dict(zip(sorted(own), base, strict=True))))
+            for vis in itertools.product((False, True), repeat=len(seen)):
+                ev = PhaseEvents(**dict(zip(sorted(own), base, strict=True)),
+                                 **dict(zip(seen, vis, strict=True)))
+                assert next_phase(phase, ev) is ref, (phase, ev)
