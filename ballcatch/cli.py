@@ -617,7 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "campaign: first seed (0: 1000)")
     be.add_argument("--throws", type=int, default=0, help="campaign: throws (0: 20)")
     be.add_argument("--workers", type=int, default=None,
-                    help="campaign, release: worker processes (default: the machine's "
+                    help="campaign, release, vision: worker processes (default: the machine's "
                     "cores; the figures do not depend on it)")
     be.set_defaults(func=_bench)
 

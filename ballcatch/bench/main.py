@@ -170,8 +170,10 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         return bench_sim(n or 2000)
     if what == "vision":
         from ballcatch.bench.vision import bench_vision
+        from ballcatch.campaign import default_workers
 
-        return bench_vision(n or 0)
+        workers = ns.workers if ns.workers is not None else default_workers()
+        return bench_vision(n or 0, workers=workers)
     if what == "release":
         from ballcatch.bench.vision import release_figures
         from ballcatch.campaign import default_workers

@@ -145,7 +145,7 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
             "received": inbox.received}
 
 
-def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
+def bench_vision(n: int = 0, n_throws: int = 100, workers: int = 1) -> dict[str, Any]:
     """All figures of ``ballcatch bench vision`` (keys fixed by the issue).
 
     Args:
@@ -153,6 +153,7 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
         n_throws: simulated throws for the held / thrown figures (:func:`release_delays`),
             once with the standard release phase, once (``release_jitter_*``) at random
             phases.
+        workers: processes for those throws (after the timings, which run alone).
     """
     from ballcatch.bench.vision_core import accuracy
 
@@ -161,7 +162,7 @@ def bench_vision(n: int = 0, n_throws: int = 100) -> dict[str, Any]:
     out: dict[str, Any] = dict(bench_frames(with_ball))  # speed on frames with a ball
     out.update(accuracy(frames))  # detections and false alarms over all frames
     out.update(zenoh_latency(frames))
-    out.update(release_figures(n_throws))
+    out.update(release_figures(n_throws, workers=workers))
     out["frames"] = len(frames)
     out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
     return out
