@@ -67,6 +67,7 @@ _OCCLUDE_PAD_PX = 2.0  # [px] glove pixels within r + this of the ball are left 
 _HELD_PAD_PX = 2.5  # [px] ... and within r + this of where the ball is held (a wider disc)
 _HELD_ITERATIONS = 4  # fixed-point steps placing the held disc relative to the glove
 _HELD_GAPS = 20  # held frames whose median gap is the held gap (a blurred glove leaves one)
+_MIN_HELD_GAPS = 6  # fewer held frames measured: no held gap known, no separation tested
 _OTHER_BLOB_RATIO = 2.0  # a "ball" this many times the held radius (or 1 / it) is not it
 _GAP_GROWTH_PX = 0.2  # [px] a frame: how much a separating gap must open (noise: ~0.05)
 _CONFIRM_FRAMES = 16  # frames after THROWN watched for the ball leaving the glove (0.14 s)
@@ -256,8 +257,15 @@ class PitcherHandTracker:
         A sharp glove touches the ball it holds (gap about 0); a blurred one leaves a gap of
         a pixel or two all the time, and a ball detected off the glove (a distractor in
         bright light) a constant gap: neither is a ball leaving the hand.
+
+        Until ``_MIN_HELD_GAPS`` held frames were measured the held gap is not known and no
+        gap is a separation (infinite): a blurred, noisy glove's first frames (blur 1.7 px,
+        3x the sensor noise) leave a gap of 1.5-2 px that opened by noise over two frames,
+        "thrown" at the second frame of the wind-up, 0.4 s before the release.
         """
-        held = float(np.median(self._gaps)) if self._gaps else 0.0
+        if len(self._gaps) < _MIN_HELD_GAPS:
+            return math.inf
+        held = float(np.median(self._gaps))
         return max(margin, held + margin)
 
     def _confirm(self, image: npt.NDArray[np.uint8], origin: tuple[int, int],

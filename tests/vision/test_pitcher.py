@@ -231,3 +231,18 @@ def test_departure_threshold_rises_with_a_short_history() -> None:
         return thr
 
     assert thresholds(tuple(range(12))) > thresholds(())
+
+
+def test_no_separation_before_a_held_gap_is_known() -> None:
+    """A gap that opens over the first frames, before any held gap was measured, is no throw.
+
+    A blurred glove leaves a gap of a pixel or two round the ball it holds; in the first
+    frames of the wind-up no held gap is known yet, and noise opening it by 0.3 px a frame
+    looked like a ball leaving the hand (stress conditions: "thrown" at the second frame).
+    """
+    det, tr = BallDetector(), PitcherHandTracker()
+    for k in range(30):
+        gap = 2.5 + 0.3 * min(k, 3)  # [px] opens over frames 0-3, then holds
+        img = glove_scene((300.0, 166.0), (300.0, 166.0 - 17.0 - gap), 6.0, seed=k)
+        st = tr.update(k, k * DT, img, (0, 0), det.detect(img))
+        assert st.state is ThrowState.HELD, (k, st.gap_px)
