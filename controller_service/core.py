@@ -247,6 +247,16 @@ class ControllerCore:
             return False
         return bool(e.stable_paper if self.cfg.stability_test == "paper" else e.stable_cov)
 
+    def _retracted(self) -> bool:
+        """The newest valid estimate is not on free flight, and the hand is still open.
+
+        In CATCH, the plan was made on a free-flight estimate; a newer fit whose samples
+        the estimator no longer finds to be one arc says that one was of the ball still in
+        the glove (a release declared early): no hand closes on it.
+        """
+        e = self._est
+        return e is not None and not e.free_flight and not self._hand_close
+
     def _events(self, inp: ControllerInput, t: float, fresh: bool) -> PhaseEvents:
         """Compute the booleans that drive :func:`next_phase`."""
         cfg = self.cfg
@@ -264,6 +274,7 @@ class ControllerCore:
             throw_reported=self._armed and inp.pitcher_thrown is True,
             throw_withdrawn=inp.pitcher_thrown is False and not self._hand_close,
             estimate_stable=self._stable(),
+            estimate_retracted=self._retracted(),
             catch_time_passed=catch_passed,
             hold_done=in_phase >= cfg.hold_duration and at_rest,
             return_done=ret_done,

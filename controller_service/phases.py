@@ -4,10 +4,12 @@ IDLE -> INTERCEPT (throw reported) -> CATCH (stable estimate) -> HOLD (after the
 time) -> RETURN (after the hold) -> IDLE (home reached). A release taken back (the vision
 service's pitcher tracker HELD again, or the estimator's ``release_withdrawn``) returns
 INTERCEPT, and CATCH before the hand closes, to IDLE: waiting for the throw, the arm
-decelerating where it is. STOPPED is entered from any phase when the joint state goes
-stale, and from INTERCEPT when the ball measurement goes stale or interception lasts too
-long; it decelerates to rest within the acceleration limits, then (with a fresh joint
-state) hands over to RETURN.
+decelerating where it is. An estimate that is no longer free flight (the estimator's newer
+fit no longer finds one ballistic arc in its samples: the one CATCH was planned on was a fit
+of the ball still in the glove) returns CATCH, before the hand closes, to INTERCEPT.
+STOPPED is entered from any phase when the joint state goes stale, and from INTERCEPT
+when the ball measurement goes stale or interception lasts too long; it decelerates to
+rest within the acceleration limits, then (with a fresh joint state) hands over to RETURN.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ class PhaseEvents:
     throw_withdrawn: bool = False  # the reported release was taken back, hand still open
     # a valid estimate on free-flight samples passed the configured stability test
     estimate_stable: bool = False
+    # the newest valid estimate is not on free flight (while the hand is still open)
+    estimate_retracted: bool = False
     catch_time_passed: bool = False  # t >= planned catch time + hold_after_catch
     hold_done: bool = False  # HOLD lasted hold_duration and the arm is at rest
     return_done: bool = False  # RETURN reached home and the arm is at rest
@@ -59,6 +63,8 @@ def next_phase(phase: Phase, ev: PhaseEvents) -> Phase:
             return Phase.STOPPED
         return phase
     if phase is Phase.CATCH:
+        if ev.estimate_retracted:
+            return Phase.INTERCEPT
         return Phase.HOLD if ev.catch_time_passed else phase
     if phase is Phase.HOLD:
         return Phase.RETURN if ev.hold_done else phase

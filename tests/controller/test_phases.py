@@ -35,6 +35,10 @@ P = Phase
         (P.HOLD, PhaseEvents(throw_withdrawn=True), P.HOLD),
         (P.IDLE, PhaseEvents(throw_withdrawn=True), P.IDLE),
         (P.RETURN, PhaseEvents(throw_withdrawn=True), P.RETURN),
+        (P.CATCH, PhaseEvents(estimate_retracted=True), P.INTERCEPT),
+        (P.CATCH, PhaseEvents(estimate_retracted=True, catch_time_passed=True), P.INTERCEPT),
+        (P.INTERCEPT, PhaseEvents(estimate_retracted=True), P.INTERCEPT),
+        (P.HOLD, PhaseEvents(estimate_retracted=True), P.HOLD),
     ],
 )
 def test_transitions(phase: Phase, events: PhaseEvents, expected: Phase) -> None:

@@ -56,3 +56,34 @@ def test_a_withdrawal_after_the_hand_closed_is_ignored() -> None:
     assert log.phases()[:4] == [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.HOLD]
     k_idle = log.phase.index(Phase.IDLE, k)
     assert all(log.hand[k:k_idle])
+
+
+def test_a_retracted_free_flight_returns_to_intercept_and_never_closes() -> None:
+    """One free-flight estimate, then fits that are not: CATCH, back to INTERCEPT, no close.
+
+    (Stress conditions, before the pitcher's held-gap fix: "thrown" 0.4 s early, one fit of
+    the ball in the lunging glove passed as free flight, the hand closed at its catch time.)
+    """
+    t_on, t_off = T0 + 0.4, T0 + 0.42
+
+    log, _ = run_throw(best_config(), FakeKinematics(), _throw(), 2.5,
+                       free_flight=lambda t: t_on <= t < t_off)
+    assert log.phases()[:4] == [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.INTERCEPT]
+    k_back = log.phase.index(Phase.INTERCEPT, log.first(Phase.CATCH))
+    assert abs(log.t[k_back] - t_off) < 0.003
+    assert not any(log.hand)
+
+
+def test_a_retraction_then_free_flight_again_catches() -> None:
+    """A blip of non-free-flight fits in CATCH: INTERCEPT, then CATCH again and the close."""
+    ball = _throw()
+    t_c = float(ball.crossing(1.0)[1])
+
+    def free(t: float) -> bool:
+        return not T0 + 0.45 <= t < T0 + 0.47
+
+    log, _ = run_throw(best_config(), FakeKinematics(), ball, 2.5, free_flight=free)
+    assert log.phases()[:5] == [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.INTERCEPT,
+                                Phase.CATCH]
+    t_close = log.t[log.hand.index(True)]
+    assert abs(t_close - (t_c - best_config().hand_close_time)) < 0.003
