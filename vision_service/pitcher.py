@@ -67,7 +67,8 @@ _OCCLUDE_PAD_PX = 2.0  # [px] glove pixels within r + this of the ball are left 
 _HELD_PAD_PX = 2.5  # [px] ... and within r + this of where the ball is held (a wider disc)
 _HELD_ITERATIONS = 4  # fixed-point steps placing the held disc relative to the glove
 _HELD_GAPS = 20  # held frames whose median gap is the held gap (a blurred glove leaves one)
-_MIN_HELD_GAPS = 6  # fewer held frames measured: no held gap known, no separation tested
+_MIN_HELD_GAPS = 6  # fewer held frames measured: the held gap is not known yet ...
+_UNKNOWN_HELD_GAP_PX = 2.0  # [px] ... and taken as this, or the ball's radius if larger
 _OTHER_BLOB_RATIO = 2.0  # a "ball" this many times the held radius (or 1 / it) is not it
 _GAP_GROWTH_PX = 0.2  # [px] a frame: how much a separating gap must open (noise: ~0.05)
 _CONFIRM_FRAMES = 16  # frames after THROWN watched for the ball leaving the glove (0.14 s)
@@ -208,7 +209,7 @@ class PitcherHandTracker:
             return self._out(glove, gap)
         r_ball = _radius(ball)
         margin = max(self.cfg.throw_margin_px, self.cfg.throw_margin_radii * r_ball)
-        if gap > self._held_gap(margin) and (
+        if gap > self._held_gap(margin, r_ball) and (
                 not self._run or gap > self._run[-1][1] + _GAP_GROWTH_PX):
             self._run.append((t, gap))  # separated beyond the held gap, and opening
         else:
@@ -251,21 +252,24 @@ class PitcherHandTracker:
             return False
         return not held / _OTHER_BLOB_RATIO <= ball.radius_px <= _OTHER_BLOB_RATIO * held
 
-    def _held_gap(self, margin: float) -> float:
+    def _held_gap(self, margin: float, r_ball: float) -> float:
         """[px] the gap a separation must exceed: the held frames' median gap plus the margin.
 
         A sharp glove touches the ball it holds (gap about 0); a blurred one leaves a gap of
         a pixel or two all the time, and a ball detected off the glove (a distractor in
         bright light) a constant gap: neither is a ball leaving the hand.
 
-        Until ``_MIN_HELD_GAPS`` held frames were measured the held gap is not known and no
-        gap is a separation (infinite): a blurred, noisy glove's first frames (blur 1.7 px,
-        3x the sensor noise) leave a gap of 1.5-2 px that opened by noise over two frames,
-        "thrown" at the second frame of the wind-up, 0.4 s before the release.
+        Until ``_MIN_HELD_GAPS`` held frames were measured the held gap is not known: it is
+        taken as ``_UNKNOWN_HELD_GAP_PX`` or the ball's radius ``r_ball``, whichever is larger
+        (a blurred, noisy glove's first frames, blur 1.7 px and 3x the sensor noise, left
+        a gap of 1.7-2.5 px round a ball of 3.3 px that noise opened over two frames:
+        "thrown" at the wind-up's second frame, 0.4 s before the release). A ball first seen
+        well away from the glove (too blurred to be found while held) still separates.
         """
         if len(self._gaps) < _MIN_HELD_GAPS:
-            return math.inf
-        held = float(np.median(self._gaps))
+            held = max(_UNKNOWN_HELD_GAP_PX, r_ball, *self._gaps)
+        else:
+            held = float(np.median(self._gaps))
         return max(margin, held + margin)
 
     def _confirm(self, image: npt.NDArray[np.uint8], origin: tuple[int, int],
@@ -284,7 +288,7 @@ class PitcherHandTracker:
         if gap is not None:
             r_ball = _radius(ball)
             margin = max(self.cfg.throw_margin_px, self.cfg.throw_margin_radii * r_ball)
-            if gap > self._held_gap(margin) and (
+            if gap > self._held_gap(margin, r_ball) and (
                     not self._sep_run or gap > self._sep_run[-1] + _GAP_GROWTH_PX):
                 self._sep_run.append(gap)
             else:
