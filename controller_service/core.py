@@ -23,6 +23,10 @@ from controller_service.phases import Phase, PhaseEvents, next_phase
 from services.quintic import Quintic, rest_to_rest_duration
 from services.world import WorldConfig
 
+CATCH_CONFIRM_ESTIMATES = 2
+"""Valid estimates after entering CATCH that must still be free flight (else INTERCEPT);
+the hand starts closing only once they have come (18 ms at 112 fps)."""
+
 Arr = npt.NDArray[np.float64]
 
 
@@ -190,6 +194,8 @@ class ControllerCore:
         self._catch: _Catch | None = None
         self._return: Quintic | None = None
         self._hand_close = False
+        self._confirm_left = 0  # valid estimates still to confirm CATCH's free flight
+        self._unconfirmed = False  # one of them was not free flight
         self._v_cam_prev: Arr | None = None  # [m/s] commanded camera velocity, world
         self._a_cam = np.zeros(3)  # [m/s^2] filtered commanded camera acceleration
         self._joint_seen = False
@@ -229,6 +235,9 @@ class ControllerCore:
             self._s_stamp = b.stamp
         e = inp.estimate
         if e is not None and e.valid:
+            if e is not self._est and self.phase is Phase.CATCH and self._confirm_left > 0:
+                self._confirm_left -= 1
+                self._unconfirmed = self._unconfirmed or not e.free_flight
             self._est = e
         if inp.prior is not None:
             self._prior = inp.prior
@@ -248,14 +257,18 @@ class ControllerCore:
         return bool(e.stable_paper if self.cfg.stability_test == "paper" else e.stable_cov)
 
     def _retracted(self) -> bool:
-        """The newest valid estimate is not on free flight, and the hand is still open.
+        """CATCH's free flight not confirmed, and the hand still open.
 
-        In CATCH, the plan was made on a free-flight estimate; a newer fit whose samples
-        the estimator no longer finds to be one arc says that one was of the ball still in
-        the glove (a release declared early): no hand closes on it.
+        CATCH is planned on a free-flight estimate; when one of the next
+        ``CATCH_CONFIRM_ESTIMATES`` valid estimates is not free flight (the estimator's
+        newer fit no longer finds one arc in its samples), the one CATCH was planned on was
+        likely of the ball still in the glove (a release declared early): no hand closes on
+        it (the fingers start closing only after those estimates: a CATCH entered on a fit
+        of the ball in the lunging glove, 30 ms before its catch time, closed the hand at
+        once). Later ones are not asked: near the arrival a long fit may fail the consistency
+        test (blur, a ball leaving the view) on a true flight, and a catch is not given up.
         """
-        e = self._est
-        return e is not None and not e.free_flight and not self._hand_close
+        return self._unconfirmed and not self._hand_close
 
     def _events(self, inp: ControllerInput, t: float, fresh: bool) -> PhaseEvents:
         """Compute the booleans that drive :func:`next_phase`."""
@@ -296,6 +309,8 @@ class ControllerCore:
         self.phase = phase
         self._t_phase = t
         if phase is Phase.INTERCEPT:
+            self._unconfirmed = False
+            self._confirm_left = 0
             self._armed = False
             self._t_throw = t
             self._est = inp.estimate if inp is not None and inp.estimate is not None else None
@@ -304,8 +319,11 @@ class ControllerCore:
             self._catch = None
             self._v_cam_prev = None
             self._a_cam = np.zeros(3)
-        elif phase is Phase.CATCH and inp is not None and inp.q is not None:
-            self._plan_catch(t, np.asarray(inp.q, dtype=np.float64), first=True)
+        elif phase is Phase.CATCH:
+            self._confirm_left = CATCH_CONFIRM_ESTIMATES
+            self._unconfirmed = False
+            if inp is not None and inp.q is not None:
+                self._plan_catch(t, np.asarray(inp.q, dtype=np.float64), first=True)
         elif phase is Phase.RETURN:
             q_start = self.q_ref if self.q_ref is not None else self.home
             dur = rest_to_rest_duration(
@@ -460,8 +478,8 @@ class ControllerCore:
                 plan_p, plan_v, _ = cat.quintic.evaluate(t)
                 p_dot = ibvs.partitioned_translation(plan_v, plan_p, c_w, r_wc, cfg)
                 target, t_c = cat.target, cat.time
-                if t >= t_c - cfg.hand_close_time:
-                    self._hand_close = True
+                if t >= t_c - cfg.hand_close_time and self._confirm_left == 0:
+                    self._hand_close = True  # (not before CATCH's free flight is confirmed)
             if s is None or ball is None or ball.z < cfg.min_depth:
                 w, gains = np.zeros(3), ibvs.VisualGains(0.0, 0.0, 0.0)
             else:

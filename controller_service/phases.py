@@ -4,9 +4,10 @@ IDLE -> INTERCEPT (throw reported) -> CATCH (stable estimate) -> HOLD (after the
 time) -> RETURN (after the hold) -> IDLE (home reached). A release taken back (the vision
 service's pitcher tracker HELD again, or the estimator's ``release_withdrawn``) returns
 INTERCEPT, and CATCH before the hand closes, to IDLE: waiting for the throw, the arm
-decelerating where it is. An estimate that is no longer free flight (the estimator's newer
-fit no longer finds one ballistic arc in its samples: the one CATCH was planned on was a fit
-of the ball still in the glove) returns CATCH, before the hand closes, to INTERCEPT.
+decelerating where it is. An estimate just after CATCH's that is no longer free flight (the
+estimator's newer fit no longer finds one ballistic arc in its samples: the one CATCH was
+planned on was a fit of the ball still in the glove) returns CATCH, before the hand closes,
+to INTERCEPT.
 STOPPED is entered from any phase when the joint state goes stale, and from INTERCEPT
 when the ball measurement goes stale or interception lasts too long; it decelerates to
 rest within the acceleration limits, then (with a fresh joint state) hands over to RETURN.
@@ -37,7 +38,8 @@ class PhaseEvents:
     throw_withdrawn: bool = False  # the reported release was taken back, hand still open
     # a valid estimate on free-flight samples passed the configured stability test
     estimate_stable: bool = False
-    # the newest valid estimate is not on free flight (while the hand is still open)
+    # one of the valid estimates just after entering CATCH was not on free flight (while
+    # the hand is still open: controller_service.core.CATCH_CONFIRM_ESTIMATES)
     estimate_retracted: bool = False
     catch_time_passed: bool = False  # t >= planned catch time + hold_after_catch
     hold_done: bool = False  # HOLD lasted hold_duration and the arm is at rest

@@ -64,7 +64,8 @@ def test_a_retracted_free_flight_returns_to_intercept_and_never_closes() -> None
     (Stress conditions, before the pitcher's held-gap fix: "thrown" 0.4 s early, one fit of
     the ball in the lunging glove passed as free flight, the hand closed at its catch time.)
     """
-    t_on, t_off = T0 + 0.4, T0 + 0.42
+    t_on = T0 + 0.4
+    t_off = t_on + 0.5 * best_config().dt  # the fake's estimates: one a control step
 
     log, _ = run_throw(best_config(), FakeKinematics(), _throw(), 2.5,
                        free_flight=lambda t: t_on <= t < t_off)
@@ -75,15 +76,45 @@ def test_a_retracted_free_flight_returns_to_intercept_and_never_closes() -> None
 
 
 def test_a_retraction_then_free_flight_again_catches() -> None:
-    """A blip of non-free-flight fits in CATCH: INTERCEPT, then CATCH again and the close."""
+    """Non-free-flight fits just after CATCH: INTERCEPT, then CATCH again and the close."""
     ball = _throw()
     t_c = float(ball.crossing(1.0)[1])
 
     def free(t: float) -> bool:
-        return not T0 + 0.45 <= t < T0 + 0.47
+        return not T0 + 0.402 <= t < T0 + 0.41
 
     log, _ = run_throw(best_config(), FakeKinematics(), ball, 2.5, free_flight=free)
     assert log.phases()[:5] == [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.INTERCEPT,
                                 Phase.CATCH]
     t_close = log.t[log.hand.index(True)]
     assert abs(t_close - (t_c - best_config().hand_close_time)) < 0.003
+
+
+def test_late_non_free_flight_fits_do_not_cancel_a_confirmed_catch() -> None:
+    """After CATCH's next estimates, a late inconsistent fit is no retraction: the close.
+
+    (Near the arrival a true flight's long fit can fail the consistency test.)
+    """
+    ball = _throw()
+    t_c = float(ball.crossing(1.0)[1])
+    log, _ = run_throw(best_config(), FakeKinematics(), ball, 2.5,
+                       free_flight=lambda t: t < t_c - 0.15)
+    assert log.phases()[:4] == [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.HOLD]
+    t_close = log.t[log.hand.index(True)]
+    assert abs(t_close - (t_c - best_config().hand_close_time)) < 0.003
+
+
+def test_a_late_catch_closes_only_after_its_free_flight_is_confirmed() -> None:
+    """A first free-flight estimate inside the closing time, the next not: the hand stays open.
+
+    (A fit of the ball in the lunging glove, catch time 30 ms ahead, had closed the hand at
+    once on entering CATCH.)
+    """
+    ball = _throw()
+    t_c = float(ball.crossing(1.0)[1])
+    cfg = best_config().model_copy(update={"intercept_timeout": 5.0})  # a late estimate
+    t_on = t_c - 0.5 * cfg.hand_close_time
+    log, _ = run_throw(cfg, FakeKinematics(), ball, 2.5,
+                       free_flight=lambda t: t_on <= t < t_on + cfg.dt)  # one step
+    assert Phase.CATCH in log.phases()
+    assert not any(log.hand)
