@@ -27,6 +27,7 @@ from services.ballistics import (
     inverse_steps,
     perturbed_batch,
     rk4_nodes,
+    rk4_single,
     vacuum_positions,
 )
 from services.world import WorldConfig
@@ -177,9 +178,15 @@ def drag_crossing(
     spans = [horizon]
     if forward and vac.ok and 0.0 < vac.tau < horizon:
         spans = [min(horizon, 1.3 * vac.tau + 0.1), horizon]
-    for span in spans:
-        dt, PP, VV = rk4_nodes(P0, V0, ks, g, span if forward else -span, h, W)
-        f = (PP[:, 0] - point) @ normal
+    for span in spans:  # each grid only up to the node past the plane
+        fs_list = [f0]
+
+        def past(Pj: FloatArray, fl: list[float] = fs_list) -> bool:
+            fl.append(float((Pj[0] - point) @ normal))
+            return (fl[-1] < 0.0) == forward
+
+        dt, PP, VV = rk4_nodes(P0, V0, ks, g, span if forward else -span, h, W, past)
+        f = np.array(fs_list)
         if forward:
             idx = np.nonzero((f[:-1] >= 0.0) & (f[1:] < 0.0))[0]
             start = int(idx[0]) if idx.size else -1
@@ -195,17 +202,21 @@ def drag_crossing(
     fs, fn = float(f[start]), float(f[nxt])
     Ps, Vs = PP[start], VV[start]
     delta = _hermite_root(step, fs, fn, float(normal @ Vs[0]), float(normal @ VV[nxt, 0]))
-    W1 = None if W is None else W[:1]
+    w1 = None if W is None else W[0]
     p = v = _NAN3
     Pd = Ps
     for rows in (1, Ps.shape[0]):  # Newton: the nominal, then every row (the sensitivities)
         if delta == 0.0:
             Pd, Vd = Ps[:rows], Vs[:rows]
+            p, v = Pd[0], Vd[0]
+        elif rows == 1:  # one RK4 step of the nominal, in floats
+            xs = rk4_single(np.concatenate((Ps[0], Vs[0])), float(ks[0, 0]), g, delta,
+                            step + 1.0, w1)
+            p, v = np.array(xs[:3]), np.array(xs[3:])
         else:
-            _, Pg, Vg = rk4_nodes(Ps[:rows], Vs[:rows], ks[:rows], g, delta, step + 1.0,
-                                  W1 if rows == 1 else W)
+            _, Pg, Vg = rk4_nodes(Ps, Vs, ks, g, delta, step + 1.0, W)
             Pd, Vd = Pg[-1], Vg[-1]
-        p, v = Pd[0], Vd[0]
+            p, v = Pd[0], Vd[0]
         vn = float(normal @ v)
         if not vn < 0.0:
             return _no_crossing()

@@ -70,9 +70,16 @@ def ray_residuals(buf: RayBuffer, P: FloatArray) -> tuple[FloatArray, FloatArray
 def robust_sigma(e: FloatArray, mask: BoolArray, floor: float) -> float:
     """Noise scale: the larger of ``floor`` and 1.4826 MAD of the inlier residual components."""
     vals = np.abs(e[mask]).ravel()
-    if vals.size == 0:
+    n = vals.size
+    if n == 0:
         return floor
-    return max(floor, 1.4826 * float(np.median(vals)))
+    k = n // 2  # the median by one partition (np.median's value, without its overhead)
+    if n % 2:
+        med = float(np.partition(vals, k)[k])
+    else:
+        part = np.partition(vals, (k - 1, k))
+        med = (float(part[k - 1]) + float(part[k])) / 2.0
+    return max(floor, 1.4826 * med)
 
 
 def gate(e: FloatArray, sigma: float, gate_sigma: float) -> BoolArray:

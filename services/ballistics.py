@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -55,12 +56,18 @@ def rk4_nodes(
     tau_end: float,
     h: float,
     W: FloatArray | None = None,
+    stop: Callable[[FloatArray], bool] | None = None,
 ) -> tuple[float, FloatArray, FloatArray]:
     """:func:`rk4_grid` with node-major arrays: P, V (m + 1, B, 3), P[j] the batch at node j.
 
+    ``stop(P[j])``, when given, is asked after each step and ends the integration at node j
+    when it returns True (the arrays end there; their nodes are those of the whole grid):
+    a crossing needs the grid only up to its bracket.
+
     The hot path of the fit: the batch is small (the nominal trajectory and its perturbations),
     so the cost is the number of array operations, not their size: each RK4 stage is one
-    acceleration a = g - k |v| v (+ w x v, as v S(w)^T: one batched product) into buffers
+    acceleration a = g - k |v| v (+ w x v: one product of the flattened batch with the
+    block-diagonal diag(S(w_b)^T)) into buffers
     reused across the steps; the position update uses p_{j+1} = p + dt v + dt^2 / 6 (a1 + a2
     + a3), the classical RK4 for p'' = a(p') (the same as integrating p' = v with the stage
     velocities).
@@ -73,11 +80,15 @@ def rk4_nodes(
     P[0], V[0] = P0, V0
     half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
     nk = -np.asarray(k, np.float64).reshape(B, 1)
-    red, sqrt, matmul, mul = np.add.reduce, np.sqrt, np.matmul, np.multiply
-    ST = None
-    if W is not None:
-        ST = np.ascontiguousarray(np.transpose(_skew(np.asarray(W, np.float64)), (0, 2, 1)))
+    red, sqrt, dot, mul = np.add.reduce, np.sqrt, np.dot, np.multiply
+    M = None
     tmp, vs = np.empty((B, 3)), np.empty((B, 3))
+    tmp_flat = tmp.reshape(-1)
+    if W is not None:  # w x v of every row as one product: v_flat M, M = diag(S(w_b)^T)
+        M = np.zeros((3 * B, 3 * B))
+        rows = np.arange(B)
+        M.reshape(B, 3, B, 3)[rows, :, rows, :] = np.transpose(
+            _skew(np.asarray(W, np.float64)), (0, 2, 1))
     s = np.empty((B, 1))
     a1, a2, a3, a4 = (np.empty((B, 3)) for _ in range(4))
 
@@ -88,8 +99,9 @@ def rk4_nodes(
         mul(s, nk, s)
         mul(s, v, out)
         out += g
-        if ST is not None:
-            out += matmul(v[:, None, :], ST)[:, 0]
+        if M is not None:  # v is C-contiguous (B, 3): a node or the stage buffer
+            dot(v.reshape(-1), M, out=tmp_flat)
+            out += tmp
 
     p, v = P[0], V[0]
     for j in range(1, m + 1):
@@ -116,6 +128,8 @@ def rk4_nodes(
         mul(a1, sixth, Vj)
         Vj += v  # v + dt / 6 (a1 + 2 a2 + 2 a3 + a4)
         p, v = Pj, Vj
+        if stop is not None and stop(Pj):
+            return dt, P[: j + 1], V[: j + 1]
     return dt, P, V
 
 
@@ -294,15 +308,53 @@ def drag_positions(
     return model_positions(x, k, None, g, tau, h, with_k, False)
 
 
+def rk4_single(
+    x: FloatArray, k: float, g: FloatArray, tau: float, h: float, w: FloatArray | None = None
+) -> list[float]:
+    """One trajectory of :func:`rk4_nodes` (the same steps and formulas) in float arithmetic.
+
+    A batch of one costs numpy's call overhead for every operation on a 3-vector; this is
+    the same RK4 on Python floats. Returns the state [p; v] at tau (x's at tau = 0: no step).
+    """
+    px, py, pz, vx, vy, vz = (float(c) for c in x[:6])
+    if tau == 0.0:
+        return [px, py, pz, vx, vy, vz]
+    gx, gy, gz = (float(c) for c in g)
+    wx, wy, wz = (0.0, 0.0, 0.0) if w is None else (float(c) for c in w)
+    spin = w is not None
+    nk = -float(k)
+    m = max(1, math.ceil(abs(tau) / h - 1e-9))
+    dt = tau / m
+    half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
+    sqrt = math.sqrt
+
+    def accel(ux: float, uy: float, uz: float) -> tuple[float, float, float]:
+        f = nk * sqrt(ux * ux + uy * uy + uz * uz)
+        ax, ay, az = f * ux + gx, f * uy + gy, f * uz + gz
+        if spin:
+            ax += wy * uz - wz * uy
+            ay += wz * ux - wx * uz
+            az += wx * uy - wy * ux
+        return ax, ay, az
+
+    for _ in range(m):
+        a1x, a1y, a1z = accel(vx, vy, vz)
+        a2x, a2y, a2z = accel(vx + half * a1x, vy + half * a1y, vz + half * a1z)
+        a3x, a3y, a3z = accel(vx + half * a2x, vy + half * a2y, vz + half * a2z)
+        a4x, a4y, a4z = accel(vx + dt * a3x, vy + dt * a3y, vz + dt * a3z)
+        sx, sy, sz = a1x + a2x + a3x, a1y + a2y + a3y, a1z + a2z + a3z
+        px, py, pz = px + dt * vx + c2 * sx, py + dt * vy + c2 * sy, pz + dt * vz + c2 * sz
+        vx += sixth * (sx + a2x + a3x + a4x)
+        vy += sixth * (sy + a2y + a3y + a4y)
+        vz += sixth * (sz + a2z + a3z + a4z)
+    return [px, py, pz, vx, vy, vz]
+
+
 def drag_state_at(
     x: FloatArray, k: float, g: FloatArray, tau: float, h: float, w: FloatArray | None = None
 ) -> FloatArray:
     """The state [p; v] at tau of the flight with state x at 0 (RK4, steps <= h); x at tau = 0."""
-    if tau == 0.0:
-        return np.array(x[:6], np.float64)
-    W = None if w is None else np.asarray(w, np.float64)[None, :]
-    _, P, V = rk4_grid(x[None, :3], x[None, 3:6], np.array([[k]]), g, tau, h, W)
-    return np.concatenate((P[0, -1], V[0, -1]))
+    return np.array(rk4_single(x, k, g, tau, h, w), np.float64)
 
 
 def ballistic_state(
