@@ -121,6 +121,16 @@ class _Problem:
         self.sigma = cfg.sigma_norm
         self.all_in = bool(mask.all())
         self.Q = np.concatenate((buf.U, buf.d[:, None, :]), axis=1)  # (n, 3, 3) rows u1, u2, d
+        self.n_in = int(mask.sum())
+        self.dmin = max(cfg.min_depth_m, 1e-3)
+        # the priors' rows of the Jacobian (constant): k, then w
+        prior_rows = []
+        if model.est_k:
+            prior_rows.append(np.eye(1, model.npar, 6) / cfg.drag_k_prior_std)
+        if model.w_cols:
+            prior_rows.append(np.eye(model.npar)[6 + int(model.est_k) :] / cfg.spin_prior_std)
+        self._J_prior = np.vstack(prior_rows) if prior_rows else np.zeros((0, model.npar))
+        self._J3_vac: FloatArray | None = None
         self._key: bytes = b""
         self._r = np.zeros(0)
         self._J = np.zeros((0, 0))
@@ -146,10 +156,13 @@ class _Problem:
             )
         else:
             P = vacuum_positions(x, self.g, self.tau)
-            J3 = np.zeros((self.tau.size, 3, 6))
-            J3[:, :, :3] = np.eye(3)
-            J3[:, :, 3:] = np.eye(3)[None] * self.tau[:, None, None]
-        dmin = max(cfg.min_depth_m, 1e-3)
+            if self._J3_vac is None:  # Eq. (9)'s d p / d [p0, v0] = [I, tau I]: constant
+                J3 = np.zeros((self.tau.size, 3, 6))
+                J3[:, :, :3] = np.eye(3)
+                J3[:, :, 3:] = np.eye(3)[None] * self.tau[:, None, None]
+                self._J3_vac = J3
+            J3 = self._J3_vac
+        dmin = self.dmin
         dp = P - buf.c
         q = np.matmul(self.Q, dp[:, :, None])[:, :, 0]  # (n, 3): U dp, then d . dp
         rho_raw = q[:, 2]
@@ -162,25 +175,28 @@ class _Problem:
         Je = np.matmul(G, J3)  # (n, 2, npar)
         if not self.all_in:
             Je = Je[mask]
-        Je /= self.sigma
-        n_in = Je.shape[0]
+        n_in, npar = self.n_in, m.npar
+        nd = 2 * n_in
+        # rows: the data (2 per inlier), the barrier (1 per inlier), the priors
+        r = np.empty(3 * n_in + self._J_prior.shape[0])
+        J = np.empty((r.size, npar))
+        np.divide(Je.reshape(-1, npar), self.sigma, out=J[:nd])
+        np.divide((e if self.all_in else e[mask]).reshape(-1), self.sigma, out=r[:nd])
         if all_front:
-            pen = np.zeros(n_in)
-            Jp = np.zeros((n_in, m.npar))
+            r[nd : nd + n_in] = 0.0
+            J[nd : nd + n_in] = 0.0
         else:  # the barrier and its gradient, where a sample is behind
-            pen = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
+            r[nd : nd + n_in] = np.where(front, 0.0, dmin - rho_raw)[mask] / (dmin * self.sigma)
             behind = (~front[mask])[:, None] / (dmin * self.sigma)
-            Jp = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
-        rows_r = [(e if self.all_in else e[mask]).reshape(-1) / self.sigma, pen]
-        rows_J = [Je.reshape(-1, m.npar), Jp]
+            J[nd : nd + n_in] = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
+        tail = nd + n_in
         if m.est_k:
-            rows_r.append(np.array([(k - self.k_fixed) / cfg.drag_k_prior_std]))
-            rows_J.append(np.eye(1, m.npar, 6) / cfg.drag_k_prior_std)
+            r[tail] = (k - self.k_fixed) / cfg.drag_k_prior_std
+            tail += 1
         if m.w_cols and w is not None:
-            rows_r.append(w / cfg.spin_prior_std)
-            rows_J.append(np.eye(m.npar)[6 + int(m.est_k) :] / cfg.spin_prior_std)
-        self._r = np.concatenate(rows_r)
-        self._J = np.vstack(rows_J)
+            r[tail : tail + 3] = w / cfg.spin_prior_std
+        J[nd + n_in :] = self._J_prior
+        self._r, self._J = r, J
         self.e, self.rho = e, rho_raw
         self._key = key
 
@@ -196,7 +212,7 @@ class _Problem:
 
     def n_data(self) -> int:
         """Number of data residuals (two per inlier)."""
-        return 2 * int(self.mask.sum())
+        return 2 * self.n_in
 
 
 def _autocorr_factor(e: FloatArray) -> float:
@@ -516,6 +532,7 @@ class BestFitter:
         cfg = self.cfg
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg)
         free = model.free
+        nd = prob.n_data()
         theta = np.array(theta0, np.float64)
         r = J = np.zeros(0)
         e, rho = prob.e, prob.rho
@@ -536,7 +553,6 @@ class BestFitter:
             theta[free] += step
             Js = Jf @ step
             r = r + Js
-            nd = prob.n_data()
             e = e.copy()
             e[mask] += (Js[:nd] * prob.sigma).reshape(-1, 2)  # outliers keep theirs
             if float(Js @ Js) <= max(float(r[:nd] @ r[:nd]) / max(nd - model.npar, 1), 1.0):
