@@ -64,6 +64,19 @@ def test_drag_catch_point_matches_reference_integrator() -> None:
     assert cr_b.ok and abs(cr_b.tau + 1.0 - ref[0]) < 1e-7
 
 
+def test_drag_crossing_beyond_the_first_span_is_found() -> None:
+    """Strong drag puts the crossing past 1.3 x the parabola's time + 0.1 s (the first span)."""
+    x = np.array([5.0, 0.0, 1.5, -14.0, 0.0, 3.0])
+    k = 0.25
+    vac = vacuum_crossing(x, G, PLANE, NORMAL)
+    ref = goal_plane_crossing(x[:3], x[3:], k, G, 1.0)
+    assert vac.ok and ref is not None and ref[0] > 1.3 * vac.tau + 0.1
+    cr = drag_crossing(x, k, G, PLANE, NORMAL, 3.0, 0.1)
+    assert cr.ok and abs(cr.tau - ref[0]) < 1e-3  # RK4 at 0.1 s, k |v| = 3.5 1/s
+    np.testing.assert_allclose(cr.point, ref[1], atol=5e-3)
+    fine = drag_crossing(x, k, G, PLANE, NORMAL, 3.0, 0.01)  # the RK4 step's error only
+    assert abs(fine.tau - ref[0]) < 1e-7
+
 def test_estimator_catch_point_and_time_noise_free() -> None:
     """The paper's fit of noise-free parabola rays gives the closed-form catch point."""
     est = TrajectoryEstimator(EstimatorConfig(method="paper"))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.ballistics import ballistic_state, positions_at, propagate
+from services.ballistics import ballistic_state, positions_at, propagate, rk4_nodes, rk4_single
 
 G = np.array([0.0, 0.0, -9.81])  # [m/s^2] written here, apart from the world's
 
@@ -29,3 +29,37 @@ def test_drag_shortens_the_flight_and_agrees_with_propagate_and_rk4() -> None:
     np.testing.assert_allclose(p_rk4, p_ref, atol=1e-8)
     (p_back,) = positions_at(p_ref, propagate(p0, v0, k, G, 0.8)[1], k, G, [-0.8])
     np.testing.assert_allclose(p_back, p0, atol=1e-9)
+
+
+def test_rk4_single_is_the_batch_rk4_of_one_trajectory() -> None:
+    """The float RK4 takes the batch's steps with its formulas: the same state, with spin too."""
+    x = np.array([0.3, -0.2, 1.1, 9.0, 1.5, 2.5])
+    w = np.array([0.4, -0.3, 1.2])
+    for k, spin, tau in ((0.0213, None, 0.37), (0.2, w, -0.55), (0.1, w, 0.004)):
+        W = None if spin is None else spin[None, :]
+        _, P, V = rk4_nodes(x[None, :3], x[None, 3:], np.array([[k]]), G, tau, 0.1, W)
+        got = np.array(rk4_single(x, k, G, tau, 0.1, spin))
+        want = np.concatenate((P[-1, 0], V[-1, 0]))
+        if spin is None:
+            assert np.array_equal(got, want)  # the same operations in the same order
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)
+    assert rk4_single(x, 0.1, G, 0.0, 0.1, w) == list(x)  # tau = 0: the start exactly
+
+
+def test_rk4_nodes_stop_ends_the_grid_at_the_node_asked_with_the_same_nodes() -> None:
+    """A stopped integration is the whole grid's first nodes, up to the one that stopped it."""
+    x = np.array([0.0, 0.0, 1.0, 6.0, 0.0, 4.0])
+    P0 = np.repeat(x[None, :3], 3, axis=0)
+    V0 = x[3:] + np.array([[0.0, 0.0, 0.0], [1e-5, 0.0, 0.0], [0.0, 1e-5, 0.0]])
+    k = np.full((3, 1), 0.1)
+    dt, P, V = rk4_nodes(P0, V0, k, G, 2.0, 0.1)
+    seen: list[float] = []
+
+    def below_floor(Pj: np.ndarray) -> bool:  # the nominal row falls below z = 0.5
+        seen.append(float(Pj[0, 2]))
+        return seen[-1] < 0.5
+
+    dt_s, P_s, V_s = rk4_nodes(P0, V0, k, G, 2.0, 0.1, stop=below_floor)
+    j = int(np.argmax(P[:, 0, 2] < 0.5))
+    assert dt_s == dt and P_s.shape[0] == j + 1 and len(seen) == j
+    assert np.array_equal(P_s, P[: j + 1]) and np.array_equal(V_s, V[: j + 1])
