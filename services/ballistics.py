@@ -459,11 +459,20 @@ def sample_trajectory(
 
 def _reference_solve(y0: FloatArray, k: float, g: FloatArray, t_eval: FloatArray,
                      w: FloatArray | None = None) -> FloatArray:
-    """States (6, n) at ``t_eval`` (from 0, one sign, by |t| ascending), DOP853 at 1e-12."""
+    """States (6, n) at ``t_eval`` (from 0, one sign, by |t| ascending), DOP853 at 1e-12.
+
+    Raises:
+        ValueError: the integration stopped before the last time (e.g. a flight that blows
+            up under strong drag integrated backwards).
+    """
     t_end = float(t_eval[-1]) if t_eval[-1] != 0.0 else 1e-9
     sol = solve_ivp(_rhs, (0.0, t_end), y0, method="DOP853", rtol=1e-12, atol=1e-12,
                     args=(k, np.asarray(g, np.float64), w), t_eval=t_eval)
-    return np.asarray(sol.y, np.float64)
+    y = np.asarray(sol.y, np.float64)
+    if not sol.success or y.shape[1] != len(t_eval):
+        raise ValueError(f"reference flight (k={k} 1/m) failed before t={t_end:.3f} s "
+                         f"({len(sol.t)} of {len(t_eval)} times reached): {sol.message}")
+    return y
 
 
 def goal_plane_crossing(

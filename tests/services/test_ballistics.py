@@ -63,3 +63,11 @@ def test_rk4_nodes_stop_ends_the_grid_at_the_node_asked_with_the_same_nodes() ->
     j = int(np.argmax(P[:, 0, 2] < 0.5))
     assert dt_s == dt and P_s.shape[0] == j + 1 and len(seen) == j
     assert np.array_equal(P_s, P[: j + 1]) and np.array_equal(V_s, V[: j + 1])
+
+
+def test_a_flight_the_reference_cannot_integrate_is_a_clear_error() -> None:
+    """Strong drag integrated backwards blows up: a ValueError that says so, no shape error."""
+    import pytest
+
+    with pytest.raises(ValueError, match=r"reference flight .* failed before t=-0\.900 s"):
+        positions_at(np.zeros(3), np.array([-20.0, 0.0, 5.0]), 5.0, G, [-0.9, 0.5])
