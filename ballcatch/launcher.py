@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ballcatch.builders import BUILDERS, lockstep_rounds
+from services.process import LAUNCHER_PID_ENV
 from services.world import world_args
 
 SERVICE_MODULES: dict[str, str] = {
@@ -211,7 +212,8 @@ class Launch:
         log = open(self.run_dir / f"{name}.log", "wb")  # noqa: SIM115 - lives with the process
         self.procs[name] = subprocess.Popen(
             [sys.executable, "-m", *argv], stdout=log, stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})}, start_new_session=True,
+            env={**os.environ, **(env or {}), LAUNCHER_PID_ENV: str(os.getpid())},
+            start_new_session=True,  # Ctrl-C reaches the launcher only: it stops them in order
         )
 
     def dead(self) -> list[str]:

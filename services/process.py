@@ -120,8 +120,17 @@ class EpisodeWatch:
                 changed = True
 
 
+LAUNCHER_PID_ENV = "BALLCATCH_LAUNCHER_PID"
+"""Set by ``ballcatch up`` (:class:`ballcatch.launcher.Launch`) in each process it starts."""
+
+
 def install_stop() -> threading.Event:
-    """An event set by SIGINT or SIGTERM."""
+    """An event set by SIGINT or SIGTERM, or when the launcher that started us is gone.
+
+    A process started by ``ballcatch up`` (``BALLCATCH_LAUNCHER_PID`` in its environment)
+    stops as on SIGTERM once that process is no longer its parent: a launcher killed
+    outright (SIGKILL, a crash) leaves no service running on its own, driving the robot.
+    """
     stop = threading.Event()
 
     def handler(signum: int, _frame: object) -> None:
@@ -129,7 +138,18 @@ def install_stop() -> threading.Event:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    launcher = os.environ.get(LAUNCHER_PID_ENV, "")
+    if launcher.isdigit():
+        threading.Thread(target=_watch_launcher, args=(int(launcher), stop),
+                         name="launcher-watch", daemon=True).start()
     return stop
+
+
+def _watch_launcher(pid: int, stop: threading.Event, period_s: float = 0.5) -> None:
+    """Set ``stop`` once ``pid`` is no longer this process's parent (checked each period)."""
+    while not stop.wait(period_s):
+        if os.getppid() != pid:
+            stop.set()
 
 
 def run_event_loop(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,

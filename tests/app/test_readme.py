@@ -46,6 +46,7 @@ import numpy as np
 import pytest
 
 from services.netutil import free_port
+from tests.procs import ctrl_c_default
 
 ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
@@ -115,16 +116,6 @@ def _env() -> dict[str, str]:
             "PYTHONPATH": str(ROOT)}
 
 
-def _ctrl_c_default() -> None:
-    """In the child: Ctrl-C back to its default, as in a terminal.
-
-    A test run started in the background of a non-interactive shell (a CI job, ``nohup ...
-    &``) has SIGINT ignored, and an ignored signal stays ignored across ``exec``: the
-    commands the README stops with Ctrl-C would then never see it.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @dataclass
 class Background:
     """A command left running, its output read line by line as it comes."""
@@ -138,7 +129,7 @@ class Background:
         proc = subprocess.Popen(f"exec {cmd}", shell=True, cwd=ROOT, env=env or _env(),
                                 text=True,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                start_new_session=True, preexec_fn=_ctrl_c_default)
+                                start_new_session=True, preexec_fn=ctrl_c_default)
         bg = cls(proc)
         threading.Thread(target=bg._read, daemon=True).start()
         return bg

@@ -37,6 +37,7 @@ import pytest
 from services.log import read_events
 from services.netutil import free_port
 from tests.c4g import peer
+from tests.procs import ctrl_c_default
 
 DT = 0.002
 STEP_MAX = peer.QD_MAX * DT + 1e-6  # [m, rad] per cycle, plus the float32 rounding
@@ -77,7 +78,7 @@ def pc(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pc]:
         [sys.executable, "-m", "ballcatch.cli", "up", "--role", "control-pc-nosim",
          "--clock", "wall", "--backend", "c4g-robot", "--service-config", f"bridge={cfg}",
          "--port", str(free_port()), "--run-dir", str(d / "runs")],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, preexec_fn=ctrl_c_default)
     try:
         yield Pc(proc, udp, d / "runs")
     finally:
@@ -300,7 +301,8 @@ def test_control_pc_script_runs_the_real_robot_command(tmp_path: Path) -> None:
            "BALLCATCH_SECURE": ""}
     proc = subprocess.Popen(["bash", str(root / "deploy/control-pc.sh"), "--port", str(port),
                              "--run-dir", str(tmp_path / "runs")], cwd=root, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                            preexec_fn=ctrl_c_default)
     pc = Pc(proc, udp, tmp_path / "runs")
     try:
         p = _connect(pc, HOME_LIKE)

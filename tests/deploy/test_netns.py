@@ -47,6 +47,8 @@ from typing import Any
 
 import pytest
 
+from tests.procs import ctrl_c_default
+
 ROOT = Path(__file__).resolve().parents[2]
 ROBOT = "smartsix"
 ECHO_KEY = f"bc/{ROBOT}/test/echo"
@@ -376,7 +378,8 @@ def _in_ns(ns: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl",
            "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, *argv], cwd=ROOT,
-                            env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT)
+                            env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT,
+                            preexec_fn=ctrl_c_default)
 
 
 def _stop(p: subprocess.Popen[bytes], grace_s: float = 15.0) -> None:
