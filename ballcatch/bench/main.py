@@ -161,6 +161,13 @@ def _render_times(core: Any) -> tuple[list[float], list[float]]:
     return full, roi
 
 
+def _workers(ns: argparse.Namespace) -> int:
+    """``--workers``, or the machine's cores when not given."""
+    from ballcatch.campaign import default_workers
+
+    return int(ns.workers) if ns.workers is not None else default_workers()
+
+
 def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
     """Dispatch ``ballcatch bench WHAT``."""
     n = int(ns.n)
@@ -170,16 +177,12 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         return bench_sim(n or 2000)
     if what == "vision":
         from ballcatch.bench.vision import bench_vision
-        from ballcatch.campaign import default_workers
 
-        workers = ns.workers if ns.workers is not None else default_workers()
-        return bench_vision(n or 0, workers=workers)
+        return bench_vision(n or 0, workers=_workers(ns))
     if what == "release":
         from ballcatch.bench.vision import release_figures
-        from ballcatch.campaign import default_workers
 
-        workers = ns.workers if ns.workers is not None else default_workers()
-        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)), workers)
+        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)), _workers(ns))
     if what == "estimator":
         from ballcatch.bench.estimator import run_estimator_bench
 
@@ -198,8 +201,6 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         return bench_shutdown(n or 3)
     if what == "campaign":
         from ballcatch.bench.campaign import bench_campaign
-        from ballcatch.campaign import default_workers
 
-        workers = ns.workers if ns.workers is not None else default_workers()
-        return bench_campaign(ns.throws or n or 20, workers, int(ns.first_seed or 1000))
+        return bench_campaign(ns.throws or n or 20, _workers(ns), int(ns.first_seed or 1000))
     raise ValueError(what)

@@ -20,7 +20,7 @@ from schemas.keys import Keys
 from schemas.throw import ThrowResult
 from sim_service.conditions import ConditionedThrows
 from sim_service.config import CameraConfig, SimConfig
-from sim_service.driver import SimDriver
+from sim_service.driver import HOLDING_PHASES, SimDriver
 
 SEED = 1003
 
@@ -77,6 +77,7 @@ def test_holding_and_returning_read_no_vision() -> None:
 
     from controller_service.phases import Phase, PhaseEvents, next_phase
 
+    assert (Phase.HOLD.value, Phase.RETURN.value) == HOLDING_PHASES  # the sim's copy of them
     own = {"catch_time_passed", "hold_done", "return_done", "joint_stale", "at_rest"}
     seen = [f.name for f in fields(PhaseEvents) if f.name not in own]
     assert "estimate_stable" in seen and "measurement_stale" in seen
