@@ -28,7 +28,9 @@ from services.ballistics import (
     perturbed_batch,
     rk4_nodes,
     rk4_single,
+    rk4_to_plane,
     vacuum_positions,
+    warm_up,
 )
 from services.world import WorldConfig
 
@@ -179,14 +181,9 @@ def drag_crossing(
     if forward and vac.ok and 0.0 < vac.tau < horizon:
         spans = [min(horizon, 1.3 * vac.tau + 0.1), horizon]
     for span in spans:  # each grid only up to the node past the plane
-        fs_list = [f0]
-
-        def past(Pj: FloatArray, fl: list[float] = fs_list) -> bool:
-            fl.append(float((Pj[0] - point) @ normal))
-            return (fl[-1] < 0.0) == forward
-
-        dt, PP, VV = rk4_nodes(P0, V0, ks, g, span if forward else -span, h, W, past)
-        f = np.array(fs_list)
+        dt, PP, VV, f = rk4_to_plane(P0, V0, ks, g, span if forward else -span, h, W, point,
+                                     normal)
+        f[0] = f0
         if forward:
             idx = np.nonzero((f[:-1] >= 0.0) & (f[1:] < 0.0))[0]
             start = int(idx[0]) if idx.size else -1
@@ -295,6 +292,8 @@ class TrajectoryEstimator:
         self._point = np.asarray(self.world.goal.point, np.float64)
         self._buf = RayBuffer(self.cfg.max_samples)
         self._fitter = BestFitter(self.cfg, self.world)
+        if self.cfg.method == "best":
+            warm_up()  # the compiled RK4: at the start, not in the first update
         self._c_first = _NAN3
         self._baseline = 0.0
         self._last_catch: FloatArray | None = None

@@ -19,8 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -48,6 +47,35 @@ def _skew(W: FloatArray) -> FloatArray:
     return S
 
 
+@functools.cache
+def _jit() -> Any:
+    """The compiled loops (:mod:`services.rk4_jit`), imported on first use.
+
+    Only the estimator integrates batches, and only it should pay for Numba.
+    """
+    from services import rk4_jit
+
+    return rk4_jit
+
+
+def warm_up() -> None:
+    """Load the compiled loops now (a service's start), not at its first update."""
+    _jit().warm_up()
+
+
+def _batch_args(
+    P0: FloatArray, V0: FloatArray, k: FloatArray | float, W: FloatArray | None
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+    B = P0.shape[0]
+    f64 = np.float64
+    ks = np.ascontiguousarray(np.broadcast_to(np.asarray(k, f64).reshape(-1), (B,)), f64)
+    Wb = np.zeros((B, 3)) if W is None else np.ascontiguousarray(W, f64)
+    return np.ascontiguousarray(P0, f64), np.ascontiguousarray(V0, f64), ks, Wb, W is not None
+
+
+_NO_PLANE = np.zeros(3)
+
+
 def rk4_nodes(
     P0: FloatArray,
     V0: FloatArray,
@@ -56,81 +84,47 @@ def rk4_nodes(
     tau_end: float,
     h: float,
     W: FloatArray | None = None,
-    stop: Callable[[FloatArray], bool] | None = None,
 ) -> tuple[float, FloatArray, FloatArray]:
     """:func:`rk4_grid` with node-major arrays: P, V (m + 1, B, 3), P[j] the batch at node j.
 
-    ``stop(P[j])``, when given, is asked after each step and ends the integration at node j
-    when it returns True (the arrays end there; their nodes are those of the whole grid):
-    a crossing needs the grid only up to its bracket.
-
-    The hot path of the fit: the batch is small (the nominal trajectory and its perturbations),
-    so the cost is the number of array operations, not their size: each RK4 stage is one
-    acceleration a = g - k |v| v (+ w x v: one product of the flattened batch with the
-    block-diagonal diag(S(w_b)^T)) into buffers
-    reused across the steps; the position update uses p_{j+1} = p + dt v + dt^2 / 6 (a1 + a2
-    + a3), the classical RK4 for p'' = a(p') (the same as integrating p' = v with the stage
-    velocities).
+    The hot path of the fit (the nominal trajectory and its perturbations, 4-8 rows): the
+    loops are compiled (:func:`services.rk4_jit.rk4_kernel`); p_{j+1} = p + dt v + dt^2 / 6
+    (a1 + a2 + a3), the classical RK4 for p'' = a(p') (the same as integrating p' = v with the
+    stage velocities).
     """
-    m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
-    dt = tau_end / m
-    B = P0.shape[0]
-    P = np.empty((m + 1, B, 3))
-    V = np.empty((m + 1, B, 3))
-    P[0], V[0] = P0, V0
-    half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
-    nk = -np.asarray(k, np.float64).reshape(B, 1)
-    red, sqrt, dot, mul = np.add.reduce, np.sqrt, np.dot, np.multiply
-    M = None
-    tmp, vs = np.empty((B, 3)), np.empty((B, 3))
-    tmp_flat = tmp.reshape(-1)
-    if W is not None:  # w x v of every row as one product: v_flat M, M = diag(S(w_b)^T)
-        M = np.zeros((3 * B, 3 * B))
-        rows = np.arange(B)
-        M.reshape(B, 3, B, 3)[rows, :, rows, :] = np.transpose(
-            _skew(np.asarray(W, np.float64)), (0, 2, 1))
-    s = np.empty((B, 1))
-    a1, a2, a3, a4 = (np.empty((B, 3)) for _ in range(4))
+    J = _jit()
+    P0c, V0c, ks, Wb, spin = _batch_args(P0, V0, k, W)
+    dt, P, V, _ = J.rk4_kernel(P0c, V0c, ks, np.asarray(g, np.float64), float(tau_end),
+                               float(h), Wb, spin, _NO_PLANE, _NO_PLANE, J.NO_STOP)
+    return float(dt), P, V
 
-    def accel(v: FloatArray, out: FloatArray) -> None:  # out = g - k |v| v (+ v S^T)
-        mul(v, v, tmp)
-        red(tmp, 1, keepdims=True, out=s)
-        sqrt(s, s)
-        mul(s, nk, s)
-        mul(s, v, out)
-        out += g
-        if M is not None:  # v is C-contiguous (B, 3): a node or the stage buffer
-            dot(v.reshape(-1), M, out=tmp_flat)
-            out += tmp
 
-    p, v = P[0], V[0]
-    for j in range(1, m + 1):
-        accel(v, a1)
-        mul(a1, half, vs)
-        vs += v
-        accel(vs, a2)
-        mul(a2, half, vs)
-        vs += v
-        accel(vs, a3)
-        mul(a3, dt, vs)
-        vs += v
-        accel(vs, a4)
-        a1 += a2
-        a1 += a3  # a1 + a2 + a3
-        Pj, Vj = P[j], V[j]
-        mul(v, dt, Pj)
-        Pj += p
-        mul(a1, c2, tmp)
-        Pj += tmp  # p + dt v + dt^2 / 6 (a1 + a2 + a3)
-        a1 += a2
-        a1 += a3
-        a1 += a4
-        mul(a1, sixth, Vj)
-        Vj += v  # v + dt / 6 (a1 + 2 a2 + 2 a3 + a4)
-        p, v = Pj, Vj
-        if stop is not None and stop(Pj):
-            return dt, P[: j + 1], V[: j + 1]
-    return dt, P, V
+def rk4_to_plane(
+    P0: FloatArray,
+    V0: FloatArray,
+    k: FloatArray,
+    g: FloatArray,
+    tau_end: float,
+    h: float,
+    W: FloatArray | None,
+    point: FloatArray,
+    normal: FloatArray,
+) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+    """:func:`rk4_nodes` up to the first node where row 0 has crossed the plane.
+
+    Forwards (tau_end > 0) the grid ends at the first node with n . (p - point) < 0,
+    backwards at the first with n . (p - point) >= 0 (its nodes are those of the whole grid).
+
+    Returns:
+        (dt, P, V, f): as :func:`rk4_nodes`, and f (nodes,) the signed distance of row 0.
+    """
+    J = _jit()
+    P0c, V0c, ks, Wb, spin = _batch_args(P0, V0, k, W)
+    mode = J.STOP_BELOW if tau_end >= 0.0 else J.STOP_ABOVE
+    dt, P, V, f = J.rk4_kernel(P0c, V0c, ks, np.asarray(g, np.float64), float(tau_end),
+                               float(h), Wb, spin, np.asarray(point, np.float64),
+                               np.asarray(normal, np.float64), mode)
+    return float(dt), P, V, f
 
 
 def rk4_grid(
@@ -199,20 +193,14 @@ def hermite(
 
 
 def hermite_nodes(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) -> FloatArray:
-    """Positions (n, B, 3) at ``tau`` (n,) of node-major grids P, V (m + 1, B, 3) (Hermite)."""
-    if dt == 0.0:
-        return np.asarray(P[np.zeros(tau.size, dtype=np.int64)], np.float64)
-    m = P.shape[0] - 1
-    s = tau / dt
-    j = np.clip(np.floor(s).astype(np.int64), 0, m - 1)
-    u = s - j
-    u2 = u * u
-    u3 = u2 * u
-    h01 = (3.0 * u2 - 2.0 * u3)[:, None, None]
-    h10 = (dt * (u3 - 2.0 * u2 + u))[:, None, None]
-    h11 = (dt * (u3 - u2))[:, None, None]
-    Pj = P[j]
-    return np.asarray(Pj + h01 * (P[j + 1] - Pj) + h10 * V[j] + h11 * V[j + 1], np.float64)
+    """Positions (n, B, 3) at ``tau`` (n,) of node-major grids P, V (m + 1, B, 3) (Hermite).
+
+    :func:`hermite`'s positions, compiled (:func:`services.rk4_jit.hermite_kernel`).
+    """
+    f64 = np.float64
+    out = _jit().hermite_kernel(float(dt), np.ascontiguousarray(P, f64),
+                                np.ascontiguousarray(V, f64), np.ascontiguousarray(tau, f64))
+    return np.asarray(out, f64)
 
 
 def hermite_positions(dt: float, P: FloatArray, V: FloatArray, tau: FloatArray) -> FloatArray:
@@ -289,16 +277,12 @@ def model_positions(
     Returns:
         P (n, 3) and J (n, 3, 6 + with_k + 3 with_w) = d p_i / d [p0, v0 (, k) (, w)].
     """
-    P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
-    tau_end = float(tau[np.argmax(np.abs(tau))]) if tau.size else 0.0
-    dt, PP, VV = rk4_nodes(P0, V0, ks, g, tau_end, h, W)
-    Pq = hermite_nodes(dt, PP, VV, tau)  # (n, B, 3)
-    n = tau.size
-    npar = 6 + int(with_k) + 3 * int(with_w)
-    J = np.empty((n, 3, npar))
-    J[:, :, :3] = np.eye(3)
-    J[:, :, 3:] = np.transpose(Pq[:, 1:] - Pq[:, :1], (0, 2, 1)) * inverse_steps(with_k, with_w)
-    return Pq[:, 0], J
+    spin = w is not None or with_w
+    wv = np.zeros(3) if w is None else np.ascontiguousarray(w, np.float64)
+    P, J = _jit().model_kernel(
+        np.ascontiguousarray(x[:6], np.float64), float(k), wv, spin, np.asarray(g, np.float64),
+        np.ascontiguousarray(tau, np.float64), float(h), with_k, with_w, EPS_V, EPS_K, EPS_W)
+    return P, J
 
 
 def drag_positions(

@@ -1,0 +1,206 @@
+"""The fit's RK4 and Hermite loops, compiled (Numba): :mod:`services.ballistics` calls these.
+
+Only the estimator integrates batches of trajectories, so only it imports this module (and
+Numba, about 140 MiB with LLVM): ``services.ballistics`` loads it on first use. Compiled
+code is cached beside this file (``__pycache__``); :func:`warm_up` loads or compiles every
+kernel, so a service pays it at start, not at its first update.
+
+The arithmetic is that of the numpy loops these replaced, operation for operation and in the
+same order (no ``fastmath``: IEEE semantics, no fused multiply-add), so a batch without spin
+gives the same bits; the Magnus term w x v is written out (numpy took it from one matrix
+product, summed in another order: ~1e-14 relative).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+F = npt.NDArray[np.float64]
+
+# stop modes of rk4_kernel: the signed distance f = n . (p - point) of row 0 at each node
+NO_STOP, STOP_BELOW, STOP_ABOVE = 0, 1, -1  # none; at the first f < 0; at the first f >= 0
+
+
+@njit(cache=True)
+def _accel(v: F, nk: F, g: F, W: F, spin: bool, out: F) -> None:
+    """The acceleration g - k |v| v (+ w x v) of every row b into out (nk = -k)."""
+    for b in range(v.shape[0]):
+        vx, vy, vz = v[b, 0], v[b, 1], v[b, 2]
+        s = math.sqrt(vx * vx + vy * vy + vz * vz) * nk[b]
+        ax = s * vx + g[0]
+        ay = s * vy + g[1]
+        az = s * vz + g[2]
+        if spin:
+            wx, wy, wz = W[b, 0], W[b, 1], W[b, 2]
+            ax += wy * vz - wz * vy
+            ay += wz * vx - wx * vz
+            az += wx * vy - wy * vx
+        out[b, 0] = ax
+        out[b, 1] = ay
+        out[b, 2] = az
+
+
+@njit(cache=True)
+def _plane(P: F, j: int, point: F, normal: F) -> float:
+    return ((P[j, 0, 0] - point[0]) * normal[0] + (P[j, 0, 1] - point[1]) * normal[1]
+            + (P[j, 0, 2] - point[2]) * normal[2])
+
+
+@njit(cache=True)
+def rk4_kernel(P0: F, V0: F, k: F, g: F, tau_end: float, h: float, W: F, spin: bool,
+               point: F, normal: F, stop: int) -> tuple[float, F, F, F]:
+    """Classical RK4 of p'' = g - k |v| v (+ w x v) for a batch, node-major (m + 1, B, 3).
+
+    Args: P0, V0 (B, 3); k (B,); g (3,); tau_end [s] (either sign); h the largest step;
+    W (B, 3) and ``spin`` (W is read only when spin); point, normal (3,) and ``stop`` (one of
+    the stop modes: the grid ends at the first node where row 0 meets it).
+
+    Returns:
+        (dt, P, V, f): the signed step, the nodes' positions and velocities, and f at the
+        nodes (zeros unless ``stop``).
+
+    p_{j+1} = p + dt v + dt^2 / 6 (a1 + a2 + a3), v_{j+1} = v + dt / 6 (a1 + 2 a2 + 2 a3 + a4)
+    (RK4 for p'' = a(p'); the same as integrating p' = v with the stage velocities).
+    """
+    m = max(1, math.ceil(abs(tau_end) / h - 1e-9))
+    dt = tau_end / m
+    B = P0.shape[0]
+    P = np.empty((m + 1, B, 3))
+    V = np.empty((m + 1, B, 3))
+    f = np.zeros(m + 1)
+    P[0] = P0
+    V[0] = V0
+    half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
+    nk = np.empty(B)
+    for b in range(B):
+        nk[b] = -k[b]
+    a1 = np.empty((B, 3))
+    a2 = np.empty((B, 3))
+    a3 = np.empty((B, 3))
+    a4 = np.empty((B, 3))
+    vs = np.empty((B, 3))
+    if stop != 0:
+        f[0] = _plane(P, 0, point, normal)
+    for j in range(1, m + 1):
+        p = P[j - 1]
+        v = V[j - 1]
+        _accel(v, nk, g, W, spin, a1)
+        for b in range(B):
+            for i in range(3):
+                vs[b, i] = a1[b, i] * half + v[b, i]
+        _accel(vs, nk, g, W, spin, a2)
+        for b in range(B):
+            for i in range(3):
+                vs[b, i] = a2[b, i] * half + v[b, i]
+        _accel(vs, nk, g, W, spin, a3)
+        for b in range(B):
+            for i in range(3):
+                vs[b, i] = a3[b, i] * dt + v[b, i]
+        _accel(vs, nk, g, W, spin, a4)
+        for b in range(B):
+            for i in range(3):
+                s = (a1[b, i] + a2[b, i]) + a3[b, i]
+                P[j, b, i] = (v[b, i] * dt + p[b, i]) + s * c2
+                V[j, b, i] = (((s + a2[b, i]) + a3[b, i]) + a4[b, i]) * sixth + v[b, i]
+        if stop != 0:
+            f[j] = _plane(P, j, point, normal)
+            if (f[j] < 0.0) == (stop > 0):
+                return dt, P[: j + 1], V[: j + 1], f[: j + 1]
+    return dt, P, V, f
+
+
+@njit(cache=True)
+def hermite_kernel(dt: float, P: F, V: F, tau: F) -> F:
+    """Cubic Hermite positions (n, B, 3) at ``tau`` (n,) of node-major grids P, V (m + 1, B, 3).
+
+    p = P_j + h01 (P_{j+1} - P_j) + h10 V_j + h11 V_{j+1}, u = tau / dt - j in the bracketing
+    interval j (clipped to the grid), h01 = 3u^2 - 2u^3, h10 = dt (u^3 - 2u^2 + u),
+    h11 = dt (u^3 - u^2); dt = 0 (a grid of the start only) gives node 0 for every query.
+    """
+    n = tau.shape[0]
+    B = P.shape[1]
+    m = P.shape[0] - 1
+    out = np.empty((n, B, 3))
+    for q in range(n):
+        if dt == 0.0:
+            out[q] = P[0]
+            continue
+        s = tau[q] / dt
+        j = min(max(math.floor(s), 0), m - 1)
+        u = s - j
+        u2 = u * u
+        u3 = u2 * u
+        h01 = 3.0 * u2 - 2.0 * u3
+        h10 = dt * ((u3 - 2.0 * u2) + u)
+        h11 = dt * (u3 - u2)
+        for b in range(B):
+            for i in range(3):
+                pj = P[j, b, i]
+                out[q, b, i] = (((pj + h01 * (P[j + 1, b, i] - pj)) + h10 * V[j, b, i])
+                                + h11 * V[j + 1, b, i])
+    return out
+
+
+@njit(cache=True)
+def model_kernel(x: F, k: float, w: F, spin: bool, g: F, tau: F, h: float, with_k: bool,
+                 with_w: bool, eps_v: float, eps_k: float, eps_w: float) -> tuple[F, F]:
+    """Positions (n, 3) at ``tau`` of the flight with state x = [p0; v0] at 0, and d p / d theta.
+
+    theta = [p0, v0 (, k) (, w)]; the batch of :func:`services.ballistics.perturbed_batch`
+    (the nominal; v0 + eps_v e_j; k + eps_k; w + eps_w e_j) integrated by
+    :func:`rk4_kernel` to the farthest |tau|, interpolated by :func:`hermite_kernel`; the
+    columns are the rows' forward differences (d p / d p0 = I: the ODE does not depend on p).
+    ``spin``: the Magnus term is in the model (w, zeros when only considered).
+    """
+    B = 4 + int(with_k) + 3 * int(with_w)
+    P0 = np.empty((B, 3))
+    V0 = np.empty((B, 3))
+    W = np.zeros((B, 3))
+    ks = np.empty(B)
+    for b in range(B):
+        for i in range(3):
+            P0[b, i] = x[i]
+            V0[b, i] = x[3 + i] + (eps_v if b == 1 + i else 0.0)
+            W[b, i] = w[i] + (eps_w if with_w and b == B - 3 + i else 0.0)
+        ks[b] = k + (eps_k if with_k and b == 4 else 0.0)
+    n = tau.shape[0]
+    tau_end = 0.0
+    for q in range(n):
+        if abs(tau[q]) > abs(tau_end):
+            tau_end = tau[q]
+    dt, PP, VV, _ = rk4_kernel(P0, V0, ks, g, tau_end, h, W, spin, g, g, 0)
+    Pq = hermite_kernel(dt, PP, VV, tau)
+    npar = 6 + int(with_k) + 3 * int(with_w)
+    P = np.empty((n, 3))
+    J = np.zeros((n, 3, npar))
+    for q in range(n):
+        for i in range(3):
+            P[q, i] = Pq[q, 0, i]
+            J[q, i, i] = 1.0
+            for c in range(B - 1):
+                e = eps_v if c < 3 else (eps_k if with_k and c == 3 else eps_w)
+                J[q, i, 3 + c] = (Pq[q, 1 + c, i] - Pq[q, 0, i]) * (1.0 / e)
+    return P, J
+
+
+@functools.cache
+def warm_up() -> None:
+    """Load (or compile, the first time on a machine) every kernel for the types it is given.
+
+    Once per process; a few milliseconds when the cache is there, seconds when not.
+    """
+    B = 8
+    P0, V0, W = np.zeros((B, 3)), np.ones((B, 3)), np.zeros((B, 3))
+    k, g, pt, nrm = np.zeros(B), np.array([0.0, 0.0, -9.81]), np.zeros(3), np.array([1.0, 0, 0])
+    for spin in (False, True):
+        dt, P, V, _ = rk4_kernel(P0, V0, k, g, 0.25, 0.1, W, spin, pt, nrm, STOP_BELOW)
+        hermite_kernel(dt, P, V, np.array([0.05, 0.2]))
+        for with_k in (False, True):
+            for with_w in (False, True):
+                model_kernel(np.ones(6), 0.02, np.zeros(3), spin, g, np.array([-0.1, 0.0]),
+                             0.1, with_k, with_w, 1e-5, 1e-6, 1e-5)
