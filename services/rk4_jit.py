@@ -196,7 +196,7 @@ def warm_up() -> None:
     """
     B = 8
     P0, V0, W = np.zeros((B, 3)), np.ones((B, 3)), np.zeros((B, 3))
-    k, g, pt, nrm = np.zeros(B), np.array([0.0, 0.0, -9.81]), np.zeros(3), np.array([1.0, 0, 0])
+    k, g, pt, nrm = np.zeros(B), np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0])
     for spin in (False, True):
         dt, P, V, _ = rk4_kernel(P0, V0, k, g, 0.25, 0.1, W, spin, pt, nrm, STOP_BELOW)
         hermite_kernel(dt, P, V, np.array([0.05, 0.2]))

@@ -57,7 +57,7 @@ def test_batch_rk4_is_the_textbook_rk4(spin: bool, tau_end: float) -> None:
 
 @pytest.mark.parametrize("forward", [True, False])
 def test_the_grid_ends_at_the_first_node_past_the_plane(forward: bool) -> None:
-    """rk4_to_plane: the nodes of the whole grid, up to the first one across the plane."""
+    """rk4_to_plane: the whole grid's nodes (the same bits), up to the first across the plane."""
     P0 = np.array([[6.0, 0.1, 1.7], [6.0, 0.1, 1.7]])
     V0 = np.array([[-8.0, 0.2, 3.3], [-8.0, 0.2, 3.4]])
     k = np.array([[0.05], [0.05]])

@@ -46,25 +46,6 @@ def test_rk4_single_is_the_batch_rk4_of_one_trajectory() -> None:
     assert rk4_single(x, 0.1, G, 0.0, 0.1, w) == list(x)  # tau = 0: the start exactly
 
 
-def test_rk4_nodes_stop_ends_the_grid_at_the_node_asked_with_the_same_nodes() -> None:
-    """A stopped integration is the whole grid's first nodes, up to the one that stopped it."""
-    x = np.array([0.0, 0.0, 1.0, 6.0, 0.0, 4.0])
-    P0 = np.repeat(x[None, :3], 3, axis=0)
-    V0 = x[3:] + np.array([[0.0, 0.0, 0.0], [1e-5, 0.0, 0.0], [0.0, 1e-5, 0.0]])
-    k = np.full((3, 1), 0.1)
-    dt, P, V = rk4_nodes(P0, V0, k, G, 2.0, 0.1)
-    seen: list[float] = []
-
-    def below_floor(Pj: np.ndarray) -> bool:  # the nominal row falls below z = 0.5
-        seen.append(float(Pj[0, 2]))
-        return seen[-1] < 0.5
-
-    dt_s, P_s, V_s = rk4_nodes(P0, V0, k, G, 2.0, 0.1, stop=below_floor)
-    j = int(np.argmax(P[:, 0, 2] < 0.5))
-    assert dt_s == dt and P_s.shape[0] == j + 1 and len(seen) == j
-    assert np.array_equal(P_s, P[: j + 1]) and np.array_equal(V_s, V[: j + 1])
-
-
 def test_a_flight_the_reference_cannot_integrate_is_a_clear_error() -> None:
     """Strong drag integrated backwards blows up: a ValueError that says so, no shape error."""
     import pytest
