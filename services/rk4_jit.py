@@ -46,6 +46,14 @@ def _accel(v: F, nk: F, g: F, W: F, spin: bool, out: F) -> None:
 
 
 @njit(cache=True)
+def _stage(a: F, c: float, v: F, out: F) -> None:
+    """A stage's velocity: out = a c + v."""
+    for b in range(v.shape[0]):
+        for i in range(3):
+            out[b, i] = a[b, i] * c + v[b, i]
+
+
+@njit(cache=True)
 def _plane(P: F, j: int, point: F, normal: F) -> float:
     return ((P[j, 0, 0] - point[0]) * normal[0] + (P[j, 0, 1] - point[1]) * normal[1]
             + (P[j, 0, 2] - point[2]) * normal[2])
@@ -90,17 +98,11 @@ def rk4_kernel(P0: F, V0: F, k: F, g: F, tau_end: float, h: float, W: F, spin: b
         p = P[j - 1]
         v = V[j - 1]
         _accel(v, nk, g, W, spin, a1)
-        for b in range(B):
-            for i in range(3):
-                vs[b, i] = a1[b, i] * half + v[b, i]
+        _stage(a1, half, v, vs)
         _accel(vs, nk, g, W, spin, a2)
-        for b in range(B):
-            for i in range(3):
-                vs[b, i] = a2[b, i] * half + v[b, i]
+        _stage(a2, half, v, vs)
         _accel(vs, nk, g, W, spin, a3)
-        for b in range(B):
-            for i in range(3):
-                vs[b, i] = a3[b, i] * dt + v[b, i]
+        _stage(a3, dt, v, vs)
         _accel(vs, nk, g, W, spin, a4)
         for b in range(B):
             for i in range(3):
