@@ -32,6 +32,7 @@ def _up(ns: argparse.Namespace) -> int:
         available,
         free_udp_port,
         router_config,
+        secure_folder,
         service_config,
         start_router,
         start_services,
@@ -52,6 +53,8 @@ def _up(ns: argparse.Namespace) -> int:
 
         ns.secure = local_credentials(Path(ns.run_dir))  # made once, kept for later runs
         print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
+    if ns.secure is not None:
+        secure_folder(ns.secure, ns.role)  # missing, or another version's rules: fail here
     ov = overrides_from(ns, ns.profile)  # a bad field fails here, named, not in a log
     check_conditions(ns.conditions)
     run_dir = Path(ns.run_dir) / time.strftime("%Y%m%d-%H%M%S")

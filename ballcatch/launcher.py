@@ -142,6 +142,9 @@ def secure_folder(secure_dir: Path, role: str) -> Path:
     if not (folder / "router.json5").is_file():
         raise ConfigError(f"--secure {secure_dir}: no {role}/router.json5 (generate it with "
                           "python -m ballcatch.security --out DIR)")
+    from ballcatch.security import check_folder
+
+    check_folder(folder, role)  # rules of an older version would deny newer streams
     return folder
 
 

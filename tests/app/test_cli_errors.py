@@ -108,3 +108,18 @@ def test_throw_reaches_an_insecure_router_despite_stale_local_credentials(
         rc, line = _run(["throw", "--seed", "3", "--timeout", "1", "--connect",
                          f"tcp/127.0.0.1:{port}"], capsys)
     assert rc == 2 and "cannot reach" not in line and "--timeout 1 s" in line, line
+
+
+def test_credentials_of_an_older_version_fail_before_anything_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`up --secure` with rules made before a stream gained a reader: one line, no run folder."""
+    from ballcatch.security import generate
+    from tests.deploy.lab import drop_key
+
+    folder = generate(tmp_path / "sec", ["all"])["all"]
+    drop_key(folder / "router.json5", "user-sim", "bc/*/controller/status")
+    runs = tmp_path / "runs"
+    rc, line = _run(["up", "--secure", str(tmp_path / "sec"), "--run-dir", str(runs),
+                     "--port", str(free_port())], capsys)
+    assert rc == 2 and "lacks bc/*/controller/status" in line, line
+    assert "Generate the credentials again" in line and not runs.exists()

@@ -187,3 +187,12 @@ class Lab:
 
 def _safe(label: str) -> str:
     return label.replace("/", "_")
+
+
+def drop_key(router_json: Path, subject: str, key: str) -> None:
+    """An older version's rules in a generated router.json5: ``key`` gone from ``subject``'s."""
+    conf = json.loads(router_json.read_text())
+    for rule in conf["access_control"]["rules"]:
+        if rule["id"].startswith(subject + ":") and key in rule["key_exprs"]:
+            rule["key_exprs"].remove(key)
+    router_json.write_text(json.dumps(conf))

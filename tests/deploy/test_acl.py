@@ -15,6 +15,7 @@ import zenoh
 from ballcatch.security import generate
 from services.netutil import free_port
 from services.zenoh_config import ZenohArgs, build_config
+from tests.deploy.lab import drop_key
 
 
 def _open_router(folder: Path, listen: str) -> zenoh.Session:
@@ -95,3 +96,42 @@ def test_local_credentials_are_made_once_and_private(tmp_path: Path):
                                           config=folder / "all" / "operator.json5"))).close()
     finally:
         router.close()
+
+
+
+def test_every_generated_folder_has_this_codes_rules(tmp_path: Path):
+    """stale_rules is empty for every role's fresh folder (the check accepts what we make)."""
+    from ballcatch.security import stale_rules
+
+    for role, folder in generate(tmp_path / "sec").items():
+        assert stale_rules(json.loads((folder / "router.json5").read_text()), role) == [], role
+
+
+def test_rules_of_an_older_version_are_refused_with_the_rules_named(tmp_path: Path):
+    """A lab folder whose sim may not read controller/status (made before #16): refused.
+
+    That folder once started a system that waited on data its router dropped (every throw
+    a lockstep fault); `ballcatch up --secure` now fails at start, naming the rules.
+    """
+    from ballcatch.launcher import secure_folder
+    from schemas.errors import ConfigError
+
+    folder = generate(tmp_path / "sec", ["control-pc"])["control-pc"]
+    drop_key(folder / "router.json5", "user-sim", "bc/*/controller/status")
+    with pytest.raises(ConfigError) as err:
+        secure_folder(tmp_path / "sec", "control-pc")
+    msg = str(err.value)
+    assert "user-sim:ingress:declare_subscriber: lacks bc/*/controller/status" in msg
+    assert "python -m ballcatch.security --out DIR" in msg
+
+
+def test_stale_local_credentials_are_made_again(tmp_path: Path):
+    """The one-machine folder is this machine's own: made again, with this code's rules."""
+    from ballcatch.security import local_credentials, stale_rules
+
+    folder = local_credentials(tmp_path / "runs")
+    router = folder / "all" / "router.json5"
+    drop_key(router, "user-sim", "bc/*/controller/status")
+    assert stale_rules(json.loads(router.read_text()), "all")
+    assert local_credentials(tmp_path / "runs") == folder
+    assert stale_rules(json.loads(router.read_text()), "all") == []
