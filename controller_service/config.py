@@ -63,6 +63,9 @@ class ControllerConfig(FrozenModel):
     # --- Phases and hand
     hand_close_time: float = Field(default=0.30, ge=0.0, le=2.0)  # [s] fingers' closing time
     hold_after_catch: float = Field(default=0.05, ge=0.0, le=1.0)  # [s] catch_time -> HOLD
+    # [s] a valid free-flight estimate that puts the catch this much later than the plan
+    # postpones the closing and HOLD (not yet stable: no re-plan); 0 turns it off
+    catch_slip_s: float = Field(default=0.03, ge=0.0, le=1.0)
     hold_duration: float = Field(default=1.0, ge=0.0, le=30.0)  # [s] HOLD -> RETURN
     return_min_duration: float = Field(default=1.5, gt=0.0, le=60.0)  # [s] RETURN at least
     home_tolerance: float = Field(default=0.02, gt=0.0, le=1.0)  # [m or rad] "at home"

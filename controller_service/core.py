@@ -256,6 +256,27 @@ class ControllerCore:
             return False
         return bool(e.stable_paper if self.cfg.stability_test == "paper" else e.stable_cov)
 
+    def _catch_time(self) -> float | None:
+        """The catch time in effect: the plan's, or the newest valid estimate's when later.
+
+        The plan follows only estimates that pass the stability test. When the newest valid
+        estimate on free flight is not yet stable and puts the catch more than
+        ``catch_slip_s`` later than the plan (the plan was made on a fit of a release
+        declared early, say, and the flight now seen says the ball comes later), the hand's
+        closing and HOLD wait for that time: the hand stays at the planned target, open,
+        until the estimate is stable again and the catch is re-planned, or the time comes.
+        """
+        return None if self._catch is None else self._slipped(self._catch)
+
+    def _slipped(self, c: _Catch) -> float:
+        """:meth:`_catch_time` of the catch ``c``."""
+        e = self._est
+        slip = self.cfg.catch_slip_s
+        if (slip > 0.0 and e is not None and e.free_flight and e.catch_time is not None
+                and float(e.catch_time) > c.time + slip):
+            return float(e.catch_time)
+        return c.time
+
     def _retracted(self) -> bool:
         """CATCH's free flight not confirmed, and the hand still open.
 
@@ -276,7 +297,8 @@ class ControllerCore:
         in_phase = t - self._t_phase
         at_rest = bool(np.all(self.qd_ref == 0.0))
         last_seen = max(self._s_stamp, self._t_throw)
-        catch_passed = self._catch is not None and t >= self._catch.time + cfg.hold_after_catch
+        t_c = self._catch_time()
+        catch_passed = t_c is not None and t >= t_c + cfg.hold_after_catch
         ret_done = (
             self._return is not None
             and t >= self._return.t_f
@@ -477,7 +499,7 @@ class ControllerCore:
             else:
                 plan_p, plan_v, _ = cat.quintic.evaluate(t)
                 p_dot = ibvs.partitioned_translation(plan_v, plan_p, c_w, r_wc, cfg)
-                target, t_c = cat.target, cat.time
+                target, t_c = cat.target, self._slipped(cat)
                 if t >= t_c - cfg.hand_close_time and self._confirm_left == 0:
                     self._hand_close = True  # (not before CATCH's free flight is confirmed)
             if s is None or ball is None or ball.z < cfg.min_depth:

@@ -64,12 +64,13 @@ def run_throw(
     est_error: float = 0.05,
     pitcher: Callable[[float], bool | None] | None = None,
     free_flight: bool | Callable[[float], bool] = True,
+    estimate: Callable[[float, FakeEstimate], FakeEstimate] | None = None,
 ) -> tuple[Log, ControllerCore]:
     """Run the core from t = 0 to ``t_end``; the throw happens at ``ball.t0``.
 
     ``pitcher``: the pitcher state reported at t (default: thrown from ``ball.t0`` on);
     ``free_flight``: the estimates' flag (False: fits of the ball still in the glove), or
-    the flag of the estimate at t.
+    the flag of the estimate at t; ``estimate``: (t, the default estimate) -> the one sent.
     """
     core = ControllerCore(cfg, kin)
     q, qd = np.array(kin.home_q, dtype=np.float64), np.zeros(7)
@@ -101,6 +102,8 @@ def run_throw(
             )
             free = free_flight(t) if callable(free_flight) else free_flight
             est = replace(est, free_flight=free)
+            if estimate is not None:
+                est = estimate(t, est)
         joint_stamp = t if drop_joints_after is None or t < drop_joints_after else drop_joints_after
         inp = ControllerInput(
             t=t,

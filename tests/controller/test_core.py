@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from controller_service.config import ControllerConfig, best_config, paper_confi
 from controller_service.core import ControllerCore, ControllerInput
 from controller_service.phases import Phase
 from services.robot.kinematics import RobotKinematics
-from tests.controller.fakes import Ball, FakeKinematics
+from tests.controller.fakes import Ball, FakeEstimate, FakeKinematics
 from tests.controller.loop import Log, run_throw
 
 FULL = [Phase.IDLE, Phase.INTERCEPT, Phase.CATCH, Phase.HOLD, Phase.RETURN, Phase.IDLE]
@@ -164,3 +166,34 @@ def test_after_stale_joints_the_return_starts_from_the_measured_pose() -> None:
     out = core.step(ControllerInput(t=t, q=moved, qd=np.zeros(7), joint_stamp=t))
     assert core.phase is Phase.RETURN
     assert float(np.max(np.abs(out.q_ref - moved))) < 1e-3
+
+
+def test_a_later_catch_time_postpones_the_closing_until_it_is_stable() -> None:
+    """A plan made on a fit 0.25 s early: the hand waits while the new flight is unstable.
+
+    Light campaign seeds 2011 and 2195: the release was declared mid-wind-up, CATCH was
+    planned on that fit, and the next estimates (valid, free flight, the true catch time)
+    failed the stability test while the fit moved: the plan's catch time came, the hand
+    closed and HOLD began 0.25 s before the ball. Now the newest valid estimate's later
+    catch time is the one in effect; without it (catch_slip_s = 0) the early close comes back.
+    """
+    ball = _throw()
+    t0 = ball.t0
+    t_true = ball.crossing(1.0)[1]
+    early = Ball(p0=ball.p0, v0=ball.v0, t0=t0 - 0.25)
+
+    def estimates(t: float, est: FakeEstimate) -> FakeEstimate:
+        if t - t0 < 0.42:  # the fit of a release declared early: stable, 0.25 s early
+            return FakeEstimate.of(early, 1.0, True)
+        return replace(est, stable_paper=t > t_true - 0.06, stable_cov=t > t_true - 0.06)
+
+    closes = {}
+    for slip in (0.03, 0.0):
+        cfg = best_config().model_copy(update={"hand_close_time": 0.1, "catch_slip_s": slip})
+        log, _ = run_throw(cfg, FakeKinematics(), ball, 3.0, stable_after=0.3,
+                           estimate=estimates)
+        closes[slip] = log.t[log.hand.index(True)]
+        if slip > 0.0:
+            assert log.t[log.first(Phase.HOLD)] >= t_true
+    assert closes[0.03] == pytest.approx(t_true - 0.1, abs=0.02)
+    assert closes[0.0] < t_true - 0.3  # the plan's early time
