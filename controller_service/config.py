@@ -166,10 +166,18 @@ def best_config() -> ControllerConfig:
       standard deviation under 2 cm) instead of the paper's (two successive catch points
       within 5.5 cm): early estimates can be consistent yet biased, and a late re-plan of
       0.2 m in 0.35 s exceeds the arm's accelerations (seeds 0-19: 16/20 caught with the
-      paper's test, 17/20 with this one; seeds 100-119: 17/20).
+      paper's test, 17/20 with this one; seeds 100-119: 17/20);
+    - K_p = 15 I3 in (14) instead of 50 I3: (14) closes a position loop on the measured
+      camera pose through the acceleration-limited joints and the robot's own servo; once
+      the command saturates (a late CATCH far from its target), 50 1/s made the camera
+      overshoot the target (light seed 2006 of seed 2000: 17 cm) or oscillate about it
+      (blur seed 2053: +-7 cm). Judged on seeds the choice was not made on (seed 4000): light
+      200/200 against 199/200, blur 200/200 against 199/200; the standard campaign 200/200
+      both, median miss 3.16 cm both (docs/benchmarks.md).
     """
     return ControllerConfig(
         profile="best",
+        k_p=(15.0, 15.0, 15.0),
         radial_compensation=False,
         k_sp=(1.0, 1.0),
         approach_along_ray_only=False,
