@@ -38,15 +38,6 @@ def vacuum_positions(x: FloatArray, g: FloatArray, tau: FloatArray) -> FloatArra
     return np.asarray(x[:3] + tau[:, None] * x[3:] + (0.5 * tau * tau)[:, None] * g, np.float64)
 
 
-def _skew(W: FloatArray) -> FloatArray:
-    """S(w) (B, 3, 3) with S(w) v = w x v, for a batch of spin vectors W (B, 3)."""
-    S = np.zeros((W.shape[0], 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -W[:, 2], W[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = W[:, 2], -W[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -W[:, 1], W[:, 0]
-    return S
-
-
 @functools.cache
 def _jit() -> Any:
     """The compiled loops (:mod:`services.rk4_jit`), imported on first use.
@@ -68,7 +59,8 @@ def _batch_args(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
     B = P0.shape[0]
     f64 = np.float64
-    ks = np.ascontiguousarray(np.broadcast_to(np.asarray(k, f64).reshape(-1), (B,)), f64)
+    ks = np.array(np.broadcast_to(np.asarray(k, f64).reshape(-1), (B,)), f64)  # writable: one
+    # type for Numba (a read-only view would be a second signature, loaded at first use)
     Wb = np.zeros((B, 3)) if W is None else np.ascontiguousarray(W, f64)
     return np.ascontiguousarray(P0, f64), np.ascontiguousarray(V0, f64), ks, Wb, W is not None
 
@@ -92,11 +84,8 @@ def rk4_nodes(
     (a1 + a2 + a3), the classical RK4 for p'' = a(p') (the same as integrating p' = v with the
     stage velocities).
     """
-    J = _jit()
-    P0c, V0c, ks, Wb, spin = _batch_args(P0, V0, k, W)
-    dt, P, V, _ = J.rk4_kernel(P0c, V0c, ks, np.asarray(g, np.float64), float(tau_end),
-                               float(h), Wb, spin, _NO_PLANE, _NO_PLANE, J.NO_STOP)
-    return float(dt), P, V
+    dt, P, V, _ = _rk4(P0, V0, k, g, tau_end, h, W, _NO_PLANE, _NO_PLANE, _jit().NO_STOP)
+    return dt, P, V
 
 
 def rk4_to_plane(
@@ -119,11 +108,19 @@ def rk4_to_plane(
         (dt, P, V, f): as :func:`rk4_nodes`, and f (nodes,) the signed distance of row 0.
     """
     J = _jit()
+    return _rk4(P0, V0, k, g, tau_end, h, W, point, normal,
+                J.STOP_BELOW if tau_end >= 0.0 else J.STOP_ABOVE)
+
+
+def _rk4(P0: FloatArray, V0: FloatArray, k: FloatArray, g: FloatArray, tau_end: float, h: float,
+         W: FloatArray | None, point: FloatArray, normal: FloatArray,
+         mode: int) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+    """One call of :func:`services.rk4_jit.rk4_kernel` (``mode``: its stop mode)."""
     P0c, V0c, ks, Wb, spin = _batch_args(P0, V0, k, W)
-    mode = J.STOP_BELOW if tau_end >= 0.0 else J.STOP_ABOVE
-    dt, P, V, f = J.rk4_kernel(P0c, V0c, ks, np.asarray(g, np.float64), float(tau_end),
-                               float(h), Wb, spin, np.asarray(point, np.float64),
-                               np.asarray(normal, np.float64), mode)
+    f64 = np.float64
+    dt, P, V, f = _jit().rk4_kernel(P0c, V0c, ks, np.asarray(g, f64), float(tau_end), float(h),
+                                    Wb, spin, np.asarray(point, f64), np.asarray(normal, f64),
+                                    mode)
     return float(dt), P, V, f
 
 
@@ -277,11 +274,10 @@ def model_positions(
     Returns:
         P (n, 3) and J (n, 3, 6 + with_k + 3 with_w) = d p_i / d [p0, v0 (, k) (, w)].
     """
-    spin = w is not None or with_w
-    wv = np.zeros(3) if w is None else np.ascontiguousarray(w, np.float64)
-    P, J = _jit().model_kernel(
-        np.ascontiguousarray(x[:6], np.float64), float(k), wv, spin, np.asarray(g, np.float64),
-        np.ascontiguousarray(tau, np.float64), float(h), with_k, with_w, EPS_V, EPS_K, EPS_W)
+    P0c, V0c, ks, Wb, spin = _batch_args(*perturbed_batch(x, k, w, with_k, with_w))
+    P, J = _jit().model_kernel(P0c, V0c, ks, Wb, spin, np.asarray(g, np.float64),
+                               np.ascontiguousarray(tau, np.float64), float(h),
+                               inverse_steps(with_k, with_w))
     return P, J
 
 

@@ -149,44 +149,32 @@ def hermite_kernel(dt: float, P: F, V: F, tau: F) -> F:
 
 
 @njit(cache=True)
-def model_kernel(x: F, k: float, w: F, spin: bool, g: F, tau: F, h: float, with_k: bool,
-                 with_w: bool, eps_v: float, eps_k: float, eps_w: float) -> tuple[F, F]:
-    """Positions (n, 3) at ``tau`` of the flight with state x = [p0; v0] at 0, and d p / d theta.
+def model_kernel(P0: F, V0: F, k: F, W: F, spin: bool, g: F, tau: F, h: float,
+                 inv_steps: F) -> tuple[F, F]:
+    """Positions (n, 3) at ``tau`` of the batch's row 0, and d p / d theta from the others.
 
-    theta = [p0, v0 (, k) (, w)]; the batch of :func:`services.ballistics.perturbed_batch`
-    (the nominal; v0 + eps_v e_j; k + eps_k; w + eps_w e_j) integrated by
-    :func:`rk4_kernel` to the farthest |tau|, interpolated by :func:`hermite_kernel`; the
-    columns are the rows' forward differences (d p / d p0 = I: the ODE does not depend on p).
-    ``spin``: the Magnus term is in the model (w, zeros when only considered).
+    The batch is :func:`services.ballistics.perturbed_batch`'s (row 0 the nominal flight,
+    then the perturbations of v0 (, k) (, w), whose steps' inverses are ``inv_steps``),
+    integrated by :func:`rk4_kernel` to the farthest |tau| and interpolated by
+    :func:`hermite_kernel`; theta = [p0, v0 (, k) (, w)], the columns after p0 the rows'
+    forward differences (d p / d p0 = I: the ODE does not depend on p).
     """
-    B = 4 + int(with_k) + 3 * int(with_w)
-    P0 = np.empty((B, 3))
-    V0 = np.empty((B, 3))
-    W = np.zeros((B, 3))
-    ks = np.empty(B)
-    for b in range(B):
-        for i in range(3):
-            P0[b, i] = x[i]
-            V0[b, i] = x[3 + i] + (eps_v if b == 1 + i else 0.0)
-            W[b, i] = w[i] + (eps_w if with_w and b == B - 3 + i else 0.0)
-        ks[b] = k + (eps_k if with_k and b == 4 else 0.0)
     n = tau.shape[0]
     tau_end = 0.0
     for q in range(n):
         if abs(tau[q]) > abs(tau_end):
             tau_end = tau[q]
-    dt, PP, VV, _ = rk4_kernel(P0, V0, ks, g, tau_end, h, W, spin, g, g, 0)
+    dt, PP, VV, _ = rk4_kernel(P0, V0, k, g, tau_end, h, W, spin, g, g, NO_STOP)
     Pq = hermite_kernel(dt, PP, VV, tau)
-    npar = 6 + int(with_k) + 3 * int(with_w)
+    nd = inv_steps.shape[0]
     P = np.empty((n, 3))
-    J = np.zeros((n, 3, npar))
+    J = np.zeros((n, 3, 3 + nd))
     for q in range(n):
         for i in range(3):
             P[q, i] = Pq[q, 0, i]
             J[q, i, i] = 1.0
-            for c in range(B - 1):
-                e = eps_v if c < 3 else (eps_k if with_k and c == 3 else eps_w)
-                J[q, i, 3 + c] = (Pq[q, 1 + c, i] - Pq[q, 0, i]) * (1.0 / e)
+            for c in range(nd):
+                J[q, i, 3 + c] = (Pq[q, 1 + c, i] - Pq[q, 0, i]) * inv_steps[c]
     return P, J
 
 
@@ -199,10 +187,9 @@ def warm_up() -> None:
     B = 8
     P0, V0, W = np.zeros((B, 3)), np.ones((B, 3)), np.zeros((B, 3))
     k, g, pt, nrm = np.zeros(B), np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0])
+    inv = np.ones(B - 1)
+    inv.flags.writeable = False  # as ballistics.inverse_steps' (another type for Numba)
     for spin in (False, True):
         dt, P, V, _ = rk4_kernel(P0, V0, k, g, 0.25, 0.1, W, spin, pt, nrm, STOP_BELOW)
         hermite_kernel(dt, P, V, np.array([0.05, 0.2]))
-        for with_k in (False, True):
-            for with_w in (False, True):
-                model_kernel(np.ones(6), 0.02, np.zeros(3), spin, g, np.array([-0.1, 0.0]),
-                             0.1, with_k, with_w, 1e-5, 1e-6, 1e-5)
+        model_kernel(P0, V0, k, W, spin, g, np.array([-0.1, 0.0]), 0.1, inv)
