@@ -125,7 +125,7 @@ class ControllerInput:
     joint_stamp: float | None = None  # [s] sample time of q, qd
     ball: MeasuredPoint | None = None
     pitcher_thrown: bool | None = None  # False: held, True: thrown, None: unknown
-    estimate: BallEstimate | None = None  # the latest valid estimate
+    estimate: BallEstimate | None = None  # the estimator's latest fit, valid or not
     prior: BallEstimate | None = None  # the estimator's prior (Appendix B) of this throw
 
 
@@ -228,7 +228,13 @@ class ControllerCore:
 
     # ----------------------------------------------------------- bookkeeping
     def _observe(self, inp: ControllerInput) -> None:
-        """Remember the latest found measurement, valid estimate and pitcher state."""
+        """Remember the latest found measurement, valid estimate and pitcher state.
+
+        ``inp.estimate`` is the estimator's newest fit, valid or not. The last valid one is
+        kept through invalid ones (a free-flight fit that fails once is still the best
+        guess), except in INTERCEPT for a fit not on free flight: an invalid fit after it
+        drops it, and the hand steers by the prior until the next valid fit.
+        """
         b = inp.ball
         if b is not None and b.found and b.stamp >= self._s_stamp:
             self._s = np.array([b.X, b.Y])
@@ -239,6 +245,14 @@ class ControllerCore:
                 self._confirm_left -= 1
                 self._unconfirmed = self._unconfirmed or not e.free_flight
             self._est = e
+        elif (e is not None and self.phase is Phase.INTERCEPT and self._est is not None
+              and not self._est.free_flight):
+            # the estimator no longer stands by a fit it had not found to be free flight
+            # (a release declared in the wind-up: a fit of the ball in the glove): steer by
+            # the prior again, not towards that fit's catch point (followed for 40 ms, such a
+            # fit pulled the hand 30 cm low before the real release, seed 5200 of
+            # tests/vision/test_early_release.py, missed by 14 cm)
+            self._est = None
         if inp.prior is not None:
             self._prior = inp.prior
         if inp.pitcher_thrown is False and self.phase is Phase.IDLE:

@@ -115,11 +115,13 @@ class ControllerHandler(ServiceHandler):
             self._on_pitcher(msg)
         elif isinstance(msg, TrajectoryEstimate) and msg.release_withdrawn:
             self._withdraw(msg.release_time)
-        elif isinstance(msg, TrajectoryEstimate) and msg.valid:
-            self._estimate = EstimateView(msg)
-            self.n_estimates += 1
         elif isinstance(msg, TrajectoryEstimate) and msg.method == "prior":
             self._prior = EstimateView(msg)
+        elif isinstance(msg, TrajectoryEstimate):
+            # the newest fit, valid or not: the core keeps its last valid one, and an
+            # invalid fit after one of the glove tells it to stop steering by that one
+            self._estimate = EstimateView(msg)
+            self.n_estimates += int(msg.valid)
 
     def _on_pitcher(self, msg: PitcherHandState) -> None:
         """Thrown, held, or held again after thrown (the vision withdrew the release)."""

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
-from scipy.stats import f as f_dist
+from scipy.special import fdtri  # the F quantile (scipy.stats.f.isf's, without its 0.8 s import)
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.ray_fit import gate, linear_start, robust_sigma
@@ -465,7 +465,7 @@ class BestFitter:
         if not sp.ok or sp.dof <= 0 or not sp.rss > 0.0:
             return fit
         f_stat = ((fit.rss - sp.rss) / 3.0) / (sp.rss / sp.dof)
-        f_crit = float(f_dist.isf(cfg.spin_alpha, 3, sp.dof))
+        f_crit = float(fdtri(3, sp.dof, 1.0 - cfg.spin_alpha))  # = f(3, dof).isf(alpha)
         if f_stat > f_crit:
             self._spin_on = True
             return sp

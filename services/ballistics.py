@@ -23,7 +23,6 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.integrate import solve_ivp
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -410,6 +409,7 @@ def propagate(
     if t == 0.0:
         return y0[:3].copy(), y0[3:].copy()
     g_arr = np.asarray(g, np.float64)
+    from scipy.integrate import solve_ivp  # on first use: 0.7 s to import
     sol = solve_ivp(_rhs, (0.0, t), y0, method="DOP853", rtol=1e-12, atol=1e-12,
                     args=(k, g_arr, None))
     y = sol.y[:, -1]
@@ -446,6 +446,7 @@ def _reference_solve(y0: FloatArray, k: float, g: FloatArray, t_eval: FloatArray
             up under strong drag integrated backwards).
     """
     t_end = float(t_eval[-1]) if t_eval[-1] != 0.0 else 1e-9
+    from scipy.integrate import solve_ivp  # on first use: 0.7 s to import
     sol = solve_ivp(_rhs, (0.0, t_end), y0, method="DOP853", rtol=1e-12, atol=1e-12,
                     args=(k, np.asarray(g, np.float64), w), t_eval=t_eval)
     y = np.asarray(sol.y, np.float64)
@@ -483,6 +484,7 @@ def goal_plane_crossing(
     event.terminal = True  # type: ignore[attr-defined]
     event.direction = -1.0  # type: ignore[attr-defined]
     y0 = np.concatenate((np.asarray(p0, np.float64), np.asarray(v0, np.float64)))
+    from scipy.integrate import solve_ivp  # on first use: 0.7 s to import
     sol = solve_ivp(
         _rhs,
         (0.0, t_max),

@@ -18,7 +18,8 @@ stay at the last acknowledged values (everything up to them was sent before the
 acknowledgement, on the same priority, so every subscriber has it); what it publishes
 after being dropped is never announced, so nobody waits on it. At the start of the next
 episode (:meth:`LockstepMaster.begin_episode`) every lost participant whose liveliness
-token is back rejoins.
+token is back rejoins; one still absent is a fault of that episode too (named in its
+throw result), so that a throw flown without a service never reads as an ordinary miss.
 
 A participant that (re)starts joins at the start of an episode (its first tick: round 0 at
 simulated time 0, where every episode starts), never in the middle of one. Its first
@@ -272,6 +273,11 @@ class LockstepMaster:
                     log_event(self.node.log, logging.INFO, "lockstep participant rejoined",
                               participant=name, episode=episode)
             if self.lost:
+                # a throw without, say, the estimator is flown on the prior alone: its
+                # result must say so, not read as an ordinary miss
+                for name in sorted(self.lost):
+                    self.faults.append(f"lockstep participant {name!r} absent from the "
+                                       f"start: {self.lost[name]}")
                 log_event(self.node.log, logging.WARNING, "episode starts without",
                           participants=sorted(self.lost), episode=episode)
         for inbox in self._acks.values():

@@ -13,6 +13,8 @@ import threading
 import time
 from typing import Any
 
+import pytest
+
 from ballcatch.launcher import ClockLagWarning, watch_sim_clock
 from schemas.keys import Keys
 from services.node import ZenohNode
@@ -72,6 +74,7 @@ def test_time_scale_suggestion_is_relative_to_the_one_in_use() -> None:
     assert line is not None and "--time-scale 0.5 " in line and "--time-scale 0.2" in line
 
 
+@pytest.mark.realtime  # the simulator on the wall clock (forced 2.5x slower than its period)
 def test_slow_simulator_is_warned_about(router: str) -> None:
     """The real simulator, its 2 ms step made to take 5 ms: the watcher prints the warning."""
     keys = Keys("lag")

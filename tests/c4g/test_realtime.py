@@ -38,6 +38,9 @@ from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
 from services.zenoh_config import ZenohArgs, build_config
 
+# realtime: the C4G's 2 ms cycles on the wall clock, the late-cycle bound (loosened to 150 ms)
+pytestmark = pytest.mark.realtime
+
 ROBOT = "c4grt"
 HOME = RobotKinematics().home_q
 LATE_MS = 150.0  # [ms] the bridge's late-cycle bound in this test

@@ -39,6 +39,9 @@ from services.netutil import free_port
 from tests.c4g import peer
 from tests.procs import ctrl_c_default
 
+# realtime: the peer's 2 ms cycles on the wall clock, the late-cycle bound (loosened to 300 ms)
+pytestmark = pytest.mark.realtime
+
 DT = 0.002
 STEP_MAX = peer.QD_MAX * DT + 1e-6  # [m, rad] per cycle, plus the float32 rounding
 FIGURES: dict[str, list[float]] = {}  # scenario -> largest step / limit per joint

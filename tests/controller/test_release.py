@@ -6,7 +6,7 @@ import numpy as np
 
 from controller_service.config import best_config
 from controller_service.phases import Phase
-from tests.controller.fakes import Ball, FakeKinematics
+from tests.controller.fakes import Ball, FakeEstimate, FakeKinematics
 from tests.controller.loop import run_throw
 
 T0 = 0.5  # [s] the real release
@@ -118,3 +118,54 @@ def test_a_late_catch_closes_only_after_its_free_flight_is_confirmed() -> None:
                        free_flight=lambda t: t_on <= t < t_on + cfg.dt)  # one step
     assert Phase.CATCH in log.phases()
     assert not any(log.hand)
+
+
+def _intercept_targets(fits: list[tuple[float, object]], t_end: float) -> list[np.ndarray]:
+    """The INTERCEPT camera target at each step, the core fed ``fits`` (from time t on)."""
+    from dataclasses import replace
+
+    from controller_service.core import ControllerCore, ControllerInput, MeasuredPoint
+
+    kin = FakeKinematics()
+    core = ControllerCore(best_config(), kin)
+    prior = replace(FakeEstimate.of(_throw(), 1.0, stable=False), valid=False)
+    dt, targets = best_config().dt, []
+    for k in range(round(t_end / dt)):
+        t = k * dt
+        fit = next((f for t_f, f in reversed(fits) if t >= t_f), None)
+        out = core.step(ControllerInput(
+            t=t, q=np.asarray(kin.home_q, dtype=float), qd=np.zeros(7), joint_stamp=t,
+            ball=MeasuredPoint(True, 0.0, 0.0, t), pitcher_thrown=True,
+            estimate=fit, prior=prior))  # type: ignore[arg-type]
+        assert out.phase is Phase.INTERCEPT or k == 0
+        targets.append(out.diag.camera_target)
+    return targets
+
+
+def test_a_glove_fit_the_estimator_drops_is_not_followed() -> None:
+    """In INTERCEPT a valid fit not on free flight, then an invalid one: back to the prior.
+
+    (Seed 5200 with the early-firing vision: two such fits of the ball in the glove pulled
+    the hand 30 cm low before the real release; the throw was missed by 14 cm.)
+    """
+    from dataclasses import replace
+
+    ball = _throw()
+    glove = replace(FakeEstimate.of(ball, 1.0, stable=False, offset=np.array([0, 0, -0.6])),
+                    free_flight=False)
+    failed = replace(glove, valid=False)
+    t = _intercept_targets([(0.0, None), (0.02, glove), (0.04, failed)], 0.06)
+    prior_target, glove_target = t[5], t[15]
+    assert glove_target[2] < prior_target[2] - 0.4  # the glove fit is followed while valid
+    assert np.array_equal(t[-1], prior_target)  # dropped with the next, invalid, fit
+
+
+def test_a_free_flight_fit_is_kept_through_an_invalid_one() -> None:
+    """The same with a free-flight fit: one invalid fit after it changes nothing."""
+    from dataclasses import replace
+
+    ball = _throw()
+    flight = FakeEstimate.of(ball, 1.0, stable=False, offset=np.array([0, 0, -0.6]))
+    failed = replace(flight, valid=False)
+    t = _intercept_targets([(0.0, None), (0.02, flight), (0.04, failed)], 0.06)
+    assert np.array_equal(t[-1], t[15])

@@ -49,6 +49,9 @@ import pytest
 
 from tests.procs import ctrl_c_default
 
+# realtime: link cuts of 1 s and 3 s against the simulator's 2 s acknowledgement timeout
+pytestmark = pytest.mark.realtime
+
 ROOT = Path(__file__).resolve().parents[2]
 ROBOT = "smartsix"
 ECHO_KEY = f"bc/{ROBOT}/test/echo"

@@ -22,6 +22,9 @@ from ballcatch.security import generate
 from services.netutil import free_port
 from tests.deploy.lab import open_client, router_conf, wait
 
+# realtime: what a router delivers within 3 s (a stall is asserted: a slower machine delivers less)
+pytestmark = pytest.mark.realtime
+
 N = 4000  # x 16 KiB = 64 MiB: more than the sockets' and zenoh's queues hold
 KEY = "bc/slow/robot/joint_state"
 

@@ -9,6 +9,7 @@ import pytest
 from services.timesync import TimeSyncError, estimate_offset, serve_time
 
 
+@pytest.mark.realtime  # two clocks read over a real round trip (bound: half the round trip)
 def test_injected_offset_is_recovered(make_node):
     """A server whose clock runs 1.234 s ahead is measured within the round trip / 2."""
     server, client = make_node("bridge"), make_node("vision")

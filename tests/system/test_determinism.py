@@ -104,3 +104,49 @@ def test_a_local_ray_instance_gives_the_one_process_results(tmp_path: Path):
         assert [p.name for p in (out / "traces").glob("*.json")] == ["1.json"]
     assert summary["ray"] == "local"
     assert len(lines["one"]) == 2 and lines["one"] == lines["ray"]
+
+
+# another CPU's kernels, emulated on this one: OpenBLAS's SSE3 kernels (Prescott) instead of
+# the AVX2/AVX-512 ones it picks here, and LLVM code for a generic x86-64 (no FMA) for the
+# estimator's Numba loops, compiled into the test's own cache
+OTHER_CPU = {"OPENBLAS_CORETYPE": "Prescott", "NUMBA_CPU_NAME": "generic"}
+MISS_MARGIN_M = 0.005  # [m] two machines' miss distances of one throw differ by less
+CROSS_SEEDS = (1000, 2)  # campaign seed, throws: seeds 1000 and 1001
+
+
+@pytest.mark.slow
+def test_another_cpus_kernels_change_the_last_bits_not_the_outcomes(tmp_path: Path):
+    """Across machines a throw is the same only statistically: last bits differ, outcomes not.
+
+    The same campaign, here and in a process that computes with another CPU's BLAS and LLVM
+    kernels, gives results that are not bit-identical (the floating-point sums run in
+    another order), yet each throw has the same outcome, about the same number of estimates
+    (the same, measured; within 2 asserted), and miss
+    distances within ``MISS_MARGIN_M`` (measured: 0.2 mm at most, seeds 1000-1007). A throw on
+    the edge of the hand's reach could still flip between machines; this is why a test of
+    one throw's outcome needs margin.
+    """
+    import os
+    import subprocess
+    import sys
+
+    from ballcatch.campaign import run_campaign
+
+    seed, n = CROSS_SEEDS
+    run_campaign(n, seed, tmp_path / "here", "best", in_process=True, progress=lambda s: None,
+                 workers=1)
+    env = {**os.environ, **OTHER_CPU, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.run(
+        [sys.executable, "-c", "from ballcatch.cli import main; raise SystemExit(main())",
+         "campaign", "--throws", str(n), "--seed", str(seed), "--in-process", "--workers", "1",
+         "--out", str(tmp_path / "other")],
+        env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    here, other = ([json.loads(line) for line in (tmp_path / d / "results.jsonl").read_text()
+                    .splitlines()] for d in ("here", "other"))
+    assert len(here) == len(other) == n
+    assert here != other, "the other kernels gave the same bits: no other machine emulated"
+    for a, b in zip(here, other, strict=True):
+        assert (a["seed"], a["outcome"], a["fault"]) == (b["seed"], b["outcome"], b["fault"])
+        assert abs(a["estimates"] - b["estimates"]) <= 2, (a, b)
+        assert abs(a["miss_distance_m"] - b["miss_distance_m"]) < MISS_MARGIN_M, (a, b)

@@ -1,12 +1,21 @@
 """Faults in lockstep over real Zenoh: services killed mid-throw, frozen, cut off.
 
-One system (router, simulator, bridge, vision, estimator, controller as processes) serves
-every scenario in turn. A fault throw is released, then a service is killed (SIGKILL) or
-stopped (SIGSTOP, later SIGCONT: a frozen service, or its link cut); the throw must end with
-a judged result naming the fault, no joint limit crossed, and the robot at rest, every
-joint's acceleration within its limit all along (from the simulator's joint sensor, one
-sample per control period). The service is then restarted (or continued) and the next throw
-of a seed that is normally caught must be caught again, with the rest never restarted.
+A system (router, simulator, bridge, vision, estimator, controller as processes) serves the
+scenarios. A fault throw is released, then a service is killed (SIGKILL) or stopped
+(SIGSTOP, later SIGCONT: a frozen service, or its link cut); the throw must end with a judged
+result naming the fault, no joint limit crossed, and the robot at rest, every joint's
+acceleration within its limit all along (from the simulator's joint sensor, one sample per
+control period). The service is then restarted (or continued) and the next throw of a seed
+that is normally caught must be caught again, with the rest never restarted.
+
+Each test is independent: before it, the system it is handed is verified clean (every
+service's process running and not stopped, every liveliness token seen, the last throw
+without a fault); a system that is not (a test that failed half-way and left a service
+killed, say) is stopped and a fresh one started, so no test's outcome depends on which ran
+before it. The simulator's acknowledgement timeout (2 s) is the only wall-clock deadline
+involved, and every fault is on the right side of it by a wide margin (a kill or a 3 s
+freeze: lost whatever the load; a 0.5 s cut: only a pause, however slow the machine, because a
+SIGCONTed service answers its pending round at once); these tests are ``realtime`` for it.
 """
 
 from __future__ import annotations
@@ -40,7 +49,7 @@ ROBOT = "faults"
 SERVICES = ("sim", "bridge", "vision", "estimator", "controller")
 ACK_TIMEOUT_S = 2.0  # [s] the simulator declares a silent participant lost after this
 FREEZE_S = 3.0  # [s] a frozen service (longer than the timeout)
-CUT_S = 1.0  # [s] a link cut shorter than the timeout
+CUT_S = 0.5  # [s] a link cut shorter than the timeout (1.5 s of margin for the late answer)
 FAULT_SEED = 3  # thrown while a service fails
 CATCH_SEED = 4  # caught when everything runs (in process and over Zenoh)
 DT = 0.002  # [s] control period
@@ -77,6 +86,8 @@ class System:
     fault_after: int = 20  # truth samples (every 10 ms) after the release before the fault
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _lives: dict[str, int] = field(default_factory=dict)
+    subs: list[object] = field(default_factory=list)  # the session's subscribers
+    last_fault: str | None = None  # of the last throw (None: none, or no throw yet)
 
     def on_sensor(self, sample: zenoh.Sample) -> None:
         msg = decode(JointState, sample.payload.to_bytes())
@@ -97,6 +108,15 @@ class System:
             self._flight_n += 1
             if self._flight_n >= self.fault_after:
                 self.flight.set()
+
+    def wait_degraded(self, name: str, timeout_s: float = 30.0) -> bool:
+        """Whether a "degraded" health report of the simulator names ``name`` as lost."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(f"lost {name}" in d for d in list(self.degraded)):
+                return True
+            time.sleep(0.05)  # bounded polling of the reports received
+        return False
 
     def argv(self, name: str) -> list[str]:
         return spec(self.endpoint).argv(name, SERVICES)
@@ -144,7 +164,9 @@ class System:
             worker = threading.Thread(target=run, daemon=True)
             worker.start()
         t0 = time.monotonic()
+        self.last_fault = "(the throw did not end)"
         result = request_throw(self.session, self.keys, seed=seed, timeout_s=120.0)
+        self.last_fault = result.fault
         wall = time.monotonic() - t0
         if worker is not None:
             worker.join(timeout=30.0)
@@ -157,9 +179,39 @@ class System:
         return read_events(self.run_dir / f"{name}.log")
 
 
-@pytest.fixture(scope="module")
-def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
-    """Router and the five services in lockstep, plus a client session."""
+def _stopped(pid: int) -> bool:
+    """Whether the process is stopped (SIGSTOP: state T in /proc)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] in ("T", "t")
+
+
+def problems(sys_: System) -> list[str]:
+    """What is not clean about a running fault system (empty: clean)."""
+    out = []
+    for name in SERVICES:
+        proc = sys_.launch.procs[name if sys_._lives.get(name, 0) == 0
+                                 else f"{name}-{sys_._lives[name]}"]
+        if proc.poll() is not None:
+            out.append(f"{name} exited ({proc.returncode})")
+        elif _stopped(proc.pid):
+            out.append(f"{name} is stopped")
+    if sys_.launch.procs["router"].poll() is not None:
+        out.append("the router exited")
+    if not out:
+        try:
+            wait_alive(sys_.session, sys_.keys, list(SERVICES), timeout_s=60.0)
+        except Exception as exc:  # any failure means: not clean
+            out.append(f"not every service alive: {exc}")
+    if sys_.last_fault is not None:
+        out.append(f"the last throw had a fault: {sys_.last_fault}")
+    return out
+
+
+def start(tmp_path_factory: pytest.TempPathFactory) -> System:
+    """Router and the five services in lockstep, plus a client session, all alive."""
     run_dir = tmp_path_factory.mktemp("faults")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     launch = start_system(run_dir, spec(endpoint), SERVICES)
@@ -167,17 +219,47 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
     try:
         session = zenoh.open(build_config(ZenohArgs(mode="client", connect=(endpoint,))))
         sys_ = System(launch, endpoint, session, keys, run_dir)
-        subs = [session.declare_subscriber(keys.sim_joint_sensor, sys_.on_sensor),
-                session.declare_subscriber(keys.truth, sys_.on_truth),
-                session.declare_subscriber(keys.controller_status, sys_.on_status),
-                session.declare_subscriber(keys.health("sim"), sys_.on_health)]
+        sys_.subs = [session.declare_subscriber(keys.sim_joint_sensor, sys_.on_sensor),
+                     session.declare_subscriber(keys.truth, sys_.on_truth),
+                     session.declare_subscriber(keys.controller_status, sys_.on_status),
+                     session.declare_subscriber(keys.health("sim"), sys_.on_health)]
         wait_alive(session, keys, list(SERVICES), timeout_s=120.0)
-        yield sys_
-        for s in subs:
-            s.undeclare()
-        session.close()
-    finally:
+    except BaseException:
         launch.stop()
+        raise
+    return sys_
+
+
+def stop(sys_: System) -> None:
+    """The client session and every process."""
+    try:
+        for s in sys_.subs:
+            s.undeclare()
+        sys_.session.close()
+    finally:
+        sys_.launch.stop()
+
+
+@pytest.fixture(scope="module")
+def systems(tmp_path_factory: pytest.TempPathFactory) -> Iterator[list[System]]:
+    """The module's current system (a list of at most one), stopped at the end."""
+    held: list[System] = []
+    yield held
+    for s in held:
+        stop(s)
+
+
+@pytest.fixture()
+def system(systems: list[System], tmp_path_factory: pytest.TempPathFactory) -> System:
+    """A clean system: the module's, verified, or a fresh one in its place."""
+    if systems:
+        wrong = problems(systems[0])
+        if not wrong:
+            return systems[0]
+        print(f"fault system not clean ({'; '.join(wrong)}): starting a fresh one")
+        stop(systems.pop())
+    systems.append(start(tmp_path_factory))
+    return systems[0]
 
 
 def check_defined_stop(result: ThrowResult, samples: list[JointState]) -> None:
@@ -213,6 +295,7 @@ def lost_logged(system: System, name: str) -> dict[str, object]:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 @pytest.mark.parametrize("name", ["vision", "estimator", "controller", "bridge"])
 def test_service_killed_mid_throw(system: System, name: str) -> None:
     """A service killed mid-throw is lost; the robot stops; restarted, it catches again.
@@ -233,7 +316,9 @@ def test_service_killed_mid_throw(system: System, name: str) -> None:
     print(f"{name} killed: {result.outcome} in {wall:.1f} s, controller phases "
           f"{sorted(system.phases)}, fault: {result.fault}")
     assert result.fault is not None and repr(name) in result.fault
-    assert any(f"lost {name}" in d for d in system.degraded), system.degraded
+    # the simulator reports its health once a second while the participant stays lost (until
+    # the next throw): wait for that report, it may come after the result
+    assert system.wait_degraded(name), system.degraded
     check_defined_stop(result, samples)
     event = lost_logged(system, name)
     assert "no acknowledgement" in str(event["cause"])
@@ -251,13 +336,14 @@ def test_service_killed_mid_throw(system: System, name: str) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_frozen_publisher_then_short_cut(system: System) -> None:
     """A frozen publisher is lost and the robot stops; a short link cut changes nothing.
 
     Vision frozen (SIGSTOP: alive, silent, like a link cut) longer than the simulator's
     timeout is lost (its liveliness token still present) and the controller stops on stale
     measurements; continued (SIGCONT), it rejoins at the next throw, which is caught although the
-    estimator's link is cut (SIGSTOP) for 1 s meanwhile: shorter than the timeout, a cut
+    estimator's link is cut (SIGSTOP) for 0.5 s meanwhile: shorter than the timeout, a cut
     only pauses lockstep.
     """
 
