@@ -384,29 +384,32 @@ def test_servo_watchdog_stops_at_the_acceleration_limits() -> None:
 
     d = SimDriver(SimConfig(), Keys(ROBOT))
     d.core.render_enabled = False
-    d.begin(ThrowGenerator().sample(CATCH_SEED))
-    q = KIN.home_q.copy()
-    qd = 0.5 * KIN.qd_max * np.array([1, -1, 1, -1, 1, -1, 1])
-    for k in range(100):  # a steady motion, fresh references every period
+    try:
+        d.begin(ThrowGenerator().sample(CATCH_SEED))
+        q = KIN.home_q.copy()
+        qd = 0.5 * KIN.qd_max * np.array([1, -1, 1, -1, 1, -1, 1])
+        for k in range(100):  # a steady motion, fresh references every period
+            d.on_message(d.keys.sim_joint_ref, JointCommand(
+                seq=k, source="bridge", stamp=d.core.time, step=k, q_ref=tuple(q + qd * k * DT),
+                qd_ref=tuple(qd)), None)
+            d.advance()
+        speeds = [d.core.joint_state()[1]]
+        for _ in range(200):  # the bridge falls silent
+            d.advance()
+            speeds.append(d.core.joint_state()[1])
+        v = np.array(speeds)
+        qdd = np.abs(np.diff(v, axis=0)) / DT
+        assert d.servo_braking and d.servo_watchdog_stops == 1
+        assert np.all(qdd <= KIN.qdd_max * (1 + 1e-9))
+        braking = qdd[d.servo_watchdog_periods + 1:]
+        moving = np.abs(v[d.servo_watchdog_periods + 2:]) > 0
+        assert np.allclose(braking[moving], np.broadcast_to(KIN.qdd_max, braking.shape)[moving])
+        assert np.all(v[-1] == 0.0) and d.at_rest()
+        assert d.core.limit_violation() is False
         d.on_message(d.keys.sim_joint_ref, JointCommand(
-            seq=k, source="bridge", stamp=d.core.time, step=k, q_ref=tuple(q + qd * k * DT),
-            qd_ref=tuple(qd)), None)
+            seq=1000, source="bridge", stamp=d.core.time, step=1000,
+            q_ref=tuple(d.core.joint_state()[0]), qd_ref=(0.0,) * 7), None)
         d.advance()
-    speeds = [d.core.joint_state()[1]]
-    for _ in range(200):  # the bridge falls silent
-        d.advance()
-        speeds.append(d.core.joint_state()[1])
-    v = np.array(speeds)
-    qdd = np.abs(np.diff(v, axis=0)) / DT
-    assert d.servo_braking and d.servo_watchdog_stops == 1
-    assert np.all(qdd <= KIN.qdd_max * (1 + 1e-9))
-    braking = qdd[d.servo_watchdog_periods + 1:]
-    moving = np.abs(v[d.servo_watchdog_periods + 2:]) > 0
-    assert np.allclose(braking[moving], np.broadcast_to(KIN.qdd_max, braking.shape)[moving])
-    assert np.all(v[-1] == 0.0) and d.at_rest()
-    assert d.core.limit_violation() is False
-    d.on_message(d.keys.sim_joint_ref, JointCommand(
-        seq=1000, source="bridge", stamp=d.core.time, step=1000,
-        q_ref=tuple(d.core.joint_state()[0]), qd_ref=(0.0,) * 7), None)
-    d.advance()
-    assert not d.servo_braking
+        assert not d.servo_braking
+    finally:
+        d.core.close()  # the renderer's GL context, not left to the garbage collector
