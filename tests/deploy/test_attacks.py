@@ -181,7 +181,9 @@ def test_owners_answer_queries_and_declare_tokens(lab: Lab):
 def test_no_foreign_put_or_delete_reaches_anyone(lab: Lab, attacker: str):
     """Exact and wildcard puts and deletes on every key the attacker does not write."""
     a = lab.members[attacker]
-    tag = f"attack:{attacker}".encode()
+    # ";" ends the tag: "attack:vision" must not be a prefix of "attack:vision-pc/operator",
+    # whose own puts its own tap holds when that case ran first (a shuffled order)
+    tag = f"attack:{attacker};".encode()
     tried = 0
     for s in _foreign(a, PUBSUB):
         for k in variants(key(s)):
@@ -299,7 +301,7 @@ def test_a_reader_gets_nothing_it_may_not_read(lab: Lab, spy: str):
             r = f"ready:{w.label}".encode()
             assert wait(lambda w=w, k=k, r=r: w.session.put(k, r)  # type: ignore[misc]
                         or tap.wait_tag(r, 0.05)), w.label
-        tag = f"secret:{spy}".encode()
+        tag = f"secret:{spy};".encode()  # ";": no spy's tag is a prefix of another's
         for w in lab.members.values():
             for s in STREAMS:
                 if (s.kind == PUBSUB and w.name in s.writers and m.name not in s.readers
