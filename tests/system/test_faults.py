@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -121,9 +122,13 @@ class System:
     def argv(self, name: str) -> list[str]:
         return spec(self.endpoint).argv(name, SERVICES)
 
-    def pid(self, name: str) -> int:
+    def proc(self, name: str) -> subprocess.Popen[bytes]:
+        """The service's current process (its latest restart)."""
         life = self._lives.get(name, 0)
-        return self.launch.procs[name if life == 0 else f"{name}-{life}"].pid
+        return self.launch.procs[name if life == 0 else f"{name}-{life}"]
+
+    def pid(self, name: str) -> int:
+        return self.proc(name).pid
 
     def restart(self, name: str) -> None:
         """Start the service again (no waiting)."""
@@ -192,8 +197,7 @@ def problems(sys_: System) -> list[str]:
     """What is not clean about a running fault system (empty: clean)."""
     out = []
     for name in SERVICES:
-        proc = sys_.launch.procs[name if sys_._lives.get(name, 0) == 0
-                                 else f"{name}-{sys_._lives[name]}"]
+        proc = sys_.proc(name)
         if proc.poll() is not None:
             out.append(f"{name} exited ({proc.returncode})")
         elif _stopped(proc.pid):
