@@ -112,13 +112,23 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
 
 
 def test_joint_states_at_the_c4g_pace_from_the_robot_pose(rig: Rig) -> None:
+    """Joint states one per C4G cycle, in order; the first is the C4G's pose (the emulator
+    starts at home); uncommanded, the bridge holds the pose it has.
+
+    Written for any order of this module's tests: the hold is checked on the pose the C4G
+    reports now (another test may have moved the track), the start on the first state ever.
+    """
     wait_until(lambda: len(rig.since(0.0)) >= 200, 30.0, "200 joint states")
+    t0 = time.time()
+    wait_until(lambda: len(rig.since(t0)) >= 200, 30.0, "200 joint states from now")
     states = rig.since(0.0)
     stamps = np.array([s.stamp for s in states])
     assert np.all(np.diff(stamps) > 0.0), "one joint state per C4G cycle, in order"
-    # the emulator starts at home and nothing commands it: the bridge holds it there
-    np.testing.assert_allclose(np.array(states[-1].q), HOME, atol=1e-5)
-    assert states[-1].mode == "stopped"
+    np.testing.assert_allclose(np.array(states[0].q), HOME, atol=1e-5)
+    held = rig.since(t0)
+    q_held = np.array([s.q for s in held])
+    np.testing.assert_allclose(q_held, np.broadcast_to(q_held[-1], q_held.shape), atol=1e-5)
+    assert held[-1].mode == "stopped"
 
 
 def test_smooth_command_moves_the_axes(rig: Rig) -> None:
