@@ -380,12 +380,23 @@ def ballistic_accel(v: FloatArray, k: float, g: FloatArray) -> FloatArray:
 
 def _rhs(_t: float, y: FloatArray, k: float, g: FloatArray,
          w: FloatArray | None = None) -> FloatArray:
-    a = ballistic_accel(y[3:], k, g)
+    """d/dt (p, v) = (v, g - k |v| v [+ w x v]): ``ballistic_accel`` and the Magnus term.
+
+    Written on Python floats, in ``ballistic_accel``'s order of operations (bit-identical to
+    it: |v|^2 summed x, y, z, then (k |v|) v): DOP853 calls this about 100 times a flight,
+    and numpy's per-call overhead on 3-vectors was most of a throw's shooting method.
+    """
+    vx, vy, vz = float(y[3]), float(y[4]), float(y[5])
+    ks = k * math.sqrt(vx * vx + vy * vy + vz * vz)
+    ax = float(g[0]) - ks * vx
+    ay = float(g[1]) - ks * vy
+    az = float(g[2]) - ks * vz
     if w is not None:  # the Magnus term w x v
-        v = y[3:]
-        a = a + np.array([w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2],
-                          w[0] * v[1] - w[1] * v[0]])
-    return np.concatenate((y[3:], a))
+        wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+        ax += wy * vz - wz * vy
+        ay += wz * vx - wx * vz
+        az += wx * vy - wy * vx
+    return np.array((vx, vy, vz, ax, ay, az))
 
 
 def propagate(

@@ -18,6 +18,7 @@ HEAVY = frozenset({"zenoh", "mujoco", "subprocess", "multiprocessing"})
 """What makes a test a system test: Zenoh, MuJoCo, or other processes."""
 
 
+@cache
 def module_file(name: str) -> Path | None:
     """The file of a project module (``a.b`` -> a/b.py or a/b/__init__.py), else None."""
     base = ROOT.joinpath(*name.split("."))
@@ -69,6 +70,27 @@ def project_imports(path: Path) -> set[str]:
 
 
 @cache
+def _edges(path: Path) -> tuple[frozenset[Path], frozenset[str]]:
+    """(project files the file makes run, top-level third-party names it imports itself).
+
+    The project files include each package's ``__init__`` on the way to a module.
+    """
+    files: set[Path] = set()
+    third: set[str] = set()
+    for name in imports_of(path):
+        top = name.split(".")[0]
+        if top in PROJECT:
+            parts = name.split(".")
+            for i in range(1, len(parts) + 1):  # the module, and each package's __init__
+                f = module_file(".".join(parts[:i]))
+                if f is not None:
+                    files.add(f.resolve())
+        else:
+            third.add(top)
+    return frozenset(files), frozenset(third)
+
+
+@cache
 def third_party_closure(path: Path) -> frozenset[str]:
     """Top-level third-party names reached from the file through project modules."""
     seen: set[Path] = set()
@@ -79,19 +101,9 @@ def third_party_closure(path: Path) -> frozenset[str]:
         if p in seen:
             continue
         seen.add(p)
-        for name in imports_of(p):
-            top = name.split(".")[0]
-            if top in PROJECT:
-                f = module_file(name)
-                if f is not None:
-                    todo.append(f.resolve())
-                # a package's __init__ runs too
-                for i in range(1, name.count(".") + 1):
-                    init = module_file(".".join(name.split(".")[:i]))
-                    if init is not None:
-                        todo.append(init.resolve())
-            else:
-                out.add(top)
+        files, third = _edges(p)
+        out |= third
+        todo.extend(files - seen)
     return frozenset(out)
 
 

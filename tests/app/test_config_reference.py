@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 
 from ballcatch.config_reference import SERVICES, comment_of, render, rows
@@ -10,9 +11,15 @@ from sim_service.config import SimConfig
 DOC = Path(__file__).resolve().parents[2] / "docs" / "config.md"
 
 
+@cache
+def _rendered() -> str:
+    """The reference, rendered once for this module (2 s: it reads every model's source)."""
+    return render()
+
+
 def test_docs_config_md_is_current():
     """The committed file equals a fresh generation (regenerate with the command it names)."""
-    assert DOC.read_text() == render(), (
+    assert DOC.read_text() == _rendered(), (
         "docs/config.md is stale: run `python -m ballcatch.config_reference > docs/config.md`")
 
 
@@ -27,7 +34,7 @@ def test_rows_carry_default_range_and_the_source_comment():
 
 def test_every_service_config_is_documented():
     """One section per service model, every field of each listed."""
-    text = render()
+    text = _rendered()
     for service, module, model, _ in SERVICES:
         assert f"## {service}: `{module}.{model}`" in text
 

@@ -112,11 +112,11 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
 
 
 def test_joint_states_at_the_c4g_pace_from_the_robot_pose(rig: Rig) -> None:
-    """Joint states one per C4G cycle, in order; the first is the C4G's pose (the emulator
-    starts at home); uncommanded, the bridge holds the pose it has.
+    """Joint states one per C4G cycle, in order, from the C4G's pose; uncommanded, held.
 
-    Written for any order of this module's tests: the hold is checked on the pose the C4G
-    reports now (another test may have moved the track), the start on the first state ever.
+    The first state is the emulator's start (home); the bridge holds the pose it has. Written
+    for any order of this module's tests: the hold is checked on the pose the C4G reports now
+    (another test may have moved the track), the start on the first state ever.
     """
     wait_until(lambda: len(rig.since(0.0)) >= 200, 30.0, "200 joint states")
     t0 = time.time()

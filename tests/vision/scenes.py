@@ -2,11 +2,47 @@
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
+from functools import cache, lru_cache
+from typing import Any
+
 import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ballcatch.bench.vision_core import GLOVE_RGB, cluttered_background, draw_ball, finish
+from ballcatch.bench.vision_core import GLOVE_RGB, cluttered_background, draw_ball
+
+
+@cache
+def _background(seed: int, size: tuple[int, int],
+                n_distractors: int) -> tuple[npt.NDArray[np.float64], Mapping[str, Any]]:
+    """The cluttered background of a seed and the generator's state after drawing it."""
+    rng = np.random.default_rng(seed)
+    img = cluttered_background(rng, size, n_distractors=n_distractors)
+    img.flags.writeable = False
+    return img, rng.bit_generator.state
+
+
+@lru_cache(maxsize=48)  # 4.5 MB each
+def _noise(state: str, shape: tuple[int, ...], sigma: float) -> npt.NDArray[np.float64]:
+    """``finish``'s noise drawn from a generator in `state` (its state dict as JSON).
+
+    Drawing 0.56 M normals is most of a scene's cost (9 ms); the vision tests draw the same
+    seeds again and again, so each is drawn once. Bit-identical to ``finish``'s own draw.
+    """
+    rng = np.random.default_rng()
+    rng.bit_generator.state = json.loads(state)
+    out = rng.normal(0.0, sigma, shape)
+    out.flags.writeable = False
+    return out
+
+
+def _finish(img: npt.NDArray[np.float64], state: Mapping[str, Any], gain: float,
+            sigma: float) -> npt.NDArray[np.uint8]:
+    """``finish(img, generator in state, gain, sigma)``, with the noise cached."""
+    out = img * gain * 255.0 + _noise(json.dumps(state, sort_keys=True), img.shape, sigma)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 def scene(
@@ -20,15 +56,15 @@ def scene(
     clear: bool = True,
 ) -> npt.NDArray[np.uint8]:
     """A cluttered frame with (optionally) the ball at a sub-pixel centre."""
-    rng = np.random.default_rng(seed)
-    img = cluttered_background(rng, size, n_distractors=10)
+    bg, state = _background(seed, size, 10)
+    img = bg.copy()
     if centre is not None:
         if clear:  # keep distractors from touching the ball
             cv2.circle(
                 img, (int(centre[0]), int(centre[1])), int(radius * 1.5 + 3), (0.45, 0.45, 0.47), -1
             )
         draw_ball(img, centre, radius, rgb=rgb)
-    return finish(img, rng, gain, noise)
+    return _finish(img, state, gain, noise)
 
 
 def glove_scene(
@@ -44,7 +80,6 @@ def glove_scene(
     The glove is an ellipse of 16x11 px semi-axes times `glove_scale`; positions have 1/16 px
     precision.
     """
-    rng = np.random.default_rng(seed)
     img = np.full((375, 500, 3), 0.45)
     g = (round(glove[0] * 16), round(glove[1] * 16))
     axes = (round(16 * 16 * glove_scale), round(11 * 16 * glove_scale))
@@ -59,4 +94,4 @@ def glove_scene(
         draw_glove()
         if ball is not None:
             draw_ball(img, ball, ball_r)
-    return finish(img, rng, 1.0, 2.0)
+    return _finish(img, np.random.default_rng(seed).bit_generator.state, 1.0, 2.0)
