@@ -151,15 +151,18 @@ def test_owners_get_through_on_both_routers(lab: Lab):
 def test_owners_answer_queries_and_declare_tokens(lab: Lab):
     """The operator starts throws, vision asks the bridge's clock, the simulator sees tokens."""
     op, vision, sim = lab.members["operator"], lab.members["vision"], lab.members["sim"]
-    got = [r.ok.payload.to_bytes() for r in op.session.get(f"bc/{ROBOT}/sim/throw", timeout=5)
-           if r.ok is not None]
-    assert got == [b"legit:sim"]
-    got = [r.ok.payload.to_bytes() for r in
-           vision.session.get(f"bc/{ROBOT}/time/sync/bridge", timeout=5) if r.ok is not None]
-    assert got == [b"legit:bridge"]
-    got = [r.ok.payload.to_bytes() for r in
-           op.session.get(f"bc/{ROBOT}/test/echo", timeout=5) if r.ok is not None]
-    assert b"legit:vision-pc/operator" in got  # the echo on the other host
+
+    def answers(m: Member, k: str) -> list[bytes]:
+        return [r.ok.payload.to_bytes() for r in m.session.get(k, timeout=5) if r.ok is not None]
+
+    # a queryable on the other host is reached once its declaration has crossed both
+    # routers (in a shuffled order this test may be the lab's first): ask until it answers
+    for m, k, want in ((op, f"bc/{ROBOT}/sim/throw", b"legit:sim"),
+                       (vision, f"bc/{ROBOT}/time/sync/bridge", b"legit:bridge"),
+                       (op, f"bc/{ROBOT}/test/echo", b"legit:vision-pc/operator")):
+        assert wait(lambda m=m, k=k, want=want: want in answers(m, k), 20.0), (m.label, k)
+    assert answers(op, f"bc/{ROBOT}/sim/throw") == [b"legit:sim"]
+    assert answers(vision, f"bc/{ROBOT}/time/sync/bridge") == [b"legit:bridge"]
     tokens = [m.session.liveliness().declare_token(f"bc/{ROBOT}/alive/{m.name}")
               for m in lab.members.values() if m.name not in ("operator",)]
     try:
