@@ -619,6 +619,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="release: first throw seed (0-99 are the ones `bench vision` uses); "
                     "campaign: first seed (0: 1000)")
     be.add_argument("--throws", type=int, default=0, help="campaign: throws (0: 20)")
+    be.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="sim, vision, release: simulator config override, e.g. "
+                    "camera.detail_supersample=0 (repeatable; docs/config.md)")
     be.add_argument("--workers", type=int, default=None,
                     help="campaign, release, vision: worker processes (default: the machine's "
                     "cores; the figures do not depend on it)")

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ballcatch.builders import BUILDERS, lockstep_rounds
+from schemas.streams import VISION_PC
 from services.process import LAUNCHER_PID_ENV
 from services.world import world_args
 
@@ -35,7 +36,7 @@ SERVICE_MODULES: dict[str, str] = {
 
 ROLES: dict[str, tuple[str, ...]] = {
     "all": ("sim", "bridge", "vision", "estimator", "controller", "dashboard"),
-    "vision-pc": ("vision",),
+    "vision-pc": VISION_PC,
     "control-pc": ("sim", "bridge", "estimator", "controller", "dashboard"),
     "control-pc-nosim": ("bridge", "estimator", "controller", "dashboard"),
     "sim-host": ("sim",),

@@ -18,6 +18,9 @@ class ClockTick(Message):
     the acknowledgements, plus the simulator's own outputs for this step) to its last
     sequence number: a participant processes the tick only once it has received everything
     up to those numbers on the streams it subscribes to, which makes a run deterministic.
+    ``lagged`` overrides them per reader (participant name -> stream key -> number) for the
+    streams the lab delays (``services.link_delay``): that reader gets a stream's messages
+    up to the lower number only, the rest at a later tick.
     """
 
     step: Seq
@@ -25,6 +28,7 @@ class ClockTick(Message):
     episode: Seq = 0  # changes when the simulator starts a new throw from home
     dt: Annotated[float, Field(gt=0.0, le=1.0)]  # [s] control period
     watermarks: dict[str, Seq] = Field(default_factory=dict)
+    lagged: dict[str, dict[str, Annotated[int, Field(ge=-1)]]] = Field(default_factory=dict)
 
 
 class LockstepAck(Message):

@@ -34,6 +34,13 @@ PARTICIPANTS = (BRIDGE, VISION, ESTIMATOR, CONTROLLER, C4G_EMULATOR)
 NODES = (SIM, BRIDGE, VISION, ESTIMATOR, CONTROLLER, C4G_EMULATOR)
 """Services run by ``services.process``/the simulator's node: health reports, a time server."""
 
+VISION_PC = (VISION,)
+"""The services on the vision PC (the paper's split; ``ballcatch up --role vision-pc``): the
+camera is attached to it; everything else runs on the control PC."""
+
+CAMERA_FRAME_TAIL = "camera/frame"
+"""The camera's frames (the simulator's, or a real camera's through the vision service)."""
+
 PUBSUB, QUERY, TOKEN = "pubsub", "query", "token"
 KINDS = (PUBSUB, QUERY, TOKEN)
 
@@ -64,7 +71,7 @@ class Stream:
 def _data() -> list[Stream]:
     return [
         Stream("clock/tick", (SIM,), PARTICIPANTS),
-        Stream("camera/frame", (SIM, VISION), (VISION, DASHBOARD)),  # vision: a real camera
+        Stream(CAMERA_FRAME_TAIL, (SIM, VISION), (VISION, DASHBOARD)),  # vision: a real camera
         Stream("camera/roi", (VISION,), (SIM, VISION)),
         Stream("vision/ball", (VISION,), (ESTIMATOR, CONTROLLER, DASHBOARD)),
         Stream("vision/pitcher", (VISION,), (ESTIMATOR, CONTROLLER, DASHBOARD)),

@@ -38,7 +38,8 @@ class ThrowConditions(FrozenModel):
 
     The throw's own values (``distance_m``, ``flight_time_s``, ``arrival_y_m``,
     ``arrival_z_m``, ``release_height_m``) and the scene's (``light_scale``, ``blur_px``,
-    ``pixel_noise``, ``frame_drop_prob``, ``ball_radius_m``); the ranges they were drawn
+    ``pixel_noise``, ``frame_drop_prob``, ``ball_radius_m``) and the lab's delays
+    (``camera_latency_ms``, ``link_latency_ms``, ``latency_jitter_ms``); the ranges they were drawn
     from are the campaign's conditions file (``sim_service.conditions.Conditions``).
     """
 
@@ -52,6 +53,12 @@ class ThrowConditions(FrozenModel):
     pixel_noise: Annotated[Finite, Field(ge=0.0, le=255.0)] = 2.0  # [grey levels] noise sigma
     frame_drop_prob: Annotated[Finite, Field(ge=0.0, lt=1.0)] = 0.0  # [-] per frame
     ball_radius_m: Annotated[Finite, Field(gt=0.0, le=1.0)] = 0.06  # [m]
+    # [ms] exposure -> the frame at the vision service (lockstep: services.link_delay)
+    camera_latency_ms: Annotated[Finite, Field(ge=0.0, le=1000.0)] = 0.0
+    # [ms] each message between the vision PC's and the control PC's services
+    link_latency_ms: Annotated[Finite, Field(ge=0.0, le=1000.0)] = 0.0
+    # [ms] a uniform 0 ... this added to each control step's delay of every delayed stream
+    latency_jitter_ms: Annotated[Finite, Field(ge=0.0, le=1000.0)] = 0.0
 
 
 class ThrowResult(Message):

@@ -29,6 +29,13 @@ numbers from that tick's watermarks (plus a gap), so its subscribers do not take
 restarted service's messages for replays. Messages stamped later than the current tick
 (left from an episode that ended) are never delivered.
 
+The lab's delays. A throw's conditions may give the camera's and the lab link's latency
+(:mod:`services.link_delay`): the tick then carries, per delayed reader, lower watermarks
+for its delayed streams (``ClockTick.lagged``: each stream's number at the same round of
+the last step whose messages are due), so that reader gets a delayed message exactly that
+many steps later, in the round it would have got it undelayed; everyone else, and the
+simulator, as before.
+
 Rejected input never stalls a round: a watermark is checked against what each stream's
 authorised publisher sent (:class:`services.node.ZenohNode`: wildcard puts, foreign
 sources, malformed payloads and, in lockstep, any older sequence number are rejected and
@@ -47,6 +54,7 @@ from schemas.base import Message
 from schemas.clock import ClockTick, LockstepAck
 from schemas.errors import LockstepError
 from services.handler import M, ServiceHandler, Sub
+from services.link_delay import LinkDelays
 from services.log import log_event
 from services.node import Inbox, ZenohEmitter, ZenohNode
 
@@ -149,27 +157,28 @@ def run_participant(
         if not isinstance(tick, ClockTick):  # pragma: no cover - the inbox is typed
             raise LockstepError(f"{handler.name}: unexpected {type(tick).__name__}")
         last_tick[0] = tick.stamp
+        marks = tick.watermarks | tick.lagged.get(handler.name, {})  # the lab's delays
         if tick.episode < episode:
             continue  # a late tick of an episode already left behind
         if _newer_episode_waiting(ticks, tick.episode):
             if joined:  # keep the delivery order; the master no longer waits for this tick
-                deliver(node, handler, tick.watermarks, not_after=tick.stamp)
+                deliver(node, handler, marks, not_after=tick.stamp)
             continue
         if not joined:
             if tick.rnd != 0 or tick.stamp > STAMP_EPS:
                 continue  # a throw in progress without us: join at the start of the next
             joined = True
             try:
-                node.wait_for(tick.watermarks, join_wait_s)
+                node.wait_for(marks, join_wait_s)
             except LockstepError as exc:
                 log_event(node.log, logging.INFO, "joining: data published before this "
                           "service subscribed is not waited for", detail=str(exc))
-            floor = dict(tick.watermarks)
-            out.floors = floor
+            floor = dict(marks)
+            out.floors = dict(tick.watermarks)
             log_event(node.log, logging.INFO, "lockstep joined", service=handler.name,
                       episode=tick.episode)
         else:
-            waits = {k: s for k, s in tick.watermarks.items() if s > floor.get(k, -1)}
+            waits = {k: s for k, s in marks.items() if s > floor.get(k, -1)}
             try:
                 node.wait_for(waits, timeout_s)
             except LockstepError as exc:
@@ -180,7 +189,7 @@ def run_participant(
         if tick.episode != episode:
             episode = tick.episode
             handler.reset(episode)
-        deliver(node, handler, tick.watermarks, not_after=tick.stamp)
+        deliver(node, handler, marks, not_after=tick.stamp)
         if tick.rnd in handler.rounds:
             handler.on_tick(tick.step, tick.stamp, tick.rnd, out)
         out.emit(
@@ -224,6 +233,9 @@ class LockstepMaster:
         self.lost: dict[str, str] = {}  # name -> why it was dropped
         self.faults: list[str] = []  # what went wrong in the current episode
         self._owner: dict[str, str] = {}  # stream key -> the participant that publishes it
+        self.delays: LinkDelays | None = None  # the lab's delays of the current episode
+        self._floor: dict[str, int] = {}  # watermarks before the episode's first step
+        self._snaps: dict[tuple[int, int], dict[str, int]] = {}  # (step, round) -> marks
 
     # ------------------------------------------------------------------ liveliness
     def alive(self, timeout_s: float = 1.0) -> set[str]:
@@ -252,13 +264,17 @@ class LockstepMaster:
                 stop.wait(0.25)
 
     # -------------------------------------------------------------------- episodes
-    def begin_episode(self, episode: int) -> list[str]:
+    def begin_episode(self, episode: int, delays: LinkDelays | None = None) -> list[str]:
         """Before the first step of an episode: lost participants that are alive rejoin.
 
         Returns the names that rejoined. Acknowledgements still queued (late ones of the
         episode before) are discarded: they must not answer the new episode's rounds.
+        ``delays``: the lab's delays of this episode's streams (None: none).
         """
         self.faults = []
+        self.delays = delays if delays is not None and delays.active else None
+        self._floor = self.watermarks | self.node.emitter.last_seq
+        self._snaps = {}
         back: list[str] = []
         if self.lost:
             alive = self.alive()
@@ -293,16 +309,37 @@ class LockstepMaster:
         (:attr:`lost`, :attr:`faults`) and the step goes on without it.
         """
         emitter = self.node.emitter
+        if self.delays is not None:
+            self.delays.begin_step(step)
         for rnd, names in enumerate(self.rounds):
             self.watermarks.update(emitter.last_seq)
             emitter.emit(
                 self.node.keys.clock_tick, ClockTick, stamp=t, step=step, rnd=rnd,
                 episode=episode, dt=self.dt, watermarks=dict(self.watermarks),
+                lagged=self._lagged(step, rnd),
             )
             for name in names:
                 if name in self.active:
                     self._await_ack(name, step, rnd, episode)
         self._await_inputs(step, episode)
+
+    def _lagged(self, step: int, rnd: int) -> dict[str, dict[str, int]]:
+        """Each delayed reader's watermarks at tick (step, rnd): what has reached it.
+
+        A stream's number at the tick of the same round of the last step whose messages are
+        due (:meth:`LinkDelays.visible_step`); before any is, the number before the episode.
+        """
+        d = self.delays
+        if d is None:
+            return {}
+        keys = {k for k, _ in d.lag}
+        self._snaps[(step, rnd)] = {k: self.watermarks.get(k, -1) for k in keys}
+        out: dict[str, dict[str, int]] = {}
+        for key, reader in d.lag:
+            j = d.visible_step(key, reader, step)
+            mark = self._floor.get(key, -1) if j is None else self._snaps[(j, rnd)][key]
+            out.setdefault(reader, {})[key] = mark
+        return out
 
     def _await_ack(self, name: str, step: int, rnd: int, episode: int) -> None:
         inbox = self._acks[name]

@@ -1,8 +1,9 @@
 """The palm camera: MuJoCo rendering of a full frame or of a region of interest (ROI).
 
 A ROI is rendered by itself: the MuJoCo camera's intrinsics are set so that its frustum covers
-exactly that window of the full sensor, and a renderer sized w x h draws it (no full-frame
-render, no cropping), which is what makes small windows cheap, like on the real camera.
+exactly that window of the full sensor, and the renderer draws a viewport of that size (no
+full-frame render, no cropping), which is what makes small windows cheap, like on the real
+camera.
 
 Intrinsics: with a sensor of size s and principal offset p (MuJoCo length units), the optical
 axis lies (s/2 - p) from the image's left edge and from its top edge (checked by rendering).
@@ -10,18 +11,36 @@ In OpenCV pixel convention (pixel centres at integers) the optical axis of a win
 top-left pixel is (x0, y0) lies at the pixel-edge coordinate (cx - x0 + 0.5, cy - y0 + 0.5),
 which gives p = pitch * (w/2 - (cx - x0) - 0.5) and likewise for y.
 
-Supersampling (``CameraConfig.supersample`` = k, for windows no larger than
-``supersample_max_side``): the window is rendered at k times its
-resolution over the same sensor area, then each k x k block is averaged, so a pixel holds
-the light integrated over its area, as a sensor's pixel does. The renderer's own 4x MSAA
-alone gives an edge's coverage of a pixel in quarters, and a blob's centroid then moves in
-jumps of a few hundredths of a pixel as the blob slides across the pixel grid; the pitcher's
-held / thrown test measures offsets of tenths of a pixel (vision_service.pitcher).
+Where the time goes (``ballcatch bench sim``, docs/benchmarks.md): on a CPU (Mesa llvmpipe)
+a frame's cost is the geoms drawn and the samples shaded per pixel, not the update of the
+scene or the read-back. Three things keep it low, none of which changes what a pixel shows:
+
+- **Frustum culling.** Before each render the geoms whose bounding sphere lies wholly
+  outside the window's frustum are left out of the scene (they would put no fragment in
+  it; no shadows or reflections are drawn): a 150 px window draws about a third of them.
+  The image is byte for byte the one of the whole scene (``tests/sim/test_camera.py``).
+- **One GL context** per camera, its offscreen buffer sized for the largest render; every
+  window size is a viewport of it (no context per size, no switch between them).
+- **Detail supersampling** (``CameraConfig.detail_supersample`` = k): the window is drawn
+  once at one sample per pixel, then the boxes around the ball's and the glove's projections
+  (plus 2 px) are drawn again at k x k samples per pixel and box-averaged into it, so their
+  pixels hold the light integrated over each pixel's area, as a sensor's do. Their edges are
+  what the vision measures to a tenth of a pixel (the centroid, the pitcher's held / thrown
+  test, vision_service.pitcher); one sample per pixel alone moves a blob's centroid in jumps
+  as it slides across the pixel grid. The rest of the window (walls, boxes) keeps hard
+  edges, which nothing measures.
+
+The earlier camera (every pixel 2 x 2 supersampled, the renderer's 4x MSAA on: 16 samples a
+pixel everywhere, 4-5 times the cost) is ``supersample = 2, msaa = 4, detail_supersample =
+0``, kept for comparison (``bench sim`` reports both).
 """
 
 from __future__ import annotations
 
+import math
+
 import mujoco
+import mujoco.gl_context
 import numpy as np
 import numpy.typing as npt
 from scipy.ndimage import gaussian_filter
@@ -29,6 +48,7 @@ from scipy.ndimage import gaussian_filter
 from schemas.errors import BallCatchError
 from services.robot.description import CAMERA_FRAME
 from sim_service.config import CameraConfig, SimConfig
+from sim_service.world import BALL_GEOM, GLOVE_GEOM
 
 PIXEL_PITCH = 1.0e-3
 """[length unit / px] nominal pixel size used to express intrinsics in MuJoCo's length units."""
@@ -87,16 +107,21 @@ def blur(img: npt.NDArray[np.uint8], sigma_px: float) -> npt.NDArray[np.uint8]:
     return np.clip(np.rint(out), 0.0, 255.0).astype(np.uint8)
 
 
-MAX_RENDERERS = 12
-"""Window sizes kept ready; the least recently used renderer is closed beyond this (a
-throw's searches for a lost ball grow through about ten sizes: with fewer kept, every
-throw built them again, 50 ms each)."""
+CULLED_GROUP = 5
+"""The geom group a culled geom is moved to for one scene update (the camera's option hides it)."""
+
+DETAIL_MARGIN_PX = 2.0
+"""[px] margin around a detail object's projected bounding box."""
+
+CULL_MARGIN_M = 0.02
+"""[m] margin on each geom's bounding sphere in the frustum test."""
 
 
 class PalmCamera:
     """Renders the ``palm_camera`` of a MuJoCo model with OpenCV intrinsics.
 
-    Keeps one ``mujoco.Renderer`` per window size; shadows, reflections and skybox off.
+    One GL context and MuJoCo render context, made on the first render; shadows,
+    reflections and skybox off; geoms outside the window's frustum culled.
     """
 
     def __init__(
@@ -116,29 +141,56 @@ class PalmCamera:
         if cam_id < 0:
             raise RenderError(f"model has no camera {CAMERA_FRAME!r}")
         self.cam_id = int(cam_id)
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._option = mujoco.MjvOption()
+        self._option.geomgroup[CULLED_GROUP] = 0
+        self._mjcam = mujoco.MjvCamera()
+        self._mjcam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._mjcam.fixedcamid = self.cam_id
+        self._scene = mujoco.MjvScene(model, maxgeom=max(model.ngeom + 100, 1000))
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        self._gl: mujoco.gl_context.GLContext | None = None
+        self._ctx: mujoco.MjrContext | None = None
+        self._buffer = self._buffer_size()
+        self._groups = np.array(model.geom_group, copy=True)
+        self._cullable = model.geom_rbound > 0.0  # planes (rbound 0) are never culled
+        self._detail = [g for g in (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)
+                                    for n in (BALL_GEOM, GLOVE_GEOM)) if g >= 0]
+        self.culled = 0
+        """Geoms left out of the last render's scene (for benches and tests)."""
 
     @property
     def full_roi(self) -> Roi:
         """The whole sensor as a window."""
         return (0, 0, self.cfg.width, self.cfg.height)
 
-    def _renderer(self, w: int, h: int) -> mujoco.Renderer:
-        key = (w, h)
-        r = self._renderers.pop(key, None)
-        if r is not None:
-            self._renderers[key] = r  # most recently used last
-        else:
-            while len(self._renderers) >= MAX_RENDERERS:  # each holds a GL context and buffers
-                self._renderers.pop(next(iter(self._renderers))).close()
-            r = mujoco.Renderer(self.model, height=h, width=w)
-            flags = r.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-            self._renderers[key] = r
-        return r
+    def _buffer_size(self) -> tuple[int, int]:
+        """(w, h) of the offscreen buffer: the largest window at its supersampling."""
+        c = self.cfg
+        k = c.supersample
+        if c.supersample_max_side == 0:
+            return c.width * k, c.height * k
+        side = min(c.supersample_max_side, max(c.width, c.height))
+        return max(c.width, min(side, c.width) * k), max(c.height, min(side, c.height) * k)
+
+    def _context(self) -> mujoco.MjrContext:
+        """The render context, made on first use with the buffer size and MSAA of the config."""
+        if self._ctx is None:
+            w, h = self._buffer
+            vis = self.model.vis
+            saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
+            vis.global_.offwidth, vis.global_.offheight = w, h
+            vis.quality.offsamples = self.cfg.msaa
+            try:
+                self._gl = mujoco.gl_context.GLContext(w, h)
+                self._gl.make_current()
+                self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
+                mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+            finally:
+                vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
+        return self._ctx
 
     def supersample_of(self, w: int, h: int) -> int:
         """The supersampling of a w x h window.
@@ -167,6 +219,86 @@ class PalmCamera:
         py = PIXEL_PITCH * (h / 2.0 - (c.cy - y0) - 0.5)
         self.model.cam_intrinsic[i] = (c.fx * PIXEL_PITCH, c.fy * PIXEL_PITCH, px, py)
 
+    def _in_camera(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """World points (n, 3) in OpenCV camera coordinates (x right, y down, z ahead)."""
+        r = self.data.cam_xmat[self.cam_id].reshape(3, 3)
+        p = (points - self.data.cam_xpos[self.cam_id]) @ r  # MuJoCo's: x right, y up, z back
+        return np.stack((p[:, 0], -p[:, 1], -p[:, 2]), axis=1)
+
+    def visible_geoms(self, roi: Roi) -> npt.NDArray[np.bool_]:
+        """Geoms whose bounding sphere (plus ``CULL_MARGIN_M``) meets the window's frustum.
+
+        The four side planes through the optical centre and the pixel edges of the window,
+        and the camera's plane (what lies wholly behind it); planes (``geom_rbound`` 0) and
+        geoms the model hides anyway count as visible.
+        """
+        c = self.cfg
+        x0, y0, w, h = roi
+        p = self._in_camera(self.data.geom_xpos)
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        rb = self.model.geom_rbound + CULL_MARGIN_M
+        ok = z > -rb
+        for a0, a1, q in (((x0 - 0.5 - c.cx) / c.fx, (x0 + w - 0.5 - c.cx) / c.fx, x),
+                          ((y0 - 0.5 - c.cy) / c.fy, (y0 + h - 0.5 - c.cy) / c.fy, y)):
+            ok &= (q - a0 * z) / math.hypot(1.0, a0) > -rb  # inside the left (top) plane
+            ok &= (a1 * z - q) / math.hypot(1.0, a1) > -rb  # inside the right (bottom) plane
+        return np.asarray(ok | ~self._cullable)
+
+    def _draw(self, roi: Roi, k: int) -> npt.NDArray[np.uint8]:
+        """The window ``roi`` rendered at k x k samples per pixel and box-averaged."""
+        _, _, w, h = roi
+        self.set_window(roi, k)
+        hidden = ~self.visible_geoms(roi)
+        self.culled = int(hidden.sum())
+        groups = self.model.geom_group
+        groups[hidden] = CULLED_GROUP
+        try:
+            mujoco.mjv_updateScene(self.model, self.data, self._option, None, self._mjcam,
+                                   mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        finally:
+            groups[:] = self._groups
+        ctx = self._context()
+        assert self._gl is not None
+        self._gl.make_current()
+        rect = mujoco.MjrRect(0, 0, w * k, h * k)
+        mujoco.mjr_render(rect, self._scene, ctx)
+        buf = np.empty((h * k, w * k, 3), np.uint8)
+        mujoco.mjr_readPixels(buf, None, rect, ctx)
+        img = np.flipud(buf)  # OpenGL's row 0 is the bottom
+        return block_mean(img, k) if k > 1 else np.ascontiguousarray(img)
+
+    def detail_boxes(self, roi: Roi) -> list[Roi]:
+        """The boxes (inside ``roi``, full-frame pixels) drawn again with detail supersampling.
+
+        Each detail object's (ball, glove) bounding sphere projected (its silhouette lies
+        inside f rb / sqrt(z^2 - rb^2) of the projected centre), plus ``DETAIL_MARGIN_PX``;
+        overlapping boxes are merged; objects behind the camera or outside the window give
+        none.
+        """
+        c = self.cfg
+        x0, y0, w, h = roi
+        if c.detail_supersample < 2 or not self._detail:
+            return []
+        p = self._in_camera(self.data.geom_xpos[self._detail])
+        rb = self.model.geom_rbound[self._detail]
+        boxes: list[list[int]] = []
+        for (x, y, z), r in zip(p, rb, strict=True):
+            if z <= r + c.znear:
+                continue  # (partly) behind the camera or at its lens: no detail pass
+            s = r / math.sqrt(z * z - r * r)
+            u, v = c.fx * x / z + c.cx, c.fy * y / z + c.cy
+            ru, rv = c.fx * s * math.hypot(1.0, x / z), c.fy * s * math.hypot(1.0, y / z)
+            m = DETAIL_MARGIN_PX
+            b = [max(math.floor(u - ru - m + 0.5), x0), max(math.floor(v - rv - m + 0.5), y0),
+                 min(math.ceil(u + ru + m + 0.5), x0 + w), min(math.ceil(v + rv + m + 0.5), y0 + h)]
+            if b[0] < b[2] and b[1] < b[3]:
+                boxes.append(b)
+        if len(boxes) == 2 and not (boxes[0][2] <= boxes[1][0] or boxes[1][2] <= boxes[0][0]
+                                    or boxes[0][3] <= boxes[1][1] or boxes[1][3] <= boxes[0][1]):
+            a, b2 = boxes
+            boxes = [[min(a[0], b2[0]), min(a[1], b2[1]), max(a[2], b2[2]), max(a[3], b2[3])]]
+        return [(b[0], b[1], b[2] - b[0], b[3] - b[1]) for b in boxes]
+
     def render(
         self, roi: Roi | None = None, rng: np.random.Generator | None = None,
         blur_px: float = 0.0, noise_sigma: float | None = None,
@@ -193,12 +325,17 @@ class PalmCamera:
         if w < 1 or h < 1 or not inside:
             raise RenderError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
         k = self.supersample_of(w, h)
-        self.set_window((x0, y0, w, h), k)
-        r = self._renderer(w * k, h * k)
-        r.update_scene(self.data, camera=self.cam_id, scene_option=self._option)
-        img = r.render()
-        if k > 1:  # each pixel integrates the light over its area, as a sensor's does
-            img = block_mean(img, k)
+        img = self._draw((x0, y0, w, h), k)
+        culled = self.culled
+        kd = self.cfg.detail_supersample
+        if kd > k:
+            bw, bh = self._buffer
+            for bx, by, dw, dh in self.detail_boxes((x0, y0, w, h)):
+                kk = max(1, min(kd, bw // dw, bh // dh))  # a near ball: fewer samples
+                if kk > k:
+                    img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
+                        (bx, by, dw, dh), kk)
+        self.culled = culled
         if blur_px > 0.0:
             img = blur(img, blur_px)
         sigma = self.cfg.pixel_noise_sigma if noise_sigma is None else noise_sigma
@@ -208,7 +345,9 @@ class PalmCamera:
         return img
 
     def close(self) -> None:
-        """Release the renderers (GL contexts)."""
-        for r in self._renderers.values():
-            r.close()
-        self._renderers.clear()
+        """Release the render context and the GL context."""
+        if self._ctx is not None and self._gl is not None:
+            self._gl.make_current()
+            self._ctx.free()
+            self._gl.free()
+        self._ctx, self._gl = None, None

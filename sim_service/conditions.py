@@ -29,6 +29,12 @@ What the scene's fields do in the simulator (:mod:`sim_service.core`,
   rendered, not published: the vision service sees a gap in the frame numbers);
 - ``ball_radius_m``: the ball's radius (its collision and visual sphere, and the judge's),
   the mass, inertia and drag constant unchanged.
+
+The lab's delays (``camera_latency_ms``, ``link_latency_ms``, ``latency_jitter_ms``) are
+not the simulator's: lockstep delivers the delayed streams that many control steps later
+(:mod:`services.link_delay`), in one process and over Zenoh alike; on the wall clock
+(``--clock wall``) the delays are the machine's and the network's own, and these fields
+are not applied. All three are 0 in the standard campaign.
 """
 
 from __future__ import annotations
@@ -100,6 +106,13 @@ class Conditions(FrozenModel):
     frame_drop_prob: Range = Field(0.0, json_schema_extra=_limits(0.0, 0.9))
     # [m] the ball's radius (mass and drag unchanged); None: the world's ball.radius_m
     ball_radius_m: Range | None = Field(None, json_schema_extra=_limits(0.02, 0.2))
+    # [ms] exposure -> the frame at the vision service (lockstep: whole 2 ms steps,
+    # services.link_delay)
+    camera_latency_ms: Range = Field(0.0, json_schema_extra=_limits(0.0, 200.0))
+    # [ms] each message between the vision PC's and the control PC's services
+    link_latency_ms: Range = Field(0.0, json_schema_extra=_limits(0.0, 200.0))
+    # [ms] each control step's delay of every delayed stream gets a uniform 0 ... this more
+    latency_jitter_ms: Range = Field(0.0, json_schema_extra=_limits(0.0, 200.0))
 
     @field_validator("*")
     @classmethod
@@ -196,6 +209,9 @@ class ConditionedThrows:
             "frame_drop_prob": c.frame_drop_prob,
             "ball_radius_m": self.world.ball.radius_m if c.ball_radius_m is None
             else c.ball_radius_m,
+            # after the others: adding them left every earlier field's draws as they were
+            "camera_latency_ms": c.camera_latency_ms, "link_latency_ms": c.link_latency_ms,
+            "latency_jitter_ms": c.latency_jitter_ms,
         }
         rng = None if seed is None else np.random.default_rng([seed, SCENE_STREAM])
         out = {}

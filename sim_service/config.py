@@ -23,10 +23,17 @@ class CameraConfig(FrozenModel):
     roi_size: int = Field(150, ge=8, le=4096)  # [px] default side of the square ROI
     pixel_noise_sigma: float = Field(2.0, ge=0.0, le=100.0)  # [grey levels] Gaussian noise, 0: off
     znear: float = Field(0.01, gt=0.0, le=1.0)  # [m] near clipping distance
-    # [-] each pixel is rendered as k x k sub-pixels and box-averaged, as a sensor integrates
-    # the light over each pixel's area: with the renderer's 4x MSAA alone, an edge's coverage
-    # of a pixel comes in quarters and a sub-pixel motion moves centroids in jumps
-    supersample: int = Field(2, ge=1, le=4)
+    # [-] each pixel of a window is rendered as k x k sub-pixels and box-averaged, as a
+    # sensor integrates the light over each pixel's area (1: one sample per pixel; the
+    # detail pass below does this where the vision measures: sim_service.camera)
+    supersample: int = Field(1, ge=1, le=4)
+    # [-] the renderer's multisample anti-aliasing (samples per pixel; 0: off). On a CPU
+    # renderer 4x MSAA doubles a window's cost; it gives an edge's coverage in quarters
+    msaa: int = Field(0, ge=0, le=16)
+    # [-] the boxes around the ball's and the glove's projections (+2 px) are drawn again at
+    # k x k sub-pixels and box-averaged into the window: their edges, which the vision
+    # measures to a tenth of a pixel, as a sensor integrates them; 0 or 1: off
+    detail_supersample: int = Field(4, ge=0, le=8)
     # [px] windows with a side longer than this are rendered without supersampling: the
     # vision service's searches for a lost ball (growing windows, the full frame), where a
     # blob is found, not measured to a tenth of a pixel; the tracking and the pitcher's

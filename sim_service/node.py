@@ -25,6 +25,7 @@ from schemas.keys import Keys
 from schemas.throw import ThrowRequest, ThrowResult
 from services.codec import decode, encode
 from services.config_io import load_config
+from services.link_delay import LinkDelays
 from services.lockstep import DEFAULT_ACK_TIMEOUT_S, LockstepMaster, deliver
 from services.log import log_event, setup_logging
 from services.node import ZenohNode
@@ -112,7 +113,8 @@ class SimNode:
                   stop: threading.Event) -> ThrowResult | None:
         """One episode, step by step; None when stopped before the end."""
         d = self.driver
-        master.begin_episode(d.episode + 1)
+        master.begin_episode(d.episode + 1, LinkDelays.of_throw(
+            spec.conditions, spec.seed, self.node.keys.robot, d.cfg.control_period))
         d.begin(spec)
         noted = 0
         while d.active:

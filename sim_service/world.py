@@ -13,6 +13,7 @@ BALL_BODY = "ball"
 BALL_JOINT = "ball_free"
 BALL_GEOM = "ball_geom"
 GLOVE_BODY = "pitcher_hand"
+GLOVE_GEOM = "glove_geom"
 LIGHT_PREFIX = "light_"
 FINGER_ACTUATORS = tuple(f"{n}_act" for n in FINGER_NAMES)
 
@@ -105,7 +106,7 @@ def _pitcher(cfg: SimConfig, world: WorldConfig) -> str:
         f'    <body name="{GLOVE_BODY}" mocap="true" pos="{x - 0.5} 0.2 1.7">\n'
         # the glove holds the ball from behind and below, so that a solid patch of it shows
         # under the ball from the robot's side (not just a thin ring around it)
-        f'      <geom name="glove_geom" type="ellipsoid" size="{1.0 * r} {1.6 * r} {1.3 * r}"'
+        f'      <geom name="{GLOVE_GEOM}" type="ellipsoid" size="{1.0 * r} {1.6 * r} {1.3 * r}"'
         f' pos="{1.1 * r} 0 {-1.1 * r}" rgba="{_f(cfg.glove_rgba)}" contype="0"'
         f' conaffinity="0"/>\n'
         f"    </body>\n"

@@ -106,12 +106,21 @@ def bench_transport(n: int = 2000) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- sim
-def bench_sim(n: int = 2000) -> dict[str, Any]:
-    """Physics steps per second of SimCore and render time per frame (full and 150x150)."""
+def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
+    """Physics steps per second of SimCore and render time per frame (full and 150x150).
+
+    ``sim``: the simulator's config (a SimConfig; None: the default); the earlier and the
+    plain camera are that config with their camera fields.
+    """
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from sim_service.config import CameraConfig, SimConfig
+    from sim_service.config import SimConfig
     from sim_service.core import SimCore
     from sim_service.throws import ThrowGenerator
+
+    base: SimConfig = sim or SimConfig()
+
+    def camera(**fields: int) -> SimConfig:
+        return base.model_copy(update={"camera": base.camera.model_copy(update=fields)})
 
     def throwing(cfg: SimConfig) -> SimCore:
         """A simulator in the middle of throw 1 (pitcher, ball and glove in the scene)."""
@@ -120,7 +129,7 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
         core.start_throw(ThrowGenerator().sample(1))
         return core
 
-    core = throwing(SimConfig())
+    core = throwing(base)
     q, _ = core.joint_state()
     qd = np.zeros(7)
     t0 = time.perf_counter()
@@ -130,19 +139,30 @@ def bench_sim(n: int = 2000) -> dict[str, Any]:
         steps += 1
     dt = time.perf_counter() - t0
     full, roi = _render_times(core)
-    plain = throwing(SimConfig(camera=CameraConfig(supersample=1)))  # the renderer's MSAA only
+    # the earlier camera: 2 x 2 supersampled windows with 4x MSAA, no detail pass
+    earlier = throwing(camera(supersample=2, msaa=4, detail_supersample=0))
+    full_e, roi_e = _render_times(earlier)
+    earlier.close()
+    plain = throwing(camera(detail_supersample=0))  # one sample a pixel
     full_1, roi_1 = _render_times(plain)
     plain.close()
+    c = core.cfg.camera
     return {
         "control_steps_per_s": steps / dt,
         "steps_per_s": steps * core.cfg.substeps / dt,
         "note": "steps_per_s counts physics substeps (0.5 ms); control_steps_per_s counts "
                 "2 ms control steps including rendering of the frames due (112 fps); "
-                f"renders at supersample {core.cfg.camera.supersample} (the default), "
-                "*_ss1 without supersampling",
+                f"renders with the default camera (supersample {c.supersample}, msaa {c.msaa}, "
+                f"detail_supersample {c.detail_supersample}), *_earlier with the earlier "
+                "one (supersample 2, msaa 4, no detail pass), *_plain with one sample a "
+                "pixel (no detail pass); each figure from 100 renders of one throw's scene",
         "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
         "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
-        "render_full_ms_p50_ss1": _pct(full_1, 50), "render_roi_ms_p50_ss1": _pct(roi_1, 50),
+        "render_full_ms_p50_earlier": _pct(full_e, 50),
+        "render_roi_ms_p50_earlier": _pct(roi_e, 50),
+        "render_full_ms_p50_plain": _pct(full_1, 50), "render_roi_ms_p50_plain": _pct(roi_1, 50),
+        "roi_speedup_vs_earlier": _pct(roi_e, 50) / _pct(roi, 50),
+        "full_speedup_vs_earlier": _pct(full_e, 50) / _pct(full, 50),
     }
 
 
@@ -168,21 +188,33 @@ def _workers(ns: argparse.Namespace) -> int:
     return int(ns.workers) if ns.workers is not None else default_workers()
 
 
+def _sim_config(ns: argparse.Namespace) -> Any:
+    """The simulator's config with ``--sim-set`` applied, or None when none is given."""
+    sets = list(getattr(ns, "sim_set", None) or [])
+    if not sets:
+        return None
+    from services.config_io import load_config
+    from sim_service.config import SimConfig
+
+    return load_config(SimConfig, None, sets)
+
+
 def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
     """Dispatch ``ballcatch bench WHAT``."""
     n = int(ns.n)
     if what == "transport":
         return bench_transport(n or 2000)
     if what == "sim":
-        return bench_sim(n or 2000)
+        return bench_sim(n or 2000, _sim_config(ns))
     if what == "vision":
         from ballcatch.bench.vision import bench_vision
 
-        return bench_vision(n or 0, workers=_workers(ns))
+        return bench_vision(n or 0, workers=_workers(ns), sim=_sim_config(ns))
     if what == "release":
         from ballcatch.bench.vision import release_figures
 
-        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)), _workers(ns))
+        return release_figures(n or 100, int(getattr(ns, "first_seed", 0)), _workers(ns),
+                               sim=_sim_config(ns))
     if what == "estimator":
         from ballcatch.bench.estimator import run_estimator_bench
 

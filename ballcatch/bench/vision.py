@@ -28,13 +28,14 @@ from ballcatch.bench.vision_core import bench_vision as bench_frames
 from services.world import WorldConfig
 
 
-def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000) -> list[LabelledFrame]:
-    """Labelled frames rendered by MuJoCo (see the module docstring)."""
+def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000,
+                  sim: Any = None) -> list[LabelledFrame]:
+    """Labelled frames rendered by MuJoCo (see the module docstring); ``sim``: a SimConfig."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from sim_service.config import SimConfig
     from sim_service.core import SimCore
 
-    cfg = SimConfig()
+    cfg = sim or SimConfig()
     core = SimCore(cfg)
     core.reset()
     cam = cfg.camera
@@ -145,7 +146,8 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
             "received": inbox.received}
 
 
-def bench_vision(n: int = 0, n_throws: int = 100, workers: int = 1) -> dict[str, Any]:
+def bench_vision(n: int = 0, n_throws: int = 100, workers: int = 1,
+                 sim: Any = None) -> dict[str, Any]:
     """All figures of ``ballcatch bench vision`` (keys fixed by the issue).
 
     Args:
@@ -154,37 +156,38 @@ def bench_vision(n: int = 0, n_throws: int = 100, workers: int = 1) -> dict[str,
             once with the standard release phase, once (``release_jitter_*``) at random
             phases.
         workers: processes for those throws (after the timings, which run alone).
+        sim: the simulator's config (a SimConfig; None: the default), e.g. another camera.
     """
     from ballcatch.bench.vision_core import accuracy
 
-    frames = mujoco_frames(n or 300)
+    frames = mujoco_frames(n or 300, sim=sim)
     with_ball = [f for f in frames if f.centre is not None]
     out: dict[str, Any] = dict(bench_frames(with_ball))  # speed on frames with a ball
     out.update(accuracy(frames))  # detections and false alarms over all frames
     out.update(zenoh_latency(frames))
-    out.update(release_figures(n_throws, workers=workers))
+    out.update(release_figures(n_throws, workers=workers, sim=sim))
     out["frames"] = len(frames)
     out["source"] = "MuJoCo-rendered frames, home pose, ball 1-7 m, lighting 0.6-1.4"
     return out
 
 
 def release_figures(n_throws: int = 100, first_seed: int = 0,
-                    workers: int = 1) -> dict[str, float]:
+                    workers: int = 1, sim: Any = None) -> dict[str, float]:
     """The held / thrown figures (``ballcatch bench release``) on seeds ``first_seed`` ....
 
     :func:`release_delays` at the standard release phase (``release_*`` keys) and at random
     phases (``release_jitter_*``), each over ``workers`` processes.
     """
-    out = release_delays(n_throws, first_seed=first_seed, workers=workers)
+    out = release_delays(n_throws, first_seed=first_seed, workers=workers, sim=sim)
     jitter = release_delays(n_throws, phase_jitter=True, first_seed=first_seed,
-                            workers=workers)
+                            workers=workers, sim=sim)
     out.update({k.replace("release_", "release_jitter_", 1): v for k, v in jitter.items()})
     out["release_first_seed"] = first_seed
     return out
 
 
 def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = False,
-                   first_seed: int = 0, workers: int = 1) -> dict[str, float]:
+                   first_seed: int = 0, workers: int = 1, sim: Any = None) -> dict[str, float]:
     """How many frames after the real release the pitcher tracker declares the throw.
 
     Each seeded standard throw (seeds ``first_seed`` ...) is simulated with the robot still
@@ -194,18 +197,19 @@ def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = Fa
     puts every release 0.2 frame periods before an exposure; ``phase_jitter`` adds a seeded
     uniform 0-1 frame period to each wind-up, so releases fall anywhere between exposures.
     A throw's figures depend on its seed alone: ``workers`` processes (each its own
-    simulator, seeds dealt out in turn) give the figures of one.
+    simulator, seeds dealt out in turn) give the figures of one. ``cfg``: the vision's
+    config, ``sim``: the simulator's (None: the defaults).
     """
     seeds = list(range(first_seed, first_seed + n_throws))
     if workers <= 1 or n_throws < 2:
-        per_seed = _release_runs(seeds, cfg, phase_jitter)
+        per_seed = _release_runs(seeds, cfg, phase_jitter, sim)
     else:
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no GL context forked
         parts = [seeds[i::workers] for i in range(workers)]
         with ctx.Pool(workers) as pool:
-            runs = pool.starmap(_release_runs, [(p, cfg, phase_jitter) for p in parts])
+            runs = pool.starmap(_release_runs, [(p, cfg, phase_jitter, sim) for p in parts])
         by_seed = {s: r for part, run in zip(parts, runs, strict=True)
                    for s, r in zip(part, run, strict=True)}
         per_seed = [by_seed[s] for s in seeds]
@@ -224,7 +228,7 @@ def release_delays(n_throws: int = 100, cfg: Any = None, phase_jitter: bool = Fa
             "release_time_err_frames_p95": float(np.percentile(err, 95))}
 
 
-def _release_runs(seeds: list[int], cfg: Any, phase_jitter: bool
+def _release_runs(seeds: list[int], cfg: Any, phase_jitter: bool, sim: Any = None
                   ) -> list[tuple[float, float | None]]:
     """(delay, release error) in frame periods of each seed's throw (:func:`release_delays`).
 
@@ -242,7 +246,7 @@ def _release_runs(seeds: list[int], cfg: Any, phase_jitter: bool
     from vision_service.handler import VisionHandler
 
     keys = Keys("bench")
-    driver = SimDriver(SimConfig(), keys)
+    driver = SimDriver(sim or SimConfig(), keys)
     gen = ThrowGenerator()
     period = 1.0 / driver.cfg.camera.fps
     out: list[tuple[float, float | None]] = []

@@ -92,30 +92,51 @@ def test_clamp_roi_keeps_windows_inside() -> None:
     assert clamp_roi((0, 0, 900, 900), 500, 375) == (0, 0, 500, 375)
 
 
-def test_renderers_are_bounded_whatever_the_window_sizes() -> None:
-    """Many distinct window sizes keep at most MAX_RENDERERS renderers (GL memory bounded)."""
-    from sim_service.camera import MAX_RENDERERS
+def test_every_window_size_is_a_viewport_of_one_context() -> None:
+    """Many distinct window sizes render from one GL context (no context per size)."""
     from sim_service.config import SimConfig
     from sim_service.core import SimCore
 
     core = SimCore(SimConfig())
     core.reset()
-    for i in range(2 * MAX_RENDERERS):
+    ctx = None
+    for i in range(24):
         side = 40 + 12 * i  # up to 316 px: inside the 500 x 375 frame
         img = core.render_window((0, 0, side, side), noise=False)
         assert img.shape == (side, side, 3)
-    assert core._camera is not None
-    assert len(core._camera._renderers) <= MAX_RENDERERS
+        assert core._camera is not None
+        ctx = ctx or core._camera._ctx
+        assert core._camera._ctx is ctx
     core.close()
 
 
-def _subpixel_track_error(supersample: int) -> float:
+def test_culling_leaves_the_pixels_as_they_are(scene) -> None:  # type: ignore[no-untyped-def]
+    """A window drawn with the geoms outside its frustum culled equals the whole scene's.
+
+    Byte for byte, for windows all over the frame, with the ball in some of them; the
+    culling leaves geoms out of most windows (else it would test nothing).
+    """
+    m, d, _, cfg = scene
+    _place_ball(m, d, np.array([0.3, 0.1, 2.0]))
+    culled = PalmCamera(m, d, cfg)
+    whole = PalmCamera(m, d, cfg)
+    whole.visible_geoms = lambda roi: np.ones(m.ngeom, bool)  # type: ignore[method-assign]
+    left_out = []
+    for roi in [(250, 150, 150, 150), (0, 0, 150, 150), (350, 225, 150, 150), (101, 37, 150, 150),
+                (0, 0, 500, 375), (300, 160, 40, 40), (200, 100, 64, 48)]:
+        np.testing.assert_array_equal(culled.render(roi), whole.render(roi))
+        left_out.append(culled.culled)
+    assert whole.culled == 0 and max(left_out) > m.ngeom // 3, left_out
+    culled.close()
+    whole.close()
+
+
+def _subpixel_track_error(**camera: int) -> float:
     """Mean over four places of the largest error of a small ball's chroma centroid [px].
 
     The ball slides by tenths of a pixel, 6 m away (radius about 5 px), noise off.
     """
-    m, d, cam, cfg = _world(
-        SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0, supersample=supersample)))
+    m, d, cam, cfg = _world(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0, **camera)))
     c = cfg.camera
     orange = np.array([0.75, 0.0, -0.75], np.float32)  # chroma direction, grey removed
     ys, xs = np.mgrid[0:40, 0:40]
@@ -135,17 +156,23 @@ def _subpixel_track_error(supersample: int) -> float:
             track.append(float((w * xs).sum() / w.sum()))
         moved = np.array(track) - track[0]
         worst.append(float(np.max(np.abs(moved - 0.1 * np.arange(11)))))
+    cam.close()
     return float(np.mean(worst))
 
 
-def test_supersampled_pixels_track_sub_pixel_motion_more_linearly() -> None:
-    """With 2 x 2 supersampling (the default) a centroid follows 0.1 px steps better.
+def test_detail_supersampled_pixels_track_sub_pixel_motion_linearly() -> None:
+    """With the ball's box drawn at 4 x 4 samples (the default) a centroid follows 0.1 px steps.
 
-    Under 0.7 times the error of the renderer's 4x MSAA alone (0.03 against 0.07 px, measured).
+    Against one sample per pixel (the detail pass off) and the earlier camera (2 x 2
+    supersampling of the whole window with 4x MSAA): at most as far off as the earlier one,
+    and under 0.6 times one sample per pixel.
     """
-    plain, fine = _subpixel_track_error(1), _subpixel_track_error(2)
-    assert SimConfig().camera.supersample == 2
-    assert fine < 0.7 * plain and fine < 0.05, (fine, plain)
+    c = SimConfig().camera
+    assert (c.supersample, c.msaa, c.detail_supersample) == (1, 0, 4)
+    plain = _subpixel_track_error(detail_supersample=0)
+    earlier = _subpixel_track_error(supersample=2, msaa=4, detail_supersample=0)
+    fine = _subpixel_track_error()
+    assert fine < 0.6 * plain and fine <= 1.1 * earlier and fine < 0.05, (fine, earlier, plain)
 
 
 @pytest.mark.parametrize("k", [2, 3, 4])
@@ -165,9 +192,10 @@ def test_block_mean_equals_the_float_mean_rounded_half_up(k):
 
 
 def test_search_windows_are_not_supersampled(scene) -> None:  # type: ignore[no-untyped-def]
-    """Windows wider than ``supersample_max_side`` render at 1x, the ROI at the default 2x."""
-    _, _, cam, cfg = scene
-    c = cfg.camera
+    """Windows wider than ``supersample_max_side`` render at 1x, the ROI at ``supersample``."""
+    m, d, _, cfg = scene
+    c = cfg.camera.model_copy(update={"supersample": 2})
+    cam = PalmCamera(m, d, c)
     assert cam.supersample_of(c.roi_size, c.roi_size) == c.supersample == 2
     assert cam.supersample_of(c.roi_size + 1, c.roi_size) == 1
     assert cam.supersample_of(c.width, c.height) == 1
