@@ -13,26 +13,28 @@ which gives p = pitch * (w/2 - (cx - x0) - 0.5) and likewise for y.
 
 Where the time goes (``ballcatch bench sim``, docs/benchmarks.md): on a CPU (Mesa llvmpipe)
 a frame's cost is the geoms drawn and the samples shaded per pixel, not the update of the
-scene or the read-back. Three things keep it low, none of which changes what a pixel shows:
+scene or the read-back. Three things keep it low; the first two change no pixel, the third
+only pixels that nothing measures:
 
 - **Frustum culling.** Before each render the geoms whose bounding sphere lies wholly
   outside the window's frustum are left out of the scene (they would put no fragment in
   it; no shadows or reflections are drawn): a 150 px window draws about a third of them.
   The image is byte for byte the one of the whole scene (``tests/sim/test_camera.py``).
-- **One GL context** per camera, its offscreen buffer sized for the largest render; every
-  window size is a viewport of it (no context per size, no switch between them).
-- **Detail supersampling** (``CameraConfig.detail_supersample`` = k): the window is drawn
-  once at one sample per pixel, then the boxes around the ball's and the glove's projections
-  (plus 2 px) are drawn again at k x k samples per pixel and box-averaged into it, so their
-  pixels hold the light integrated over each pixel's area, as a sensor's do. Their edges are
-  what the vision measures to a tenth of a pixel (the centroid, the pitcher's held / thrown
-  test, vision_service.pitcher); one sample per pixel alone moves a blob's centroid in jumps
-  as it slides across the pixel grid. The rest of the window (walls, boxes) keeps hard
-  edges, which nothing measures.
+- **One GL context** for the window, its offscreen buffer sized for the largest render;
+  every window size is a viewport of it (no context per size, no switch between them).
+- **A detail pass.** The window is drawn at one sample per pixel, without multisampling;
+  then the boxes around the ball's and the glove's projections (plus 2 px) are drawn again
+  in a second context at ``detail_supersample`` x ``detail_supersample`` sub-pixels with
+  ``detail_msaa`` samples each (defaults 2 x 2 and 4x: the earlier camera's sampling) and
+  box-averaged into the window. Their edges are what the vision measures to a tenth of a
+  pixel (the centroid, the pitcher's held / thrown test, vision_service.pitcher): one
+  sample per pixel alone moves a blob's centroid in jumps as it slides across the pixel
+  grid, and the renderer's 4x MSAA alone gives an edge's coverage in quarters. The rest of
+  the window (walls, boxes, the pitcher's body) keeps hard edges, which nothing measures.
 
-The earlier camera (every pixel 2 x 2 supersampled, the renderer's 4x MSAA on: 16 samples a
-pixel everywhere, 4-5 times the cost) is ``supersample = 2, msaa = 4, detail_supersample =
-0``, kept for comparison (``bench sim`` reports both).
+The earlier camera (every pixel of a window 2 x 2 supersampled with 4x MSAA: 16 samples a
+pixel everywhere, 2-3 times the cost) is ``supersample = 2, msaa = 4`` (the detail pass is
+then not drawn: it would add no samples), kept for comparison (``bench sim`` reports both).
 """
 
 from __future__ import annotations
@@ -120,8 +122,8 @@ CULL_MARGIN_M = 0.02
 class PalmCamera:
     """Renders the ``palm_camera`` of a MuJoCo model with OpenCV intrinsics.
 
-    One GL context and MuJoCo render context, made on the first render; shadows,
-    reflections and skybox off; geoms outside the window's frustum culled.
+    A GL and MuJoCo render context for the window and one for the detail pass, each made
+    on first use; shadows, reflections and skybox off; geoms outside the frustum culled.
     """
 
     def __init__(
@@ -151,8 +153,8 @@ class PalmCamera:
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-        self._gl: mujoco.gl_context.GLContext | None = None
-        self._ctx: mujoco.MjrContext | None = None
+        # GL and render contexts by MSAA samples: the window's, and the detail pass's
+        self._contexts: dict[int, tuple[mujoco.gl_context.GLContext, mujoco.MjrContext]] = {}
         self._buffer = self._buffer_size()
         self._groups = np.array(model.geom_group, copy=True)
         self._cullable = model.geom_rbound > 0.0  # planes (rbound 0) are never culled
@@ -175,22 +177,33 @@ class PalmCamera:
         side = min(c.supersample_max_side, max(c.width, c.height))
         return max(c.width, min(side, c.width) * k), max(c.height, min(side, c.height) * k)
 
-    def _context(self) -> mujoco.MjrContext:
-        """The render context, made on first use with the buffer size and MSAA of the config."""
-        if self._ctx is None:
+    def _context(self, msaa: int) -> mujoco.MjrContext:
+        """The render context with ``msaa`` samples, made current (made on first use).
+
+        Its offscreen buffer is the camera's largest render: the window's buffer (one
+        sample per pixel) or, for the detail pass, the full frame at its supersampling.
+        """
+        got = self._contexts.get(msaa)
+        if got is None:
+            c = self.cfg
             w, h = self._buffer
+            if msaa != c.msaa:  # the detail pass's: any box up to the full frame
+                k = max(c.detail_supersample, 1)
+                w, h = max(w, c.width * k), max(h, c.height * k)
             vis = self.model.vis
             saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
             vis.global_.offwidth, vis.global_.offheight = w, h
-            vis.quality.offsamples = self.cfg.msaa
+            vis.quality.offsamples = msaa
             try:
-                self._gl = mujoco.gl_context.GLContext(w, h)
-                self._gl.make_current()
-                self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
-                mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+                gl = mujoco.gl_context.GLContext(w, h)
+                gl.make_current()
+                ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
+                mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, ctx)
             finally:
                 vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
-        return self._ctx
+            got = self._contexts[msaa] = (gl, ctx)
+        got[0].make_current()
+        return got[1]
 
     def supersample_of(self, w: int, h: int) -> int:
         """The supersampling of a w x h window.
@@ -244,8 +257,11 @@ class PalmCamera:
             ok &= (a1 * z - q) / math.hypot(1.0, a1) > -rb  # inside the right (bottom) plane
         return np.asarray(ok | ~self._cullable)
 
-    def _draw(self, roi: Roi, k: int) -> npt.NDArray[np.uint8]:
-        """The window ``roi`` rendered at k x k samples per pixel and box-averaged."""
+    def _draw(self, roi: Roi, k: int, msaa: int | None = None) -> npt.NDArray[np.uint8]:
+        """The window ``roi`` at k x k sub-pixels of ``msaa`` samples, box-averaged.
+
+        ``msaa`` None: the window's (``CameraConfig.msaa``).
+        """
         _, _, w, h = roi
         self.set_window(roi, k)
         hidden = ~self.visible_geoms(roi)
@@ -257,9 +273,7 @@ class PalmCamera:
                                    mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         finally:
             groups[:] = self._groups
-        ctx = self._context()
-        assert self._gl is not None
-        self._gl.make_current()
+        ctx = self._context(self.cfg.msaa if msaa is None else msaa)
         rect = mujoco.MjrRect(0, 0, w * k, h * k)
         mujoco.mjr_render(rect, self._scene, ctx)
         buf = np.empty((h * k, w * k, 3), np.uint8)
@@ -277,7 +291,7 @@ class PalmCamera:
         """
         c = self.cfg
         x0, y0, w, h = roi
-        if c.detail_supersample < 2 or not self._detail:
+        if not self._detail:
             return []
         p = self._in_camera(self.data.geom_xpos[self._detail])
         rb = self.model.geom_rbound[self._detail]
@@ -327,14 +341,11 @@ class PalmCamera:
         k = self.supersample_of(w, h)
         img = self._draw((x0, y0, w, h), k)
         culled = self.culled
-        kd = self.cfg.detail_supersample
-        if kd > k:
-            bw, bh = self._buffer
+        c = self.cfg
+        if c.detail_supersample * max(c.detail_msaa, 1) > k * max(c.msaa, 1):
             for bx, by, dw, dh in self.detail_boxes((x0, y0, w, h)):
-                kk = max(1, min(kd, bw // dw, bh // dh))  # a near ball: fewer samples
-                if kk > k:
-                    img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
-                        (bx, by, dw, dh), kk)
+                img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
+                    (bx, by, dw, dh), max(c.detail_supersample, 1), c.detail_msaa)
         self.culled = culled
         if blur_px > 0.0:
             img = blur(img, blur_px)
@@ -345,9 +356,9 @@ class PalmCamera:
         return img
 
     def close(self) -> None:
-        """Release the render context and the GL context."""
-        if self._ctx is not None and self._gl is not None:
-            self._gl.make_current()
-            self._ctx.free()
-            self._gl.free()
-        self._ctx, self._gl = None, None
+        """Release the render contexts and their GL contexts."""
+        for gl, ctx in self._contexts.values():
+            gl.make_current()
+            ctx.free()
+            gl.free()
+        self._contexts.clear()

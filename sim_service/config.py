@@ -31,9 +31,14 @@ class CameraConfig(FrozenModel):
     # renderer 4x MSAA doubles a window's cost; it gives an edge's coverage in quarters
     msaa: int = Field(0, ge=0, le=16)
     # [-] the boxes around the ball's and the glove's projections (+2 px) are drawn again at
-    # k x k sub-pixels and box-averaged into the window: their edges, which the vision
-    # measures to a tenth of a pixel, as a sensor integrates them; 0 or 1: off
-    detail_supersample: int = Field(4, ge=0, le=8)
+    # k x k sub-pixels of detail_msaa samples each and box-averaged into the window: their
+    # edges, which the vision measures to a tenth of a pixel, as a sensor integrates them
+    # (the defaults, 2 x 2 with 4x MSAA, are the earlier camera's pixels there); the pass is
+    # drawn when it has more samples a pixel than the window
+    detail_supersample: int = Field(2, ge=1, le=8)
+    # [-] the detail pass's multisample anti-aliasing (its own GL context when it differs
+    # from msaa)
+    detail_msaa: int = Field(4, ge=0, le=16)
     # [px] windows with a side longer than this are rendered without supersampling: the
     # vision service's searches for a lost ball (growing windows, the full frame), where a
     # blob is found, not measured to a tenth of a pixel; the tracking and the pitcher's

@@ -140,10 +140,10 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
     dt = time.perf_counter() - t0
     full, roi = _render_times(core)
     # the earlier camera: 2 x 2 supersampled windows with 4x MSAA, no detail pass
-    earlier = throwing(camera(supersample=2, msaa=4, detail_supersample=0))
+    earlier = throwing(camera(supersample=2, msaa=4))
     full_e, roi_e = _render_times(earlier)
     earlier.close()
-    plain = throwing(camera(detail_supersample=0))  # one sample a pixel
+    plain = throwing(camera(detail_supersample=1, detail_msaa=0))  # one sample a pixel
     full_1, roi_1 = _render_times(plain)
     plain.close()
     c = core.cfg.camera
@@ -153,9 +153,10 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
         "note": "steps_per_s counts physics substeps (0.5 ms); control_steps_per_s counts "
                 "2 ms control steps including rendering of the frames due (112 fps); "
                 f"renders with the default camera (supersample {c.supersample}, msaa {c.msaa}, "
-                f"detail_supersample {c.detail_supersample}), *_earlier with the earlier "
-                "one (supersample 2, msaa 4, no detail pass), *_plain with one sample a "
-                "pixel (no detail pass); each figure from 100 renders of one throw's scene",
+                f"detail pass {c.detail_supersample}x{c.detail_supersample} with msaa "
+                f"{c.detail_msaa}), *_earlier with the earlier one (supersample 2, msaa 4 "
+                "everywhere), *_plain with one sample a pixel (no detail pass); each figure "
+                "from 100 renders of one throw's scene",
         "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
         "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
         "render_full_ms_p50_earlier": _pct(full_e, 50),

@@ -99,14 +99,15 @@ def test_every_window_size_is_a_viewport_of_one_context() -> None:
 
     core = SimCore(SimConfig())
     core.reset()
-    ctx = None
+    window = None
     for i in range(24):
         side = 40 + 12 * i  # up to 316 px: inside the 500 x 375 frame
         img = core.render_window((0, 0, side, side), noise=False)
         assert img.shape == (side, side, 3)
         assert core._camera is not None
-        ctx = ctx or core._camera._ctx
-        assert core._camera._ctx is ctx
+        now = core._camera._contexts
+        window = window or now[0]
+        assert now[0] is window and len(now) <= 2  # the window's, the detail pass's
     core.close()
 
 
@@ -161,18 +162,19 @@ def _subpixel_track_error(**camera: int) -> float:
 
 
 def test_detail_supersampled_pixels_track_sub_pixel_motion_linearly() -> None:
-    """With the ball's box drawn at 4 x 4 samples (the default) a centroid follows 0.1 px steps.
+    """With the ball's box drawn again (the default) a centroid follows 0.1 px steps.
 
-    Against one sample per pixel (the detail pass off) and the earlier camera (2 x 2
-    supersampling of the whole window with 4x MSAA): at most as far off as the earlier one,
-    and under 0.6 times one sample per pixel.
+    The detail pass draws the earlier camera's pixels there (2 x 2 sub-pixels with 4x
+    MSAA; a sub-window's frustum rounds a few edge samples otherwise), so the track is the
+    earlier camera's (the whole window at 2 x 2 with 4x MSAA) within 5 %, and under 0.6
+    times one sample per pixel's error (0.030 against 0.065 px, measured).
     """
     c = SimConfig().camera
-    assert (c.supersample, c.msaa, c.detail_supersample) == (1, 0, 4)
-    plain = _subpixel_track_error(detail_supersample=0)
-    earlier = _subpixel_track_error(supersample=2, msaa=4, detail_supersample=0)
+    assert (c.supersample, c.msaa, c.detail_supersample, c.detail_msaa) == (1, 0, 2, 4)
+    plain = _subpixel_track_error(detail_supersample=1, detail_msaa=0)
+    earlier = _subpixel_track_error(supersample=2, msaa=4)
     fine = _subpixel_track_error()
-    assert fine < 0.6 * plain and fine <= 1.1 * earlier and fine < 0.05, (fine, earlier, plain)
+    assert fine <= 1.05 * earlier and fine < 0.6 * plain and fine < 0.05, (fine, earlier, plain)
 
 
 @pytest.mark.parametrize("k", [2, 3, 4])

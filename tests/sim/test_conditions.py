@@ -92,6 +92,9 @@ def test_every_preset_loads() -> None:
     assert load_conditions(DEPLOY / "light.json5").light_scale == (0.3, 2.0)
     assert load_conditions(DEPLOY / "blur.json5").blur_px == (0.0, 2.0)
     assert load_conditions(DEPLOY / "distance.json5").distance_m == (5.0, 7.5)
+    lab = load_conditions(DEPLOY / "lab.json5")
+    assert lab.camera_latency_ms == (3.0, 7.0) and lab.link_latency_ms == (0.4, 1.0)
+    assert lab.latency_jitter_ms == (0.0, 2.0) and lab.light_scale == 1.0
 
 
 # -------------------------------------------------------------------------- the simulator
