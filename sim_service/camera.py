@@ -211,9 +211,12 @@ class PalmCamera:
         ``supersample``, or 1 for a window with a side longer than ``supersample_max_side``
         (a search for a lost ball).
         """
+        return 1 if self._search(w, h) else self.cfg.supersample
+
+    def _search(self, w: int, h: int) -> bool:
+        """A window with a side longer than ``supersample_max_side``: a search window."""
         c = self.cfg
-        big = c.supersample_max_side > 0 and max(w, h) > c.supersample_max_side
-        return 1 if big else c.supersample
+        return c.supersample_max_side > 0 and max(w, h) > c.supersample_max_side
 
     def set_window(self, roi: Roi, k: int | None = None) -> None:
         """Set the MuJoCo camera's intrinsics so its frustum is exactly the window ``roi``.
@@ -342,10 +345,13 @@ class PalmCamera:
         img = self._draw((x0, y0, w, h), k)
         culled = self.culled
         c = self.cfg
-        if c.detail_supersample * max(c.detail_msaa, 1) > k * max(c.msaa, 1):
+        # the boxes at the sampling the earlier camera gave such a window: a search window
+        # (a side longer than supersample_max_side) without sub-pixels, like the window
+        kd = 1 if self._search(w, h) else c.detail_supersample
+        if kd * max(c.detail_msaa, 1) > k * max(c.msaa, 1):
             for bx, by, dw, dh in self.detail_boxes((x0, y0, w, h)):
                 img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
-                    (bx, by, dw, dh), max(c.detail_supersample, 1), c.detail_msaa)
+                    (bx, by, dw, dh), kd, c.detail_msaa)
         self.culled = culled
         if blur_px > 0.0:
             img = blur(img, blur_px)
