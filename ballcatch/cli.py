@@ -39,6 +39,9 @@ def _up(ns: argparse.Namespace) -> int:
         with_backend,
     )
     signal.signal(signal.SIGTERM, _interrupt)  # systemd stop = Ctrl-C: services in order
+    # and Ctrl-C itself, even where it came in ignored (a background job of a script: an
+    # ignored SIGINT stays ignored across exec, and `kill -INT` then did nothing)
+    signal.signal(signal.SIGINT, _interrupt)
     if ns.backend == "c4g" and ns.clock != "lockstep":
         from schemas.errors import ConfigError
 

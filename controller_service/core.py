@@ -127,6 +127,10 @@ class ControllerInput:
     pitcher_thrown: bool | None = None  # False: held, True: thrown, None: unknown
     estimate: BallEstimate | None = None  # the estimator's latest fit, valid or not
     prior: BallEstimate | None = None  # the estimator's prior (Appendix B) of this throw
+    # the robot does not follow the commands now (the bridge's joint state says "held": a
+    # C4G axis in standby or monitor, its drives off): planned like a joint state gone
+    # stale, so the controller stops, and plans from the measured pose when it follows again
+    robot_held: bool = False
 
 
 @dataclass(frozen=True)
@@ -208,6 +212,7 @@ class ControllerCore:
             inp.q is not None
             and inp.joint_stamp is not None
             and t - inp.joint_stamp <= self.cfg.joint_state_timeout
+            and not inp.robot_held
         )
         if self.q_ref is None:
             if not fresh or inp.q is None:

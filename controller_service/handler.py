@@ -150,6 +150,7 @@ class ControllerHandler(ServiceHandler):
             t=t, q=None if j is None else np.array(j.q), qd=None if j is None else np.array(j.qd),
             joint_stamp=None if j is None else j.stamp, ball=self._ball,
             pitcher_thrown=self._thrown, estimate=self._estimate, prior=self._prior,
+            robot_held=j is not None and j.mode == "held",
         )
         res = self.core.step(inp)
         if not res.valid:

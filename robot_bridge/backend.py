@@ -66,6 +66,13 @@ class RobotBackend(ABC):
         """What the current fault is about (a field and its value, a timing), if known."""
         return None
 
+    def following(self) -> bool:
+        """Whether the robot follows the references now (always, for a bus-fed backend).
+
+        A C4G: engaged, every axis in a mode that follows the PC's target, drives on.
+        """
+        return True
+
     def link_epoch(self) -> int:
         """Changes whenever the robot's link (re-)engages at its measured pose.
 

@@ -104,11 +104,21 @@ class BridgeHandler(ServiceHandler):
         if rnd in (0, -1) and fresh:
             out.emit(self.keys.joint_state, JointState, stamp=sample.t, step=step,
                      q=tuple(float(x) for x in sample.q), qd=tuple(float(x) for x in sample.qd),
-                     mode=self.core.mode)
+                     mode=self._mode())
         if rnd in (2, -1):
             q_ref, qd_ref, _ = self.core.cycle()
             hand, self._hand = self._hand, None
             self.backend.send(out, step, t, q_ref, qd_ref, hand)
+
+    def _mode(self) -> str:
+        """The joint state's mode: the core's, or ``held`` (no fault, not following).
+
+        Held: the robot does not follow the references (a C4G in standby or monitor, its
+        drives off); a latched link fault is the core's defined stop (stopping, stopped).
+        """
+        if self._link_fault is None and not self.backend.following():
+            return "held"
+        return self.core.mode
 
     def _check_link(self, step: int) -> None:
         """Follow the backend's link fault (the core is halted while one is set); log it."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+
 from robot_bridge.backend import RobotBackend
 from robot_bridge.config import BridgeConfig
 from robot_bridge.handler import BridgeHandler
@@ -42,6 +44,11 @@ def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool,
     try:
         server.start(realtime=not lockstep)
     except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ConfigError(
+                f"BridgeConfig.c4g: UDP port {c4g.port} on {c4g.host} is held by another "
+                f"process (an earlier bridge still stopping? `ss -ulpn 'sport = :{c4g.port}'` "
+                "names it)") from exc
         raise ConfigError(f"BridgeConfig.c4g: cannot bind UDP {c4g.host}:{c4g.port}: {exc}") \
             from exc
     return C4gBackend(server, keys, cycle_timeout_s=cfg.cycle_timeout_s)

@@ -23,7 +23,10 @@ class JointState(Message):
     step: Annotated[int, Field(ge=0)]
     q: JointVec  # [m, rad] track then j1..j6
     qd: JointVec  # [m/s, rad/s]
-    mode: Literal["running", "stopping", "stopped", "fault"] = "running"
+    # the bridge's: running, stopping, stopped (its watchdog), fault (a link fault), held
+    # (the robot does not follow the PC's references: a C4G axis in standby or monitor,
+    # the drives off; the bridge's reference tracks the measured pose meanwhile)
+    mode: Literal["running", "stopping", "stopped", "fault", "held"] = "running"
 
     _check_q = field_validator("q", "qd")(_bounded)
 

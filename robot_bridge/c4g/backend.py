@@ -107,6 +107,11 @@ class C4gBackend(RobotBackend):
         """What the latched fault was about (field and value, timing), None if none."""
         return self.server.fault_detail() or (self.last_error if self.fault() else None)
 
+    def following(self) -> bool:
+        """The newest cycle was answered engaged (the C4G follows the PC's targets)."""
+        cycle = self._current_cycle()
+        return cycle is not None and cycle.engaged
+
     def link_epoch(self) -> int:
         """The link of the newest cycle (it changes at every safe re-entry)."""
         cycle = self._current_cycle()

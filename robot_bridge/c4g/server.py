@@ -22,17 +22,29 @@ directly. A datagram whose length is not 12 + 36 n (or, while running, not this 
 cycle length) gets no reply: it is counted (``dropped_datagrams``) and reported.
 
 **Safe re-entry.** The link is *engaged* while the arm's status is DRIVE_ON and every joint
-is answered in a position mode (1 or 4, or their standby variants). Whenever it becomes
-engaged (the first cycle after any handshake, a drive-on, a switch into a position mode,
-a fault cleared) the command is the measured actual position of every axis, references
-stored before are dropped (and so are references computed for an earlier link,
-:attr:`C4gSession.link`), and the robot is held there until the next fresh reference.
-While not engaged the command follows the measured position.
+is answered in a mode in which the C4G follows the PC's target (1 or 4: :data:`MODE_ROLES`,
+one table from the public list). Whenever it becomes engaged (the first cycle after any
+handshake, a drive-on, a switch back from monitor or a standby variant, a fault cleared)
+the command is the measured actual position of every axis, references stored before are
+dropped (and so are references computed for an earlier link, :attr:`C4gSession.link`), and
+the robot is held there until the next fresh reference. While not engaged the command
+tracks the measured position (it never runs ahead of an arm the C4G holds still) and each
+axis is answered as its mode asks: the measured position as an absolute target (monitor,
+standby of 1 and 4, drive off, freezing and the other special codes), 0 where the target
+is an increment, a feed-forward, a velocity or a current. The drives going off and on
+again are logged once each and counted (``drive_off``, ``drive_on``).
+
+**Repeated packets.** A cycle packet with the sequence number of the previous one gets the
+previous answer again, byte for byte, and changes nothing (``duplicates``): a datagram
+that arrives twice moves the arm once.
 
 **Slew gate.** In every cycle the commanded position of each joint moves from the previous
 command at most by what its velocity and acceleration limits allow
-(:func:`services.robot.limits.slew`, over the init packet's sample time): a reference that
-jumps, starts beyond a limit or comes from a stale pose becomes a ramp at the limits.
+(:func:`services.robot.limits.slew`) over the C4G time since the previous answer: the
+init packet's sample time times the sequence step (a gap of n cycles allows n sample
+times; a repeated packet is answered from the cache, above), so any number of packets per
+cycle gives the same motion. A reference that jumps, starts beyond a limit or comes from a
+stale pose becomes a ramp at the limits.
 
 **Faults** are counted and latched: every axis is answered with 505 (drive off), or 508 on
 a following error. Faults: ``missed_cycle`` (a sequence gap, only with ``check_sequence``),
@@ -101,9 +113,53 @@ JOINT_NAMES = ("track", "j1", "j2", "j3", "j4", "j5", "j6")
 SYNC_BEFORE_INIT = 9
 SYNC_AFTER_INIT = 2
 INIT_SEQ = 10
-POSITION_MODES = frozenset({Mode.POS_VEL_FFW, Mode.ABS_POSITION,
-                            Mode.STANDBY_POS_VEL_FFW, Mode.STANDBY_ABS_POSITION})
-CHECKED_MODES = frozenset({Mode.POS_VEL_FFW, Mode.ABS_POSITION})
+
+@dataclass(frozen=True)
+class ModeRole:
+    """What an axis mode means to the bridge (DESIGN.md section 4, the public list).
+
+    ``follows``: the C4G moves the axis to the PC's target in this mode (the bridge's command
+    is live and the following error is checked); in every other mode the bridge's reference
+    tracks the measured pose. ``answer``: what the target fields of the answer carry:
+    ``command`` (the gated command, when the link is engaged), ``pose`` (the measured
+    position: an absolute target that moves nothing), ``zero`` (a relative, additive,
+    feed-forward, velocity or current target of 0: no motion asked) or ``echo`` (what came
+    in, monitor debug).
+    """
+
+    follows: bool
+    answer: str
+    meaning: str
+
+
+MODE_ROLES: dict[int, ModeRole] = {
+    Mode.MONITOR: ModeRole(False, "pose", "monitor: the C4G does not move the axis"),
+    Mode.MONITOR_DEBUG: ModeRole(False, "echo", "monitor, debug: the PC echoes the packet"),
+    Mode.POS_VEL_FFW: ModeRole(True, "command", "position + velocity + feed-forwards"),
+    Mode.FFW: ModeRole(False, "zero", "feed-forwards only: not driven by this bridge"),
+    Mode.ABS_POSITION: ModeRole(True, "command", "absolute position"),
+    Mode.REL_POSITION: ModeRole(False, "zero", "relative position: not driven by this bridge"),
+    Mode.ADD_POSITION: ModeRole(False, "zero", "additive position: not driven by this bridge"),
+    Mode.FFW_VELOCITY: ModeRole(False, "zero", "feed-forward velocity: not driven"),
+    Mode.DELTA_CURRENT: ModeRole(False, "zero", "delta current: not driven by this bridge"),
+    Mode.STANDBY_POS_VEL_FFW: ModeRole(False, "pose", "standby of 1: the axis is held"),
+    Mode.STANDBY_FFW: ModeRole(False, "zero", "standby of 2: the axis is held"),
+    Mode.STANDBY_ABS_POSITION: ModeRole(False, "pose", "standby of 4: the axis is held"),
+    Mode.STANDBY_REL_POSITION: ModeRole(False, "zero", "standby of 5: the axis is held"),
+    Mode.STANDBY_ADD_POSITION: ModeRole(False, "zero", "standby of 7: the axis is held"),
+    Mode.ACTIVE_FREEZING: ModeRole(False, "pose", "active freezing"),
+    Mode.DRIVING_ON: ModeRole(False, "pose", "driving on"),
+    Mode.PASSIVE_FREEZING: ModeRole(False, "pose", "passive freezing"),
+    Mode.EXIT: ModeRole(False, "pose", "exit from open mode"),
+    Mode.DRIVE_OFF: ModeRole(False, "pose", "drive off"),
+    Mode.CLIENT_RESTART: ModeRole(False, "pose", "client restart"),
+    Mode.FOLLOWING_ERROR: ModeRole(False, "pose", "following error"),
+}
+"""Every C4G Open mode, once: whether the C4G follows the PC's target in it, and what the
+bridge answers (``tests/c4g/test_modes.py`` checks it against the public list)."""
+
+FOLLOWING_MODES = frozenset(m for m, r in MODE_ROLES.items() if r.follows)
+CHECKED_MODES = FOLLOWING_MODES  # the following error is checked where the C4G follows
 KNOWN_MODES = frozenset(int(m) for m in Mode)
 FAULTS = ("missed_cycle", "late_cycle", "no_reference", "bad_reference", "following_error",
           "bad_sample", "internal_error")
@@ -203,6 +259,7 @@ class Cycle:
     reply: PcPacket
     fault: str | None  # fault raised by this cycle, None if none
     link: int  # the link (handshake, then each engagement) this cycle belongs to
+    engaged: bool = True  # answered engaged: the C4G follows the PC's targets
 
 
 def default_limits() -> JointLimits:
@@ -226,7 +283,8 @@ class C4gSession:
         self.counters: dict[str, int] = {
             "cycles": 0, "faults": 0, "handshake_errors": 0, "stale_reference": 0,
             "restarts": 0, "links": 0, "dropped_datagrams": 0, "seq_gaps": 0,
-            "stale_link_references": 0, "gate_limited": 0, **{f: 0 for f in FAULTS}}
+            "stale_link_references": 0, "gate_limited": 0, "duplicates": 0, "drive_off": 0,
+            "drive_on": 0, **{f: 0 for f in FAULTS}}
         self.notes: list[tuple[str, str]] = []  # (kind, text) for the server to log
         self.last_cycle: Cycle | None = None
         self.link = 0  # incremented at every handshake and whenever the link (re-)engages
@@ -253,6 +311,8 @@ class C4gSession:
         self._fault_mode: Mode | None = None
         self._last_seq: int | None = None
         self._last_t: float | None = None
+        self._last_reply: bytes | None = None  # the answer to cycle _last_seq
+        self._steps = 1  # C4G sample times since the previous answered cycle
         self._status: int | None = None  # the arm's status byte of the previous cycle
         self._engaged = False
         self._drop_reference()
@@ -441,15 +501,27 @@ class C4gSession:
         if len(data) != cycle_size(setup.n_axes):
             raise PacketLengthError(f"cycle packet of {len(data)} bytes, expected "
                                     f"{cycle_size(setup.n_axes)} ({setup.n_axes} axes)")
-        return self._cycle(C4gPacket.unpack(data, setup.n_axes), t, setup)
+        if self._last_reply is not None and peek_seq(data) == self._last_seq:
+            self.counters["duplicates"] += 1  # the same cycle again: the same answer
+            return self._last_reply
+        reply = self._cycle(C4gPacket.unpack(data, setup.n_axes), t, setup)
+        self._last_reply = reply
+        return reply
 
     def _cycle(self, pkt: C4gPacket, t: float, setup: LinkSetup) -> bytes:
         self._raised = None
         self._check_timing(pkt.header.seq, t)
+        self._steps = self._c4g_steps(pkt.header.seq, t, setup)
         self._last_seq, self._last_t = pkt.header.seq, t
         status = pkt.header.status[self.cfg.arm - 1]
         drive_on_edge = status == DRIVE_ON and self._status is not None \
             and self._status != DRIVE_ON
+        if status != DRIVE_ON and (self._status is None or self._status == DRIVE_ON):
+            self.counters["drive_off"] += 1
+            self._note("link", f"drives off (status {status}): answering the measured pose")
+        elif drive_on_edge:
+            self.counters["drive_on"] += 1
+            self._note("link", "drives on: re-entering at the measured pose")
         self._status = status
         if drive_on_edge and self.faulted:
             self._note("link", f"drive on after {self.fault}: fault cleared")
@@ -465,7 +537,8 @@ class C4gSession:
         self._check_following(pkt, q, status)
         reply = self._reply(pkt, q, status)
         self._ref_fresh = False
-        self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised, self.link)
+        self.last_cycle = Cycle(self.cycles, t, pkt, q, qd, reply, self._raised, self.link,
+                                self._engaged and not self.faulted)
         self.counters["cycles"] += 1
         return reply.pack()
 
@@ -500,6 +573,18 @@ class C4gSession:
             return q_out, np.zeros(N_JOINTS), bad
         self._q_valid = q.copy()
         return q, qd, None
+
+    def _c4g_steps(self, seq: int, t: float, setup: LinkSetup) -> int:
+        """C4G sample times since the previous cycle: the sequence step, at most the time's.
+
+        A gap of n sequence numbers is n cycles of the C4G's clock; bounded by the receive
+        times (plus one), so a sequence number that jumps alone allows no jump.
+        """
+        if self._last_seq is None or self._last_t is None:
+            return 1
+        step = seq - self._last_seq if seq > self._last_seq else SEQ_MAX - self._last_seq + seq
+        elapsed = max(t - self._last_t, 0.0) / (setup.sample_time_ms / 1000.0)
+        return max(1, min(step, math.floor(elapsed + 0.5) + 1))
 
     def _check_timing(self, seq: int, t: float) -> None:
         if self._last_seq is None or self._last_t is None or self.setup is None:
@@ -538,7 +623,7 @@ class C4gSession:
             return self._fault_reply(header, setup.n_axes)
         modes = [a.mode if self._mode_request is None else self._mode_request
                  for a in pkt.axes]
-        engaged = status == DRIVE_ON and all(modes[i] in POSITION_MODES for i in setup.index)
+        engaged = status == DRIVE_ON and all(modes[i] in FOLLOWING_MODES for i in setup.index)
         if not engaged:  # the command follows the robot: nothing to re-enter from
             self._engaged = False
             self._cmd_q, self._cmd_v = q.copy(), np.zeros(N_JOINTS)
@@ -572,7 +657,7 @@ class C4gSession:
             return
         q_des = self._cmd_q if self._ref_q is None else self._ref_q
         v_des = np.zeros(N_JOINTS) if self._ref_q is None else self._ref_qd
-        dt = setup.sample_time_ms / 1000.0
+        dt = setup.sample_time_ms / 1000.0 * self._steps  # the C4G's time since the last
         q, v = slew(self._cmd_q, self._cmd_v, q_des, v_des, dt, self.limits)
         if self._ref_q is not None and float(np.max(np.abs(q - self._ref_q))) > 1e-9:
             self.counters["gate_limited"] += 1
@@ -590,10 +675,16 @@ class C4gSession:
         return PcPacket(header, tuple(AxisOut(mode, float(target[i])) for i in range(n_axes)))
 
     def _axis_out(self, a: AxisIn, mode: int, target: float, rate: float) -> AxisOut:
-        if mode == Mode.MONITOR_DEBUG:
+        """One axis of the answer, by what ``mode`` means (:data:`MODE_ROLES`)."""
+        role = MODE_ROLES.get(mode)
+        answer = "zero" if role is None else role.answer
+        if answer == "echo":
             return AxisOut(mode, *a.floats())
-        if mode in POSITION_MODES and self._engaged:
-            return AxisOut(mode, target, rate)
+        if answer == "command":
+            return AxisOut(mode, target, rate) if self._engaged else AxisOut(
+                mode, a.actualPosition)
+        if answer == "pose":  # an absolute target that moves nothing: where the axis is
+            return AxisOut(mode, a.actualPosition)
         return AxisOut(mode)
 
     def _header(self, seq: int, functionality: tuple[int, int, int, int]) -> Header:

@@ -123,3 +123,23 @@ def test_credentials_of_an_older_version_fail_before_anything_starts(
                      "--port", str(free_port())], capsys)
     assert rc == 2 and "lacks bc/*/controller/status" in line, line
     assert "Generate the credentials again" in line and not runs.exists()
+
+
+def test_a_held_c4g_port_is_one_line_naming_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The bridge's C4G port still bound by another process (an earlier bridge stopping)."""
+    import socket
+
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", 0))
+    port = holder.getsockname()[1]
+    try:
+        cfg = tmp_path / "bridge.json5"
+        cfg.write_text(json.dumps({"backend": "c4g", "c4g": {"host": "127.0.0.1",
+                                                             "port": port}}))
+        rc, line = _run(["up", "--role", "control-pc-nosim", "--clock", "wall", "--backend",
+                         "c4g-robot", "--service-config", f"bridge={cfg}", "--port",
+                         str(free_port()), "--run-dir", str(tmp_path / "runs")], capsys)
+    finally:
+        holder.close()
+    assert rc == 2 and f"UDP port {port} on 127.0.0.1 is held by another process" in line

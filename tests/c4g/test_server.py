@@ -165,13 +165,17 @@ def test_sample_time_of_the_init_sets_the_watchdog_and_the_gate():
 
 # ------------------------------------------------------------- wire checks
 def test_any_cycle_sequence_progression_is_accepted():
-    """Gaps, repeats and jumps of the C4G's seq are counted, never a fault; replies +1."""
+    """Gaps and jumps of the C4G's seq are counted, never a fault; replies +1.
+
+    A repeat (16, 16) is a duplicate: answered again as the first copy, not a gap.
+    """
     s = running_session()
     for k, seq in enumerate([13, 16, 16, 200, 150, 0x7FFF, 1, 2]):
         r = s.handle(cycle_bytes(seq), k * DT)
         assert _seq(r) == (seq + 1 if seq < 0x7FFF else 1)
         assert modes(r) == {ABS}
-    assert not s.faulted and s.counters["seq_gaps"] == 5 and s.counters["restarts"] == 0
+    assert not s.faulted and s.counters["seq_gaps"] == 4 and s.counters["restarts"] == 0
+    assert s.counters["duplicates"] == 1
 
 
 @pytest.mark.parametrize("size", [0, 3, 11, 263, 265, 300, 12 + 21 * 36, 1199, 1201, 4000])
@@ -417,11 +421,14 @@ def test_config_following_error_bound():
 
 
 def test_mode_echo_monitor_and_debug():
-    """Monitor mode is answered in mode 0 without targets; mode 10 echoes the axis floats."""
+    """Monitor mode: mode 0, the measured pose as target; mode 10 echoes the axis floats.
+
+    The pose moves nothing (the C4G does not follow the PC in monitor).
+    """
     s = running_session()
     r = s.handle(cycle_bytes(13, mode=peer.MODE_MONITOR), 0.0)
     assert modes(r) == {0}
-    assert all(struct.unpack_from("<f", r or b"", 12 + 36 * i + 4)[0] == 0.0 for i in range(7))
+    np.testing.assert_allclose(reply_of(r).target, Q0, atol=1e-5)
     raw = cycle_bytes(14, mode=10)
     r = s.handle(raw, DT)
     assert modes(r) == {10} and (r or b"")[16:48] == raw[16:48]

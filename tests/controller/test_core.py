@@ -168,6 +168,35 @@ def test_after_stale_joints_the_return_starts_from_the_measured_pose() -> None:
     assert float(np.max(np.abs(out.q_ref - moved))) < 1e-3
 
 
+def test_a_held_robot_stops_the_controller_and_it_re_plans_from_the_pose() -> None:
+    """Joint states marked held (a C4G in standby, its drives off): STOPPED, then RETURN.
+
+    STOPPED at once, as for stale ones, however fresh they are; following again: the
+    return is planned from the measured pose (moved meanwhile).
+    """
+    cfg = best_config()
+    kin = FakeKinematics()
+    core = ControllerCore(cfg, kin)
+    q0 = np.array(kin.home_q, dtype=float)
+    t = 0.0
+    for _ in range(5):
+        core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=t))
+        t += cfg.dt
+    core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=t, robot_held=True))
+    t += cfg.dt
+    assert core.phase is Phase.STOPPED
+    moved = q0.copy()
+    moved[2] += 0.2  # moved by hand while the drives were off
+    for _ in range(50):
+        core.step(ControllerInput(t=t, q=moved, qd=np.zeros(7), joint_stamp=t,
+                                  robot_held=True))
+        t += cfg.dt
+    assert core.phase is Phase.STOPPED
+    out = core.step(ControllerInput(t=t, q=moved, qd=np.zeros(7), joint_stamp=t))
+    assert core.phase is Phase.RETURN
+    assert float(np.max(np.abs(out.q_ref - moved))) < 1e-3
+
+
 def test_a_later_catch_time_postpones_the_closing_until_it_is_stable() -> None:
     """A plan made on a fit 0.25 s early: the hand waits while the new flight is unstable.
 
