@@ -625,6 +625,11 @@ class C4gSession:
                  for a in pkt.axes]
         engaged = status == DRIVE_ON and all(modes[i] in FOLLOWING_MODES for i in setup.index)
         if not engaged:  # the command follows the robot: nothing to re-enter from
+            if self._engaged and status == DRIVE_ON:  # (drives off: noted in _cycle)
+                held = sorted({modes[i] for i in setup.index} - FOLLOWING_MODES)
+                self._note("link", f"axes in mode {', '.join(map(str, held))} "
+                           f"({'; '.join(MODE_ROLES[m].meaning for m in held if m in MODE_ROLES)})"
+                           ": the command tracks the measured pose")
             self._engaged = False
             self._cmd_q, self._cmd_v = q.copy(), np.zeros(N_JOINTS)
             self._last_target = None

@@ -129,6 +129,10 @@ def test_standby_holds_the_reference_at_the_pose_and_mode_4_re_enters(moving: bo
     assert arm.s.link > link  # references of before the standby are stale
     report(f"standby {'while moving' if moving else 'at rest'}", arm.replies)
     assert any("engaged" in n for n in arm.notes())
+    said = [n for n in arm.notes() if "mode 14" in n]
+    assert said == ["axes in mode 14 (standby of 4: the axis is held): the command tracks "
+                    "the measured pose"], arm.notes()
+    print("notes:", said, [n for n in arm.notes() if "engaged" in n][-1:])
 
 
 def test_a_repeated_packet_gets_the_first_answer_and_moves_nothing_more() -> None:
