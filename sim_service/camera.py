@@ -39,6 +39,7 @@ then not drawn: it would add no samples), kept for comparison (``bench sim`` rep
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import mujoco
@@ -362,9 +363,20 @@ class PalmCamera:
         return img
 
     def close(self) -> None:
-        """Release the render contexts and their GL contexts."""
-        for gl, ctx in self._contexts.values():
-            gl.make_current()
-            ctx.free()
+        """Release the render contexts, each with its own GL context current, then those.
+
+        Also on garbage collection (:meth:`__del__`): a render context freed with another
+        camera's GL context current frees that one's framebuffers and textures (GL names
+        are per context, and MuJoCo frees by name), and its frames come out blank.
+        """
+        contexts = getattr(self, "_contexts", {})
+        for gl, ctx in contexts.values():
+            with gl.as_current():
+                ctx.free()
             gl.free()
-        self._contexts.clear()
+        contexts.clear()
+
+    def __del__(self) -> None:
+        """Free the GL resources as :meth:`close` does (a camera nobody closed)."""
+        with contextlib.suppress(Exception):  # at interpreter exit EGL may be gone already
+            self.close()

@@ -201,3 +201,42 @@ def test_search_windows_are_not_supersampled(scene) -> None:  # type: ignore[no-
     assert cam.supersample_of(c.roi_size, c.roi_size) == c.supersample == 2
     assert cam.supersample_of(c.roi_size + 1, c.roi_size) == 1
     assert cam.supersample_of(c.width, c.height) == 1
+
+
+def test_cameras_collected_unclosed_leave_the_others_frames_intact() -> None:
+    """Cameras dropped without ``close`` and collected: another camera's frames stay as they were.
+
+    Simulators are dropped at random and collected at random points. A render context
+    freed while another camera's GL context was current freed that one's framebuffers (GL
+    names are per context): its windows came out blank or stale, and a long test process
+    lost its throws' decisions (``bench release`` in one process: nan).
+    """
+    import gc
+    import random
+
+    from sim_service.core import SimCore
+    from sim_service.throws import ThrowGenerator
+
+    def throwing(seed: int) -> SimCore:
+        c = SimCore(SimConfig())
+        c.reset()
+        c.start_throw(ThrowGenerator().sample(seed))
+        return c
+
+    kept = throwing(1)
+    windows = [(175, 112, 150, 150), None, (100, 50, 300, 300)]
+    first = [kept.render_window(w, noise=False).copy() for w in windows]
+    rng = random.Random(0)
+    others: list[SimCore] = []
+    for i in range(12):
+        other = throwing(i % 5)
+        for w in windows:
+            other.render_window(w, noise=False)
+        others.append(other)
+        if rng.random() < 0.5:
+            others.pop(rng.randrange(len(others)))  # dropped, not closed
+        if rng.random() < 0.3:
+            gc.collect()
+        for w, img in zip(windows, first, strict=True):
+            np.testing.assert_array_equal(kept.render_window(w, noise=False), img)
+    kept.close()
