@@ -56,19 +56,18 @@ def test_a_delayed_message_arrives_exactly_that_many_steps_later() -> None:
     """Camera 8 ms = 4 steps, link 6 ms = 3 steps; undelayed: the same step, the next round."""
     _, d0, p0 = _run(Conditions())
     result, d, p = _run(Conditions(camera_latency_ms=8.0, link_latency_ms=6.0))
-    checks = [("vision", KEYS.camera_frame, 4, True), ("estimator", KEYS.ball, 3, True),
-              ("controller", KEYS.ball, 3, True), ("controller", KEYS.pitcher, 3, False),
-              ("vision", KEYS.estimate, 3, False), ("vision", KEYS.joint_state, 3, True),
-              ("controller", KEYS.joint_state, 0, True), ("controller", KEYS.estimate, 0, False)]
-    for reader, key, steps, many in checks:
+    checks = [("vision", KEYS.camera_frame, 4), ("estimator", KEYS.ball, 3),
+              ("controller", KEYS.ball, 3), ("controller", KEYS.pitcher, 3),
+              ("vision", KEYS.estimate, 3), ("vision", KEYS.joint_state, 3),
+              ("controller", KEYS.joint_state, 0), ("controller", KEYS.estimate, 0)]
+    for reader, key, steps in checks:
         undelayed, delayed = _lags(d0, p0, reader, key), _lags(d, p, reader, key)
-        if many:  # the streams of every step or frame; the others as they come
-            assert len(undelayed) > 5 and len(delayed) > 5, (reader, key)
+        assert len(undelayed) > 5 and len(delayed) > 5, (reader, key)
         # undelayed: in the first round after the one it was published in (the
         # simulator's frames, published before round 0, in round 0); delayed: `steps`
         # steps later, in that same round
-        assert {(lag, got - pub) for lag, pub, got in undelayed} <= {(0, 1)}, (reader, key)
-        assert {(lag, got - pub) for lag, pub, got in delayed} <= {(steps, 1)}, (reader, key)
+        assert {(lag, got - pub) for lag, pub, got in undelayed} == {(0, 1)}, (reader, key)
+        assert {(lag, got - pub) for lag, pub, got in delayed} == {(steps, 1)}, (reader, key)
     assert result.outcome in ("caught", "intercepted", "missed")
 
 
