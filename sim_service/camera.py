@@ -154,8 +154,8 @@ class PalmCamera:
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-        # GL and render contexts by MSAA samples: the window's, and the detail pass's
-        self._contexts: dict[int, tuple[mujoco.gl_context.GLContext, mujoco.MjrContext]] = {}
+        # GL and render contexts: the window's (False) and the detail pass's (True)
+        self._contexts: dict[bool, tuple[mujoco.gl_context.GLContext, mujoco.MjrContext]] = {}
         self._buffer = self._buffer_size()
         self._groups = np.array(model.geom_group, copy=True)
         self._cullable = model.geom_rbound > 0.0  # planes (rbound 0) are never culled
@@ -178,23 +178,24 @@ class PalmCamera:
         side = min(c.supersample_max_side, max(c.width, c.height))
         return max(c.width, min(side, c.width) * k), max(c.height, min(side, c.height) * k)
 
-    def _context(self, msaa: int) -> mujoco.MjrContext:
-        """The render context with ``msaa`` samples, made current (made on first use).
+    def _context(self, detail: bool) -> mujoco.MjrContext:
+        """The window's or the detail pass's render context, made current (made on first use).
 
-        Its offscreen buffer is the camera's largest render: the window's buffer (one
-        sample per pixel) or, for the detail pass, the full frame at its supersampling.
+        Each has its own GL context with its MSAA (``msaa``, ``detail_msaa``) and its
+        offscreen buffer sized for its largest render: the window's at its supersampling,
+        or, for the detail pass, any box up to the full frame at ``detail_supersample``.
         """
-        got = self._contexts.get(msaa)
+        got = self._contexts.get(detail)
         if got is None:
             c = self.cfg
             w, h = self._buffer
-            if msaa != c.msaa:  # the detail pass's: any box up to the full frame
+            if detail:
                 k = max(c.detail_supersample, 1)
                 w, h = max(w, c.width * k), max(h, c.height * k)
             vis = self.model.vis
             saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
             vis.global_.offwidth, vis.global_.offheight = w, h
-            vis.quality.offsamples = msaa
+            vis.quality.offsamples = c.detail_msaa if detail else c.msaa
             try:
                 gl = mujoco.gl_context.GLContext(w, h)
                 gl.make_current()
@@ -202,7 +203,7 @@ class PalmCamera:
                 mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, ctx)
             finally:
                 vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
-            got = self._contexts[msaa] = (gl, ctx)
+            got = self._contexts[detail] = (gl, ctx)
         got[0].make_current()
         return got[1]
 
@@ -261,10 +262,10 @@ class PalmCamera:
             ok &= (a1 * z - q) / math.hypot(1.0, a1) > -rb  # inside the right (bottom) plane
         return np.asarray(ok | ~self._cullable)
 
-    def _draw(self, roi: Roi, k: int, msaa: int | None = None) -> npt.NDArray[np.uint8]:
-        """The window ``roi`` at k x k sub-pixels of ``msaa`` samples, box-averaged.
+    def _draw(self, roi: Roi, k: int, detail: bool = False) -> npt.NDArray[np.uint8]:
+        """The window ``roi`` at k x k sub-pixels, box-averaged.
 
-        ``msaa`` None: the window's (``CameraConfig.msaa``).
+        In the window's context (its MSAA), or with ``detail`` the detail pass's.
         """
         _, _, w, h = roi
         self.set_window(roi, k)
@@ -277,7 +278,7 @@ class PalmCamera:
                                    mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         finally:
             groups[:] = self._groups
-        ctx = self._context(self.cfg.msaa if msaa is None else msaa)
+        ctx = self._context(detail)
         rect = mujoco.MjrRect(0, 0, w * k, h * k)
         mujoco.mjr_render(rect, self._scene, ctx)
         buf = np.empty((h * k, w * k, 3), np.uint8)
@@ -352,7 +353,7 @@ class PalmCamera:
         if kd * max(c.detail_msaa, 1) > k * max(c.msaa, 1):
             for bx, by, dw, dh in self.detail_boxes((x0, y0, w, h)):
                 img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
-                    (bx, by, dw, dh), kd, c.detail_msaa)
+                    (bx, by, dw, dh), kd, detail=True)
         self.culled = culled
         if blur_px > 0.0:
             img = blur(img, blur_px)

@@ -106,8 +106,8 @@ def test_every_window_size_is_a_viewport_of_one_context() -> None:
         assert img.shape == (side, side, 3)
         assert core._camera is not None
         now = core._camera._contexts
-        window = window or now[0]
-        assert now[0] is window and len(now) <= 2  # the window's, the detail pass's
+        window = window or now[False]
+        assert now[False] is window and len(now) <= 2  # the window's, the detail pass's
     core.close()
 
 
