@@ -68,6 +68,11 @@ class Arm:
             ref = HOME + np.array([0.0, 0.6, 0.0, 0.6, 0.0, 0.0, 0.0]) * math.sin(k * 0.02)
             self.cycle(ref=ref, **kw)  # type: ignore[arg-type]
 
+    def hold(self, n: int, **kw: object) -> None:
+        """``n`` cycles with the reference at home (a controller at rest)."""
+        for _ in range(n):
+            self.cycle(ref=HOME, **kw)  # type: ignore[arg-type]
+
     def notes(self) -> list[str]:
         return [text for _, text in self.s.notes]
 
@@ -108,21 +113,18 @@ def test_standby_holds_the_reference_at_the_pose_and_mode_4_re_enters(moving: bo
     back in 4 the link re-enters at the measured pose: no following error, no jump.
     """
     arm = Arm()
-    (arm.move if moving else lambda n: [arm.cycle(ref=HOME) for _ in range(n)])(250)
+    drive = arm.move if moving else arm.hold
+    drive(250)
     link = arm.s.link
     standby_from = len(arm.replies)
     held = arm.q.copy()
-    if moving:
-        arm.move(250, mode=MODE_STANDBY_ABS)
-    else:
-        for _ in range(250):
-            arm.cycle(mode=MODE_STANDBY_ABS, ref=HOME)
+    drive(250, mode=MODE_STANDBY_ABS)
     in_standby = arm.replies[standby_from:]
     assert {m for r in in_standby for m in r.modes} == {MODE_STANDBY_ABS}
     for r in in_standby:
         np.testing.assert_allclose(r.target, held, atol=1e-5)  # the pose, not a running ref
     back = len(arm.replies)
-    (arm.move if moving else lambda n: [arm.cycle(ref=HOME) for _ in range(n)])(250)
+    drive(250)
     assert not arm.s.faulted, arm.s.fault_detail
     assert arm.s.counters["following_error"] == 0
     np.testing.assert_allclose(arm.replies[back].target, held, atol=1e-5)  # re-entry: the pose
@@ -152,7 +154,7 @@ def test_drives_off_answers_the_pose_logs_once_and_re_enters() -> None:
     off_from = len(arm.replies)
     for _ in range(250):
         arm.q[3] -= 10 * DEG / 250  # pushed by hand, brakes off
-        arm.cycle(status=0, ref=HOME)
+        arm.hold(1, status=0)
     for r in arm.replies[off_from:]:
         np.testing.assert_allclose(r.target, r.actual, atol=1e-5)  # the measured pose
     on_from = len(arm.replies)

@@ -142,13 +142,8 @@ def test_start_away_from_home_returns_first() -> None:
     np.testing.assert_allclose(q, kin.home_q, atol=1e-9)
 
 
-def test_after_stale_joints_the_return_starts_from_the_measured_pose() -> None:
-    """After stale joint states the return is planned from the measured pose.
-
-    Joint states stop (STOPPED), then come back from a robot moved meanwhile (a C4G that
-    re-entered open mode after a jog): the first command is where the robot stands (the
-    bridge would refuse a jump back to the old one).
-    """
+def _at_home_for_five_steps() -> tuple[ControllerCore, np.ndarray, float]:
+    """A core fed fresh joint states at home for five periods: (core, home, next time)."""
     cfg = best_config()
     kin = FakeKinematics()
     core = ControllerCore(cfg, kin)
@@ -157,6 +152,18 @@ def test_after_stale_joints_the_return_starts_from_the_measured_pose() -> None:
     for _ in range(5):
         core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=t))
         t += cfg.dt
+    return core, q0, t
+
+
+def test_after_stale_joints_the_return_starts_from_the_measured_pose() -> None:
+    """After stale joint states the return is planned from the measured pose.
+
+    Joint states stop (STOPPED), then come back from a robot moved meanwhile (a C4G that
+    re-entered open mode after a jog): the first command is where the robot stands (the
+    bridge would refuse a jump back to the old one).
+    """
+    core, q0, t = _at_home_for_five_steps()
+    cfg = core.cfg
     for _ in range(int(2 * cfg.joint_state_timeout / cfg.dt) + 5):  # no fresh joint state
         core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=0.0))
         t += cfg.dt
@@ -174,14 +181,8 @@ def test_a_held_robot_stops_the_controller_and_it_re_plans_from_the_pose() -> No
     STOPPED at once, as for stale ones, however fresh they are; following again: the
     return is planned from the measured pose (moved meanwhile).
     """
-    cfg = best_config()
-    kin = FakeKinematics()
-    core = ControllerCore(cfg, kin)
-    q0 = np.array(kin.home_q, dtype=float)
-    t = 0.0
-    for _ in range(5):
-        core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=t))
-        t += cfg.dt
+    core, q0, t = _at_home_for_five_steps()
+    cfg = core.cfg
     core.step(ControllerInput(t=t, q=q0, qd=np.zeros(7), joint_stamp=t, robot_held=True))
     t += cfg.dt
     assert core.phase is Phase.STOPPED
