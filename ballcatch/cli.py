@@ -424,6 +424,18 @@ def _router(ns: argparse.Namespace) -> int:
     return router.main(argv)
 
 
+def _scale_or_auto(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number or auto") from None
+    if not 0.01 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"time scale {v} outside [0.01, 1]")
+    return v
+
+
 def _positive_int(text: str) -> int:
     v = int(text)
     if v < 1:
@@ -611,7 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
-                                     "c4g", "campaign", "shutdown"),
+                                     "c4g", "campaign", "shutdown", "realtime"),
                     help="which benchmark (docs/benchmarks.md)")
     be.add_argument("--json", action="store_true", help="one line of JSON")
     be.add_argument("--n", type=int, default=0,
@@ -621,7 +633,15 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--first-seed", type=int, default=0,
                     help="release: first throw seed (0-99 are the ones `bench vision` uses); "
                     "campaign: first seed (0: 1000)")
-    be.add_argument("--throws", type=int, default=0, help="campaign: throws (0: 20)")
+    be.add_argument("--throws", type=int, default=0,
+                    help="campaign: throws (0: 20); realtime: throws (0: 10)")
+    be.add_argument("--seed", type=int, default=7000,
+                    help="realtime: the first throw's seed (default 7000)")
+    be.add_argument("--time-scale", type=_scale_or_auto, default="auto",
+                    help="realtime: the time scale of the wall-clock run, in (0, 1], or auto "
+                    "(default): the largest at which the simulator keeps its pace here")
+    be.add_argument("--profile", choices=("best", "paper"), default="best",
+                    help="realtime: the estimator and controller profile (default best)")
     be.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="sim, vision, release: simulator config override, e.g. "
                     "camera.detail_supersample=0 (repeatable; docs/config.md)")

@@ -232,6 +232,12 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
         from ballcatch.bench.shutdown import bench_shutdown
 
         return bench_shutdown(n or 3)
+    if what == "realtime":
+        from ballcatch.bench.realtime import bench_realtime
+
+        return bench_realtime(ns.throws or n or 10, int(ns.seed), ns.time_scale, ns.profile,
+                              _workers(ns), say=lambda m: print(m, file=sys.stderr,
+                                                                flush=True))
     if what == "campaign":
         from ballcatch.bench.campaign import bench_campaign
 
