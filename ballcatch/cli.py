@@ -107,6 +107,8 @@ def _up(ns: argparse.Namespace) -> int:
         if ns.clock == "wall" and "sim" in services:
             watch = _watch_sim_clock(ns, endpoint)
         if ns.throws == 0:
+            if "sim" in services:  # the host that serves throws: say when one can start
+                _wait_ready(ns, launch, [s for s in services if s != "dashboard"], endpoint)
             return _wait_forever(launch)
         # across hosts the throw needs every lockstep participant, not only this host's
         expected = sorted(set(services) | (set(everyone) if ns.role != "all" else set()))
@@ -282,16 +284,39 @@ def _wait_forever(launch: Launch) -> int:
         _check_children(launch)  # any child that exits: named, with its last error
 
 
+def _operator_config(ns: argparse.Namespace, endpoint: str) -> Any:
+    """The Zenoh config of this launcher's own session (the operator's, when secure)."""
+    from ballcatch.launcher import service_config
+
+    return build_config(ZenohArgs(mode="client", connect=(endpoint,),
+                                  config=service_config(ns.secure, ns.role, "operator")))
+
+
+def _wait_ready(ns: argparse.Namespace, launch: Launch, services: list[str],
+                endpoint: str) -> None:
+    """Until every service started here is alive: "running" then means a throw can start.
+
+    On a loaded machine the last service (the estimator) comes up seconds after its
+    process started; a throw injected in between flew without it (the simulator now waits
+    for it too, :class:`sim_service.node._Readiness`).
+    """
+    import zenoh
+
+    from ballcatch.throw_client import wait_alive
+
+    with zenoh.open(_operator_config(ns, endpoint)) as session:
+        wait_alive(session, Keys(ns.robot), services, timeout_s=120.0,
+                   check=lambda: _check_children(launch))
+
+
 def _inject(ns: argparse.Namespace, launch: Launch, services: list[str], endpoint: str) -> int:
     """Inject ``ns.throws`` seeded throws into the running system and print each result."""
     import zenoh
 
-    from ballcatch.launcher import service_config
     from ballcatch.throw_client import request_throw, result_line, wait_alive
 
     keys = Keys(ns.robot)
-    conf = build_config(ZenohArgs(mode="client", connect=(endpoint,),
-                                  config=service_config(ns.secure, ns.role, "operator")))
+    conf = _operator_config(ns, endpoint)
     outcomes: dict[str, int] = {}
     with zenoh.open(conf) as session:
         wait_alive(session, keys, [s for s in services if s != "dashboard"], timeout_s=120.0,

@@ -27,6 +27,7 @@ def request_throw(
         ThrowFailed: the simulator answered with an error or not at all.
     """
     req = ThrowRequest(stamp=time.time(), seq=0, source="throw-cli", seed=seed, explicit=explicit)
+    t0 = time.monotonic()
     replies = session.get(keys.throw, payload=encode(req), timeout=timeout_s)
     for reply in replies:
         if reply.ok is not None:
@@ -36,6 +37,11 @@ def request_throw(
             raise ThrowFailed(f"no result within --timeout {timeout_s:g} s: the simulator may "
                               "still be running the throw (its result goes to its log)")
         raise ThrowFailed(f"simulator refused the throw: {why}")
+    waited = time.monotonic() - t0
+    if waited < 0.9 * timeout_s:  # the query ended at once: nobody serves the key (yet)
+        raise ThrowFailed(f"no simulator serves {keys.throw} (is it up? a system just "
+                          "started takes a few seconds: `ballcatch up` prints \"running\" "
+                          "once every service is alive)")
     raise ThrowFailed(f"no answer on {keys.throw} within --timeout {timeout_s:g} s (is the "
                       "simulator up?)")
 

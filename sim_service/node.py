@@ -142,7 +142,8 @@ class SimNode:
                   **(d.result.model_dump() if d.result else {}))
         return d.result
 
-    def serve_realtime(self, stop: threading.Event, time_scale: float = 1.0) -> None:
+    def serve_realtime(self, stop: threading.Event, time_scale: float = 1.0,
+                       ready_timeout_s: float | None = None) -> None:
         """Real time: physics paced by the (scaled) wall clock; throws start when requested.
 
         Stamps are in the common real-time base ``time_scale * time.time()``
@@ -157,6 +158,8 @@ class SimNode:
         second, x1000), ``time_scale_permille`` and ``step_ms_p50_us`` style figures, so a
         machine too slow for the chosen time scale shows as such instead of failing silently.
         Rendering is off between throws (nobody needs frames then), which frees the CPU.
+        A throw starts once every participant is alive (:class:`_Readiness`; refused after
+        ``ready_timeout_s``, default ``READY_WAIT_S``).
         """
         d = self.driver
         period = d.cfg.control_period
@@ -169,10 +172,21 @@ class SimNode:
         query: zenoh.Query | None = None
         reported = False
         health = _RealtimeHealth(self.node, time_scale)
+        ready = _Readiness(self.node, {p for r in self.rounds for p in r} - {self.node.name},
+                           READY_WAIT_S if ready_timeout_s is None else ready_timeout_s)
+        pending: tuple[ThrowRequest, zenoh.Query, float] | None = None
         while not stop.is_set():
-            if query is None:
+            if query is None and pending is None:
+                with contextlib.suppress(queue.Empty):
+                    req, q = self.requests.get_nowait()
+                    pending = (req, q, time.monotonic())
+            verdict = ready.verdict(pending) if query is None and pending is not None else ""
+            if verdict == "refused":
+                pending = None
+            elif verdict == "start" and pending is not None:
+                req, query, _ = pending
+                pending = None
                 try:
-                    req, query = self.requests.get_nowait()
                     d.begin(spec_for(req, self.gen))
                     d.core.render_enabled = True
                     d.t_offset = clock.now() - d.core.time  # simulated time restarted at 0
@@ -180,11 +194,8 @@ class SimNode:
                     self._publish_episode()
                     log_event(self.node.log, logging.INFO, "throw started",
                               throw_id=d.throw_id, seed=req.seed)
-                except queue.Empty:
-                    pass
                 except BallCatchError as exc:
-                    if query is not None:
-                        query.reply_err(str(exc).encode())
+                    query.reply_err(str(exc).encode())
                     query = None
             if d.step % EPISODE_EVERY == 0:
                 self._publish_episode()
@@ -220,6 +231,67 @@ class SimNode:
 
 
 RESYNC_S = 0.05  # [s] of the time base: a simulator further behind skips ahead
+READY_WAIT_S = 60.0  # [s, wall] a throw waits this long for every service to be alive
+
+
+class _Readiness:
+    """Real time: a throw starts only once every service of the pipeline is alive.
+
+    In lockstep the master waits for its participants before the first step; on the wall
+    clock nobody waits for anyone, so a throw requested while a service is still starting
+    (the estimator, last to come up on a loaded 2-core machine, 3-6 s after ``ballcatch
+    up`` has started the processes) would fly without it: an estimator that joins in the
+    middle of the flight fits its last few frames, publishes a handful of estimates, and
+    the throw is missed with no fault named. Here the liveliness tokens of the simulator's
+    participants (``--participants``, every service ``ballcatch up`` started) are watched;
+    a requested throw waits for the missing ones (logged once, counted as
+    ``throws_waited``) up to ``timeout_s`` (``--ready-timeout``, default ``READY_WAIT_S``)
+    and is then refused with their names (counted as ``throws_refused``).
+    """
+
+    def __init__(self, node: ZenohNode, expected: set[str], timeout_s: float) -> None:
+        self.node = node
+        self.expected = expected
+        self.timeout_s = timeout_s
+        self._alive: set[str] = set()
+        self._lock = threading.Lock()
+        self._said: float | None = None  # the pending request whose wait was logged
+        self._sub = node.session.liveliness().declare_subscriber(
+            node.keys.alive_all, self._on_token, history=True) if expected else None
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._alive.discard(name)
+            else:
+                self._alive.add(name)
+
+    def missing(self) -> list[str]:
+        """The expected services whose token is not seen now."""
+        with self._lock:
+            return sorted(self.expected - self._alive)
+
+    def verdict(self, pending: tuple[ThrowRequest, zenoh.Query, float]) -> str:
+        """``start`` the throw now, ``wait``, or ``refused`` (its query answered with why)."""
+        missing = self.missing()
+        if not missing:
+            return "start"
+        req, query, since = pending
+        c = self.node.counters
+        if self._said != since:
+            self._said = since
+            c["throws_waited"] = c.get("throws_waited", 0) + 1
+            log_event(self.node.log, logging.WARNING, "throw waits for services to be alive",
+                      seed=req.seed, missing=missing, wait_s=self.timeout_s)
+        if time.monotonic() - since < self.timeout_s:
+            return "wait"
+        c["throws_refused"] = c.get("throws_refused", 0) + 1
+        text = (f"services not alive after {self.timeout_s:g} s: {missing}; the throw was not "
+                "started")
+        log_event(self.node.log, logging.ERROR, "throw refused", seed=req.seed, missing=missing)
+        query.reply_err(text.encode())
+        return "refused"
 EPISODE_EVERY = 50  # steps between repeated episode markers (late joiners learn the episode)
 
 
@@ -282,6 +354,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ack-timeout", type=float, default=DEFAULT_ACK_TIMEOUT_S, metavar="S",
                    help="lockstep: seconds (wall clock) after which a participant that does "
                    f"not acknowledge is declared lost (default {DEFAULT_ACK_TIMEOUT_S})")
+    p.add_argument("--ready-timeout", type=float, default=READY_WAIT_S, metavar="S",
+                   help="--clock wall: seconds (wall clock) a throw waits for every "
+                   f"participant to be alive before it is refused (default {READY_WAIT_S:g})")
     p.add_argument("--conditions", type=Path, default=None, metavar="FILE",
                    help="JSON5 conditions of the throws and the scene, drawn per seed "
                    "(sim_service.conditions; default: the standard campaign)")
@@ -308,6 +383,11 @@ def main(argv: list[str] | None = None) -> int:
                   "outside [0.05, 600] s")
         node.close()
         return 2
+    if not 0.0 <= ns.ready_timeout <= 3600.0:
+        log_event(log, logging.ERROR, "cannot start", error=f"--ready-timeout "
+                  f"{ns.ready_timeout} outside [0, 3600] s")
+        node.close()
+        return 2
     sim = SimNode(node, driver, throws, rounds,
                   ack_timeout_s=ns.ack_timeout)
     log_event(log, logging.INFO, "started", clock=ns.clock, time_scale=ns.time_scale)
@@ -318,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
         if ns.clock == "lockstep":
             sim.serve_lockstep(stop)
         else:
-            sim.serve_realtime(stop, ns.time_scale)
+            sim.serve_realtime(stop, ns.time_scale, ns.ready_timeout)
     except BallCatchError as exc:
         log_event(log, logging.ERROR, "stopped on error", error=str(exc))
         return 1

@@ -47,10 +47,10 @@ falls behind, the figures show it, and ``sim_pace`` says so.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -150,6 +150,7 @@ class _WallSystem:
 
         self.taps.recording = record
         start = time.time()
+        outcome: str
         try:
             r = request_throw(self.session, self.keys, seed=seed,
                               timeout_s=20.0 + 20.0 / self.scale)
@@ -191,12 +192,11 @@ class _WallSystem:
         sess = getattr(self, "session", None)
         if sess is not None:
             for s in getattr(self, "_subs", []):
-                try:
+                with contextlib.suppress(Exception):  # the session may already be closing
                     s.undeclare()
-                except Exception:  # the session may already be closing
-                    pass
             sess.close()
-            self.session = None
+            self._subs = []
+            del self.session
         self.launch.stop(grace_s=10.0)
         if self.stats_file.is_file():
             return dict(json.loads(self.stats_file.read_text()))

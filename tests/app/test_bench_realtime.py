@@ -152,7 +152,7 @@ def test_bench_realtime_prints_its_keys_from_a_real_wall_clock_run() -> None:
         cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     fig = json.loads(out.stdout)
-    assert KEYS <= fig.keys()
+    assert fig.keys() >= KEYS
     assert fig["time_scale"] == 0.2 and fig["time_scale_probes"] == []
     assert fig["throws"] == 1 and set(fig["outcomes"]) == {"7000"}
     assert fig["outcomes"]["7000"] in ("caught", "intercepted", "missed", "aborted")

@@ -107,7 +107,7 @@ def test_throw_reaches_an_insecure_router_despite_stale_local_credentials(
     with zenoh.open(conf):
         rc, line = _run(["throw", "--seed", "3", "--timeout", "1", "--connect",
                          f"tcp/127.0.0.1:{port}"], capsys)
-    assert rc == 2 and "cannot reach" not in line and "--timeout 1 s" in line, line
+    assert rc == 2 and "cannot reach" not in line and "no simulator serves" in line, line
 
 
 def test_credentials_of_an_older_version_fail_before_anything_starts(
