@@ -56,6 +56,8 @@ def _up(ns: argparse.Namespace) -> int:
 
         ns.secure = local_credentials(Path(ns.run_dir))  # made once, kept for later runs
         print(f"credentials: {ns.secure / 'all'} (sessions log in; --insecure: none)")
+    if ns.secure is None and not ns.insecure and ns.role != "all":
+        _refuse_open_lab_link(ns)
     if ns.secure is not None:
         secure_folder(ns.secure, ns.role)  # missing, or another version's rules: fail here
     ov = overrides_from(ns, ns.profile)  # a bad field fails here, named, not in a log
@@ -282,6 +284,52 @@ def _wait_forever(launch: Launch) -> int:
     while True:
         time.sleep(0.2)
         _check_children(launch)  # any child that exits: named, with its last error
+
+
+LOOPBACK_HOSTS = ("localhost", "::1", "[::1]")
+
+
+def _off_host(endpoint: str) -> bool:
+    """An endpoint (``proto/host:port``) that reaches beyond this machine's loopback."""
+    addr = endpoint.split("/", 1)[-1].split("#", 1)[0]
+    host = addr.rsplit(":", 1)[0] if addr.count(":") == 1 or addr.startswith("[") else addr
+    host = host.strip()
+    return not (host.startswith("127.") or host in LOOPBACK_HOSTS)
+
+
+def _refuse_open_lab_link(ns: argparse.Namespace) -> None:
+    """A lab role whose router reaches the lab network needs ``--secure`` (or ``--insecure``).
+
+    Without credentials every session on the lab network could publish any key (issue 30
+    item 6). A role whose router stays on loopback (e.g. ``control-pc-nosim`` with a real
+    C4G and the camera on this PC) has nobody else to keep out and may run without.
+
+    Raises:
+        ConfigError: naming the endpoints that reach the lab network.
+    """
+    from schemas.errors import ConfigError
+
+    endpoints: list[str] = []
+    if not ns.no_router:
+        if ns.router_config is None:
+            endpoints.append(f"tcp/{ns.host}:{ns.port}")
+        elif Path(ns.router_config).is_file():
+            import zenoh
+
+            try:
+                lab = zenoh.Config.from_file(str(ns.router_config))
+                for part in ("listen", "connect"):
+                    eps = json.loads(lab.get_json(f"{part}/endpoints")) or []
+                    endpoints += [e for e in eps if isinstance(e, str)]
+            except Exception as exc:  # zenoh's own ZError on bad JSON5
+                raise ConfigError(f"--router-config {ns.router_config}: {exc}") from exc
+        endpoints += list(ns.router_connect)
+    exposed = [e for e in endpoints if _off_host(e)]
+    if exposed:
+        raise ConfigError(
+            f"--role {ns.role}: the router reaches the lab network ({', '.join(exposed)}) "
+            "without authentication: give --secure DIR (credentials of `python -m "
+            "ballcatch.security --out DIR`), or --insecure to run open on purpose")
 
 
 def _operator_config(ns: argparse.Namespace, endpoint: str) -> Any:
@@ -547,8 +595,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="credentials made by python -m ballcatch.security: user/password "
                     "for every session and access control on the router")
     up.add_argument("--insecure", action="store_true",
-                    help="role all: no credentials (by default they are made once in "
-                    "RUN_DIR/secrets/ and every session logs in, under the access control)")
+                    help="no credentials. Role all: by default they are made once in "
+                    "RUN_DIR/secrets/ and every session logs in, under the access control; "
+                    "a lab role whose router reaches the lab network refuses to start "
+                    "without --secure unless this is given")
     up.add_argument("--robot", default="smartsix",
                     help="robot name: every key is bc/<robot>/... (default smartsix)")
     up.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",

@@ -14,11 +14,11 @@ bash scripts/bootstrap.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 args=(--role "$role" --router-config "${BALLCATCH_ROUTER_CONFIG:-$router_config}")
 secure=${BALLCATCH_SECURE-secrets}
-if [ -n "$secure" ]; then
-  if [ -d "$secure/$role" ]; then
-    args+=(--secure "$secure")
-  else
-    echo "deploy ($role): no $secure/$role/: running WITHOUT authentication" >&2
-  fi
+if [ -n "$secure" ] && [ -d "$secure/$role" ]; then
+  args+=(--secure "$secure")
+else
+  # `ballcatch up` refuses a lab role open to the lab network unless told so
+  echo "deploy ($role): no ${secure:-credentials folder}/$role/: running WITHOUT authentication" >&2
+  args+=(--insecure)
 fi
 exec .venv/bin/ballcatch up "${args[@]}" "$@"

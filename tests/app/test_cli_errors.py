@@ -14,6 +14,8 @@ import pytest
 from ballcatch.cli import main
 from services.netutil import free_port
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
     try:
@@ -41,6 +43,13 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]
     (["up", "--insecure", "--clock", "lockstep", "--time-scale", "0.2"],
      "--time-scale slows the wall clock"),
     (["up", "--insecure", "--sim-set", "foo=1"], "--sim-set: SimConfig: foo: Extra inputs"),
+    # a lab role open to the lab network without credentials (issue 30 item 6)
+    (["up", "--role", "control-pc", "--router-config", str(ROOT / "deploy/control-pc.json5")],
+     "--role control-pc: the router reaches the lab network (tls/192.168.10.12:7447) "
+     "without authentication: give --secure DIR"),
+    (["up", "--role", "vision-pc", "--host", "0.0.0.0"], "(tcp/0.0.0.0:7447)"),
+    (["up", "--role", "sim-host", "--router-connect", "tcp/192.168.10.12:7447"],
+     "or --insecure to run open on purpose"),
 ])
 def test_one_line_and_exit_2(argv: list[str], says: str,
                              capsys: pytest.CaptureFixture[str]) -> None:
