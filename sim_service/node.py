@@ -177,9 +177,10 @@ class SimNode:
         pending: tuple[ThrowRequest, zenoh.Query, float] | None = None
         while not stop.is_set():
             if query is None and pending is None:
+                # no local name may keep the query: zenoh sends the query's end (which the
+                # asker's consolidation waits for) only once the last reference is dropped
                 with contextlib.suppress(queue.Empty):
-                    req, q = self.requests.get_nowait()
-                    pending = (req, q, time.monotonic())
+                    pending = (*self.requests.get_nowait(), time.monotonic())
             verdict = ready.verdict(pending) if query is None and pending is not None else ""
             if verdict == "refused":
                 pending = None

@@ -19,8 +19,7 @@ import zenoh
 from ballcatch.throw_client import ThrowFailed, request_throw
 from schemas.clock import ClockTick
 from schemas.keys import Keys
-from schemas.throw import ThrowRequest
-from services.codec import decode, encode
+from services.codec import decode
 from services.node import ZenohNode
 from services.zenoh_config import ZenohArgs, build_config
 from sim_service.config import SimConfig
@@ -63,21 +62,22 @@ def test_a_throw_waits_for_missing_services_then_is_refused_naming_them(router: 
                 request_throw(s, keys, seed=3, timeout_s=30.0)
 
             # the estimator comes up while the throw waits: the throw starts (its episode
-            # marker); how it ends does not matter here
+            # marker) and its judged result comes back (no other service runs: a miss)
             started = threading.Event()
 
             def on_tick(sample: zenoh.Sample) -> None:
                 if decode(ClockTick, sample.payload.to_bytes()).episode >= 1:
                     started.set()
 
+            def late_estimator() -> None:
+                time.sleep(1.0)
+                assert not started.is_set()  # still waiting for the estimator
+                tokens.append(s.liveliness().declare_token(keys.alive("estimator")))
+
             sub = s.declare_subscriber(keys.clock_tick, on_tick)
-            threading.Thread(target=lambda: list(s.get(keys.throw, payload=encode(
-                ThrowRequest(stamp=time.time(), seq=0, source="throw-cli", seed=3)),
-                timeout=60.0)), daemon=True).start()
-            time.sleep(1.0)
-            assert not started.is_set()  # still waiting for the estimator
-            tokens.append(s.liveliness().declare_token(keys.alive("estimator")))
-            assert started.wait(20.0)
+            threading.Thread(target=late_estimator, daemon=True).start()
+            result = request_throw(s, keys, seed=3, timeout_s=90.0)
+            assert started.is_set() and result.seed == 3 and result.throw_id == 1
             assert node.counters["throws_waited"] == 3
             assert node.counters["throws_refused"] == 2
             sub.undeclare()
