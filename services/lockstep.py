@@ -53,14 +53,14 @@ from typing import Any, Protocol
 from schemas.base import Message
 from schemas.clock import ClockTick, LockstepAck
 from schemas.errors import LockstepError
+from schemas.streams import writers_of
 from services.handler import M, ServiceHandler, Sub
 from services.link_delay import LinkDelays
 from services.log import log_event
-from services.node import Inbox, ZenohEmitter, ZenohNode
+from services.node import MAX_SEQ_JUMP, SEQ_RESUME_GAP, Inbox, ZenohEmitter, ZenohNode
 
 DEFAULT_ACK_TIMEOUT_S = 2.0  # [s] wall clock: a participant silent this long is lost
 JOIN_WAIT_S = 0.5  # [s] a joining participant's wait for data announced by its first tick
-SEQ_RESUME_GAP = 100_000  # sequence numbers skipped by a restarted service on each stream
 STAMP_EPS = 1e-9  # [s]
 
 
@@ -157,6 +157,7 @@ def run_participant(
         if not isinstance(tick, ClockTick):  # pragma: no cover - the inbox is typed
             raise LockstepError(f"{handler.name}: unexpected {type(tick).__name__}")
         last_tick[0] = tick.stamp
+        node.drop_unannounced(tick.watermarks)  # a number nobody announced wedges nothing
         marks = tick.watermarks | tick.lagged.get(handler.name, {})  # the lab's delays
         if tick.episode < episode:
             continue  # a late tick of an episode already left behind
@@ -225,7 +226,8 @@ class LockstepMaster:
         self.timeout_s = timeout_s
         self.participants = sorted({p for r in self.rounds for p in r})
         self._acks = {
-            p: node.subscribe_internal(Sub(node.keys.clock_ack(p), LockstepAck, sources=(p,)))
+            p: node.subscribe_internal(Sub(node.keys.clock_ack(p), LockstepAck, sources=(p,)),
+                                       ordered=False)  # matched to the round here
             for p in self.participants
         }
         self.watermarks: dict[str, int] = {}
@@ -236,6 +238,7 @@ class LockstepMaster:
         self.delays: LinkDelays | None = None  # the lab's delays of the current episode
         self._floor: dict[str, int] = {}  # watermarks before the episode's first step
         self._snaps: dict[tuple[int, int], dict[str, int]] = {}  # (step, round) -> marks
+        self._claims_faulted: set[str] = set()  # participants whose claim was rejected
 
     # ------------------------------------------------------------------ liveliness
     def alive(self, timeout_s: float = 1.0) -> set[str]:
@@ -272,6 +275,7 @@ class LockstepMaster:
         ``delays``: the lab's delays of this episode's streams (None: none).
         """
         self.faults = []
+        self._claims_faulted = set()
         self.delays = delays if delays is not None and delays.active else None
         self._floor = self.watermarks | self.node.emitter.last_seq
         self._snaps = {}
@@ -320,7 +324,7 @@ class LockstepMaster:
             )
             for name in names:
                 if name in self.active:
-                    self._await_ack(name, step, rnd, episode)
+                    self._await_ack(name, step, rnd, episode, t)
         self._await_inputs(step, episode)
 
     def _lagged(self, step: int, rnd: int) -> dict[str, dict[str, int]]:
@@ -341,7 +345,7 @@ class LockstepMaster:
             out.setdefault(reader, {})[key] = mark
         return out
 
-    def _await_ack(self, name: str, step: int, rnd: int, episode: int) -> None:
+    def _await_ack(self, name: str, step: int, rnd: int, episode: int, t: float) -> None:
         inbox = self._acks[name]
         deadline = time.monotonic() + self.timeout_s
         while True:
@@ -352,14 +356,56 @@ class LockstepMaster:
                 return
             if not isinstance(ack, LockstepAck):  # pragma: no cover - the inbox is typed
                 continue
-            if (ack.step, ack.rnd) == (step, rnd):
-                self.watermarks.update(ack.published)
-                for key in ack.published:
+            if (ack.step, ack.rnd) == (step, rnd) and abs(ack.stamp - t) <= STAMP_EPS:
+                for key, seq in ack.published.items():
+                    why = self._bad_claim(name, key, seq)
+                    if why is not None:
+                        self._reject_claim(name, key, seq, why, step, rnd, episode)
+                        continue
+                    if seq > self.watermarks.get(key, -1):
+                        self.watermarks[key] = seq
                     self._owner.setdefault(key, name)
                 return
 
+    def _bad_claim(self, name: str, key: str, seq: int) -> str | None:
+        """Why ``name``'s claim that ``key`` reached ``seq`` cannot be adopted (None: it can).
+
+        Only a stream's writers (:data:`schemas.streams.STREAMS`, on a node that checks
+        sources against the table) number it, and a number
+        moves by at most :data:`~services.node.MAX_SEQ_JUMP` over the last one announced:
+        a claim for another's stream, or one far ahead, would make everyone wait for
+        messages that never come.
+        """
+        if self.node.table_sources:  # the services' node: the table says who writes what
+            writers = writers_of(key)
+            if writers is None or not key.startswith(f"bc/{self.node.keys.robot}/"):
+                return "a key outside this robot's stream table"
+            if name not in writers:
+                return f"a stream {name} does not publish (its writers: {', '.join(writers)})"
+        last = max(self.watermarks.get(key, -1), self._floor.get(key, -1), 0)
+        if seq > last + MAX_SEQ_JUMP:
+            return f"sequence number {seq} more than {MAX_SEQ_JUMP} beyond {last}"
+        return None
+
+    def _reject_claim(self, name: str, key: str, seq: int, why: str, step: int, rnd: int,
+                      episode: int) -> None:
+        """Count a rejected claim; the first of each participant in an episode is a fault."""
+        c = self.node.counters
+        c["ack_claims_rejected"] = c.get("ack_claims_rejected", 0) + 1
+        c[f"ack_claims_rejected:{name}"] = c.get(f"ack_claims_rejected:{name}", 0) + 1
+        if name in self._claims_faulted:
+            return
+        self._claims_faulted.add(name)
+        text = (f"lockstep: {name}'s acknowledgement claimed {key} at {seq}: {why}; rejected "
+                f"(step {step} round {rnd}; a forged or broken acknowledgement, counted as "
+                "ack_claims_rejected)")
+        self.faults.append(text)
+        log_event(self.node.log, logging.ERROR, "lockstep claim rejected", participant=name,
+                  key=key, seq=seq, why=why, step=step, round=rnd, episode=episode)
+
     def _await_inputs(self, step: int, episode: int) -> None:
         """Wait for the simulator's own inputs of the step, per publishing participant."""
+        self.node.drop_unannounced(self.watermarks)
         by_owner: dict[str, dict[str, int]] = {}
         for key, s in self.watermarks.items():
             owner = self._owner.get(key, "")

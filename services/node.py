@@ -9,9 +9,12 @@ What counts for lockstep (an inbox's ``last_seq``, which watermarks are checked 
 is only what a stream's authorised publisher sent: a wildcard put, a message from a source
 not allowed on the key (the Sub's ``sources``, or for the services the writers of
 :data:`schemas.streams.STREAMS`), a malformed payload, a replay (older sequence number and
-stamp) or a stamp far from the receiver's clock is counted as rejected and changes
-nothing; ``last_seq`` never goes backwards. Who may publish at all is the routers' access
-control (:mod:`ballcatch.security`).
+stamp), a number more than :data:`MAX_SEQ_JUMP` beyond the last one accepted, or a stamp far
+from the receiver's clock is counted as rejected and changes nothing; ``last_seq`` never
+goes backwards, except in lockstep to the master's watermark, when it stands further above
+it than any publisher can have announced (:meth:`ZenohNode.drop_unannounced`: a forged
+number within the jump bound). Who may publish at all is the routers' access control
+(:mod:`ballcatch.security`); these checks are what is left to a participant's own keys.
 """
 
 from __future__ import annotations
@@ -42,6 +45,21 @@ M = TypeVar("M", bound=Message)
 
 MAX_FRAME_BYTES = 8192 * 8192 * 3
 
+SEQ_RESUME_GAP = 100_000
+"""Sequence numbers a restarted lockstep participant skips on each of its streams
+(:mod:`services.lockstep`: it resumes at the tick's watermark plus this gap)."""
+
+UNANNOUNCED_SLACK = 10_000
+"""Lockstep: how far above the master's watermark a stream's accepted number may be (what
+its publishers sent in the current round, not yet acknowledged) before it is dropped
+(:meth:`ZenohNode.drop_unannounced`)."""
+
+MAX_SEQ_JUMP = 2 * SEQ_RESUME_GAP
+"""Largest accepted step of a stream's sequence number over the last one accepted: a restart's
+gap and what its subscriber missed fit; a number beyond (a forgery, a bug, a counter that
+jumped) is rejected and counted (``jumped``), never adopted, so one message cannot make every
+real one after it look like a replay."""
+
 
 @dataclass
 class Inbox:
@@ -57,6 +75,9 @@ class Inbox:
     stale: int = 0
     skewed: int = 0  # stamp further than max_skew_s from the receiver's clock
     foreign: int = 0  # from a source not allowed on this key
+    jumped: int = 0  # a sequence number beyond last_seq + MAX_SEQ_JUMP
+    unannounced: int = 0  # numbers far above every watermark, dropped at a tick (lockstep)
+    ordered: bool = True  # replays (older numbers) rejected; False: the reader matches itself
     dropped: int = 0  # latest-only: older samples replaced by a newer one
 
 
@@ -123,9 +144,14 @@ class ZenohNode:
         self._declare(inbox)
         return inbox
 
-    def subscribe_internal(self, sub: Sub) -> Inbox:
-        """A subscription of the runtime itself (ticks, acks): not drained by :meth:`drain`."""
-        inbox = Inbox(sub, sources=self._sources(sub))
+    def subscribe_internal(self, sub: Sub, ordered: bool = True) -> Inbox:
+        """A subscription of the runtime itself (ticks, acks): not drained by :meth:`drain`.
+
+        ``ordered`` False: no replay check on sequence numbers (the lockstep master's acks,
+        which it matches to the round itself: a forged number there must not make the real
+        acknowledgements look like replays).
+        """
+        inbox = Inbox(sub, sources=self._sources(sub), ordered=ordered)
         self._internal[sub.key] = inbox
         self._declare(inbox)
         return inbox
@@ -182,7 +208,17 @@ class ZenohNode:
                 inbox.skewed += 1  # far in the past or the future of this service's clock
                 inbox.rejected += 1
                 return
-            if msg.seq <= inbox.last_seq and (self.lockstep or msg.stamp <= inbox.last_stamp):
+            if inbox.ordered and inbox.last_seq >= 0 and msg.seq > inbox.last_seq + MAX_SEQ_JUMP:
+                inbox.jumped += 1  # not adopted: the real numbers after it stay valid
+                inbox.rejected += 1
+                n = inbox.jumped
+                if n <= 5 or n % 1000 == 0:
+                    log_event(self.log, logging.WARNING, "rejected a sequence number jump",
+                              key=inbox.sub.key, source=msg.source, seq=msg.seq,
+                              last_seq=inbox.last_seq, jumped=n)
+                return
+            if inbox.ordered and msg.seq <= inbox.last_seq and (
+                    self.lockstep or msg.stamp <= inbox.last_stamp):
                 inbox.stale += 1  # a replay or a duplicate: older in seq (and time)
                 inbox.rejected += 1
                 return
@@ -230,6 +266,33 @@ class ZenohNode:
                     msg, payload = inbox.items.popleft()
                     out.append((key, msg, payload))
         return out
+
+    def drop_unannounced(self, watermarks: dict[str, int],
+                         slack: int = UNANNOUNCED_SLACK) -> int:
+        """Lockstep, at a tick: forget numbers no watermark can account for; how many streams.
+
+        ``watermarks`` are the master's (every number its participants announced). A stream
+        whose accepted number is more than ``slack`` above its watermark took a number no
+        publisher announced (a forgery within :data:`MAX_SEQ_JUMP`, a counter that jumped):
+        its ``last_seq`` goes back to the watermark, and the queued messages above that
+        bound are dropped, so the real messages after it are accepted and delivered again
+        (counted as ``unannounced``). Messages of the current round, not yet announced, are
+        a few numbers above the watermark, well within ``slack``.
+        """
+        n = 0
+        with self._cond:
+            for key, ib in self._inboxes.items():
+                w = watermarks.get(key)
+                if w is None or not ib.ordered or ib.last_seq <= w + slack:
+                    continue
+                ib.last_seq = w
+                kept = deque(it for it in ib.items if it[0].seq <= w + slack)
+                ib.unannounced += 1 + len(ib.items) - len(kept)
+                ib.items = kept
+                n += 1
+                log_event(self.log, logging.WARNING, "dropped unannounced sequence numbers",
+                          key=key, watermark=w, unannounced=ib.unannounced)
+        return n
 
     def wait_for(self, watermarks: dict[str, int], timeout_s: float) -> None:
         """Block until every subscribed key in ``watermarks`` reached its sequence number.
@@ -295,6 +358,8 @@ class ZenohNode:
                 out[f"{tail}:stale"] = ib.stale
                 out[f"{tail}:skewed"] = ib.skewed
                 out[f"{tail}:foreign"] = ib.foreign
+                out[f"{tail}:jumped"] = ib.jumped
+                out[f"{tail}:unannounced"] = ib.unannounced
                 out[f"{tail}:dropped"] = ib.dropped
         return out
 

@@ -1,0 +1,120 @@
+"""One forged number wedges nothing in lockstep (issue 30, items 1 and 2).
+
+What got through before, with a participant's own credentials (so the routers' access
+control lets it): one acknowledgement or one measurement with sequence number 2^53 made
+every real one after it look like a replay (vision lost, 137 real measurements rejected);
+an acknowledgement claiming other services' streams at 2^53 made the bridge wait for a
+command that never came. Here the same forgeries hit a lockstep run over real Zenoh whose
+two participants carry the names and streams of the real bridge (joint states, round 0)
+and controller (hand commands, round 1); the simulator's node checks sources against the
+stream table as the services' does. The run must give exactly the results of a run without
+them, and the forgeries must be counted and named.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import zenoh
+
+from schemas.clock import ClockTick, LockstepAck
+from schemas.keys import Keys
+from schemas.robot import HandCommand, JointState
+from services.codec import decode, encode
+from services.handler import Sub
+from services.lockstep import LockstepMaster, deliver, run_participant
+from services.node import MAX_SEQ_JUMP, ZenohNode
+from services.zenoh_config import ZenohArgs, build_config
+from tests.services.test_lockstep import Q7, Doubler, Summer
+
+FORGE_AT = 10  # the step whose round 0 triggers the forgeries
+BIG = 2**53
+
+
+class Bridge(Doubler):
+    name = "bridge"
+
+
+class Controller(Summer):
+    name = "controller"
+
+
+def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
+    keys = Keys("forged")
+    args = ZenohArgs(mode="client", connect=(router,))
+    sim = ZenohNode("sim", args, keys, logging.getLogger("sim"), table_sources=True)
+    nodes = [ZenohNode(n, args, keys, logging.getLogger(n)) for n in ("bridge", "controller")]
+    handlers = [Bridge(keys), Controller(keys)]
+    stop = threading.Event()
+    threads = [threading.Thread(target=run_participant, args=(n, h, stop, 10.0), daemon=True)
+               for n, h in zip(nodes, handlers, strict=True)]
+    for th in threads:
+        th.start()
+    seen: list[bool] = []
+
+    class SimSide:
+        def subscriptions(self) -> list[Sub]:
+            return [Sub(keys.hand_cmd, HandCommand)]
+
+        def on_message(self, key, msg, payload):  # type: ignore[no-untyped-def]
+            seen.append(msg.close)
+
+    side = SimSide()
+    for s in side.subscriptions():
+        sim.subscribe(s)
+    master = LockstepMaster(sim, (("bridge",), ("controller",)), dt=0.002, timeout_s=10.0)
+    forged = threading.Event()
+    last_state = [-1]
+    with zenoh.open(build_config(args)) as attacker:
+        def on_state(sample: zenoh.Sample) -> None:
+            last_state[0] = max(last_state[0], decode(JointState, sample.payload.to_bytes()).seq)
+
+        def on_tick(sample: zenoh.Sample) -> None:
+            tick = decode(ClockTick, sample.payload.to_bytes())
+            if (tick.step, tick.rnd) != (FORGE_AT, 0) or forged.is_set():
+                return
+            # the controller's acknowledgement of the coming round, claiming the bridge's
+            # joint states and another robot's key far ahead; and two forged joint states:
+            # one at 2^53, one within the jump bound (no watermark ever announces it)
+            attacker.put(keys.clock_ack("controller"), encode(LockstepAck(
+                stamp=tick.stamp, seq=BIG, source="controller", step=FORGE_AT, rnd=1,
+                published={keys.joint_state: BIG, "bc/other/robot/joint_cmd": BIG})))
+            for seq in (BIG, last_state[0] + MAX_SEQ_JUMP // 2):
+                attacker.put(keys.joint_state, encode(JointState(
+                    stamp=tick.stamp, seq=seq, source="bridge", step=999, q=Q7, qd=Q7)))
+            forged.set()
+
+        subs = [attacker.declare_subscriber(keys.joint_state, on_state),
+                attacker.declare_subscriber(keys.clock_tick, on_tick)]
+        master.wait_participants(stop, timeout_s=10.0)
+        time.sleep(0.3)  # the attacker's subscriptions reach the router
+        for k in range(40):
+            sim.emitter.emit(keys.sim_joint_sensor, JointState, stamp=k * 0.002, step=k,
+                             q=Q7, qd=Q7)
+            master.run_step(k, k * 0.002, episode=1)
+            deliver(sim, side, master.watermarks)  # type: ignore[arg-type]
+        for s in subs:
+            s.undeclare()
+    stop.set()
+    for th in threads:
+        th.join(timeout=5)
+    try:
+        assert forged.is_set()
+        # exactly the sums of a run without the forgeries: nothing forged was delivered
+        assert handlers[1].log == [(k, sum(2 * j for j in range(k + 1))) for k in range(40)]
+        assert len(seen) >= 39  # (the forged ack stood in for one real one: a round early)
+        assert not master.lost  # nobody was wedged
+        claims = [f for f in master.faults if "claimed" in f]
+        assert len(claims) == 1, master.faults  # one fault per participant and episode
+        assert (f"controller's acknowledgement claimed {keys.joint_state} at {BIG}: a stream "
+                "controller does not publish (its writers: bridge)") in claims[0]
+        assert sim.counters["ack_claims_rejected"] == 2
+        assert master.watermarks[keys.joint_state] < MAX_SEQ_JUMP  # never adopted
+        c = nodes[1].inbox_counters()  # the controller's: it reads the joint states
+        assert c["robot/joint_state:jumped"] == 1
+        assert c["robot/joint_state:unannounced"] >= 1
+    finally:
+        for n in (sim, *nodes):
+            n.close()
