@@ -625,6 +625,9 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="sim, vision, release: simulator config override, e.g. "
                     "camera.detail_supersample=0 (repeatable; docs/config.md)")
+    be.add_argument("--flights", type=Path, default=None, metavar="FILE.json",
+                    help="estimator: only the bench on recorded real flights (the format of "
+                    "../shared/data/flights/spindoe-dev.json; docs/benchmarks.md)")
     be.add_argument("--workers", type=int, default=None,
                     help="campaign, release, vision: worker processes (default: the machine's "
                     "cores; the figures do not depend on it)")

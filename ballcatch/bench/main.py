@@ -216,6 +216,10 @@ def run(what: str, ns: argparse.Namespace) -> dict[str, Any]:
 
         return release_figures(n or 100, int(getattr(ns, "first_seed", 0)), _workers(ns),
                                sim=_sim_config(ns))
+    if what == "estimator" and getattr(ns, "flights", None) is not None:
+        from ballcatch.bench.real_flights import run_real_flight_bench
+
+        return run_real_flight_bench(ns.flights)
     if what == "estimator":
         from ballcatch.bench.estimator import run_estimator_bench
 
