@@ -50,6 +50,19 @@ class EstimatorConfig(FrozenModel):
     stable_tol_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.055  # [m] half the palm side
     stable_consecutive: Annotated[int, Field(ge=1, le=100)] = 1  # successive changes below tol
     stable_max_std_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02  # [m] catch-point 1-sigma
+    # --- the ball's apparent radius as a depth measurement ("best"; where observations carry
+    # it): radius_px ~ focal_px * R / depth, R the world's ball radius ---------------------
+    use_radius: bool = True  # False: the rays alone, as before
+    radius_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.15  # [px] noise, constant
+    radius_rel_sigma: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [-] ... and relative
+    radius_min_px: Annotated[float, Field(ge=0.0, le=1000.0)] = 1.5  # [px] smaller: not used
+    # --- the flight model's error ("best"): an unmodelled acceleration per axis from the
+    # newest sample to the plane, added to the catch point's covariance (0, 0: none) ---------
+    model_accel_sigma_ms2: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0  # [m/s^2] floor
+    model_accel_rel: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0  # [-] of drag + Magnus
+    # [-] "best" valid only while the time to the plane is at most this many times the span
+    # of the samples fitted (0: no limit)
+    max_extrapolation_ratio: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0
     # --- noise and outliers -------------------------------------------------------------
     pixel_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.3  # [px] image noise
     focal_px: Annotated[float, Field(gt=1.0, le=1e5)] = 500.0  # [px] to normalise pixel_sigma

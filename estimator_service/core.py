@@ -225,13 +225,17 @@ def drag_crossing(
 
 
 def crossing_covariance(
-    cr: Crossing, normal: FloatArray, cov: FloatArray
+    cr: Crossing, normal: FloatArray, cov: FloatArray, accel_sigma: float = 0.0
 ) -> tuple[FloatArray, float]:
     """Covariance of the catch point (3, 3) and std of the catch time [s], by propagation.
 
     With tau* defined by n . (p(tau*) - point) = 0: d tau* = -n^T dp / (n . v) and
     d p_c = (I - v n^T / (n . v)) dp, where dp = jac_p d[p0, v0 (, k) (, w)]; ``cov`` is the
     covariance of the parameters of jac_p's columns (its leading block when it has more).
+
+    ``accel_sigma`` [m/s^2]: the model's error, an unmodelled constant acceleration of that
+    standard deviation per axis from t_ref to the crossing (spin that decays, drag that is not
+    the model's): dp gains sigma_a tau^2 / 2 per axis, independent of the fit.
     """
     vn = float(normal @ cr.velocity)
     proj = np.eye(3) - np.outer(cr.velocity, normal) / vn
@@ -242,6 +246,10 @@ def crossing_covariance(
     Jt = -(normal @ Jp) / vn
     cov_c = Jc @ C @ Jc.T
     var_t = float(Jt @ C @ Jt)
+    if accel_sigma > 0.0:
+        s2 = (0.5 * accel_sigma * cr.tau * cr.tau) ** 2  # [m^2] per axis
+        cov_c = cov_c + s2 * (proj @ proj.T)
+        var_t += s2 / (vn * vn)
     return np.asarray(0.5 * (cov_c + cov_c.T), np.float64), math.sqrt(max(var_t, 0.0))
 
 
@@ -470,11 +478,16 @@ class TrajectoryEstimator:
             return replace(
                 out, t_ref=t_ref, p0=x[:3], v0=x[3:], drag_k=k, cov=cov, residual_rms=rms
             )
-        cov_c, t_std = crossing_covariance(cr, self._normal, cov_full)
+        cov_c, t_std = crossing_covariance(cr, self._normal, cov_full,
+                                           self._model_accel_sigma(x, k, w))
         std_max = math.sqrt(max(float(np.linalg.eigvalsh(cov_c)[-1]), 0.0))
         valid, reason = True, ""
         if method == "best" and not std_max <= cfg.best_max_catch_std_m:
             valid, reason = False, "catch point too uncertain"
+        elif method == "best" and cfg.max_extrapolation_ratio > 0.0 and not (
+            cr.tau <= cfg.max_extrapolation_ratio * (t_ref - float(self._buf.t[0]))
+        ):  # the linearised covariance is not to be trusted that far beyond the samples
+            valid, reason = False, "extrapolates too far"
         return EstimateResult(
             valid=valid,
             reason=reason,
@@ -495,6 +508,19 @@ class TrajectoryEstimator:
             stable_cov=valid and std_max < cfg.stable_max_std_m,
             spin=np.zeros(3) if w is None else np.array(w),
         )
+
+    def _model_accel_sigma(self, x: FloatArray, k: float, w: FloatArray | None) -> float:
+        """[m/s^2] the model's error per axis (config ``model_accel_*``), at the state x.
+
+        model_accel_sigma_ms2 + model_accel_rel (k |v|^2 + |w x v|): a floor and a fraction of
+        the modelled air forces (drag and Magnus) at t_ref.
+        """
+        cfg = self.cfg
+        if cfg.method != "best" or (cfg.model_accel_sigma_ms2 == 0.0 and cfg.model_accel_rel == 0.0):
+            return 0.0
+        v = x[3:]
+        air = k * float(v @ v) + (0.0 if w is None else float(np.linalg.norm(np.cross(w, v))))
+        return cfg.model_accel_sigma_ms2 + cfg.model_accel_rel * air
 
     def _with_stability(self, result: EstimateResult) -> EstimateResult:
         """Paper 4.2: stable when successive catch points move less than stable_tol_m."""

@@ -109,12 +109,20 @@ class _Model:
 class _Problem:
     """Residuals r(theta) in noise units and their Jacobian, for ``least_squares``.
 
-    r = [e_i / sigma (inliers), barrier_i (inliers), (k - k_prior) / k_std, w / w_std].
+    r = [e_i / sigma (inliers), barrier_i (inliers), radius_j (inliers with a usable apparent
+    radius), (k - k_prior) / k_std, w / w_std].
+
+    The apparent radius: with the ball's radius R and the sample's depth along its ray
+    rho_j = d_j . (p(t_j) - c_j), the ball's image has the radius R / rho_j (normalised image
+    units; f R / rho_j in pixels, the pinhole's small-angle form of f tan(asin(R / |p - c|)),
+    within 0.1 % beyond 0.6 m for a 2 cm ball), so radius_j = (R / rho_j - r_j) / sigma_r,j
+    with sigma_r,j = (radius_sigma_px + radius_rel_sigma r_j,px) / f: a depth measurement
+    along the ray, which the rays alone see only through gravity and the camera's motion.
     """
 
     def __init__(
         self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
-        k_fixed: float, cfg: EstimatorConfig,
+        k_fixed: float, cfg: EstimatorConfig, ball_radius: float = math.nan,
     ) -> None:
         self.buf, self.tau, self.g, self.mask = buf, buf.t - t_ref, g, mask
         self.model, self.k_fixed, self.cfg = model, k_fixed, cfg
@@ -123,6 +131,8 @@ class _Problem:
         self.Q = np.concatenate((buf.U, buf.d[:, None, :]), axis=1)  # (n, 3, 3) rows u1, u2, d
         self.n_in = int(mask.sum())
         self.dmin = max(cfg.min_depth_m, 1e-3)
+        self.ball_radius = ball_radius  # [m]
+        self.r_idx, self.r_meas, self.r_sig = radius_rows(buf.radius, mask, cfg, ball_radius)
         # the priors' rows of the Jacobian (constant): k, then w
         prior_rows = []
         if model.est_k:
@@ -178,7 +188,8 @@ class _Problem:
         n_in, npar = self.n_in, m.npar
         nd = 2 * n_in
         # rows: the data (2 per inlier), the barrier (1 per inlier), the priors
-        r = np.empty(3 * n_in + self._J_prior.shape[0])
+        n_rad = self.r_idx.size
+        r = np.empty(3 * n_in + n_rad + self._J_prior.shape[0])
         J = np.empty((r.size, npar))
         np.divide(Je.reshape(-1, npar), self.sigma, out=J[:nd])
         np.divide((e if self.all_in else e[mask]).reshape(-1), self.sigma, out=r[:nd])
@@ -190,12 +201,20 @@ class _Problem:
             behind = (~front[mask])[:, None] / (dmin * self.sigma)
             J[nd : nd + n_in] = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
         tail = nd + n_in
+        if n_rad:  # the apparent radius: (R / rho - r) / sigma_r, d/dtheta = -R / rho^2 drho
+            ir = self.r_idx
+            rr = rho[ir]
+            r[tail : tail + n_rad] = (self.ball_radius / rr - self.r_meas) / self.r_sig
+            drho = np.einsum("ni,nij->nj", buf.d[ir], J3[ir])
+            J[tail : tail + n_rad] = drho * (-self.ball_radius / (rr * rr) / self.r_sig)[:, None]
+            tail += n_rad
+        n_prior_start = tail
         if m.est_k:
             r[tail] = (k - self.k_fixed) / cfg.drag_k_prior_std
             tail += 1
         if m.w_cols and w is not None:
             r[tail : tail + 3] = w / cfg.spin_prior_std
-        J[nd + n_in :] = self._J_prior
+        J[n_prior_start:] = self._J_prior
         self._r, self._J = r, J
         self.e, self.rho = e, rho_raw
         self._key = key
@@ -213,6 +232,65 @@ class _Problem:
     def n_data(self) -> int:
         """Number of data residuals (two per inlier)."""
         return 2 * self.n_in
+
+
+def radius_rows(
+    radius: FloatArray, mask: BoolArray, cfg: EstimatorConfig, ball_radius: float
+) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+    """The samples whose apparent radius enters the fit, their radii and noise [-].
+
+    Used where measured (finite), at least ``radius_min_px``, on an inlier of the ray fit,
+    with ``use_radius`` and a known ball radius. The noise model: sigma_r = radius_sigma_px
+    + radius_rel_sigma r_px, in normalised image units.
+    """
+    if not (cfg.use_radius and math.isfinite(ball_radius) and ball_radius > 0.0):
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+    f = cfg.focal_px
+    with np.errstate(invalid="ignore"):
+        use = mask & (radius * f >= cfg.radius_min_px)
+    idx = np.nonzero(use)[0]
+    meas = radius[idx]
+    return idx, meas, (cfg.radius_sigma_px + cfg.radius_rel_sigma * meas * f) / f
+
+
+def radius_start(
+    buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, cfg: EstimatorConfig,
+    ball_radius: float,
+) -> FloatArray | None:
+    """A drag-free start [p0; v0] at t_ref from the rays and the depths of the apparent radius.
+
+    Linear weighted least squares on Eq. (9): per inlier the two ray rows
+    U_i (p(tau_i) - c_i) / (rho_i sigma) = 0, and where the radius is usable the depth row
+    (d_i . (p(tau_i) - c_i) - rho_i) / sigma_rho,i = 0 with rho_i = R / r_i and
+    sigma_rho,i = rho_i sigma_r,i / r_i; the depths of samples without one are interpolated.
+    None when fewer than 4 samples carry a radius or the system is degenerate.
+    """
+    idx, meas, sig = radius_rows(buf.radius, mask, cfg, ball_radius)
+    if idx.size < 4:
+        return None
+    tau = buf.t - t_ref
+    depth = ball_radius / meas  # [m]
+    rho = np.interp(tau, tau[idx], depth)  # [m] every sample's depth, for the ray rows' scale
+    m = np.nonzero(mask)[0]
+    gt = 0.5 * g[None, :] * (tau * tau)[:, None]  # [m] (n, 3)
+    phi = np.concatenate((np.broadcast_to(np.eye(3), (tau.size, 3, 3)),
+                          np.eye(3)[None] * tau[:, None, None]), axis=2)  # (n, 3, 6)
+    w_ray = 1.0 / (rho[m] * cfg.sigma_norm)
+    A_ray = np.matmul(buf.U[m], phi[m]) * w_ray[:, None, None]
+    b_ray = np.einsum("nij,nj->ni", buf.U[m], buf.c[m] - gt[m]) * w_ray[:, None]
+    w_d = meas / (depth * sig)  # 1 / sigma_rho
+    A_d = np.einsum("ni,nij->nj", buf.d[idx], phi[idx]) * w_d[:, None]
+    b_d = (depth + np.einsum("ni,ni->n", buf.d[idx], buf.c[idx] - gt[idx])) * w_d
+    A = np.vstack((A_ray.reshape(-1, 6), A_d))
+    b = np.concatenate((b_ray.reshape(-1), b_d))
+    scale = np.sqrt(np.einsum("ij,ij->j", A, A))
+    if not np.all(np.isfinite(A)) or not np.all(scale > 0.0):
+        return None
+    sol, _, rank, sv = np.linalg.lstsq(A / scale, b, rcond=None)
+    if rank < 6 or not sv[0] <= cfg.max_cond * sv[-1]:
+        return None
+    x = np.asarray(sol / scale, np.float64)
+    return x if np.all(np.isfinite(x)) else None
 
 
 def _autocorr_factor(e: FloatArray) -> float:
@@ -410,9 +488,13 @@ class BestFitter:
         """
         self.n_cold += 1
         starts = linear_start(buf, t_ref, g, mask, self.cfg)
+        x_r = radius_start(buf, t_ref, g, mask, self.cfg, self.world.ball.radius_m)
+        if x_r is not None:
+            starts.append(x_r)
         if not starts:
             return _fail("rays nearly parallel")
-        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg,
+                        self.world.ball.radius_m)
         extra = []
         if model.est_k:
             extra.append(np.array([self.world.ball.drag_k]))
@@ -482,7 +564,8 @@ class BestFitter:
         iters: int,
     ) -> RayFit:
         """Levenberg-Marquardt (``least_squares``) from theta0; covariance at the solution."""
-        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg)
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg,
+                        self.world.ball.radius_m)
         free = model.free
         full = np.array(theta0, np.float64)
 
@@ -530,7 +613,8 @@ class BestFitter:
         the model at this one. Up to ``iters`` (default ``gn_iterations_warm``) steps.
         """
         cfg = self.cfg
-        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg)
+        prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg,
+                        self.world.ball.radius_m)
         free = model.free
         nd = prob.n_data()
         theta = np.array(theta0, np.float64)

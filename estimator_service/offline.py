@@ -3,12 +3,16 @@
 Input: a JSON-lines file, one camera frame a line::
 
     {"t": 0.0123, "camera_position": [x, y, z], "camera_rotation": [[..], [..], [..]],
-     "pixel": [u, v]}
+     "pixel": [u, v], "radius_px": r}
 
 ``t`` [s] the exposure time (strictly increasing), ``camera_position`` [m] the camera origin
 in the world frame, ``camera_rotation`` the rotation from the OpenCV camera frame (x right,
 y down, z along the optical axis) to the world frame, ``pixel`` the ball's centre [px] on the
-undistorted image, or ``null`` for a frame without the ball. Gravity is the standard world's
+undistorted image, or ``null`` for a frame without the ball, ``radius_px`` (optional) the
+ball's apparent radius [px] as the vision service measures it (``null`` or absent: not
+measured; otherwise a finite number > 0). With the ball's radius (``--ball-radius``, default
+the standard world's ball, ``services.world.Ball.radius_m``) the "best" fit takes it as a
+depth measurement along the ray; ``paper`` ignores it. Gravity is the standard world's
 (``services.world.WorldConfig.gravity``, docs/config.md): world z
 up.
 
@@ -62,6 +66,13 @@ def _floats(text: str, n: int, name: str) -> tuple[float, ...]:
     return vals
 
 
+def _default_ball_radius() -> float:
+    """[m] the standard world's ball radius (its one definition: ``services.world.Ball``)."""
+    from services.world import Ball
+
+    return float(Ball().radius_m)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of ``ballcatch estimate``.
 
@@ -94,6 +105,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="[1/m] prior mean of the drag constant (default 0.0213, a handball)")
     p.add_argument("--drag-k-std", type=float, default=0.2, metavar="STD",
                    help="[1/m] prior standard deviation of the drag constant (default 0.2)")
+    p.add_argument("--ball-radius", type=float, default=None, metavar="M",
+                   help="[m] the ball's radius, for radius_px (default: the standard world's "
+                   f"ball, {_default_ball_radius():g} m)")
     p.add_argument("--spin", choices=("auto", "off"), default="auto",
                    help="auto: a Magnus term when an F-test on the fit asks for it (default)")
     p.add_argument("--json", action="store_true",
@@ -123,6 +137,27 @@ def _vector(v: Any, n: int, where: str) -> list[float]:
 
 def parse_line(text: str, where: str) -> tuple[float, list[float], list[list[float]], Any]:
     """(t, camera_position, camera_rotation, pixel or None) of one input line."""
+    t, c, R, uv, _ = parse_line_radius(text, where)
+    return t, c, R, uv
+
+
+def _radius(obj: dict[str, Any], where: str) -> float | None:
+    """The optional ``radius_px`` [px]: None when null or absent, else a finite number > 0."""
+    v = obj.get("radius_px")
+    if v is None:
+        return None
+    ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(float(v))
+    if not ok or float(v) <= 0.0:
+        raise OfflineInputError(
+            f"{where}: field 'radius_px': expected a finite number > 0 or null, got {v!r}"[:300]
+        )
+    return float(v)
+
+
+def parse_line_radius(
+    text: str, where: str
+) -> tuple[float, list[float], list[list[float]], Any, float | None]:
+    """(t, camera_position, camera_rotation, pixel or None, radius_px or None) of one line."""
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -138,7 +173,7 @@ def parse_line(text: str, where: str) -> tuple[float, list[float], list[list[flo
     R = [_vector(row, 3, f"{rw}[{i}]") for i, row in enumerate(rot)]
     pix = _field(obj, "pixel", where)
     uv = None if pix is None else _vector(pix, 2, f"{where}: field 'pixel'")
-    return t, c, R, uv
+    return t, c, R, uv, _radius(obj, where)
 
 
 def read_observations(path: Path) -> Iterator[tuple[int, str]]:
@@ -208,13 +243,18 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
         raise OfflineInputError("--focal-px must be a finite number > 1")
     if math.sqrt(sum(x * x for x in ns.goal_normal)) < 1e-9:
         raise OfflineInputError("--goal-normal must not be zero")
+    ball_radius = getattr(ns, "ball_radius", None)
+    if ball_radius is None:
+        ball_radius = _default_ball_radius()
+    if not (math.isfinite(ball_radius) and 0.0 < ball_radius <= 0.5):
+        raise OfflineInputError("--ball-radius must be a finite number in (0, 0.5] m")
     try:
         cfg = EstimatorConfig(
             method=ns.method, focal_px=ns.focal_px, pixel_sigma_px=ns.pixel_sigma,
             drag="estimate", drag_k_prior_std=ns.drag_k_std, spin=ns.spin,
         )
         world = WorldConfig(goal=GoalPlane(point=ns.goal_point, normal=ns.goal_normal),
-                            ball=Ball(drag_k=ns.drag_k))
+                            ball=Ball(drag_k=ns.drag_k, radius_m=ball_radius))
     except ValidationError as exc:
         err = exc.errors()[0]
         raise OfflineInputError(f"bad option ({err['loc'][0]}): {err['msg']}") from None
@@ -224,7 +264,7 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
     t_prev = -math.inf
     for lineno, text in read_observations(ns.observations):
         where = f"{ns.observations} line {lineno}"
-        t, c, R_list, uv = parse_line(text, where)
+        t, c, R_list, uv, r_px = parse_line_radius(text, where)
         if not t > t_prev:
             raise OfflineInputError(f"{where}: field 't': {t} is not after the previous {t_prev}")
         t_prev = t
@@ -243,7 +283,8 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
             yield result_record(t, False, last, ns.focal_px)
             continue
         s = ((uv[0] - cu) / ns.focal_px, (uv[1] - cv) / ns.focal_px)
-        obs = Observation(t=t, c=np.array(c, np.float64), R=R, s=s)
+        rad = math.nan if r_px is None else r_px / ns.focal_px
+        obs = Observation(t=t, c=np.array(c, np.float64), R=R, s=s, radius=rad)
         if est is None:  # at the first sighting: the normal must face the incoming ball
             if float(np.dot(world.goal.normal, obs.direction())) < 0.0:
                 flipped = GoalPlane(point=world.goal.point,

@@ -36,6 +36,9 @@ class Observation:
     c: FloatArray  # [m] (3,) camera origin, world frame
     R: FloatArray  # (3,3) world <- camera rotation
     s: tuple[float, float]  # [-] normalised image coordinates (X, Y)
+    # [-] the ball's apparent radius in normalised image units (radius_px / focal_px); NaN:
+    # not measured (the fit then has the ray alone)
+    radius: float = math.nan
 
     def is_finite(self) -> bool:
         """True if every number in the observation is finite and the shapes are right."""
@@ -151,7 +154,8 @@ class RayBuffer:
 
     Per sample: time t, camera origin c, second ray point r = c + R s~ (Eq. (8)), unit direction
     d, and an orthonormal basis U (2, 3) of the plane perpendicular to d whose first row is the
-    camera's x axis made perpendicular to d (so the residuals are along image X and Y).
+    camera's x axis made perpendicular to d (so the residuals are along image X and Y), and the
+    apparent radius (normalised image units, NaN where not measured).
     """
 
     def __init__(self, capacity: int = 400) -> None:
@@ -162,6 +166,7 @@ class RayBuffer:
         self._r = np.empty((2 * capacity, 3))
         self._d = np.empty((2 * capacity, 3))
         self._u = np.empty((2 * capacity, 2, 3))
+        self._rad = np.empty(2 * capacity)
         self._a = 0
         self._b = 0
 
@@ -178,7 +183,7 @@ class RayBuffer:
         """Add one (finite) observation."""
         if self._b == 2 * self.capacity:
             keep = min(self.capacity - 1, self.n)  # dropped rays stay dropped
-            for arr in (self._t, self._c, self._r, self._d, self._u):
+            for arr in (self._t, self._c, self._r, self._d, self._u, self._rad):
                 arr[:keep] = arr[self._b - keep : self._b]
             self._a, self._b = 0, keep
         s_tilde = np.array([obs.s[0], obs.s[1], 1.0])
@@ -196,6 +201,8 @@ class RayBuffer:
         self._d[i] = d
         self._u[i, 0] = u1
         self._u[i, 1] = u2
+        rad = float(obs.radius)
+        self._rad[i] = rad if math.isfinite(rad) and rad > 0.0 else math.nan
         self._b += 1
         if self.n > self.capacity:
             self._a += 1
@@ -225,6 +232,11 @@ class RayBuffer:
         """Perpendicular bases (n, 2, 3)."""
         return self._u[self._a : self._b]
 
+    @property
+    def radius(self) -> FloatArray:
+        """Apparent radii [-] (n,), normalised image units; NaN: not measured."""
+        return self._rad[self._a : self._b]
+
     def drop_first(self, k: int) -> None:
         """Forget the ``k`` oldest rays (a prefix found not to be free flight)."""
         self._a = min(self._a + max(k, 0), self._b)
@@ -234,7 +246,7 @@ class RayBuffer:
         out = RayBuffer(self.capacity)
         m = self.n - i
         for src, dst in ((self._t, out._t), (self._c, out._c), (self._r, out._r),
-                         (self._d, out._d), (self._u, out._u)):
+                         (self._d, out._d), (self._u, out._u), (self._rad, out._rad)):
             dst[:m] = src[self._a + i : self._b]
         out._b = m
         return out
