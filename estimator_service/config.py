@@ -56,6 +56,10 @@ class EstimatorConfig(FrozenModel):
     radius_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.15  # [px] noise, constant
     radius_rel_sigma: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [-] ... and relative
     radius_min_px: Annotated[float, Field(ge=0.0, le=1000.0)] = 1.5  # [px] smaller: not used
+    # the detector's bias, measured = true + radius_bias_px + radius_bias_rel * true (0, 0:
+    # none; the vision detector on the simulator's frames: -0.42 px, 0.035, docs/benchmarks.md)
+    radius_bias_px: Annotated[float, Field(ge=-10.0, le=10.0)] = 0.0  # [px]
+    radius_bias_rel: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0  # [-]
     # --- the flight model's error ("best"): an unmodelled acceleration per axis from the
     # newest sample to the plane, added to the catch point's covariance (0, 0: none) ---------
     model_accel_sigma_ms2: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0  # [m/s^2] floor

@@ -240,8 +240,10 @@ def radius_rows(
     """The samples whose apparent radius enters the fit, their radii and noise [-].
 
     Used where measured (finite), at least ``radius_min_px``, on an inlier of the ray fit,
-    with ``use_radius`` and a known ball radius. The noise model: sigma_r = radius_sigma_px
-    + radius_rel_sigma r_px, in normalised image units.
+    with ``use_radius`` and a known ball radius. The detector's measured bias
+    r_meas = r + radius_bias_px + radius_bias_rel r is taken off, r = (r_meas -
+    radius_bias_px) / (1 + radius_bias_rel); the noise model: sigma_r = radius_sigma_px +
+    radius_rel_sigma r_px, in normalised image units.
     """
     if not (cfg.use_radius and math.isfinite(ball_radius) and ball_radius > 0.0):
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
@@ -249,7 +251,7 @@ def radius_rows(
     with np.errstate(invalid="ignore"):
         use = mask & (radius * f >= cfg.radius_min_px)
     idx = np.nonzero(use)[0]
-    meas = radius[idx]
+    meas = (radius[idx] - cfg.radius_bias_px / f) / (1.0 + cfg.radius_bias_rel)
     return idx, meas, (cfg.radius_sigma_px + cfg.radius_rel_sigma * meas * f) / f
 
 

@@ -30,8 +30,8 @@ and of the covariance). A frame without the ball repeats the newest estimate (``
 false). Frames before ``--release-time`` are not fitted (``reason`` "before release").
 
 ``--method best`` (default) is the ray fit with the drag constant estimated (prior
-``--drag-k`` +- ``--drag-k-std``) and the spin term switched on by its F-test; ``paper`` is
-Eq. (8)-(11) exactly. Bad input stops with a message naming the line and the field (exit
+``--drag-k`` +- ``--drag-k-std``), the spin term switched on by its F-test and the apparent
+radius where given (settings ``BEST_SETTINGS``); ``paper`` is Eq. (8)-(11) exactly. Bad input stops with a message naming the line and the field (exit
 status 2), never a traceback.
 """
 
@@ -49,6 +49,18 @@ from typing import IO, Any
 from schemas.errors import BallCatchError
 
 ROTATION_TOL = 1e-3  # [-] largest |R^T R - I| accepted (then re-orthonormalised)
+# the "best" fit's settings beyond the flags (issue 27, chosen on the tune half of
+# spindoe-dev.json, docs/benchmarks.md): the Magnus term tested at every update from 10
+# samples on and switched on unless the test says it is not needed at 50 % (the F-test at
+# 1e-3 has no power on 0.1-0.2 s windows; the term's prior keeps short fits regular); the
+# model's error in the catch point's covariance (20 % of the modelled air forces); valid
+# only while the plane is at most twice the samples' span ahead; the detector's measured
+# apparent-radius bias taken off
+BEST_SETTINGS: dict[str, Any] = {
+    "spin_alpha": 0.5, "spin_test_every": 1, "spin_min_samples": 10,
+    "model_accel_rel": 0.2, "max_extrapolation_ratio": 2.0,
+    "radius_bias_px": -0.42, "radius_bias_rel": 0.035,
+}
 
 
 class OfflineInputError(BallCatchError):
@@ -251,7 +263,7 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
     try:
         cfg = EstimatorConfig(
             method=ns.method, focal_px=ns.focal_px, pixel_sigma_px=ns.pixel_sigma,
-            drag="estimate", drag_k_prior_std=ns.drag_k_std, spin=ns.spin,
+            drag="estimate", drag_k_prior_std=ns.drag_k_std, spin=ns.spin, **BEST_SETTINGS,
         )
         world = WorldConfig(goal=GoalPlane(point=ns.goal_point, normal=ns.goal_normal),
                             ball=Ball(drag_k=ns.drag_k, radius_m=ball_radius))

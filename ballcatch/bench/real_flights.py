@@ -13,9 +13,11 @@ along the ball's horizontal velocity there and 0.1-0.4 m above it; it moves in a
 across the flight (horizontally, perpendicular to that velocity, either side) at 0.3-0.6 m/s
 and is aimed where the ball was 30 ms before (the recorded positions, linearly interpolated;
 the first one before that). Pixel noise 0.2 px per axis. The apparent radius ``radius_px`` is
-f R / |p - c| for a table-tennis ball (R = 0.02 m) with noise of standard deviation
-``RADIUS_SIGMA_PX`` + ``RADIUS_REL_SIGMA`` times the radius (see docs/benchmarks.md); the
-command is given ``--ball-radius 0.02``. The goal plane goes through the segment's last sample,
+r = f R / |p - c| for a table-tennis ball (R = 0.02 m) plus the error the vision service's
+detector makes on the simulator's frames (measured on 200 MuJoCo frames of ``bench vision``'s
+scene, docs/benchmarks.md): a bias of ``RADIUS_BIAS_PX`` + ``RADIUS_BIAS_SLOPE`` r (-0.28 px
+at 4 px, +0.1 px at 15 px) and Gaussian noise of standard deviation ``RADIUS_SIGMA_PX`` +
+``RADIUS_REL_SIGMA`` r; the command is given ``--ball-radius 0.02``. The goal plane goes through the segment's last sample,
 its normal against the horizontal velocity there: the true catch point and time are the last
 sample and its time.
 
@@ -71,11 +73,17 @@ SIGMA_PX = 0.2  # [px] pixel noise per axis
 PIXEL_SIGMA_PX = 0.3  # [px] the noise floor the estimator is told (its default)
 LOOK_LAG_S = 0.03  # [s] the camera is aimed where the ball was this long before
 BALL_RADIUS_M = 0.02  # [m] a table-tennis ball
-RADIUS_SIGMA_PX = 0.15  # [px] apparent-radius noise, constant part
-RADIUS_REL_SIGMA = 0.02  # [-] ... and relative part
+RADIUS_BIAS_PX = -0.42  # [px] the detector's apparent-radius bias, constant part
+RADIUS_BIAS_SLOPE = 0.035  # [-] ... and its part proportional to the radius
+RADIUS_SIGMA_PX = 0.12  # [px] the detector's apparent-radius noise, constant part
+RADIUS_REL_SIGMA = 0.014  # [-] ... and relative part
 HORIZONS_MS = (100, 200)
 # the ball's flags for ``ballcatch estimate`` (chosen on the tune half)
-ESTIMATE_FLAGS: tuple[str, ...] = ()
+# (the drag prior: k about 0.1 1/m, the flights file's README; +-0.05 measured against +-0.1,
+# +-0.2 and a 0.15 mean)
+ESTIMATE_FLAGS: tuple[str, ...] = (
+    "--ball-radius", f"{BALL_RADIUS_M:g}", "--drag-k", "0.1", "--drag-k-std", "0.05",
+)
 
 
 @dataclass(frozen=True)
@@ -147,7 +155,8 @@ def view_segment(seg: Segment, index: int) -> ViewedSegment:
         q = R.T @ (p - c)
         uv = FOCAL_PX * q[:2] / q[2] + np.asarray(PRINCIPAL) + noise_uv[i]
         r_px = FOCAL_PX * BALL_RADIUS_M / float(np.linalg.norm(p - c))
-        r_px += (RADIUS_SIGMA_PX + RADIUS_REL_SIGMA * r_px) * noise_r[i]
+        r_px += (RADIUS_BIAS_PX + RADIUS_BIAS_SLOPE * r_px
+                 + (RADIUS_SIGMA_PX + RADIUS_REL_SIGMA * r_px) * noise_r[i])
         lines.append({"t": float(t), "camera_position": c.tolist(),
                       "camera_rotation": R.tolist(), "pixel": [float(uv[0]), float(uv[1])],
                       "radius_px": float(r_px)})

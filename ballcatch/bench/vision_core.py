@@ -207,10 +207,16 @@ def accuracy(
     Returns centroid error p50/p95 (frames with a label and a detection), detection rate
     (labelled frames detected within `gate_px`), false-positive rate (frames labelled None
     with a detection) and wrong-detection rate (labelled frames detected farther than
-    `gate_px`).
+    `gate_px`), and the apparent radius's error where the true radius is known (detections
+    within `gate_px`): ``radius_err_px_p50``/``_p95`` (|r - r_true| [px]) and
+    ``radius_rel_err_p50``/``_p95`` (|r - r_true| / r_true), with ``radius_bias_px`` (the
+    mean of r - r_true), the figures behind the estimator's radius noise model
+    (``EstimatorConfig.radius_sigma_px``, ``radius_rel_sigma``).
     """
     det = BallDetector(cfg)
     errs: list[float] = []
+    r_err: list[float] = []  # [px] r - r_true
+    r_true: list[float] = []  # [px]
     n_pos = n_hit = n_wrong = n_neg = n_fp = 0
     for f in frames:
         d = det.detect(f.image)
@@ -224,13 +230,23 @@ def accuracy(
             errs.append(e)
             n_hit += int(e <= gate_px)
             n_wrong += int(e > gate_px)
+            if e <= gate_px and f.radius_px is not None and np.isfinite(d.radius_px):
+                r_err.append(float(d.radius_px) - f.radius_px)
+                r_true.append(f.radius_px)
     err = np.asarray(errs) if errs else np.asarray([np.nan])
+    re = np.abs(np.asarray(r_err)) if r_err else np.asarray([np.nan])
+    rel = re / np.asarray(r_true) if r_err else np.asarray([np.nan])
     return {
         "centroid_err_px_p50": float(np.percentile(err, 50)),
         "centroid_err_px_p95": float(np.percentile(err, 95)),
         "detection_rate": n_hit / n_pos if n_pos else float("nan"),
         "false_positive_rate": n_fp / n_neg if n_neg else float("nan"),
         "wrong_detection_rate": n_wrong / n_pos if n_pos else float("nan"),
+        "radius_err_px_p50": float(np.percentile(re, 50)),
+        "radius_err_px_p95": float(np.percentile(re, 95)),
+        "radius_rel_err_p50": float(np.percentile(rel, 50)),
+        "radius_rel_err_p95": float(np.percentile(rel, 95)),
+        "radius_bias_px": float(np.mean(r_err)) if r_err else float("nan"),
     }
 
 
