@@ -89,6 +89,17 @@ BAD_LINES = [
     ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
      ' "pixel": ["a", 2]}', "line 2: field 'pixel'[0]: expected a finite number"),
     ('[1, 2, 3]', "line 2: expected a JSON object"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": [1, 2], "radius_px": -3.0}',
+     "line 2: field 'radius_px': expected a finite number > 0 or null, got -3.0"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": [1, 2], "radius_px": 0}', "line 2: field 'radius_px': expected a finite"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": [1, 2], "radius_px": "5"}', "line 2: field 'radius_px': expected a finite"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": null, "radius_px": true}', "line 2: field 'radius_px': expected a finite"),
+    ('{"t": 1.0, "camera_position": [0, 0, 0], "camera_rotation": [[1,0,0],[0,1,0],[0,0,1]],'
+     ' "pixel": [1, 2], "radius_px": Infinity}', "line 2: field 'radius_px': expected a finite"),
 ]
 
 
@@ -156,3 +167,75 @@ def test_every_flag_says_what_it_does_and_its_default() -> None:
         assert a.help, a.dest
         if a.default not in (None, False) and a.option_strings:
             assert "default" in a.help, a.dest
+
+
+def _record_radius(f: Flight, path: Path, radius_m: float, every: int = 1) -> None:
+    """The flight with ``radius_px`` = f R / |p - c| on every ``every``-th line, null on others."""
+    with path.open("w") as fh:
+        for i, (t, p, c, R, uv) in enumerate(
+            zip(f.times, f.positions, f.cameras, f.rotations, f.pixels, strict=True)
+        ):
+            r_px = f.focal_px * radius_m / float(np.linalg.norm(p - c))
+            rec = {"t": float(t), "camera_position": c.tolist(), "camera_rotation": R.tolist(),
+                   "pixel": [float(uv[0]), float(uv[1])]}
+            if i % every == 0:
+                rec["radius_px"] = r_px
+            elif i % 2:
+                rec["radius_px"] = None  # null and absent both mean "not measured"
+            fh.write(json.dumps(rec) + "\n")
+
+
+def test_radius_px_is_read_and_null_or_absent_means_not_measured(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """radius_px on the lines changes "best" (a depth measurement), not the output keys; with
+    none measured the output is that of a file without the field; "paper" ignores it."""
+    f = make_flight(7, 0.6, 0.15, spin_accel=2.0, heading=2.0)
+    plain, none, with_r = (tmp_path / n for n in ("plain.jsonl", "none.jsonl", "r.jsonl"))
+    _record(f, plain)
+    _record_radius(f, none, 0.06, every=10**6)  # only line 0 has one ...
+    lines = none.read_text().splitlines()
+    first = json.loads(lines[0])
+    first["radius_px"] = None  # ... made null: no line has a radius
+    none.write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
+    _record_radius(f, with_r, 0.06)
+    outs = []
+    for path, extra in ((plain, ()), (none, ()), (with_r, ()), (with_r, ("--ball-radius", "0.02"))):
+        assert main(_args(f, path, *extra)) == 0
+        outs.append(capsys.readouterr().out)
+    assert outs[0] == outs[1]
+    assert outs[2] != outs[0] and outs[3] != outs[2]  # the radius and the ball's size count
+    recs = [json.loads(x) for x in outs[2].splitlines()]
+    assert set(recs[-1]) == set(json.loads(outs[0].splitlines()[-1]))
+    last = [r for r in recs if r["t"] <= f.catch_time - 0.1][-1]
+    assert last["valid"]
+    assert np.linalg.norm(np.array(last["catch_point"]) - f.catch_point) < 0.03
+    paper = []
+    for path in (plain, with_r):
+        assert main(_args(f, path, "--method", "paper")) == 0
+        paper.append(capsys.readouterr().out)
+    assert paper[0] == paper[1]
+
+
+def test_ball_radius_defaults_to_the_standard_ball_and_is_checked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--ball-radius: the standard world's ball by default (its one definition), bad: status 2."""
+    import argparse
+
+    from estimator_service.offline import add_arguments
+    from services.world import Ball
+
+    f = make_flight(9, 0.5, 0.1, heading=-1.0)
+    path = tmp_path / "flight.jsonl"
+    _record_radius(f, path, Ball().radius_m)
+    assert main(_args(f, path)) == 0
+    default = capsys.readouterr().out
+    assert main(_args(f, path, "--ball-radius", repr(Ball().radius_m))) == 0
+    assert capsys.readouterr().out == default
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    assert f"{Ball().radius_m:g} m" in next(a.help for a in p._actions if a.dest == "ball_radius")
+    for bad in ("0", "-0.02", "nan", "0.6"):
+        assert main(_args(f, path, "--ball-radius", bad)) == 2
+        assert "--ball-radius" in capsys.readouterr().err
