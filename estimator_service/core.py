@@ -516,7 +516,7 @@ class TrajectoryEstimator:
         the modelled air forces (drag and Magnus) at t_ref.
         """
         cfg = self.cfg
-        if cfg.method != "best" or (cfg.model_accel_sigma_ms2 == 0.0 and cfg.model_accel_rel == 0.0):
+        if cfg.method != "best" or cfg.model_accel_sigma_ms2 == cfg.model_accel_rel == 0.0:
             return 0.0
         v = x[3:]
         air = k * float(v @ v) + (0.0 if w is None else float(np.linalg.norm(np.cross(w, v))))

@@ -31,8 +31,8 @@ false). Frames before ``--release-time`` are not fitted (``reason`` "before rele
 
 ``--method best`` (default) is the ray fit with the drag constant estimated (prior
 ``--drag-k`` +- ``--drag-k-std``), the spin term switched on by its F-test and the apparent
-radius where given (settings ``BEST_SETTINGS``); ``paper`` is Eq. (8)-(11) exactly. Bad input stops with a message naming the line and the field (exit
-status 2), never a traceback.
+radius where given (settings ``BEST_SETTINGS``); ``paper`` is Eq. (8)-(11) exactly. Bad input
+stops with a message naming the line and the field (exit status 2), never a traceback.
 """
 
 from __future__ import annotations

@@ -17,9 +17,9 @@ r = f R / |p - c| for a table-tennis ball (R = 0.02 m) plus the error the vision
 detector makes on the simulator's frames (measured on 200 MuJoCo frames of ``bench vision``'s
 scene, docs/benchmarks.md): a bias of ``RADIUS_BIAS_PX`` + ``RADIUS_BIAS_SLOPE`` r (-0.28 px
 at 4 px, +0.1 px at 15 px) and Gaussian noise of standard deviation ``RADIUS_SIGMA_PX`` +
-``RADIUS_REL_SIGMA`` r; the command is given ``--ball-radius 0.02``. The goal plane goes through the segment's last sample,
-its normal against the horizontal velocity there: the true catch point and time are the last
-sample and its time.
+``RADIUS_REL_SIGMA`` r; the command is given ``--ball-radius 0.02``. The goal plane goes
+through the segment's last sample, its normal against the horizontal velocity there: the true
+catch point and time are the last sample and its time.
 
 The flags given to ``ballcatch estimate``: ``--focal-px 600 --principal-point 320,240
 --goal-point ... --goal-normal ... --pixel-sigma`` ``PIXEL_SIGMA_PX`` and those of
@@ -224,14 +224,14 @@ def _tally(t: _Tally, v: ViewedSegment, recs: list[dict[str, Any]], cpu: list[fl
     for h in HORIZONS_MS:
         t_cut = v.catch_time - h / 1000.0 + 1e-9
         avail = [r for r in recs if r["t"] <= t_cut]
-        r = avail[-1] if avail else None
-        ok = r is not None and bool(r["valid"]) and r["catch_point"] is not None
+        last = avail[-1] if avail else None
+        ok = last is not None and bool(last["valid"]) and last["catch_point"] is not None
         t.valid[h].append(ok)
-        if ok and r is not None:
-            err = float(np.linalg.norm(np.asarray(r["catch_point"]) - v.goal_point))
+        if ok and last is not None:
+            err = float(np.linalg.norm(np.asarray(last["catch_point"]) - v.goal_point))
             t.pos[h].append(err)
-            t.tim[h].append(abs(float(r["catch_time"]) - v.catch_time))
-            sig = r["catch_point_sigma_m"]
+            t.tim[h].append(abs(float(last["catch_time"]) - v.catch_time))
+            sig = last["catch_point_sigma_m"]
             t.cov2[h].append(sig is not None and err <= 2.0 * float(sig))
 
 

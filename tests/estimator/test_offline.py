@@ -188,8 +188,10 @@ def _record_radius(f: Flight, path: Path, radius_m: float, every: int = 1) -> No
 def test_radius_px_is_read_and_null_or_absent_means_not_measured(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """radius_px on the lines changes "best" (a depth measurement), not the output keys; with
-    none measured the output is that of a file without the field; "paper" ignores it."""
+    """radius_px changes "best" (a depth measurement), not the keys; "paper" ignores it.
+
+    With none measured (null or absent) the output is that of a file without the field.
+    """
     f = make_flight(7, 0.6, 0.15, spin_accel=2.0, heading=2.0)
     plain, none, with_r = (tmp_path / n for n in ("plain.jsonl", "none.jsonl", "r.jsonl"))
     _record(f, plain)
@@ -235,7 +237,8 @@ def test_ball_radius_defaults_to_the_standard_ball_and_is_checked(
     assert capsys.readouterr().out == default
     p = argparse.ArgumentParser()
     add_arguments(p)
-    assert f"{Ball().radius_m:g} m" in next(a.help for a in p._actions if a.dest == "ball_radius")
+    text = next(a.help for a in p._actions if a.dest == "ball_radius")
+    assert text is not None and f"{Ball().radius_m:g} m" in text
     for bad in ("0", "-0.02", "nan", "0.6"):
         assert main(_args(f, path, "--ball-radius", bad)) == 2
         assert "--ball-radius" in capsys.readouterr().err
