@@ -132,7 +132,8 @@ class _Problem:
         self.n_in = int(mask.sum())
         self.dmin = max(cfg.min_depth_m, 1e-3)
         self.ball_radius = ball_radius  # [m]
-        self.r_idx, self.r_meas, self.r_sig = radius_rows(buf.radius, mask, cfg, ball_radius)
+        self.r_idx, self.r_meas, self.r_sig = (
+            radius_rows(buf.radius, mask, cfg, ball_radius) if buf.has_radius else _NO_ROWS)
         # the priors' rows of the Jacobian (constant): k, then w
         prior_rows = []
         if model.est_k:
@@ -234,6 +235,10 @@ class _Problem:
         return 2 * self.n_in
 
 
+_NO_ROWS: tuple[npt.NDArray[np.int64], FloatArray, FloatArray] = (
+    np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+
+
 def radius_rows(
     radius: FloatArray, mask: BoolArray, cfg: EstimatorConfig, ball_radius: float
 ) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
@@ -246,11 +251,12 @@ def radius_rows(
     radius_rel_sigma r_px, in normalised image units.
     """
     if not (cfg.use_radius and math.isfinite(ball_radius) and ball_radius > 0.0):
-        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        return _NO_ROWS
     f = cfg.focal_px
-    with np.errstate(invalid="ignore"):
-        use = mask & (radius * f >= cfg.radius_min_px)
-    idx = np.nonzero(use)[0]
+    use = radius >= cfg.radius_min_px / f  # NaN (not measured): False
+    if not use.any():
+        return _NO_ROWS
+    idx = np.nonzero(use & mask)[0]
     meas = (radius[idx] - cfg.radius_bias_px / f) / (1.0 + cfg.radius_bias_rel)
     return idx, meas, (cfg.radius_sigma_px + cfg.radius_rel_sigma * meas * f) / f
 
@@ -267,6 +273,8 @@ def radius_start(
     sigma_rho,i = rho_i sigma_r,i / r_i; the depths of samples without one are interpolated.
     None when fewer than 4 samples carry a radius or the system is degenerate.
     """
+    if not buf.has_radius:
+        return None
     idx, meas, sig = radius_rows(buf.radius, mask, cfg, ball_radius)
     if idx.size < 4:
         return None

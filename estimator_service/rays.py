@@ -167,6 +167,7 @@ class RayBuffer:
         self._d = np.empty((2 * capacity, 3))
         self._u = np.empty((2 * capacity, 2, 3))
         self._rad = np.empty(2 * capacity)
+        self._has_radius = False  # a ray with a measured radius was added since clear()
         self._a = 0
         self._b = 0
 
@@ -178,6 +179,7 @@ class RayBuffer:
     def clear(self) -> None:
         """Forget every ray."""
         self._a = self._b = 0
+        self._has_radius = False
 
     def append(self, obs: Observation) -> None:
         """Add one (finite) observation."""
@@ -202,7 +204,11 @@ class RayBuffer:
         self._u[i, 0] = u1
         self._u[i, 1] = u2
         rad = float(obs.radius)
-        self._rad[i] = rad if math.isfinite(rad) and rad > 0.0 else math.nan
+        if math.isfinite(rad) and rad > 0.0:
+            self._rad[i] = rad
+            self._has_radius = True
+        else:
+            self._rad[i] = math.nan
         self._b += 1
         if self.n > self.capacity:
             self._a += 1
@@ -233,6 +239,11 @@ class RayBuffer:
         return self._u[self._a : self._b]
 
     @property
+    def has_radius(self) -> bool:
+        """Whether any ray since the last ``clear`` carried a measured radius (may be dropped)."""
+        return self._has_radius
+
+    @property
     def radius(self) -> FloatArray:
         """Apparent radii [-] (n,), normalised image units; NaN: not measured."""
         return self._rad[self._a : self._b]
@@ -249,4 +260,5 @@ class RayBuffer:
                          (self._d, out._d), (self._u, out._u), (self._rad, out._rad)):
             dst[:m] = src[self._a + i : self._b]
         out._b = m
+        out._has_radius = self._has_radius
         return out
