@@ -52,18 +52,18 @@ class EstimatorConfig(FrozenModel):
     stable_max_std_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02  # [m] catch-point 1-sigma
     # --- the ball's apparent radius as a depth measurement ("best"; where observations carry
     # it): radius_px ~ focal_px * R / depth, R the world's ball radius ---------------------
-    use_radius: bool = True  # False: the rays alone, as before
-    radius_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.15  # [px] noise, constant
-    radius_rel_sigma: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [-] ... and relative
+    use_radius: bool = True  # False: the rays alone, the apparent radius ignored
+    radius_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.15  # [px] radius noise
+    radius_rel_sigma: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [-] ... plus this * r
     radius_min_px: Annotated[float, Field(ge=0.0, le=1000.0)] = 1.5  # [px] smaller: not used
     # the detector's bias, measured = true + radius_bias_px + radius_bias_rel * true (0, 0:
     # none; the vision detector on the simulator's frames: -0.42 px, 0.035, docs/benchmarks.md)
-    radius_bias_px: Annotated[float, Field(ge=-10.0, le=10.0)] = 0.0  # [px]
-    radius_bias_rel: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0  # [-]
+    radius_bias_px: Annotated[float, Field(ge=-10.0, le=10.0)] = 0.0  # [px] radius bias
+    radius_bias_rel: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0  # [-] ... plus this * r
     # --- the flight model's error ("best"): an unmodelled acceleration per axis from the
     # newest sample to the plane, added to the catch point's covariance (0, 0: none) ---------
-    model_accel_sigma_ms2: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0  # [m/s^2] floor
-    model_accel_rel: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0  # [-] of drag + Magnus
+    model_accel_sigma_ms2: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0  # [m/s^2] per axis
+    model_accel_rel: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0  # [-] ... + this * air force
     # [-] "best" valid only while the time to the plane is at most this many times the span
     # of the samples fitted (0: no limit)
     max_extrapolation_ratio: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0
