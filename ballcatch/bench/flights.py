@@ -14,8 +14,8 @@ standard deviation; 0.95 for an honest covariance).
 
 "best" runs as ``ballcatch estimate`` did before issue 27 (drag estimated with a 0.2 1/m
 prior, spin by its F-test, 0.3 px assumed noise; not the command's ``BEST_SETTINGS`` for short
-real flights, which ``ballcatch bench estimator --flights`` measures); "paper" is Eq. (8)-(11). The seeds (20000 on) are not those the
-estimator was tuned or tested on.
+real flights, which ``ballcatch bench estimator --flights`` measures); "paper" is Eq.
+(8)-(11). The seeds (20000 on) are not those the estimator was tuned or tested on.
 """
 
 from __future__ import annotations

@@ -47,7 +47,10 @@ before the last sample):
 - ``S_update_cpu_ms_p50``, ``S_update_cpu_ms_p95``: thread CPU time [ms] of each frame
   through ``estimate_file`` (the line's parse and the estimator's update).
 
-And ``segments_tune``, ``segments_eval`` (the segments' names), ``tuned_on`` ("tune").
+And ``segments_tune``, ``segments_eval`` (the segments' names), ``segments_skipped`` (each
+unusable segment's name and why: fewer than 8 samples with finite, increasing times, or no
+horizontal motion at the end; a segment keeps its index, so its half, either way),
+``tuned_on`` ("tune"), ``flights_file``.
 """
 
 from __future__ import annotations
@@ -106,19 +109,48 @@ class ViewedSegment:
     catch_time: float  # [s] the last sample's time
 
 
-def load_segments(path: Path) -> list[Segment]:
-    """The segments of a flights file (raises ValueError naming what is wrong)."""
+MIN_SAMPLES = 8  # a segment with fewer usable samples is skipped
+
+
+def _segment(i: int, s: Any) -> Segment | str:
+    """Segment ``i`` of the file, or why it cannot be used.
+
+    Samples with a non-finite time or position, and those not after every earlier one
+    (repeated time stamps), are left out; what remains must be MIN_SAMPLES samples with a
+    horizontal motion at the end (the goal plane's normal).
+    """
+    name = str(s.get("name", i)) if isinstance(s, dict) else str(i)
+    try:
+        t = np.asarray(s["t"], np.float64)
+        p = np.asarray(s["p"], np.float64)
+    except (KeyError, TypeError, ValueError):
+        return f"{name}: no numeric 't' and 'p'"
+    if t.ndim != 1 or p.shape != (t.size, 3):
+        return f"{name}: 't' is not (n,) or 'p' not (n, 3)"
+    keep = np.isfinite(t) & np.all(np.isfinite(p), axis=1)
+    t, p = t[keep], p[keep]
+    if t.size:
+        later = np.concatenate(([True], t[1:] > np.maximum.accumulate(t)[:-1]))
+        t, p = t[later], p[later]
+    if t.size < MIN_SAMPLES:
+        return f"{name}: fewer than {MIN_SAMPLES} usable samples"
+    seg = Segment(name, t, p)
+    m = min(5, t.size)
+    v = np.polyfit(t[-m:], p[-m:, :2], 1)[0]
+    if not float(np.hypot(*v)) > 1e-3:
+        return f"{name}: no horizontal motion at the end"
+    return seg
+
+
+def load_segments(path: Path) -> list[Segment | str]:
+    """Every segment of a flights file in its order: a Segment, or why it cannot be used.
+
+    Raises ValueError when the file is not an object with a list ``segments``.
+    """
     data = json.loads(Path(path).read_text(encoding="utf-8"))
     if not isinstance(data, dict) or not isinstance(data.get("segments"), list):
         raise ValueError(f"{path}: expected an object with a list 'segments'")
-    out = []
-    for i, s in enumerate(data["segments"]):
-        t = np.asarray(s["t"], np.float64)
-        p = np.asarray(s["p"], np.float64)
-        if t.ndim != 1 or p.shape != (t.size, 3) or t.size < 8 or not np.all(np.diff(t) > 0):
-            raise ValueError(f"{path}: segment {i}: t (n,) increasing and p (n, 3), n >= 8")
-        out.append(Segment(str(s.get("name", i)), t, p))
-    return out
+    return [_segment(i, s) for i, s in enumerate(data["segments"])]
 
 
 def _look_at(c: FloatArray, target: FloatArray) -> FloatArray:
@@ -271,8 +303,11 @@ def run_real_flight_bench(path: Path, extra: Sequence[str] = (),
     segs = load_segments(path)
     tallies = {s: _Tally() for s in ("tune", "eval", "all")}
     names: dict[str, list[str]] = {"tune": [], "eval": []}
+    skipped = [s for s in segs if isinstance(s, str)]
     with tempfile.TemporaryDirectory(prefix="bench-flights-") as tmp:
         for i, seg in enumerate(segs):
+            if isinstance(seg, str):
+                continue
             split = split_of(i)
             names[split].append(seg.name)
             if only is not None and split != only:
@@ -282,7 +317,8 @@ def run_real_flight_bench(path: Path, extra: Sequence[str] = (),
             _tally(tallies[split], v, recs, cpu)
             _tally(tallies["all"], v, recs, cpu)
     out: dict[str, Any] = {"flights_file": str(path), "tuned_on": "tune",
-                           "segments_tune": names["tune"], "segments_eval": names["eval"]}
+                           "segments_tune": names["tune"], "segments_eval": names["eval"],
+                           "segments_skipped": skipped}
     for s, t in tallies.items():
         out.update(_figures(s, t))
     return out

@@ -71,6 +71,7 @@ def test_camera_is_seeded_and_looks_back_along_the_flight(tmp_path: Path) -> Non
     The same segment and index give the same lines, another index others.
     """
     seg = load(_write(tmp_path / "f.json", 1))[0]
+    assert not isinstance(seg, str)
     a, b = view_segment(seg, 4), view_segment(seg, 4)
     assert a.lines == b.lines and view_segment(seg, 5).lines != a.lines
     c_end = np.array(a.lines[-1]["camera_position"])
@@ -80,6 +81,32 @@ def test_camera_is_seeded_and_looks_back_along_the_flight(tmp_path: Path) -> Non
     dist = float(np.linalg.norm(c_end - a.goal_point))
     assert a.lines[-1]["radius_px"] == pytest.approx(600.0 * 0.02 / dist, rel=0.1)
     assert math.isclose(a.catch_time, float(seg.t[-1]))
+
+
+def test_unusable_segments_are_skipped_and_keep_their_half(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Unusable segments are named as skipped; the others keep the halves of their indices.
+
+    A short, a motionless and a malformed segment; repeated and non-finite samples left out.
+    """
+    segs = [_segment(0), {"name": "short", "t": [0.0, 0.01], "p": [[0, 0, 0], [0, 1, 0]]},
+            _segment(2), {"name": "bad", "t": "x"},
+            {"name": "still", "t": [0.01 * i for i in range(10)], "p": [[0, 0, 1]] * 10}]
+    dup = _segment(5)
+    t, p = list(dup["t"]), list(dup["p"])  # type: ignore[call-overload]
+    # a repeated time stamp (the second sample left out), a non-finite sample at the end
+    dup["t"] = [t[0], t[0], *t[1:], t[-1] + 0.007]
+    dup["p"] = [p[0], [5.0, 5.0, 5.0], *p[1:], [math.nan, 0.0, 0.0]]
+    segs.append(dup)
+    flights = tmp_path / "flights.json"
+    flights.write_text(json.dumps({"segments": segs}))
+    assert main(["bench", "estimator", "--flights", str(flights), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["segments_tune"] == ["synthetic_0", "synthetic_2"]
+    assert out["segments_eval"] == ["synthetic_5"]
+    assert [s.split(":")[0] for s in out["segments_skipped"]] == ["short", "bad", "still"]
+    assert out["eval_h100_valid"] == 1.0
 
 
 def test_the_validity_rule_holds_on_smooth_flights(tmp_path: Path) -> None:
