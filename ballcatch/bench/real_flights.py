@@ -68,6 +68,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from estimator_service.offline import OfflineInputError
+
 FloatArray = npt.NDArray[np.float64]
 
 FOCAL_PX = 600.0  # [px]
@@ -309,11 +311,16 @@ def run_real_flight_bench(path: Path, extra: Sequence[str] = (),
             if isinstance(seg, str):
                 continue
             split = split_of(i)
-            names[split].append(seg.name)
             if only is not None and split != only:
+                names[split].append(seg.name)
                 continue
             v = view_segment(seg, i)
-            recs, cpu = run_segment(v, Path(tmp), extra)
+            try:
+                recs, cpu = run_segment(v, Path(tmp), extra)
+            except OfflineInputError as exc:  # the camera's lines (not the estimator) failed
+                skipped.append(f"{seg.name}: {exc}")
+                continue
+            names[split].append(seg.name)
             _tally(tallies[split], v, recs, cpu)
             _tally(tallies["all"], v, recs, cpu)
     out: dict[str, Any] = {"flights_file": str(path), "tuned_on": "tune",
