@@ -518,8 +518,12 @@ class TrajectoryEstimator:
         cfg = self.cfg
         if cfg.method != "best" or cfg.model_accel_sigma_ms2 == cfg.model_accel_rel == 0.0:
             return 0.0
-        v = x[3:]
-        air = k * float(v @ v) + (0.0 if w is None else float(np.linalg.norm(np.cross(w, v))))
+        vx, vy, vz = (float(c) for c in x[3:6])
+        air = k * (vx * vx + vy * vy + vz * vz)  # [m/s^2] drag
+        if w is not None:  # |w x v|, in floats (np.cross costs more than the rest)
+            wx, wy, wz = (float(c) for c in w)
+            air += math.sqrt((wy * vz - wz * vy) ** 2 + (wz * vx - wx * vz) ** 2
+                             + (wx * vy - wy * vx) ** 2)
         return cfg.model_accel_sigma_ms2 + cfg.model_accel_rel * air
 
     def _with_stability(self, result: EstimateResult) -> EstimateResult:

@@ -241,8 +241,16 @@ def result_record(t: float, found: bool, res: Any, focal_px: float) -> dict[str,
     }
 
 
-def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
-    """One output record per input line (raises OfflineInputError on bad input)."""
+def estimate_file(
+    ns: argparse.Namespace, update_cpu_ms: list[float] | None = None
+) -> Iterator[dict[str, Any]]:
+    """One output record per input line (raises OfflineInputError on bad input).
+
+    ``update_cpu_ms``: when given, the thread CPU time [ms] of each estimator update
+    (``TrajectoryEstimator.add``) is appended to it (benches).
+    """
+    import time
+
     import numpy as np
     from pydantic import ValidationError
 
@@ -305,7 +313,10 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
             est = TrajectoryEstimator(cfg, world)
             if ns.release_time is not None:
                 est.set_release_time(float(ns.release_time))
+        c0 = time.thread_time()
         last = est.add(obs)
+        if update_cpu_ms is not None:
+            update_cpu_ms.append(1e3 * (time.thread_time() - c0))
         yield result_record(t, True, last, ns.focal_px)
 
 

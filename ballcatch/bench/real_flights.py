@@ -44,8 +44,11 @@ before the last sample):
   fraction whose catch-point error exceeds three times its ``catch_point_sigma_m`` (the
   validity rule: at most 0.01);
 - ``S_valid_updates``: the number of those valid updates;
-- ``S_update_cpu_ms_p50``, ``S_update_cpu_ms_p95``: thread CPU time [ms] of each frame
-  through ``estimate_file`` (the line's parse and the estimator's update).
+- ``S_update_cpu_ms_p50``, ``S_update_cpu_ms_p95``: thread CPU time [ms] of each estimator
+  update (``TrajectoryEstimator.add`` inside ``estimate_file``), the smaller of ``REPLAYS``
+  (2) runs of the segment (the estimator is deterministic: a shared machine's interference is
+  what differs); ``S_frame_cpu_ms_p50``, ``S_frame_cpu_ms_p95``: the same for each frame
+  through ``estimate_file`` (the line's parse, the update, the output record).
 
 And ``segments_tune``, ``segments_eval`` (the segments' names), ``segments_skipped`` (each
 unusable segment's name and why: fewer than 8 samples with finite, increasing times, or no
@@ -83,6 +86,7 @@ RADIUS_BIAS_SLOPE = 0.035  # [-] ... and its part proportional to the radius
 RADIUS_SIGMA_PX = 0.12  # [px] the detector's apparent-radius noise, constant part
 RADIUS_REL_SIGMA = 0.014  # [-] ... and relative part
 HORIZONS_MS = (100, 200)
+REPLAYS = 2  # each segment's frames run this often; a frame's CPU time is the smallest
 # the ball's flags for ``ballcatch estimate`` (chosen on the tune half)
 # (the drag prior: k about 0.1 1/m, the flights file's README; +-0.05 measured against +-0.1,
 # +-0.2 and a 0.15 mean)
@@ -208,9 +212,10 @@ def _estimate_argv(v: ViewedSegment, path: Path) -> list[str]:
     ]
 
 
-def run_segment(v: ViewedSegment, workdir: Path,
-                extra: Sequence[str] = ()) -> tuple[list[dict[str, Any]], list[float]]:
-    """The output records of ``ballcatch estimate`` on the segment, and each frame's CPU [ms]."""
+def run_segment(
+    v: ViewedSegment, workdir: Path, extra: Sequence[str] = ()
+) -> tuple[list[dict[str, Any]], list[float], list[float]]:
+    """``ballcatch estimate``'s records of the segment, each frame's and each update's CPU [ms]."""
     from estimator_service.offline import add_arguments, estimate_file
 
     path = workdir / f"{v.name}.jsonl"
@@ -220,7 +225,8 @@ def run_segment(v: ViewedSegment, workdir: Path,
     ns = parser.parse_args([*_estimate_argv(v, path), *extra])
     records: list[dict[str, Any]] = []
     cpu: list[float] = []
-    gen = estimate_file(ns)
+    updates: list[float] = []
+    gen = estimate_file(ns, updates)
     while True:
         c0 = time.thread_time()
         rec = next(gen, None)
@@ -228,7 +234,7 @@ def run_segment(v: ViewedSegment, workdir: Path,
             break
         cpu.append(1e3 * (time.thread_time() - c0))
         records.append(rec)
-    return records, cpu
+    return records, cpu, updates
 
 
 def _per_horizon() -> dict[int, list[Any]]:
@@ -245,12 +251,15 @@ class _Tally:
     tim: dict[int, list[float]] = field(default_factory=_per_horizon)  # [s]
     cov2: dict[int, list[bool]] = field(default_factory=_per_horizon)
     viol3: list[bool] = field(default_factory=list)  # every valid update
-    cpu: list[float] = field(default_factory=list)  # [ms] every frame
+    cpu: list[float] = field(default_factory=list)  # [ms] every update
+    frame_cpu: list[float] = field(default_factory=list)  # [ms] every frame
 
 
-def _tally(t: _Tally, v: ViewedSegment, recs: list[dict[str, Any]], cpu: list[float]) -> None:
+def _tally(t: _Tally, v: ViewedSegment, recs: list[dict[str, Any]], cpu: list[float],
+           frame_cpu: list[float]) -> None:
     t.segments += 1
     t.cpu += cpu
+    t.frame_cpu += frame_cpu
     for r in recs:
         if r["valid"] and r["catch_point"] is not None and r["catch_point_sigma_m"] is not None:
             err = float(np.linalg.norm(np.asarray(r["catch_point"]) - v.goal_point))
@@ -287,6 +296,8 @@ def _figures(split: str, t: _Tally) -> dict[str, Any]:
     out[f"{split}_valid_updates"] = len(t.viol3)
     out[f"{split}_update_cpu_ms_p50"] = _pct(t.cpu, 50)
     out[f"{split}_update_cpu_ms_p95"] = _pct(t.cpu, 95)
+    out[f"{split}_frame_cpu_ms_p50"] = _pct(t.frame_cpu, 50)
+    out[f"{split}_frame_cpu_ms_p95"] = _pct(t.frame_cpu, 95)
     return out
 
 
@@ -316,13 +327,17 @@ def run_real_flight_bench(path: Path, extra: Sequence[str] = (),
                 continue
             v = view_segment(seg, i)
             try:
-                recs, cpu = run_segment(v, Path(tmp), extra)
+                recs, frames, cpu = run_segment(v, Path(tmp), extra)
+                for _ in range(REPLAYS - 1):  # the same frames again: the smaller CPU times
+                    _, f2, c2 = run_segment(v, Path(tmp), extra)
+                    frames = np.minimum(frames, f2).tolist()
+                    cpu = np.minimum(cpu, c2).tolist()
             except OfflineInputError as exc:  # the camera's lines (not the estimator) failed
                 skipped.append(f"{seg.name}: {exc}")
                 continue
             names[split].append(seg.name)
-            _tally(tallies[split], v, recs, cpu)
-            _tally(tallies["all"], v, recs, cpu)
+            _tally(tallies[split], v, recs, cpu, frames)
+            _tally(tallies["all"], v, recs, cpu, frames)
     out: dict[str, Any] = {"flights_file": str(path), "tuned_on": "tune",
                            "segments_tune": names["tune"], "segments_eval": names["eval"],
                            "segments_skipped": skipped}

@@ -57,7 +57,7 @@ def test_flights_bench_reports_every_key_per_split_and_horizon(
                 assert p + key in out
             assert 0.0 <= out[p + "valid"] <= 1.0
         for key in ("violation3_rate", "valid_updates", "update_cpu_ms_p50",
-                    "update_cpu_ms_p95"):
+                    "update_cpu_ms_p95", "frame_cpu_ms_p50", "frame_cpu_ms_p95"):
             assert f"{split}_{key}" in out
         assert 0.0 < out[f"{split}_update_cpu_ms_p50"] <= out[f"{split}_update_cpu_ms_p95"]
     assert out["all_h100_valid"] == 1.0
