@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -123,6 +124,7 @@ class _Problem:
     def __init__(
         self, buf: RayBuffer, t_ref: float, g: FloatArray, mask: BoolArray, model: _Model,
         k_fixed: float, cfg: EstimatorConfig, ball_radius: float = math.nan,
+        rows: tuple[npt.NDArray[np.int64], FloatArray, FloatArray] | None = None,
     ) -> None:
         self.buf, self.tau, self.g, self.mask = buf, buf.t - t_ref, g, mask
         self.model, self.k_fixed, self.cfg = model, k_fixed, cfg
@@ -132,8 +134,9 @@ class _Problem:
         self.n_in = int(mask.sum())
         self.dmin = max(cfg.min_depth_m, 1e-3)
         self.ball_radius = ball_radius  # [m]
-        self.r_idx, self.r_meas, self.r_sig = (
-            radius_rows(buf.radius, mask, cfg, ball_radius) if buf.has_radius else _NO_ROWS)
+        if rows is None:  # (the fitter passes its cached rows for this buffer and mask)
+            rows = radius_rows(buf.radius, mask, cfg, ball_radius) if buf.has_radius else _NO_ROWS
+        self.r_idx, self.r_meas, self.r_sig = rows
         # the priors' rows of the Jacobian (constant): k, then w
         prior_rows = []
         if model.est_k:
@@ -334,6 +337,9 @@ class BestFitter:
     _scale_of: int = -1
     _n_finished: int = 0  # fits finished (their residuals are _last_e)
     _unreliable: bool = False  # the last solution was judged unusable by the caller
+    _rows_key: tuple[Any, ...] = ()  # the buffer and mask of the cached radius rows
+    _rows: tuple[npt.NDArray[np.int64], FloatArray, FloatArray] = (
+        np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
     n_cold: int = 0  # cold (linear) starts so far
     n_warm_rejected: int = 0  # warm solutions that no longer fitted
 
@@ -347,6 +353,19 @@ class BestFitter:
         self._since_spin_test = 0
         self._prev_rms_sig = 1.0
         self._cov_prev = np.full((6, 6), np.nan)
+        self._rows_key = ()
+
+    def _radius_rows(
+        self, buf: RayBuffer, mask: BoolArray
+    ) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+        """:func:`radius_rows` of the buffer and mask, once per (samples, mask)."""
+        if not buf.has_radius:
+            return _NO_ROWS
+        key = (buf.n, float(buf.t[0]), float(buf.t[-1]), mask.tobytes())
+        if key != self._rows_key:
+            self._rows = radius_rows(buf.radius, mask, self.cfg, self.world.ball.radius_m)
+            self._rows_key = key
+        return self._rows
 
     def mark_unreliable(self, flag: bool) -> None:
         """Tell the fitter whether its last solution was usable (e.g. catch point uncertain).
@@ -504,7 +523,7 @@ class BestFitter:
         if not starts:
             return _fail("rays nearly parallel")
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg,
-                        self.world.ball.radius_m)
+                        self.world.ball.radius_m, self._radius_rows(buf, mask))
         extra = []
         if model.est_k:
             extra.append(np.array([self.world.ball.drag_k]))
@@ -575,7 +594,7 @@ class BestFitter:
     ) -> RayFit:
         """Levenberg-Marquardt (``least_squares``) from theta0; covariance at the solution."""
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), self.cfg,
-                        self.world.ball.radius_m)
+                        self.world.ball.radius_m, self._radius_rows(buf, mask))
         free = model.free
         full = np.array(theta0, np.float64)
 
@@ -624,7 +643,7 @@ class BestFitter:
         """
         cfg = self.cfg
         prob = _Problem(buf, t_ref, g, mask, model, self._k_fixed(), cfg,
-                        self.world.ball.radius_m)
+                        self.world.ball.radius_m, self._radius_rows(buf, mask))
         free = model.free
         nd = prob.n_data()
         theta = np.array(theta0, np.float64)
