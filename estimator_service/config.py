@@ -38,6 +38,10 @@ class EstimatorConfig(FrozenModel):
     spin_prior_std: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5  # [1/s] per axis, w ~ 0
     spin_min_samples: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers before the test
     spin_test_every: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
+    # ... and the same where the apparent radius measures the depth (4 samples or more)
+    spin_alpha_radius: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3  # F-test level
+    spin_min_samples_radius: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers first
+    spin_test_every_radius: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
     # --- the least-squares fit (Levenberg-Marquardt) ----------------------------------------
     gn_iterations_cold: Annotated[int, Field(ge=1, le=100)] = 8  # evaluations, linear start
     gn_iterations_warm: Annotated[int, Field(ge=1, le=100)] = 3  # Gauss-Newton, warm start

@@ -565,10 +565,18 @@ class BestFitter:
         free from the drag-only solution, linearised (the score test of w = 0: one model
         evaluation); tested every ``spin_test_every`` updates from ``spin_min_samples``
         inliers on. Once on it stays on for the throw (the next warm updates converge).
+
+        Where at least 4 samples carry a usable apparent radius the depth is measured and the
+        term can be told apart on short windows: the test then uses ``spin_alpha_radius``,
+        ``spin_test_every_radius`` and ``spin_min_samples_radius`` instead.
         """
         cfg = self.cfg
         self._since_spin_test += 1
-        if fit.n_inliers < cfg.spin_min_samples or self._since_spin_test < cfg.spin_test_every:
+        alpha, every, min_n = cfg.spin_alpha, cfg.spin_test_every, cfg.spin_min_samples
+        if self._radius_rows(buf, self._mask)[0].size >= 4:
+            alpha = cfg.spin_alpha_radius
+            every, min_n = cfg.spin_test_every_radius, cfg.spin_min_samples_radius
+        if fit.n_inliers < min_n or self._since_spin_test < every:
             return fit
         self._since_spin_test = 0
         model = self._base_model(True)
@@ -576,7 +584,7 @@ class BestFitter:
         if not sp.ok or sp.dof <= 0 or not sp.rss > 0.0:
             return fit
         f_stat = ((fit.rss - sp.rss) / 3.0) / (sp.rss / sp.dof)
-        f_crit = float(fdtri(3, sp.dof, 1.0 - cfg.spin_alpha))  # = f(3, dof).isf(alpha)
+        f_crit = float(fdtri(3, sp.dof, 1.0 - alpha))  # = f(3, dof).isf(alpha)
         if f_stat > f_crit:
             self._spin_on = True
             return sp
