@@ -55,12 +55,12 @@ ROTATION_TOL = 1e-3  # [-] largest |R^T R - I| accepted (then re-orthonormalised
 # it is not needed at 50 % (the F-test at 1e-3 has no power on 0.1-0.2 s windows; the term's
 # prior keeps short fits regular; without the radius, on the rays alone, that fits noise: the
 # handball flights' catch points at 100 ms 4.4 -> 17 mm, so there the test stays as it was); the
-# model's error in the catch point's covariance (20 % of the modelled air forces); valid
+# model's error in the catch point's covariance (35 % of the modelled air forces); valid
 # only while the plane is at most twice the samples' span ahead; the detector's measured
 # apparent-radius bias taken off
 BEST_SETTINGS: dict[str, Any] = {
     "spin_alpha_radius": 0.5, "spin_test_every_radius": 1, "spin_min_samples_radius": 10,
-    "model_accel_rel": 0.2, "max_extrapolation_ratio": 2.0,
+    "model_accel_rel": 0.35, "max_extrapolation_ratio": 2.0,
     "radius_bias_px": -0.42, "radius_bias_rel": 0.035,
 }
 
