@@ -306,12 +306,13 @@ def split_of(index: int) -> str:
     return "tune" if index % 2 == 0 else "eval"
 
 
-def run_real_flight_bench(path: Path, extra: Sequence[str] = (),
-                          only: str | None = None) -> dict[str, Any]:
+def run_real_flight_bench(path: Path, extra: Sequence[str] = (), only: str | None = None,
+                          replays: int = REPLAYS) -> dict[str, Any]:
     """The figures of the module doc for the flights file at ``path``.
 
     ``extra``: more ``ballcatch estimate`` flags (for tuning experiments); ``only``: run only
-    that split ("tune" or "eval"; the "all" keys then hold that split alone).
+    that split ("tune" or "eval"; the "all" keys then hold that split alone); ``replays``:
+    runs of each segment for the CPU times (the figures do not depend on it).
     """
     segs = load_segments(path)
     tallies = {s: _Tally() for s in ("tune", "eval", "all")}
@@ -328,7 +329,7 @@ def run_real_flight_bench(path: Path, extra: Sequence[str] = (),
             v = view_segment(seg, i)
             try:
                 recs, frames, cpu = run_segment(v, Path(tmp), extra)
-                for _ in range(REPLAYS - 1):  # the same frames again: the smaller CPU times
+                for _ in range(replays - 1):  # the same frames again: the smaller CPU times
                     _, f2, c2 = run_segment(v, Path(tmp), extra)
                     frames = np.minimum(frames, f2).tolist()
                     cpu = np.minimum(cpu, c2).tolist()

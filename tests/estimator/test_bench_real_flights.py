@@ -111,7 +111,7 @@ def test_unusable_segments_are_skipped_and_keep_their_half(
 
 def test_the_validity_rule_holds_on_smooth_flights(tmp_path: Path) -> None:
     """Eight synthetic flights: no more than 1 % of the valid updates off by more than 3 sigma."""
-    out = run_real_flight_bench(_write(tmp_path / "flights.json", 8))
+    out = run_real_flight_bench(_write(tmp_path / "flights.json", 8), replays=1)
     assert out["all_valid_updates"] > 200
     assert out["all_violation3_rate"] <= 0.01
 
@@ -119,6 +119,6 @@ def test_the_validity_rule_holds_on_smooth_flights(tmp_path: Path) -> None:
 @pytest.mark.skipif(not DEV_FLIGHTS.is_file(), reason="../shared/data/flights not present")
 def test_the_validity_rule_holds_on_the_real_dev_flights() -> None:
     """The recorded flights' held-out half: valid at 100 ms, 3-sigma misses on <= 1 % updates."""
-    out = run_real_flight_bench(DEV_FLIGHTS, only="eval")
+    out = run_real_flight_bench(DEV_FLIGHTS, only="eval", replays=1)
     assert out["eval_h100_valid"] >= 0.9
     assert out["eval_violation3_rate"] <= 0.01
