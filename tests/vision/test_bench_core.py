@@ -41,3 +41,13 @@ def test_baseline_finds_plain_ball() -> None:
     """The plain HSV baseline finds a ball alone on the frame."""
     frames = [f for f in synthetic_frames(10, seed=5) if f.centre is not None]
     assert baseline_detect(frames[0].image) is not None
+
+
+def test_accuracy_reports_the_apparent_radius_error() -> None:
+    """The radius keys: |r - r_true| p50 <= p95, relative errors, the mean signed error."""
+    from ballcatch.bench.vision_core import accuracy
+
+    out = accuracy(synthetic_frames(20, seed=4))
+    assert 0.0 <= out["radius_err_px_p50"] <= out["radius_err_px_p95"] < 2.0
+    assert 0.0 <= out["radius_rel_err_p50"] <= out["radius_rel_err_p95"] < 0.2
+    assert abs(out["radius_bias_px"]) <= out["radius_err_px_p95"]
