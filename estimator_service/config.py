@@ -57,6 +57,9 @@ class EstimatorConfig(FrozenModel):
     # --- the ball's apparent radius as a depth measurement ("best"; where observations carry
     # it): radius_px ~ focal_px * R / depth, R the world's ball radius ---------------------
     use_radius: bool = True  # False: the rays alone, the apparent radius ignored
+    # the service passes the vision's radius_px (rays.measured_radius; focal_px must then be
+    # the camera's); off: the live estimator's rays alone, as before issue 27
+    radius_from_vision: bool = False
     radius_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.15  # [px] radius noise
     radius_rel_sigma: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [-] ... plus this * r
     radius_min_px: Annotated[float, Field(ge=0.0, le=1000.0)] = 1.5  # [px] smaller: not used

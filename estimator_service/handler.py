@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,7 @@ from estimator_service.rays import (
     JointHistory,
     OutOfHistoryError,
     camera_ray,
+    measured_radius,
 )
 from schemas.base import Message
 from schemas.estimate import MAX_SPIN_PER_S, TrajectoryEstimate
@@ -193,6 +195,8 @@ class EstimatorHandler(ServiceHandler):
                 break
             try:
                 obs = camera_ray(self.history, self.kin, m.stamp, m.x_n, m.y_n)
+                if self.cfg.radius_from_vision:
+                    obs = replace(obs, radius=measured_radius(m, self.cfg.focal_px))
             except OutOfHistoryError:
                 self.n_out_of_history += 1
                 continue

@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from schemas.errors import BallCatchError
+from schemas.vision import BallMeasurement
 from services.robot.kinematics import CameraPoseModel
 
 FloatArray = npt.NDArray[np.float64]
@@ -147,6 +148,23 @@ def camera_ray(
     return Observation(
         t=float(t), c=np.asarray(c, np.float64), R=np.asarray(R, np.float64), s=(float(X), float(Y))
     )
+
+
+def measured_radius(m: BallMeasurement, focal_px: float, margin_px: float = 1.0) -> float:
+    """The measurement's apparent radius [-] in normalised image units, NaN where unusable.
+
+    ``radius_px / focal_px`` (``focal_px`` the camera's focal length); NaN when the ball was
+    not found or no radius measured, and when its disc (u, v, r) plus ``margin_px`` is not
+    wholly inside the window it was found in (a ball cut by the window's edge looks smaller
+    than it is, and so farther).
+    """
+    r = float(m.radius_px)
+    if not (m.found and math.isfinite(r) and r > 0.0 and focal_px > 0.0):
+        return math.nan
+    roi, reach = m.roi, r + margin_px
+    inside = (roi.x0 <= m.u - reach and m.u + reach <= roi.x0 + roi.w - 1
+              and roi.y0 <= m.v - reach and m.v + reach <= roi.y0 + roi.h - 1)
+    return r / focal_px if inside else math.nan
 
 
 class RayBuffer:

@@ -10,7 +10,9 @@ import pytest
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import TrajectoryEstimator, crossing_covariance, vacuum_crossing
 from estimator_service.fitter import _Model, _Problem, radius_rows, radius_start
-from estimator_service.rays import Observation, RayBuffer
+from estimator_service.rays import Observation, RayBuffer, measured_radius
+from schemas.camera import Roi
+from schemas.vision import BallMeasurement
 from tests.estimator.flights import make_flight
 
 G = np.array([0.0, 0.0, -9.81])
@@ -128,3 +130,19 @@ def test_validity_needs_the_plane_within_the_extrapolation_ratio() -> None:
             for r in valid:
                 assert r.catch_time - r.t_ref <= ratio * (r.t_ref - r.t_free) + 1e-12
     assert 0 < counts[1.0] < counts[0.0]
+
+
+def _measurement(u: float, v: float, r: float, found: bool = True) -> BallMeasurement:
+    return BallMeasurement(stamp=1.0, seq=0, source="vision", frame_number=0, found=found,
+                           u=u, v=v, radius_px=r, roi=Roi(x0=100, y0=50, w=150, h=150))
+
+
+def test_the_vision_radius_is_used_only_when_the_ball_is_wholly_in_its_window() -> None:
+    """Radius / f inside the window; NaN when cut by its edge (1 px margin) or not measured."""
+    assert measured_radius(_measurement(175.0, 125.0, 6.0), 500.0) == pytest.approx(0.012)
+    assert math.isnan(measured_radius(_measurement(106.5, 125.0, 6.0), 500.0))  # left edge
+    assert measured_radius(_measurement(107.0, 125.0, 6.0), 500.0) == pytest.approx(0.012)
+    assert math.isnan(measured_radius(_measurement(175.0, 193.5, 6.0), 500.0))  # bottom
+    assert math.isnan(measured_radius(_measurement(175.0, 125.0, 0.0), 500.0))
+    assert math.isnan(measured_radius(_measurement(175.0, 125.0, 6.0, found=False), 500.0))
+    assert not EstimatorConfig().radius_from_vision  # the live service: the rays alone
