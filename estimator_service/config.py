@@ -38,6 +38,10 @@ class EstimatorConfig(FrozenModel):
     spin_prior_std: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5  # [1/s] per axis, w ~ 0
     spin_min_samples: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers before the test
     spin_test_every: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
+    # ... and the same where the apparent radius measures the depth (4 samples or more)
+    spin_alpha_radius: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3  # F-test level
+    spin_min_samples_radius: Annotated[int, Field(ge=10, le=10000)] = 30  # inliers first
+    spin_test_every_radius: Annotated[int, Field(ge=1, le=1000)] = 5  # updates between tests
     # --- the least-squares fit (Levenberg-Marquardt) ----------------------------------------
     gn_iterations_cold: Annotated[int, Field(ge=1, le=100)] = 8  # evaluations, linear start
     gn_iterations_warm: Annotated[int, Field(ge=1, le=100)] = 3  # Gauss-Newton, warm start
@@ -50,6 +54,26 @@ class EstimatorConfig(FrozenModel):
     stable_tol_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.055  # [m] half the palm side
     stable_consecutive: Annotated[int, Field(ge=1, le=100)] = 1  # successive changes below tol
     stable_max_std_m: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02  # [m] catch-point 1-sigma
+    # --- the ball's apparent radius as a depth measurement ("best"; where observations carry
+    # it): radius_px ~ focal_px * R / depth, R the world's ball radius ---------------------
+    use_radius: bool = True  # False: the rays alone, the apparent radius ignored
+    # the service passes the vision's radius_px (rays.measured_radius; focal_px must then be
+    # the camera's); off: the live estimator's rays alone, as before issue 27
+    radius_from_vision: bool = False
+    radius_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.15  # [px] radius noise
+    radius_rel_sigma: Annotated[float, Field(ge=0.0, le=1.0)] = 0.02  # [-] ... plus this * r
+    radius_min_px: Annotated[float, Field(ge=0.0, le=1000.0)] = 1.5  # [px] smaller: not used
+    # the detector's bias, measured = true + radius_bias_px + radius_bias_rel * true (0, 0:
+    # none; the vision detector on the simulator's frames: -0.42 px, 0.035, docs/benchmarks.md)
+    radius_bias_px: Annotated[float, Field(ge=-10.0, le=10.0)] = 0.0  # [px] radius bias
+    radius_bias_rel: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0  # [-] ... plus this * r
+    # --- the flight model's error ("best"): an unmodelled acceleration per axis from the
+    # newest sample to the plane, added to the catch point's covariance (0, 0: none) ---------
+    model_accel_sigma_ms2: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0  # [m/s^2] per axis
+    model_accel_rel: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0  # [-] ... + this * air force
+    # [-] "best" valid only while the time to the plane is at most this many times the span
+    # of the samples fitted (0: no limit)
+    max_extrapolation_ratio: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0
     # --- noise and outliers -------------------------------------------------------------
     pixel_sigma_px: Annotated[float, Field(gt=0.0, le=100.0)] = 0.3  # [px] image noise
     focal_px: Annotated[float, Field(gt=1.0, le=1e5)] = 500.0  # [px] to normalise pixel_sigma

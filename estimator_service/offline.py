@@ -3,12 +3,16 @@
 Input: a JSON-lines file, one camera frame a line::
 
     {"t": 0.0123, "camera_position": [x, y, z], "camera_rotation": [[..], [..], [..]],
-     "pixel": [u, v]}
+     "pixel": [u, v], "radius_px": r}
 
 ``t`` [s] the exposure time (strictly increasing), ``camera_position`` [m] the camera origin
 in the world frame, ``camera_rotation`` the rotation from the OpenCV camera frame (x right,
 y down, z along the optical axis) to the world frame, ``pixel`` the ball's centre [px] on the
-undistorted image, or ``null`` for a frame without the ball. Gravity is the standard world's
+undistorted image, or ``null`` for a frame without the ball, ``radius_px`` (optional) the
+ball's apparent radius [px] as the vision service measures it (``null`` or absent: not
+measured; otherwise a finite number > 0). With the ball's radius (``--ball-radius``, default
+the standard world's ball, ``services.world.Ball.radius_m``) the "best" fit takes it as a
+depth measurement along the ray; ``paper`` ignores it. Gravity is the standard world's
 (``services.world.WorldConfig.gravity``, docs/config.md): world z
 up.
 
@@ -26,9 +30,9 @@ and of the covariance). A frame without the ball repeats the newest estimate (``
 false). Frames before ``--release-time`` are not fitted (``reason`` "before release").
 
 ``--method best`` (default) is the ray fit with the drag constant estimated (prior
-``--drag-k`` +- ``--drag-k-std``) and the spin term switched on by its F-test; ``paper`` is
-Eq. (8)-(11) exactly. Bad input stops with a message naming the line and the field (exit
-status 2), never a traceback.
+``--drag-k`` +- ``--drag-k-std``), the spin term switched on by its F-test and the apparent
+radius where given (settings ``BEST_SETTINGS``); ``paper`` is Eq. (8)-(11) exactly. Bad input
+stops with a message naming the line and the field (exit status 2), never a traceback.
 """
 
 from __future__ import annotations
@@ -45,6 +49,20 @@ from typing import IO, Any
 from schemas.errors import BallCatchError
 
 ROTATION_TOL = 1e-3  # [-] largest |R^T R - I| accepted (then re-orthonormalised)
+# the "best" fit's settings beyond the flags (issue 27, chosen on the tune half of
+# spindoe-dev.json, docs/benchmarks.md): where the apparent radius measures the depth, the
+# Magnus term tested at every update from 10 samples on and switched on unless the test says
+# it is not needed at 50 % (the F-test at 1e-3 has no power on 0.1-0.2 s windows; the term's
+# prior keeps short fits regular; without the radius, on the rays alone, that fits noise: the
+# handball flights' catch points at 100 ms 4.4 -> 17 mm, so there the test stays as it was); the
+# model's error in the catch point's covariance (35 % of the modelled air forces); valid
+# only while the plane is at most twice the samples' span ahead; the detector's measured
+# apparent-radius bias taken off
+BEST_SETTINGS: dict[str, Any] = {
+    "spin_alpha_radius": 0.5, "spin_test_every_radius": 1, "spin_min_samples_radius": 10,
+    "model_accel_rel": 0.35, "max_extrapolation_ratio": 2.0,
+    "radius_bias_px": -0.42, "radius_bias_rel": 0.035,
+}
 
 
 class OfflineInputError(BallCatchError):
@@ -60,6 +78,13 @@ def _floats(text: str, n: int, name: str) -> tuple[float, ...]:
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise argparse.ArgumentTypeError(f"{name} needs {n} finite numbers separated by commas")
     return vals
+
+
+def _default_ball_radius() -> float:
+    """[m] the standard world's ball radius (its one definition: ``services.world.Ball``)."""
+    from services.world import Ball
+
+    return float(Ball().radius_m)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -94,6 +119,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="[1/m] prior mean of the drag constant (default 0.0213, a handball)")
     p.add_argument("--drag-k-std", type=float, default=0.2, metavar="STD",
                    help="[1/m] prior standard deviation of the drag constant (default 0.2)")
+    p.add_argument("--ball-radius", type=float, default=None, metavar="M",
+                   help="[m] the ball's radius, for radius_px (default: the standard world's "
+                   f"ball, {_default_ball_radius():g} m)")
     p.add_argument("--spin", choices=("auto", "off"), default="auto",
                    help="auto: a Magnus term when an F-test on the fit asks for it (default)")
     p.add_argument("--json", action="store_true",
@@ -123,6 +151,27 @@ def _vector(v: Any, n: int, where: str) -> list[float]:
 
 def parse_line(text: str, where: str) -> tuple[float, list[float], list[list[float]], Any]:
     """(t, camera_position, camera_rotation, pixel or None) of one input line."""
+    t, c, R, uv, _ = parse_line_radius(text, where)
+    return t, c, R, uv
+
+
+def _radius(obj: dict[str, Any], where: str) -> float | None:
+    """The optional ``radius_px`` [px]: None when null or absent, else a finite number > 0."""
+    v = obj.get("radius_px")
+    if v is None:
+        return None
+    ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(float(v))
+    if not ok or float(v) <= 0.0:
+        raise OfflineInputError(
+            f"{where}: field 'radius_px': expected a finite number > 0 or null, got {v!r}"[:300]
+        )
+    return float(v)
+
+
+def parse_line_radius(
+    text: str, where: str
+) -> tuple[float, list[float], list[list[float]], Any, float | None]:
+    """(t, camera_position, camera_rotation, pixel or None, radius_px or None) of one line."""
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -138,7 +187,7 @@ def parse_line(text: str, where: str) -> tuple[float, list[float], list[list[flo
     R = [_vector(row, 3, f"{rw}[{i}]") for i, row in enumerate(rot)]
     pix = _field(obj, "pixel", where)
     uv = None if pix is None else _vector(pix, 2, f"{where}: field 'pixel'")
-    return t, c, R, uv
+    return t, c, R, uv, _radius(obj, where)
 
 
 def read_observations(path: Path) -> Iterator[tuple[int, str]]:
@@ -194,8 +243,16 @@ def result_record(t: float, found: bool, res: Any, focal_px: float) -> dict[str,
     }
 
 
-def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
-    """One output record per input line (raises OfflineInputError on bad input)."""
+def estimate_file(
+    ns: argparse.Namespace, update_cpu_ms: list[float] | None = None
+) -> Iterator[dict[str, Any]]:
+    """One output record per input line (raises OfflineInputError on bad input).
+
+    ``update_cpu_ms``: when given, the thread CPU time [ms] of each estimator update
+    (``TrajectoryEstimator.add``) is appended to it (benches).
+    """
+    import time
+
     import numpy as np
     from pydantic import ValidationError
 
@@ -208,13 +265,18 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
         raise OfflineInputError("--focal-px must be a finite number > 1")
     if math.sqrt(sum(x * x for x in ns.goal_normal)) < 1e-9:
         raise OfflineInputError("--goal-normal must not be zero")
+    ball_radius = getattr(ns, "ball_radius", None)
+    if ball_radius is None:
+        ball_radius = _default_ball_radius()
+    if not (math.isfinite(ball_radius) and 0.0 < ball_radius <= 0.5):
+        raise OfflineInputError("--ball-radius must be a finite number in (0, 0.5] m")
     try:
         cfg = EstimatorConfig(
             method=ns.method, focal_px=ns.focal_px, pixel_sigma_px=ns.pixel_sigma,
-            drag="estimate", drag_k_prior_std=ns.drag_k_std, spin=ns.spin,
+            drag="estimate", drag_k_prior_std=ns.drag_k_std, spin=ns.spin, **BEST_SETTINGS,
         )
         world = WorldConfig(goal=GoalPlane(point=ns.goal_point, normal=ns.goal_normal),
-                            ball=Ball(drag_k=ns.drag_k))
+                            ball=Ball(drag_k=ns.drag_k, radius_m=ball_radius))
     except ValidationError as exc:
         err = exc.errors()[0]
         raise OfflineInputError(f"bad option ({err['loc'][0]}): {err['msg']}") from None
@@ -224,7 +286,7 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
     t_prev = -math.inf
     for lineno, text in read_observations(ns.observations):
         where = f"{ns.observations} line {lineno}"
-        t, c, R_list, uv = parse_line(text, where)
+        t, c, R_list, uv, r_px = parse_line_radius(text, where)
         if not t > t_prev:
             raise OfflineInputError(f"{where}: field 't': {t} is not after the previous {t_prev}")
         t_prev = t
@@ -243,7 +305,8 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
             yield result_record(t, False, last, ns.focal_px)
             continue
         s = ((uv[0] - cu) / ns.focal_px, (uv[1] - cv) / ns.focal_px)
-        obs = Observation(t=t, c=np.array(c, np.float64), R=R, s=s)
+        rad = math.nan if r_px is None else r_px / ns.focal_px
+        obs = Observation(t=t, c=np.array(c, np.float64), R=R, s=s, radius=rad)
         if est is None:  # at the first sighting: the normal must face the incoming ball
             if float(np.dot(world.goal.normal, obs.direction())) < 0.0:
                 flipped = GoalPlane(point=world.goal.point,
@@ -252,7 +315,10 @@ def estimate_file(ns: argparse.Namespace) -> Iterator[dict[str, Any]]:
             est = TrajectoryEstimator(cfg, world)
             if ns.release_time is not None:
                 est.set_release_time(float(ns.release_time))
+        c0 = time.thread_time()
         last = est.add(obs)
+        if update_cpu_ms is not None:
+            update_cpu_ms.append(1e3 * (time.thread_time() - c0))
         yield result_record(t, True, last, ns.focal_px)
 
 
