@@ -8,14 +8,23 @@ code) for ``lockstep_caught``. One JSON object:
 
 - ``time_scale``: the scale the throws ran at. With ``auto`` it is searched first: a probe
   starts the system at a scale, runs one throw (seed ``PROBE_SEED``, not a measured one) and
-  reads the simulator's pace during it; a probe that holds less than ``PACE_AIM`` stops the
-  system and the next probe takes the largest step of ``SCALE_LADDER`` at or below the scale
-  that pace predicts (``scale * pace``). The first scale that holds is kept, and its system
-  runs the measured throws. ``time_scale_probes`` lists each probe's ``scale`` and ``pace``.
+  reads the simulator's health during it. The scale holds when the simulator kept at least
+  ``PACE_AIM`` of its pace, fell at most ``LAG_AIM_MS`` behind the clock, and never skipped
+  ahead. The pace alone is not enough: a simulator at 0.98 of its pace falls 40 ms behind
+  over a 2 s throw, and the controller takes joint states more than 20 ms old for a robot
+  that stopped answering (``joint_state_timeout``): it stops and returns home while the ball
+  flies (seen at scales 0.35 and 0.5 here: 2 of 10 caught, every miss with its joint states
+  up to 50 ms old). A probe that does not hold stops the system and the next probe takes the
+  largest step of ``SCALE_LADDER`` at or below the scale its pace predicts (``scale *
+  pace``, or ``LAG_STEP * scale`` when it was on pace but lagging); from one that holds, one
+  step up is tried unless that step failed already. The largest scale that held is kept,
+  and its system runs the measured throws. ``time_scale_probes`` lists each probe's
+  ``scale``, ``pace``, ``pace_min``, ``lag_max_ms`` and ``resyncs``.
 - ``sim_pace``: the simulator's pace during the measured throws, simulated seconds per
   clock second (1: it kept up): the mean of its once-a-second health figure
   ``rt_factor_permille`` over the reports that fall wholly inside a throw; ``sim_pace_min``
-  the lowest such report; ``sim_resyncs`` how often it fell 50 ms behind and skipped ahead.
+  the lowest such report; ``sim_lag_max_ms`` the most it fell behind the clock;
+  ``sim_resyncs`` how often it fell 50 ms behind and skipped ahead.
 - ``throws``, ``caught``, ``intercepted``, ``missed``, ``outcomes`` (seed: outcome),
   ``n_estimates`` (seed: valid estimates the throw received, the judge's count);
   ``lockstep_caught``, ``lockstep_outcomes`` the same seeds in lockstep, and ``differ``:
@@ -60,6 +69,8 @@ from typing import Any
 import numpy as np
 
 PACE_AIM = 0.98  # [-] the simulator's pace a usable time scale holds (auto)
+LAG_AIM_MS = 10  # [ms] ... and its largest lag behind the clock during the probe's throw
+LAG_STEP = 0.85  # [-] a probe on pace but lagging: the next tries this fraction of its scale
 SCALE_LADDER = (1.0, 0.8, 0.7, 0.6, 0.5, 0.4, 0.35, 0.3, 0.25, 0.2, 0.17, 0.15, 0.12, 0.1,
                 0.08, 0.06, 0.05, 0.04, 0.03, 0.02)
 """Time scales ``auto`` chooses among, largest first (none above 1)."""
@@ -164,28 +175,46 @@ class _WallSystem:
             self.throws.append(th)
         return th
 
-    def pace(self, throws: Sequence[_Throw]) -> tuple[float | None, float | None, int]:
-        """Mean and lowest simulator pace over reports wholly inside ``throws``; resyncs."""
+    def sim_figures(self, throws: Sequence[_Throw]) -> dict[str, Any]:
+        """The simulator's pace and lag during ``throws``, from its health reports.
+
+        ``pace``, ``pace_min``: mean and lowest ``rt_factor_permille`` / 1000 over the reports
+        wholly inside a throw; ``lag_max_ms``: the largest ``lag_max_ms`` of the reports that
+        overlap one (how far the simulator's stamps fell behind the clock); ``resyncs``: how
+        often it skipped ahead during them. None where no report says.
+        """
         from schemas.health import ServiceHealth
         from services.codec import decode
 
         paces: list[float] = []
-        resync = []
+        lags: list[int] = []
+        resync_before: int | None = None
+        resync_last: int | None = None
+        first = min((th.start for th in throws), default=0.0)
         for t_arr, payload in list(self.taps.health):
             try:
-                h = decode(ServiceHealth, payload)
+                c = decode(ServiceHealth, payload).counters
             except Exception:  # a report this bench cannot read is left out
                 continue
-            c = h.counters
-            if "realtime_resync" in c:
-                resync.append(c["realtime_resync"])
-            if "rt_factor_permille" not in c:
-                continue
-            if any(th.start <= t_arr - HEALTH_WINDOW_S and t_arr <= th.end for th in throws):
+            if "realtime_resync" in c or "rt_factor_permille" in c:
+                n = c.get("realtime_resync", 0)
+                if t_arr < first:
+                    resync_before = n
+                resync_last = n
+            inside = any(th.start <= t_arr - HEALTH_WINDOW_S and t_arr <= th.end
+                         for th in throws)
+            overlaps = any(t_arr >= th.start and t_arr - HEALTH_WINDOW_S <= th.end
+                           for th in throws)
+            if inside and "rt_factor_permille" in c:
                 paces.append(c["rt_factor_permille"] / 1000.0)
-        if not paces:
-            return None, None, max(resync, default=0)
-        return float(np.mean(paces)), float(np.min(paces)), max(resync, default=0)
+            if overlaps and "lag_max_ms" in c:
+                lags.append(c["lag_max_ms"])
+        return {
+            "pace": round(float(np.mean(paces)), 3) if paces else None,
+            "pace_min": round(float(np.min(paces)), 3) if paces else None,
+            "lag_max_ms": max(lags) if lags else None,
+            "resyncs": (resync_last or 0) - (resync_before or 0),
+        }
 
     def close(self) -> dict[str, Any]:
         """Stop everything; the controller's loop figures (empty if it wrote none)."""
@@ -263,6 +292,13 @@ def latencies(taps: _Taps, scale: float) -> dict[str, dict[str, float | int | No
             "command_to_servo": _pct(cmd_servo)}
 
 
+def holds(fig: dict[str, Any]) -> bool:
+    """Whether a probe's simulator kept up: its pace, its lag, no skip ahead."""
+    return (fig["pace"] is not None and fig["pace"] >= PACE_AIM
+            and fig["lag_max_ms"] is not None and fig["lag_max_ms"] <= LAG_AIM_MS
+            and fig["resyncs"] == 0)
+
+
 def _ladder_below(x: float) -> float:
     """The largest ladder scale at or below ``x`` (the smallest one if none is)."""
     return next((s for s in SCALE_LADDER if s <= x + 1e-9), SCALE_LADDER[-1])
@@ -288,19 +324,20 @@ def find_scale(profile: str, say: Any) -> tuple[_WallSystem, list[dict[str, Any]
     while scale is not None and len(probes) < MAX_PROBES:
         system = _WallSystem(scale, profile)
         th = system.throw(PROBE_SEED, record=False)
-        pace, low, _ = system.pace([th])
+        fig = system.sim_figures([th])
         system.taps.health.clear()
-        probes.append({"scale": scale, "pace": None if pace is None else round(pace, 3),
-                       "pace_min": None if low is None else round(low, 3)})
+        probes.append({"scale": scale, **fig})
+        pace = fig["pace"]
         say(f"probe {len(probes)}: time scale {scale}: simulator pace "
-            f"{'n/a' if pace is None else f'{pace:.3f}'}")
-        if pace is not None and pace >= PACE_AIM:
+            f"{'n/a' if pace is None else f'{pace:.3f}'}, lag up to {fig['lag_max_ms']} ms")
+        if holds(fig):
             held = scale
             up = _ladder_above(scale)
             nxt = up if up is not None and up < failed else None
         else:
             failed = min(failed, scale)
-            down = _ladder_below(scale * (pace if pace is not None else 0.5))
+            factor = pace if pace is not None and pace < PACE_AIM else LAG_STEP
+            down = _ladder_below(scale * factor)
             nxt = down if down < scale and (held is None or down > held) else None
         if held == scale and (nxt is None or len(probes) >= MAX_PROBES):
             return system, probes  # this one held and nothing above it is left to try
@@ -335,7 +372,7 @@ def bench_realtime(throws: int = 10, seed: int = 7000, time_scale: float | str =
         for s in seeds:
             th = system.throw(s)
             say(f"seed {s}: {th.outcome} ({th.n_estimates} estimates)")
-        pace, low, resync = system.pace(system.throws)
+        sim = system.sim_figures(system.throws)
         lat = latencies(system.taps, system.scale)
     finally:
         loop = system.close()
@@ -348,9 +385,10 @@ def bench_realtime(throws: int = 10, seed: int = 7000, time_scale: float | str =
     return {
         "time_scale": system.scale,
         "time_scale_probes": probes,
-        "sim_pace": None if pace is None else round(pace, 3),
-        "sim_pace_min": None if low is None else round(low, 3),
-        "sim_resyncs": resync,
+        "sim_pace": sim["pace"],
+        "sim_pace_min": sim["pace_min"],
+        "sim_lag_max_ms": sim["lag_max_ms"],
+        "sim_resyncs": sim["resyncs"],
         "throws": len(system.throws),
         "caught": outcomes.count("caught"),
         "intercepted": outcomes.count("intercepted"),

@@ -29,6 +29,7 @@ class _FakeSystem:
     """A system whose simulator holds ``capacity / scale`` of its pace (at most 1)."""
 
     capacity = 0.23
+    lag_capacity = 1.0  # scales above this keep the pace but lag more than the aim
     started: list[float] = []
     closed: list[float] = []
 
@@ -40,9 +41,12 @@ class _FakeSystem:
     def throw(self, seed: int, record: bool = True) -> rt._Throw:
         return rt._Throw(seed, 0.0, 1.0, "caught", 50)
 
-    def pace(self, throws: Any) -> tuple[float, float, int]:
+    def sim_figures(self, throws: Any) -> dict[str, Any]:
         p = min(1.0, self.capacity / self.scale)
-        return p, p, 0
+        lag = 2 if p >= 1.0 else 60
+        if p >= 1.0 and self.scale > self.lag_capacity:  # on pace, but it lags
+            lag = 30
+        return {"pace": p, "pace_min": p, "lag_max_ms": lag, "resyncs": 0}
 
     def close(self) -> dict[str, Any]:
         _FakeSystem.closed.append(self.scale)
@@ -54,6 +58,7 @@ def fake(monkeypatch: pytest.MonkeyPatch) -> type[_FakeSystem]:
     monkeypatch.setattr(rt, "_WallSystem", _FakeSystem)
     _FakeSystem.started, _FakeSystem.closed = [], []
     monkeypatch.setattr(_FakeSystem, "capacity", 0.23)
+    monkeypatch.setattr(_FakeSystem, "lag_capacity", 1.0)
     return _FakeSystem
 
 
@@ -70,6 +75,19 @@ def test_auto_scale_keeps_a_scale_that_holds_when_the_next_step_failed_before(fa
     system, probes = rt.find_scale("best", lambda s: None)
     assert [p["scale"] for p in probes] == [1.0, 0.25, 0.3]
     assert system.scale == 0.25
+
+
+def test_auto_scale_goes_below_a_scale_on_pace_that_lags(fake: Any) -> None:
+    # pace 1 from 0.23 down, but lagging above 0.2: 1 -> 0.2 holds; 0.25 is on pace and
+    # lags: back to 0.2
+    fake.lag_capacity = 0.2
+    system, probes = rt.find_scale("best", lambda s: None)
+    assert [p["scale"] for p in probes] == [1.0, 0.2, 0.25]
+    assert probes[2]["pace"] == 0.92 and system.scale == 0.2
+    fake.capacity, fake.lag_capacity = 0.5, 0.3  # 1 -> 0.5, 0.4 lag; 0.3 holds; 0.35 lags
+    system, probes = rt.find_scale("best", lambda s: None)
+    assert [p["scale"] for p in probes] == [1.0, 0.5, 0.4, 0.3, 0.35]
+    assert system.scale == 0.3
 
 
 def test_auto_scale_stays_at_one_when_it_holds(fake: Any) -> None:
@@ -130,7 +148,8 @@ def test_latencies_leave_out_what_they_cannot_read() -> None:
     assert lat["command_to_servo"]["n"] == 0
 
 
-KEYS = {"time_scale", "time_scale_probes", "sim_pace", "sim_pace_min", "sim_resyncs", "throws",
+KEYS = {"time_scale", "time_scale_probes", "sim_pace", "sim_pace_min", "sim_lag_max_ms",
+        "sim_resyncs", "throws",
         "caught", "intercepted", "missed", "outcomes", "n_estimates", "lockstep_caught",
         "lockstep_outcomes", "differ", "latency_ms", "loop", "load", "cpus", "logs"}
 HOPS = {"exposure_to_measurement", "measurement_to_estimate", "estimate_to_command",
