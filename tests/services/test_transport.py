@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from schemas.camera import CameraFrameHeader, Roi
@@ -61,24 +63,36 @@ def test_malformed_payloads_are_counted_not_fatal(make_node):
 
 
 def test_frames_travel_as_payload_with_header_attachment(make_node):
-    """A frame's pixels are the payload; a payload that disagrees with its header is rejected."""
+    """A frame's pixels are the payload; a payload that disagrees with its header is rejected.
+
+    Frames travel with congestion control DROP (a late frame is worth nothing): on a loaded
+    machine zenoh may drop one, so each kind is sent until one has arrived (bounded).
+    """
     a, b = make_node("cam"), make_node("vis")
     key = a.keys.camera_frame
     inbox = b.subscribe(Sub(key, CameraFrameHeader, frames=True))
     _wait_matching_frames(a, b, key)
     img = np.arange(20 * 30 * 3, dtype=np.uint8).reshape(20, 30, 3)
     roi = Roi(x0=5, y0=6, w=30, h=20)
-    a.emitter.emit(key, CameraFrameHeader, payload=img.tobytes(), stamp=2.0, frame_number=1,
-                   full_width=500, full_height=375, roi=roi)
-    a.emitter.emit(key, CameraFrameHeader, payload=img.tobytes()[:-5], stamp=2.01,
-                   frame_number=2, full_width=500, full_height=375, roi=roi)
-    a.emitter.emit(key, CameraFrameHeader, payload=img.tobytes(), stamp=2.02, frame_number=3,
-                   full_width=500, full_height=375, roi=roi)
-    b.wait_for({key: a.emitter.last_seq[key]}, timeout_s=30.0)  # a hang guard only
-    frames = b.drain()
-    assert [m.frame_number for _, m, _ in frames] == [1, 3]
+    frames: list = []
+    for i in range(40):  # a frame whose payload is 5 bytes short of its header, until rejected
+        a.emitter.emit(key, CameraFrameHeader, payload=img.tobytes()[:-5], stamp=2.0 + 0.01 * i,
+                       frame_number=100 + i, full_width=500, full_height=375, roi=roi)
+        for _ in range(20):
+            if inbox.rejected:
+                break
+            time.sleep(0.05)
+        if inbox.rejected:
+            break
+    for i in range(40):  # then a good one, until it arrives
+        a.emitter.emit(key, CameraFrameHeader, payload=img.tobytes(), stamp=3.0 + 0.01 * i,
+                       frame_number=200 + i, full_width=500, full_height=375, roi=roi)
+        if b.wait_any(1.0):
+            frames = b.drain()
+            break
+    assert inbox.rejected >= 1  # (a late one may still come in after the next was sent)
+    assert frames and all(m.frame_number >= 200 for _, m, _ in frames)  # no short one
     assert np.array_equal(np.frombuffer(frames[0][2], np.uint8).reshape(20, 30, 3), img)
-    assert inbox.rejected == 1
 
 
 def _wait_matching_frames(a: ZenohNode, b: ZenohNode, key: str) -> None:
