@@ -43,6 +43,9 @@ before the last sample):
 - ``S_violation3_rate``: over every valid update of every frame (not only the horizons), the
   fraction whose catch-point error exceeds three times its ``catch_point_sigma_m`` (the
   validity rule: at most 0.01);
+- ``S_cover2_updates``: over the same valid updates, the fraction within twice their
+  ``catch_point_sigma_m`` (``cover2`` over hundreds of estimates, every time to the plane
+  the validity allows, instead of one per segment and horizon);
 - ``S_valid_updates``: the number of those valid updates;
 - ``S_update_cpu_ms_p50``, ``S_update_cpu_ms_p95``: thread CPU time [ms] of each estimator
   update (``TrajectoryEstimator.add`` inside ``estimate_file``), the smaller of ``REPLAYS``
@@ -251,6 +254,7 @@ class _Tally:
     tim: dict[int, list[float]] = field(default_factory=_per_horizon)  # [s]
     cov2: dict[int, list[bool]] = field(default_factory=_per_horizon)
     viol3: list[bool] = field(default_factory=list)  # every valid update
+    cov2_upd: list[bool] = field(default_factory=list)  # every valid update
     cpu: list[float] = field(default_factory=list)  # [ms] every update
     frame_cpu: list[float] = field(default_factory=list)  # [ms] every frame
 
@@ -264,6 +268,7 @@ def _tally(t: _Tally, v: ViewedSegment, recs: list[dict[str, Any]], cpu: list[fl
         if r["valid"] and r["catch_point"] is not None and r["catch_point_sigma_m"] is not None:
             err = float(np.linalg.norm(np.asarray(r["catch_point"]) - v.goal_point))
             t.viol3.append(err > 3.0 * float(r["catch_point_sigma_m"]))
+            t.cov2_upd.append(err <= 2.0 * float(r["catch_point_sigma_m"]))
     for h in HORIZONS_MS:
         t_cut = v.catch_time - h / 1000.0 + 1e-9
         avail = [r for r in recs if r["t"] <= t_cut]
@@ -293,6 +298,7 @@ def _figures(split: str, t: _Tally) -> dict[str, Any]:
         out[p + "catch_time_err_s_p90"] = _pct(t.tim[h], 90)
         out[p + "cover2"] = float(np.mean(t.cov2[h])) if t.cov2[h] else math.nan
     out[f"{split}_violation3_rate"] = float(np.mean(t.viol3)) if t.viol3 else math.nan
+    out[f"{split}_cover2_updates"] = float(np.mean(t.cov2_upd)) if t.cov2_upd else math.nan
     out[f"{split}_valid_updates"] = len(t.viol3)
     out[f"{split}_update_cpu_ms_p50"] = _pct(t.cpu, 50)
     out[f"{split}_update_cpu_ms_p95"] = _pct(t.cpu, 95)

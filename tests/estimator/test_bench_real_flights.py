@@ -56,7 +56,7 @@ def test_flights_bench_reports_every_key_per_split_and_horizon(
                         "catch_time_err_s_p50", "catch_time_err_s_p90", "cover2"):
                 assert p + key in out
             assert 0.0 <= out[p + "valid"] <= 1.0
-        for key in ("violation3_rate", "valid_updates", "update_cpu_ms_p50",
+        for key in ("violation3_rate", "cover2_updates", "valid_updates", "update_cpu_ms_p50",
                     "update_cpu_ms_p95", "frame_cpu_ms_p50", "frame_cpu_ms_p95"):
             assert f"{split}_{key}" in out
         assert 0.0 < out[f"{split}_update_cpu_ms_p50"] <= out[f"{split}_update_cpu_ms_p95"]
@@ -114,6 +114,26 @@ def test_the_validity_rule_holds_on_smooth_flights(tmp_path: Path) -> None:
     out = run_real_flight_bench(_write(tmp_path / "flights.json", 8), replays=1)
     assert out["all_valid_updates"] > 200
     assert out["all_violation3_rate"] <= 0.01
+    # every valid update within 3 sigma but a violation is also outside 2 sigma
+    assert 1.0 - out["all_violation3_rate"] >= out["all_cover2_updates"] > 0.5
+
+
+def test_cover2_updates_counts_every_valid_update() -> None:
+    """cover2_updates: the share of all valid updates within twice their sigma (not horizons)."""
+    from ballcatch.bench.real_flights import ViewedSegment, _figures, _Tally, _tally
+
+    v = ViewedSegment("s", [], np.zeros(3), np.array([-1.0, 0.0, 0.0]), 1.0)
+    def rec(t: float, err: float, sig: float | None, valid: bool = True) -> dict[str, object]:
+        return {"t": t, "valid": valid, "catch_point": [0.0, err, 0.0], "catch_time": 1.0,
+                "catch_point_sigma_m": sig}
+    recs = [rec(0.1, 0.01, 0.01), rec(0.2, 0.025, 0.01), rec(0.3, 0.05, 0.01),
+            rec(0.4, 0.5, 0.01, valid=False), rec(0.95, 0.0, 0.01)]
+    t = _Tally()
+    _tally(t, v, recs, [1.0] * 5, [1.0] * 5)
+    out = _figures("all", t)
+    assert out["all_valid_updates"] == 4
+    assert out["all_cover2_updates"] == pytest.approx(0.5)  # 0.01 and 0.0 within 2 sigma
+    assert out["all_violation3_rate"] == pytest.approx(0.25)  # 0.05 beyond 3 sigma
 
 
 @pytest.mark.skipif(not DEV_FLIGHTS.is_file(), reason="../shared/data/flights not present")
