@@ -37,6 +37,8 @@ from services.world import WorldConfig
 FloatArray = npt.NDArray[np.float64]
 
 _NAN3 = np.full(3, np.nan)
+_EYE3 = np.eye(3)  # read-only: shared by every update
+_EYE3.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,25 @@ def _no_crossing() -> Crossing:
     return Crossing(False, math.nan, _NAN3, _NAN3, np.full((3, 6), np.nan))
 
 
+def _vacuum_tau(
+    x: FloatArray, g: FloatArray, point: FloatArray, normal: FloatArray
+) -> tuple[bool, float]:
+    """(crosses, tau [s]) of :func:`vacuum_crossing` alone."""
+    a = float(normal @ g)
+    b = float(normal @ x[3:])
+    c = float(normal @ (x[:3] - point))
+    disc = b * b - 2.0 * a * c
+    if disc < 0.0:
+        return False, math.nan
+    sq = math.sqrt(disc)
+    den = -b + sq
+    if abs(den) > 1e-12 * (abs(b) + 1.0):
+        return True, 2.0 * c / den
+    if a != 0.0:
+        return True, (-b - sq) / a
+    return False, math.nan  # moving away from (or along) the plane, no gravity along n
+
+
 def vacuum_crossing(
     x: FloatArray, g: FloatArray, point: FloatArray, normal: FloatArray
 ) -> Crossing:
@@ -104,22 +125,11 @@ def vacuum_crossing(
     f' = -sqrt(D) < 0: tau = (-b - sqrt(D)) / a = 2 c / (-b + sqrt(D)) (D = b^2 - 2 a c), the
     second form being stable for a -> 0.
     """
-    a = float(normal @ g)
-    b = float(normal @ x[3:])
-    c = float(normal @ (x[:3] - point))
-    disc = b * b - 2.0 * a * c
-    if disc < 0.0:
+    ok, tau = _vacuum_tau(x, g, point, normal)
+    if not ok:
         return _no_crossing()
-    sq = math.sqrt(disc)
-    den = -b + sq
-    if abs(den) > 1e-12 * (abs(b) + 1.0):
-        tau = 2.0 * c / den
-    elif a != 0.0:
-        tau = (-b - sq) / a
-    else:
-        return _no_crossing()  # moving away from (or along) the plane, no gravity along n
     p = x[:3] + x[3:] * tau + 0.5 * g * tau * tau
-    jac = np.hstack((np.eye(3), tau * np.eye(3)))
+    jac = np.hstack((_EYE3, tau * _EYE3))
     return Crossing(True, tau, p, x[3:] + g * tau, jac)
 
 
@@ -176,10 +186,10 @@ def drag_crossing(
     P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
     f0 = float(normal @ (x[:3] - point))
     forward = f0 >= 0.0
-    vac = vacuum_crossing(x, g, point, normal)
+    vac_ok, tau_vac = _vacuum_tau(x, g, point, normal)  # the drag-free time: the first grid
     spans = [horizon]
-    if forward and vac.ok and 0.0 < vac.tau < horizon:
-        spans = [min(horizon, 1.3 * vac.tau + 0.1), horizon]
+    if forward and vac_ok and 0.0 < tau_vac < horizon:
+        spans = [min(horizon, 1.3 * tau_vac + 0.1), horizon]
     for span in spans:  # each grid only up to the node past the plane
         dt, PP, VV, f = rk4_to_plane(P0, V0, ks, g, span if forward else -span, h, W, point,
                                      normal)
@@ -219,7 +229,7 @@ def drag_crossing(
             return _no_crossing()
         delta -= float(normal @ (p - point)) / vn
     jac = np.empty((3, 6 + int(with_k) + 3 * int(with_w)))
-    jac[:, :3] = np.eye(3)
+    jac[:, :3] = _EYE3
     jac[:, 3:] = (Pd[1:] - Pd[0]).T * inverse_steps(with_k, with_w)
     return Crossing(True, start * dt + delta, p, v, jac)
 
@@ -238,7 +248,7 @@ def crossing_covariance(
     the model's): dp gains sigma_a tau^2 / 2 per axis, independent of the fit.
     """
     vn = float(normal @ cr.velocity)
-    proj = np.eye(3) - np.outer(cr.velocity, normal) / vn
+    proj = _EYE3 - np.outer(cr.velocity, normal) / vn
     npar = cr.jac_p.shape[1]
     Jp = cr.jac_p
     C = cov[:npar, :npar]
@@ -276,7 +286,7 @@ def _invalid(reason: str, method: str, n: int, g: FloatArray) -> EstimateResult:
 
 
 def _is_rotation(R: FloatArray) -> bool:
-    if float(np.max(np.abs(R.T @ R - np.eye(3)))) > 1e-6:
+    if float(np.max(np.abs(R.T @ R - _EYE3))) > 1e-6:
         return False
     x, y, z = R[:, 0], R[:, 1], R[:, 2]
     det = (
@@ -472,7 +482,7 @@ class TrajectoryEstimator:
                 w=w,
                 with_w=cols[1],
             )
-        if not cr.ok or not np.all(np.isfinite(cov)):
+        if not cr.ok or not np.isfinite(cov).all():
             reason = "never reaches the plane" if not cr.ok else "non-finite covariance"
             out = _invalid(reason, method, n, self._g)
             return replace(

@@ -35,6 +35,7 @@ errors relative to white noise.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -137,13 +138,11 @@ class _Problem:
         if rows is None:  # (the fitter passes its cached rows for this buffer and mask)
             rows = radius_rows(buf.radius, mask, cfg, ball_radius) if buf.has_radius else _NO_ROWS
         self.r_idx, self.r_meas, self.r_sig = rows
+        # every sample's radius enters (the common case): views, not fancy-indexed copies
+        self.r_all = self.r_idx.size == buf.n
         # the priors' rows of the Jacobian (constant): k, then w
-        prior_rows = []
-        if model.est_k:
-            prior_rows.append(np.eye(1, model.npar, 6) / cfg.drag_k_prior_std)
-        if model.w_cols:
-            prior_rows.append(np.eye(model.npar)[6 + int(model.est_k) :] / cfg.spin_prior_std)
-        self._J_prior = np.vstack(prior_rows) if prior_rows else np.zeros((0, model.npar))
+        self._J_prior = _prior_rows(model.npar, model.est_k, model.w_cols,
+                                    cfg.drag_k_prior_std, cfg.spin_prior_std)
         self._J3_vac: FloatArray | None = None
         self._key: bytes = b""
         self._r = np.zeros(0)
@@ -206,10 +205,13 @@ class _Problem:
             J[nd : nd + n_in] = -np.einsum("ni,nij->nj", buf.d, J3)[mask] * behind
         tail = nd + n_in
         if n_rad:  # the apparent radius: (R / rho - r) / sigma_r, d/dtheta = -R / rho^2 drho
-            ir = self.r_idx
-            rr = rho[ir]
+            if self.r_all:
+                rr, d_r, J3_r = rho, buf.d, J3
+            else:
+                ir = self.r_idx
+                rr, d_r, J3_r = rho[ir], buf.d[ir], J3[ir]
             r[tail : tail + n_rad] = (self.ball_radius / rr - self.r_meas) / self.r_sig
-            drho = np.einsum("ni,nij->nj", buf.d[ir], J3[ir])
+            drho = np.einsum("ni,nij->nj", d_r, J3_r)
             J[tail : tail + n_rad] = drho * (-self.ball_radius / (rr * rr) / self.r_sig)[:, None]
             tail += n_rad
         n_prior_start = tail
@@ -236,6 +238,19 @@ class _Problem:
     def n_data(self) -> int:
         """Number of data residuals (two per inlier)."""
         return 2 * self.n_in
+
+
+@functools.cache
+def _prior_rows(npar: int, est_k: bool, w_cols: bool, k_std: float, w_std: float) -> FloatArray:
+    """The priors' rows of :class:`_Problem`'s Jacobian (k, then w), read-only: constant."""
+    rows = []
+    if est_k:
+        rows.append(np.eye(1, npar, 6) / k_std)
+    if w_cols:
+        rows.append(np.eye(npar)[6 + int(est_k) :] / w_std)
+    out = np.vstack(rows) if rows else np.zeros((0, npar))
+    out.flags.writeable = False
+    return out
 
 
 _NO_ROWS: tuple[npt.NDArray[np.int64], FloatArray, FloatArray] = (
@@ -450,7 +465,7 @@ class BestFitter:
         would pull the warm step before the gate could see it.
         """
         cfg = self.cfg
-        if cfg.outlier_gate_sigma <= 0.0 or not np.all(np.isfinite(self._cov_prev)):
+        if cfg.outlier_gate_sigma <= 0.0 or not np.isfinite(self._cov_prev).all():
             return False
         c, d, U = buf.c[-1], buf.d[-1], buf.U[-1]
         dp = theta_w[:3] - c
@@ -459,10 +474,12 @@ class BestFitter:
             return False  # the warm step's checks deal with it
         e = U @ dp / rho
         dt = t_ref - self._t_ref
-        phi = np.hstack((np.eye(3), dt * np.eye(3)))
-        Je = (U / rho) @ phi  # (2, 6)
+        Ur = U / rho
+        Je = np.hstack((Ur, dt * Ur))  # (2, 6): (U / rho) [I, dt I]
         noise = (self._prev_rms_sig * cfg.sigma_norm) ** 2
-        S = Je @ self._cov_prev @ Je.T + noise * np.eye(2)
+        S = Je @ self._cov_prev @ Je.T
+        S[0, 0] += noise
+        S[1, 1] += noise
         det = float(S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0])
         if not det > 0.0:
             return False
@@ -611,7 +628,7 @@ class BestFitter:
             out[free] = th
             return out
 
-        if not np.all(np.isfinite(prob.fun(theta0))):
+        if not np.isfinite(prob.fun(theta0)).all():
             return _fail("non-finite fit")
         try:
             sol = least_squares(
@@ -628,7 +645,7 @@ class BestFitter:
         """Clamp k at 0, reject non-finite solutions, and finish at theta (one evaluation)."""
         if prob.model.est_k and theta[6] < 0.0:  # unphysical: k at its bound, 0
             theta[6] = 0.0
-        if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
+        if not np.isfinite(theta).all() or float(np.max(np.abs(theta[:6]))) > 1e4:
             return _fail("non-finite fit")
         r = prob.fun(theta)
         return self._finish(prob, theta, r, prob.jac(theta), prob.e, prob.rho)
@@ -660,11 +677,11 @@ class BestFitter:
         for _ in range(cfg.gn_iterations_warm if iters is None else iters):
             r, J = prob.fun(theta), prob.jac(theta)
             e, rho = prob.e, prob.rho
-            if not np.all(np.isfinite(r)) or not np.all(np.isfinite(J)):
+            if not np.isfinite(r).all() or not np.isfinite(J).all():
                 return _fail("non-finite fit")
             Jf = J[:, free]
             scale = np.sqrt(np.einsum("ij,ij->j", Jf, Jf))
-            if not np.all(scale > 0.0):
+            if not (scale > 0.0).all():
                 return _fail("non-finite fit")
             Jn = Jf / scale
             try:
@@ -680,7 +697,7 @@ class BestFitter:
                 break  # the step is within one sigma (Mahalanobis^2 < 1)
         if model.est_k and theta[6] < 0.0:
             theta[6] = 0.0
-        if not np.all(np.isfinite(theta)) or float(np.max(np.abs(theta[:6]))) > 1e4:
+        if not np.isfinite(theta).all() or float(np.max(np.abs(theta[:6]))) > 1e4:
             return _fail("non-finite fit")
         return self._finish(prob, theta, r, J, e, rho)
 
@@ -696,7 +713,7 @@ class BestFitter:
         if float(np.min(rho[mask])) < cfg.min_depth_m:
             return _fail("fit diverged (ball behind the camera)")
         scale = np.sqrt(np.einsum("ij,ij->j", J, J))
-        if not np.all(np.isfinite(J)) or not np.all(scale > 0.0):
+        if not np.isfinite(J).all() or not (scale > 0.0).all():
             return _fail("non-finite fit")
         Js = J / scale
         try:
