@@ -713,7 +713,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--seed", type=int, default=7000,
                     help="realtime: the first throw's seed (default 7000)")
     be.add_argument("--time-scale", type=_scale_or_auto, default="auto",
-                    help="realtime: the time scale of the wall-clock run, in (0, 1], or auto "
+                    help="realtime: the time scale of the wall-clock run, 0.01-1, or auto "
                     "(default): the largest at which the simulator keeps its pace here")
     be.add_argument("--profile", choices=("best", "paper"), default="best",
                     help="realtime: the estimator and controller profile (default best)")
@@ -724,8 +724,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="estimator: only the bench on recorded real flights (the format of "
                     "../shared/data/flights/spindoe-dev.json; docs/benchmarks.md)")
     be.add_argument("--workers", type=int, default=None,
-                    help="campaign, release, vision: worker processes (default: the machine's "
-                    "cores; the figures do not depend on it)")
+                    help="campaign, release, vision, realtime (its lockstep run): worker "
+                    "processes (default: the machine's cores; the figures do not depend on it)")
     be.set_defaults(func=_bench)
 
     es = sub.add_parser("estimate", help="the estimator on recorded observations (JSON lines)")
