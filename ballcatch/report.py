@@ -42,7 +42,7 @@ PAPER_CATCH_RATE = 0.50
 OUTCOME_COLOURS = {"caught": "tab:green", "intercepted": "tab:orange", "missed": "tab:red",
                    "aborted": "tab:gray"}
 METHOD_COLOURS = {"paper": "tab:blue", "best": "tab:purple", "prior": "tab:gray"}
-ARRIVAL_WINDOW = (-0.5, 0.5, 0.9, 1.7)  # [m] y_min, y_max, z_min, z_max (DESIGN.md section 7)
+ARRIVAL_WINDOW = (-0.5, 0.5, 0.9, 1.7)  # [m] y_min, y_max, z_min, z_max (docs/design.md section 7)
 
 
 class ReportError(BallCatchError):

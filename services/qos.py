@@ -1,4 +1,4 @@
-"""Quality of service per stream (DESIGN.md section 6).
+"""Quality of service per stream (docs/design.md section 6).
 
 Control and state topics: express, congestion control BLOCK, priority REAL_TIME.
 Camera frames: DROP in real time (a late frame is worth nothing), BLOCK in lockstep (every

@@ -6,7 +6,7 @@ to each service that needs a world fact; no service config re-declares one. The 
 the estimator publishes carry the gravity and drag constant they were fitted with, so a
 consumer propagates an estimate with the model that produced it, whatever its own world.
 
-The defaults are the standard campaign of DESIGN.md section 7: the world z axis up, the goal
+The defaults are the standard campaign of docs/design.md section 7: the world z axis up, the goal
 plane x = 1 m facing the pitcher (+x), a 0.15 kg ball of 6 cm radius with quadratic drag
 k = rho Cd A / (2 m), and Appendix B's statistical prior: the mean release point and velocity
 of the standard throws (with drag) and their spread.

@@ -3,7 +3,7 @@
 A conditions file (JSON5, ``ballcatch campaign --conditions FILE``, ``ballcatch up
 --conditions FILE``) gives each field either a number (every throw gets it) or a range
 ``[lo, hi]`` (each throw draws a value uniformly from it, from the throw's seed). The
-defaults are exactly the standard campaign (DESIGN.md section 7): a campaign with the
+defaults are exactly the standard campaign (docs/design.md section 7): a campaign with the
 default conditions is the campaign without a file, throw for throw.
 
 The throw's fields (``distance_m``, ``flight_time_s``, ``arrival_y_m``, ``arrival_z_m``,

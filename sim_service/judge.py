@@ -1,4 +1,4 @@
-"""Judging one throw from ground truth: caught, intercepted or missed (DESIGN.md section 7).
+"""Judging one throw from ground truth: caught, intercepted or missed (docs/design.md section 7).
 
 - The ball *arrives* when its centre, expressed in the palm frame (origin at the palm centre,
   z along the approach axis), comes within one ball radius (plus a margin) of the palm plane

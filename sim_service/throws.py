@@ -3,7 +3,7 @@
 A throw is fixed by its release point, the point where it crosses the goal plane and the flight
 time to that plane. The release velocity that makes the ball (with drag, a = g - k |v| v) reach
 the arrival point at exactly the flight time is found by a shooting method (Newton on the ODE,
-DESIGN.md section 7). World frame, z up, SI units.
+docs/design.md section 7). World frame, z up, SI units.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class ThrowSpec(FrozenModel):
 
 
 class ThrowDistribution(FrozenModel):
-    """The throw distribution; the defaults are the standard campaign of DESIGN.md section 7.
+    """The throw distribution; the defaults are the standard campaign of docs/design.md section 7.
 
     The release x is ``camera_home_x`` plus the release distance; the release lateral offset is
     relative to the camera's home y (= 0); arrival points are uniform over a window of the goal

@@ -1,5 +1,6 @@
-"""Pixel <-> normalised image coordinates of the palm camera (DESIGN 2: X = (u - c_u)/f_u).
+"""Pixel <-> normalised image coordinates of the palm camera.
 
+docs/design.md section 2: X = (u - c_u)/f_u.
 Pixels in OpenCV convention (pixel (i, j) centred at (i, j)); the camera frame
 is OpenCV's (z optical axis, x right, y down). Distortion: OpenCV's k1, k2, p1, p2, k3 model.
 """

@@ -1,6 +1,6 @@
 """Estimator bench: both estimators on the seeded standard campaign, against ground truth.
 
-For every throw of ``ThrowGenerator`` (DESIGN.md section 7) the truth is integrated with drag
+For every throw of ``ThrowGenerator`` (docs/design.md section 7) the truth is integrated with drag
 and observed by a simulated palm camera at 112 fps. The camera motion is a STAND-IN FOR THE
 CONTROLLER (not the controller's law): the camera starts at the home pose (0.90, 0, 1.30) looking
 along +x, at 0.15 s after release it starts a minimum-jerk move (10u^3 - 15u^4 + 6u^5) towards

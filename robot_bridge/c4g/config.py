@@ -28,7 +28,7 @@ FOLLOWING_ERROR_DEFAULT: tuple[float, ...] = (0.05, 0.15, 0.15, 0.15, 0.2, 0.2, 
 class C4gConfig(FrozenModel):
     """The PC side of C4G Open: socket, timing and the fallbacks for the init constants.
 
-    The track transmission is an assumption (DESIGN.md section 4 gives only the rotary
+    The track transmission is an assumption (docs/design.md section 4 gives only the rotary
     formula): the formula's output rotation drives a pinion, so
     ``track [m] = (pos - calib) / TxRate * track_m_per_rev``.
     """

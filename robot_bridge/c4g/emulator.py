@@ -2,7 +2,7 @@
 
 It performs the handshake (9 sync packets, the init packet with seq 10 and its constants,
 2 sync packets; or, after a client restart, a 506 packet and the init packet directly,
-then the cycles), speaking the public packet layout (DESIGN.md section 4),
+then the cycles), speaking the public packet layout (docs/design.md section 4),
 then sends one packet per :meth:`C4gEmulator.step` with its axes' actual positions and
 applies the PC's absolute-position targets. Its axes are a joint model of its own
 (:class:`ServoAxes`, a second-order servo with velocity and acceleration limits) or the

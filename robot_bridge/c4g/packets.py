@@ -1,6 +1,6 @@
 """C4G Open packets as bytes: the C structs of a 32-bit x86 PC, little-endian, no padding.
 
-Facts from DESIGN.md section 4 (``long`` = int32, ``float`` = float32):
+Facts from docs/design.md section 4 (``long`` = int32, ``float`` = float32):
 
 - every cycle packet is a 12-byte header (int32 ``seqNumber``, then ``status`` and
   ``functionality``, 4 bytes each, one byte per arm, arm k in byte k-1) followed by 36 bytes
@@ -105,7 +105,7 @@ INIT_LAYOUT: tuple[tuple[str, int, str], ...] = (
     ("FollowingError", 1040, "40f"),  # [motor rot]
 )
 """The init packet, field by field: (name, byte offset, struct format), exactly the offset
-table of DESIGN.md section 4 (every array [4 arms][10 axes], arm-major)."""
+table of docs/design.md section 4 (every array [4 arms][10 axes], arm-major)."""
 
 INIT = struct.Struct("<" + "".join(f for _, _, f in INIT_LAYOUT))
 INIT_SIZE = INIT.size  # 1200

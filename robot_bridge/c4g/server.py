@@ -2,7 +2,7 @@
 
 :class:`C4gSession` takes each packet's bytes (and its receive time) and returns the reply's
 bytes, or None when a datagram gets no reply; it does no I/O and reads no clock. Its phases
-(DESIGN.md section 4):
+(docs/design.md section 4):
 
 1. ``SYNC``: after a C4G restart, 9 sync packets are each echoed (seq + 1) at 732 bytes;
 2. ``INIT``: the init packet must carry sequence number 10; it is echoed (seq + 1). It
@@ -116,7 +116,7 @@ INIT_SEQ = 10
 
 @dataclass(frozen=True)
 class ModeRole:
-    """What an axis mode means to the bridge (DESIGN.md section 4, the public list).
+    """What an axis mode means to the bridge (docs/design.md section 4, the public list).
 
     ``follows``: the C4G moves the axis to the PC's target in this mode (the bridge's command
     is live and the following error is checked); in every other mode the bridge's reference

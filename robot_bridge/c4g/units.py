@@ -1,6 +1,6 @@
 """Motor gear rotations <-> SI joint values.
 
-C4G Open positions are motor gear rotations (DESIGN.md section 4):
+C4G Open positions are motor gear rotations (docs/design.md section 4):
 ``degrees = pos * 360 / TxRate - calib * 360 / TxRate``. A revolute axis is in rad; the
 track is in m through an assumed transmission of ``m_per_rev`` metres per output rotation
 (``C4gConfig.track_m_per_rev``). Velocities are taken as motor gear rotations per second

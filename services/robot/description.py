@@ -48,7 +48,7 @@ CAMERA_FRAME = "palm_camera"
 PALM_FRAME = "palm"
 """Name of the palm frame: at the palm centre, same axes as the camera."""
 
-# Standard DH table of the Smart-Six (DESIGN.md section 4).
+# Standard DH table of the Smart-Six (docs/design.md section 4).
 DH_A: tuple[float, ...] = (0.15, 0.59, 0.13, 0.0, 0.0, 0.0)  # [m]
 DH_ALPHA: tuple[float, ...] = (-math.pi / 2, 0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, 0.0)
 DH_D: tuple[float, ...] = (0.45, 0.0, 0.0, 0.647, 0.0, 0.095)  # [m]

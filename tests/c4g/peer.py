@@ -1,4 +1,4 @@
-"""A C4G-side peer written from the public C4G Open facts alone (DESIGN.md section 4).
+"""A C4G-side peer written from the public C4G Open facts alone (docs/design.md section 4).
 
 Nothing here imports ``robot_bridge``: every packet is built and read with ``struct`` from
 the offset table of the init packet and the cycle layout (12-byte header, 36 bytes per open
@@ -31,7 +31,7 @@ MODE_MONITOR, MODE_ABS, MODE_DRIVE_OFF, MODE_RESTART, MODE_FOLLOWING = 0, 4, 505
 NOT_OPEN = 0xFF
 DEG = math.pi / 180.0
 
-# the robot (DESIGN.md section 4; the track's numbers are this project's configuration)
+# the robot (docs/design.md section 4; the track's numbers are this project's configuration)
 Q_MIN = np.array([-1.0, -170 * DEG, -85 * DEG, -170 * DEG, -210 * DEG, -130 * DEG, -2700 * DEG])
 Q_MAX = np.array([1.0, 170 * DEG, 155 * DEG, 0.0, 210 * DEG, 130 * DEG, 2700 * DEG])
 QD_MAX = np.array([1.0, 140 * DEG, 160 * DEG, 170 * DEG, 450 * DEG, 375 * DEG, 550 * DEG])

@@ -92,7 +92,7 @@ def report(name: str, replies: list[peer.Reply]) -> None:
 
 
 def test_every_public_mode_has_one_meaning_and_only_1_and_4_follow() -> None:
-    """The table is the public list (DESIGN.md section 4), every mode once.
+    """The table is the public list (docs/design.md section 4), every mode once.
 
     0, 10, 1, 2, 4, 5, 7, 8, 9, the standby variants 11, 12, 14, 15, 17, the special codes.
     """

@@ -47,7 +47,7 @@ def test_header_bytes_one_per_arm():
 
 
 def test_c4g_axis_field_offsets():
-    """C4G -> PC axis: int32 mode then 8 float32 in DESIGN.md's order, no padding."""
+    """C4G -> PC axis: int32 mode then 8 float32 in docs/design.md section 4's order, no padding."""
     ax = AxisIn(4, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
     raw = C4gPacket(Header(3), (AxisIn(0), ax)).pack()
     base = 12 + 36
@@ -69,7 +69,7 @@ def test_pc_axis_field_offsets():
 
 
 def test_init_offsets_are_the_public_table():
-    """Every init field lies at the byte offset of DESIGN.md section 4's table."""
+    """Every init field lies at the byte offset of docs/design.md section 4's table."""
     table = {"seqNumber": 0, "numberOfFieldsPerPacket": 4, "numberOfFieldsPerAxis": 8,
              "numberOfAxesInOpenMode": 12, "openMode": 16, "fieldType": 176,
              "sampleTime": 224, "axisMap": 228, "CalibrationConstant": 388,

@@ -9,7 +9,7 @@ The PC side runs exactly as the README starts it for the real robot::
 the C4G is :class:`tests.c4g.peer.Peer` in this process (struct-built packets, a scrambled
 axis map, an ideal servo), one packet every 2 ms of the wall clock. Each scenario asserts the
 largest per-cycle change of the commanded position of every joint (against its velocity
-limit of DESIGN.md section 4) and that the bridge is still answering at the end.
+limit of docs/design.md section 4) and that the bridge is still answering at the end.
 
 The late-cycle bound is loosened to 300 ms and a fresh reference is not required every
 cycle: this Python peer on a shared test machine is not real-time, and the scenarios

@@ -53,7 +53,7 @@ def test_pinocchio_matches_mujoco_pose_and_jacobian(
 
 
 def test_pinocchio_matches_plain_dh() -> None:
-    """The URDF chain reproduces the DH product of DESIGN.md section 4."""
+    """The URDF chain reproduces the DH product of docs/design.md section 4."""
     kin = RobotKinematics()
     rng = np.random.default_rng(1)
     for _ in range(20):

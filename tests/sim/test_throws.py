@@ -82,7 +82,10 @@ def test_sample_is_deterministic_per_seed() -> None:
 
 
 def test_drag_shortfall_matches_design_section_5() -> None:
-    """The standard throw's drag-free launch lands ~0.37 m short once drag acts (DESIGN 5)."""
+    """The standard throw's drag-free launch lands ~0.37 m short once drag acts.
+
+    docs/design.md section 5.
+    """
     spec = ThrowGenerator().mean_throw()
     p_r, p_a = np.array(spec.release_pos), np.array(spec.arrival_point)
     v_vac = vacuum_release_velocity(p_r, p_a, 0.8, G)
