@@ -9,8 +9,10 @@ at t0, the server receives at t1 and answers at t2, the client receives at t3:
 Of several exchanges the one with the smallest round trip is kept (its offset error is at
 most delta / 2); an answer that cannot come from a real exchange (negative or implausibly
 long round trip, the server answering before it received, the wrong key or source, a
-malformed payload) is rejected, never kept. The vision PC adds theta to its own clock so
-that exposure times are in the control PC's time base.
+malformed payload) is rejected, never kept. Every answer of every exchange is collected;
+possible answers from more than one session (a forged server with the server's own
+credentials) make the estimate fail rather than pick one. The vision PC adds theta to its
+own clock so that exposure times are in the control PC's time base.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class OffsetEstimate:
     round_trip_s: float  # [s] of the exchange kept
     samples: int
     rejected: int = 0  # answers that were not usable (forged, malformed, implausible)
+    repliers: int = 1  # sessions whose answers were usable (more than one: refused)
 
 
 def exchange(t0: float, t1: float, t2: float, t3: float,
@@ -97,12 +100,14 @@ def estimate_offset(session: zenoh.Session, key: str, n: int = 8,
         TimeSyncError: no exchange got a usable answer.
     """
     server = key.rsplit("/", 1)[-1]
-    best: tuple[float, float] | None = None
+    best: dict[str, tuple[float, float]] = {}  # replier session -> (offset, round trip)
     got = rejected = 0
     for _ in range(n):
         t0 = now()
-        # every server on the key answers: a forged one cannot hide the real one
-        for reply in session.get(key, target=zenoh.QueryTarget.ALL, timeout=timeout_s):
+        # every server on the key answers, each answer delivered (no consolidation: zenoh's
+        # default keeps one reply per key, so a forged one could hide the real one)
+        for reply in session.get(key, target=zenoh.QueryTarget.ALL,
+                                 consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout_s):
             t3 = now()
             if reply.ok is None:
                 continue
@@ -116,9 +121,16 @@ def estimate_offset(session: zenoh.Session, key: str, n: int = 8,
                 rejected += 1
                 continue
             got += 1
-            if best is None or ex[1] < best[1]:
-                best = (ex[0], ex[1])
-    if best is None:
+            rid = reply.replier_id  # the answering session (its zid) and queryable (eid)
+            who = str(rid.zid) if rid is not None else "?"
+            if who not in best or ex[1] < best[who][1]:
+                best[who] = (ex[0], ex[1])
+    if not best:
         raise TimeSyncError(f"no usable answer on {key} ({rejected} rejected; is the "
                             "control PC's service up?)")
-    return OffsetEstimate(best[0], best[1], got, rejected)
+    if len(best) > 1:  # one server serves a key: the others are forged, and none can tell which
+        offsets = ", ".join(f"{o:+.4f} s" for o, _ in best.values())
+        raise TimeSyncError(f"{len(best)} sessions answer {key} with possible exchanges "
+                            f"(offsets {offsets}): one is not the {server}; refusing to pick")
+    (offset, round_trip), = best.values()
+    return OffsetEstimate(offset, round_trip, got, rejected, len(best))

@@ -95,3 +95,38 @@ def test_forged_answers_never_win(make_node):
     finally:
         for q in qs:
             q.undeclare()  # type: ignore[attr-defined]
+
+
+def test_a_plausible_forged_server_makes_the_estimate_refuse(make_node):
+    """Issue 30 item 3: four queryables in one session, on the server's key, with its name.
+
+    Each answers a possible exchange 1000 s ahead. Zenoh's default consolidation delivered one
+    reply per exchange, so a forged one could hide the real one and move the offset by
+    1000 s; every reply is now collected, and answers from two sessions are refused.
+    """
+    from schemas.clock import TimeSyncReply
+    from services.codec import encode
+
+    honest, forger, client = make_node("bridge"), make_node("mallory"), make_node("vision")
+    key = honest.keys.time_sync("bridge")
+
+    def forge(q) -> None:  # type: ignore[no-untyped-def]
+        t = time.time() + 1000.0  # a possible exchange: received, then answered 0.1 ms later
+        q.reply(key, encode(TimeSyncReply(stamp=t + 1e-4, seq=1, source="bridge",
+                                          receive_time=t)))
+
+    qs = [serve_time(honest.session, key, source="bridge"),
+          *(forger.session.declare_queryable(key, forge) for _ in range(4))]
+    try:
+        said = ""
+        for _ in range(100):  # until discovery of both sessions' queryables completes
+            try:
+                estimate_offset(client.session, key, n=8, timeout_s=0.5)
+            except TimeSyncError as exc:
+                said = str(exc)
+                if "2 sessions answer" in said:
+                    break
+        assert "2 sessions answer" in said and "refusing to pick" in said, said
+    finally:
+        for q in qs:
+            q.undeclare()  # type: ignore[attr-defined]
