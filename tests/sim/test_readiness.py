@@ -69,14 +69,17 @@ def test_a_throw_waits_for_missing_services_then_is_refused_naming_them(router: 
                 if decode(ClockTick, sample.payload.to_bytes()).episode >= 1:
                     started.set()
 
+            early: list[bool] = []
+
             def late_estimator() -> None:
                 time.sleep(1.0)
-                assert not started.is_set()  # still waiting for the estimator
+                early.append(started.is_set())  # started before the estimator was alive?
                 tokens.append(s.liveliness().declare_token(keys.alive("estimator")))
 
             sub = s.declare_subscriber(keys.clock_tick, on_tick)
             threading.Thread(target=late_estimator, daemon=True).start()
             result = request_throw(s, keys, seed=3, timeout_s=90.0)
+            assert early == [False]  # it waited for the estimator
             assert started.is_set() and result.seed == 3 and result.throw_id == 1
             assert node.counters["throws_waited"] == 3
             assert node.counters["throws_refused"] == 2
