@@ -314,15 +314,15 @@ def _refuse_open_lab_link(ns: argparse.Namespace) -> None:
         if ns.router_config is None:
             endpoints.append(f"tcp/{ns.host}:{ns.port}")
         elif Path(ns.router_config).is_file():
-            import zenoh
+            from ballcatch.launcher import load_lab_config
 
-            try:
-                lab = zenoh.Config.from_file(str(ns.router_config))
-                for part in ("listen", "connect"):
+            lab = load_lab_config(Path(ns.router_config))
+            for part in ("listen", "connect"):
+                try:
                     eps = json.loads(lab.get_json(f"{part}/endpoints")) or []
-                    endpoints += [e for e in eps if isinstance(e, str)]
-            except Exception as exc:  # zenoh's own ZError on bad JSON5
-                raise ConfigError(f"--router-config {ns.router_config}: {exc}") from exc
+                except Exception as exc:  # zenoh's own ZError
+                    raise ConfigError(f"--router-config {ns.router_config}: {exc}") from exc
+                endpoints += [e for e in eps if isinstance(e, str)]
         endpoints += list(ns.router_connect)
     exposed = [e for e in endpoints if _off_host(e)]
     if exposed:
@@ -498,15 +498,10 @@ def _router(ns: argparse.Namespace) -> int:
 
 
 def _scale_or_auto(text: str) -> float | str:
-    if text == "auto":
-        return text
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a number or auto") from None
-    if not 0.01 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"time scale {v} outside [0.01, 1]")
-    return v
+    """``bench realtime --time-scale``: ``auto``, or a time scale as every service takes it."""
+    from services.process import parse_time_scale
+
+    return text if text == "auto" else parse_time_scale(text)
 
 
 def _positive_int(text: str) -> int:

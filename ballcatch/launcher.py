@@ -165,6 +165,22 @@ def service_config(secure_dir: Path | None, role: str, name: str) -> Path | None
     return path
 
 
+def load_lab_config(lab_config: Path) -> Any:
+    """A ``--router-config`` file as zenoh reads it (a ``zenoh.Config``).
+
+    Raises:
+        ConfigError: naming the file, when zenoh cannot read it.
+    """
+    import zenoh
+
+    from schemas.errors import ConfigError
+
+    try:
+        return zenoh.Config.from_file(str(lab_config))
+    except Exception as exc:  # zenoh's own ZError on bad JSON5
+        raise ConfigError(f"--router-config {lab_config}: {exc}") from exc
+
+
 def router_config(run_dir: Path, role: str, lab_config: Path | None,
                   secure_dir: Path | None) -> Path | None:
     """The router's config file: the lab file's endpoints, with the role's credentials.
@@ -188,12 +204,7 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
     folder = secure_folder(secure_dir, role).resolve()
     conf = relocate(json.loads((folder / "router.json5").read_text()), folder)
     if lab_config is not None:
-        import zenoh
-
-        try:
-            lab = zenoh.Config.from_file(str(lab_config))
-        except Exception as exc:  # zenoh's own ZError on bad JSON5
-            raise ConfigError(f"--router-config {lab_config}: {exc}") from exc
+        lab = load_lab_config(lab_config)
         for part in ("listen", "connect"):  # endpoints, timeouts, retry: all of it
             conf[part] = {k: v for k, v in json.loads(lab.get_json(part)).items()
                           if v is not None}

@@ -54,7 +54,7 @@ def base_parser(name: str) -> argparse.ArgumentParser:
     add_world_flags(p)
     add_profile_flag(p)
     p.add_argument("--log-level", default="INFO")
-    p.add_argument("--time-scale", type=_time_scale, default=_time_scale(
+    p.add_argument("--time-scale", type=parse_time_scale, default=parse_time_scale(
                    os.environ.get(TIME_SCALE_ENV, "1.0")),
                    help="wall clock only: simulated seconds per real second (1 = real time, "
                    f"0.25 = four times slower); default ${TIME_SCALE_ENV} or 1")
@@ -64,7 +64,8 @@ def base_parser(name: str) -> argparse.ArgumentParser:
 TIME_SCALE_ENV = "BALLCATCH_TIME_SCALE"
 
 
-def _time_scale(text: str) -> float:
+def parse_time_scale(text: str) -> float:
+    """A ``--time-scale`` value: a number in [0.01, 1] (argparse's type)."""
     try:
         v = float(text)
     except ValueError:
