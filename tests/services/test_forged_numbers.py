@@ -24,10 +24,10 @@ from schemas.keys import Keys
 from schemas.robot import HandCommand, JointState
 from services.codec import decode, encode
 from services.handler import Sub
-from services.lockstep import LockstepMaster, deliver, run_participant
+from services.lockstep import LockstepMaster, deliver
 from services.node import MAX_SEQ_JUMP, ZenohNode
 from services.zenoh_config import ZenohArgs, build_config
-from tests.services.test_lockstep import Q7, Doubler, Summer
+from tests.services.test_lockstep import Q7, Doubler, Summer, start_participants
 
 FORGE_AT = 10  # the step whose round 0 triggers the forgeries
 BIG = 2**53
@@ -48,22 +48,15 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
     nodes = [ZenohNode(n, args, keys, logging.getLogger(n)) for n in ("bridge", "controller")]
     handlers = [Bridge(keys), Controller(keys)]
     stop = threading.Event()
-    threads = [threading.Thread(target=run_participant, args=(n, h, stop, 10.0), daemon=True)
-               for n, h in zip(nodes, handlers, strict=True)]
-    for th in threads:
-        th.start()
+    threads = start_participants(nodes, handlers, stop)
     seen: list[bool] = []
 
     class SimSide:
-        def subscriptions(self) -> list[Sub]:
-            return [Sub(keys.hand_cmd, HandCommand)]
-
         def on_message(self, key, msg, payload):  # type: ignore[no-untyped-def]
             seen.append(msg.close)
 
     side = SimSide()
-    for s in side.subscriptions():
-        sim.subscribe(s)
+    sim.subscribe(Sub(keys.hand_cmd, HandCommand))
     master = LockstepMaster(sim, (("bridge",), ("controller",)), dt=0.002, timeout_s=10.0)
     forged = threading.Event()
     last_state = [-1]

@@ -54,15 +54,21 @@ class Summer(ServiceHandler):
         out.emit(self.keys.hand_cmd, HandCommand, stamp=t, close=self.total % 2 == 0)
 
 
+def start_participants(nodes, handlers, stop: threading.Event) -> list[threading.Thread]:  # type: ignore[no-untyped-def]
+    """Each node's lockstep participant loop in a thread of its own, until ``stop``."""
+    threads = [threading.Thread(target=run_participant, args=(n, h, stop, 10.0), daemon=True)
+               for n, h in zip(nodes, handlers, strict=True)]
+    for th in threads:
+        th.start()
+    return threads
+
+
 def _run(make_node, n_steps: int, robot: str = "test") -> tuple[list[tuple[int, int]], list[bool]]:
     sim = make_node("sim", robot)
     nodes = [make_node("doubler", robot), make_node("summer", robot)]
     handlers = [Doubler(sim.keys), Summer(sim.keys)]
     stop = threading.Event()
-    threads = [threading.Thread(target=run_participant, args=(n, h, stop, 10.0), daemon=True)
-               for n, h in zip(nodes, handlers, strict=True)]
-    for th in threads:
-        th.start()
+    threads = start_participants(nodes, handlers, stop)
     seen: list[bool] = []
 
     class SimSide:

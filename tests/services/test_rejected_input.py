@@ -17,8 +17,9 @@ from schemas.base import Message
 from schemas.errors import LockstepError
 from schemas.robot import HandCommand, JointState
 from services.handler import Emitter, ServiceHandler, Sub
-from services.lockstep import LockstepMaster, deliver, run_participant
+from services.lockstep import LockstepMaster, deliver
 from services.node import ZenohNode
+from tests.services.test_lockstep import start_participants
 
 Q7 = (0.0,) * 7
 
@@ -135,10 +136,7 @@ def _run(make_node, n_steps: int, robot: str, attack: bool):  # type: ignore[no-
     mallory = make_node("mallory", robot)
     handlers = [Doubler(sim.keys), Summer(sim.keys)]
     stop = threading.Event()
-    threads = [threading.Thread(target=run_participant, args=(n, h, stop, 10.0), daemon=True)
-               for n, h in zip(nodes, handlers, strict=True)]
-    for th in threads:
-        th.start()
+    threads = start_participants(nodes, handlers, stop)
     seen: list[bool] = []
 
     class SimSide:
