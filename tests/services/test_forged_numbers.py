@@ -19,7 +19,7 @@ import time
 
 import zenoh
 
-from schemas.clock import ClockTick, LockstepAck
+from schemas.clock import LockstepAck
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointState
 from services.codec import decode, encode
@@ -29,7 +29,7 @@ from services.node import MAX_SEQ_JUMP, ZenohNode
 from services.zenoh_config import ZenohArgs, build_config
 from tests.services.test_lockstep import Q7, Doubler, Summer, start_participants
 
-FORGE_AT = 10  # the step whose round 0 triggers the forgeries
+FORGE_AT = 10  # the step before which the forgeries are sent
 BIG = 2**53
 
 
@@ -58,43 +58,38 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
     side = SimSide()
     sim.subscribe(Sub(keys.hand_cmd, HandCommand))
     master = LockstepMaster(sim, (("bridge",), ("controller",)), dt=0.002, timeout_s=10.0)
-    forged = threading.Event()
     last_state = [-1]
     with zenoh.open(build_config(args)) as attacker:
         def on_state(sample: zenoh.Sample) -> None:
             last_state[0] = max(last_state[0], decode(JointState, sample.payload.to_bytes()).seq)
 
-        def on_tick(sample: zenoh.Sample) -> None:
-            tick = decode(ClockTick, sample.payload.to_bytes())
-            if (tick.step, tick.rnd) != (FORGE_AT, 0) or forged.is_set():
-                return
-            # the controller's acknowledgement of the coming round, claiming the bridge's
-            # joint states and another robot's key far ahead; and two forged joint states:
-            # one at 2^53, one within the jump bound (no watermark ever announces it)
+        def forge(t: float) -> None:
+            # the controller's acknowledgement of round 1 of the coming step, claiming the
+            # bridge's joint states and another robot's key far ahead; and two forged joint
+            # states: one at 2^53, one within the jump bound (no watermark ever announces it)
             attacker.put(keys.clock_ack("controller"), encode(LockstepAck(
-                stamp=tick.stamp, seq=BIG, source="controller", step=FORGE_AT, rnd=1,
+                stamp=t, seq=BIG, source="controller", step=FORGE_AT, rnd=1,
                 published={keys.joint_state: BIG, "bc/other/robot/joint_cmd": BIG})))
             for seq in (BIG, last_state[0] + MAX_SEQ_JUMP // 2):
                 attacker.put(keys.joint_state, encode(JointState(
-                    stamp=tick.stamp, seq=seq, source="bridge", step=999, q=Q7, qd=Q7)))
-            forged.set()
+                    stamp=t, seq=seq, source="bridge", step=999, q=Q7, qd=Q7)))
 
-        subs = [attacker.declare_subscriber(keys.joint_state, on_state),
-                attacker.declare_subscriber(keys.clock_tick, on_tick)]
+        sub = attacker.declare_subscriber(keys.joint_state, on_state)
         master.wait_participants(stop, timeout_s=10.0)
-        time.sleep(0.3)  # the attacker's subscriptions reach the router
+        time.sleep(0.3)  # the attacker's subscription reaches the router
         for k in range(40):
+            if k == FORGE_AT:  # sent before the step, so the forged ack waits for its round
+                forge(k * 0.002)
+                time.sleep(0.3)  # ... and has reached everyone (another session: no order)
             sim.emitter.emit(keys.sim_joint_sensor, JointState, stamp=k * 0.002, step=k,
                              q=Q7, qd=Q7)
             master.run_step(k, k * 0.002, episode=1)
             deliver(sim, side, master.watermarks)  # type: ignore[arg-type]
-        for s in subs:
-            s.undeclare()
+        sub.undeclare()
     stop.set()
     for th in threads:
         th.join(timeout=5)
     try:
-        assert forged.is_set()
         # exactly the sums of a run without the forgeries: nothing forged was delivered
         assert handlers[1].log == [(k, sum(2 * j for j in range(k + 1))) for k in range(40)]
         assert len(seen) >= 39  # (the forged ack stood in for one real one: a round early)
