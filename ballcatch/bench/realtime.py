@@ -324,8 +324,7 @@ def find_scale(profile: str, say: Any) -> tuple[_WallSystem, list[dict[str, Any]
     while scale is not None and len(probes) < MAX_PROBES:
         system = _WallSystem(scale, profile)
         th = system.throw(PROBE_SEED, record=False)
-        fig = system.sim_figures([th])
-        system.taps.health.clear()
+        fig = system.sim_figures([th])  # (its reports stay: the baseline of later skips)
         probes.append({"scale": scale, **fig})
         pace = fig["pace"]
         say(f"probe {len(probes)}: time scale {scale}: simulator pace "
