@@ -12,7 +12,11 @@ long round trip, the server answering before it received, the wrong key or sourc
 malformed payload) is rejected, never kept. Every answer of every exchange is collected;
 possible answers from more than one session (a forged server with the server's own
 credentials) make the estimate fail rather than pick one. The vision PC adds theta to its
-own clock so that exposure times are in the control PC's time base.
+own clock so that exposure times are in the control PC's time base, and measures again
+every few seconds (:class:`ClockOffset`): two hosts' clocks drift apart by tens of
+microseconds a second, never by seconds, so an estimate that moves by more than
+:data:`MAX_OFFSET_STEP_S` from the one in use is refused, counted and logged as a fault,
+and the offset in use stays.
 """
 
 from __future__ import annotations
@@ -35,6 +39,14 @@ class TimeSyncError(BallCatchError):
 
 MAX_ROUND_TRIP_S = 0.5
 """[s] an exchange slower than this says nothing useful about the offset: rejected."""
+MAX_OFFSET_STEP_S = 0.02
+"""[s] the most a new estimate may differ from the offset in use. Quartz clocks drift by
+at most about 100 ppm (a millisecond in 10 s between re-syncs), and each estimate is within
+half its round trip (a few milliseconds on a lab link): 20 ms covers both with margin, and
+is a fraction of one camera period (8.9 ms) times two. A larger step is a forged server, a
+clock set by hand, or NTP stepping a host: refused, never adopted."""
+RESYNC_S = 10.0
+"""[s] how often the vision PC measures the offset again."""
 
 
 @dataclass(frozen=True)
@@ -134,3 +146,47 @@ def estimate_offset(session: zenoh.Session, key: str, n: int = 8,
                             f"(offsets {offsets}): one is not the {server}; refusing to pick")
     (offset, round_trip), = best.values()
     return OffsetEstimate(offset, round_trip, got, rejected, len(best))
+
+
+class ClockOffset:
+    """The offset in use (control PC's clock minus this host's), kept up to date.
+
+    ``update`` adopts a new estimate only when it is within ``max_step_s`` of the offset
+    in use; a larger step is refused: counted in ``refused``, the last refused value kept
+    in ``last_refused_s``, and the offset in use unchanged. The first estimate is adopted
+    as it is (it has nothing to be compared with; the start-up exchange refuses answers
+    from two sessions, :func:`estimate_offset`).
+    """
+
+    def __init__(self, base_s: float = 0.0, max_step_s: float = MAX_OFFSET_STEP_S,
+                 local: Callable[[], float] = time.time) -> None:
+        self.base_s = base_s  # a known offset given by hand (--clock-offset)
+        self.max_step_s = max_step_s
+        self.measured_s: float | None = None
+        self.adopted = 0
+        self.refused = 0
+        self.last_refused_s: float | None = None
+        self._local = local
+
+    @property
+    def offset_s(self) -> float:
+        """[s] add to this host's clock to get the control PC's."""
+        return self.base_s + (self.measured_s or 0.0)
+
+    def now(self) -> float:
+        """This host's clock in the control PC's time base."""
+        return self._local() + self.offset_s
+
+    def update(self, est: OffsetEstimate) -> bool:
+        """Adopt ``est`` if it is a possible step from the offset in use; False if refused."""
+        if not math.isfinite(est.offset_s):
+            self.refused += 1
+            self.last_refused_s = est.offset_s
+            return False
+        if self.measured_s is not None and abs(est.offset_s - self.measured_s) > self.max_step_s:
+            self.refused += 1
+            self.last_refused_s = est.offset_s
+            return False
+        self.measured_s = est.offset_s
+        self.adopted += 1
+        return True

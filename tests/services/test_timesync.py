@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -130,3 +131,61 @@ def test_a_plausible_forged_server_makes_the_estimate_refuse(make_node):
     finally:
         for q in qs:
             q.undeclare()  # type: ignore[attr-defined]
+
+
+def _est(offset_s: float) -> object:
+    from services.timesync import OffsetEstimate
+
+    return OffsetEstimate(offset_s, 0.002, 8)
+
+
+def test_clock_offset_adopts_small_steps_and_refuses_jumps():
+    """Drift is adopted; a step beyond the bound (a forged server, a hand-set clock) is not."""
+    from services.timesync import MAX_OFFSET_STEP_S, ClockOffset
+
+    c = ClockOffset(base_s=0.5, local=lambda: 100.0)
+    assert c.update(_est(0.010))  # the first estimate has nothing to be compared with
+    assert c.offset_s == pytest.approx(0.510) and c.now() == pytest.approx(100.510)
+    assert c.update(_est(0.010 + 0.9 * MAX_OFFSET_STEP_S))  # within the bound: drift
+    in_use = c.offset_s
+    assert not c.update(_est(1000.0))  # the attack of issue 30 item 3
+    assert not c.update(_est(c.measured_s - 1.1 * MAX_OFFSET_STEP_S))  # a step back, too
+    assert not c.update(_est(float("nan")))
+    assert c.offset_s == in_use and c.refused == 3 and c.adopted == 2
+    assert math.isnan(c.last_refused_s)  # the last one refused
+
+
+def test_resync_refuses_a_server_that_jumps(make_node):
+    """The vision PC's re-sync loop keeps its offset when the server's clock jumps 1000 s."""
+    import threading
+
+    from services.timesync import ClockOffset
+    from vision_service.__main__ import resync
+
+    server, client = make_node("bridge"), make_node("vision")
+    key = server.keys.time_sync("bridge")
+    jump = [0.0]
+    q = serve_time(server.session, key, now=lambda: time.time() + jump[0])
+    stop = threading.Event()
+    try:
+        clock = ClockOffset()
+        for _ in range(100):  # until discovery completes
+            try:
+                clock.update(estimate_offset(client.session, key, n=4, timeout_s=0.5))
+                break
+            except TimeSyncError:
+                continue
+        assert clock.adopted == 1
+        in_use = clock.offset_s
+        jump[0] = 1000.0
+        t = threading.Thread(target=resync, args=(client, clock, key, stop, 0.05), daemon=True)
+        t.start()
+        deadline = time.monotonic() + 30.0
+        while clock.refused < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert clock.refused >= 2
+        assert clock.offset_s == in_use
+        assert client.counters["clock:offset_refused"] >= 2
+    finally:
+        stop.set()
+        q.undeclare()  # type: ignore[attr-defined]
