@@ -200,6 +200,7 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
     if secure_dir is None:
         return lab_config
     from ballcatch.security import relocate
+    from services.router import PEERS_FILE
 
     folder = secure_folder(secure_dir, role).resolve()
     conf = relocate(json.loads((folder / "router.json5").read_text()), folder)
@@ -212,6 +213,9 @@ def router_config(run_dir: Path, role: str, lab_config: Path | None,
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w") as f:
         json.dump(conf, f, indent=2)
+    peers = folder / PEERS_FILE  # beside the config, the router checks its links with it
+    if peers.is_file():
+        (run_dir / PEERS_FILE).write_bytes(peers.read_bytes())
     return path
 
 

@@ -2,7 +2,8 @@
 
 Every service is an *identity* (its service name: ``sim``, ``bridge``, ``vision``,
 ``estimator``, ``controller``, ``dashboard``, ``c4g_emulator``, plus ``operator`` for
-``ballcatch throw`` and the launcher's throw injection) with its own user name and password;
+``ballcatch throw`` and the launcher's throw injection) with its own user name and, on each
+host, its own password (one host's folder opens no session on another's router);
 every host's router is an identity too (``router-<role>``), with a certificate of that
 common name. ``generate`` writes one folder per role of :data:`ballcatch.launcher.ROLES`::
 
@@ -12,6 +13,8 @@ common name. ``generate`` writes one folder per role of :data:`ballcatch.launche
     OUT/<role>/ca.pem            the lab's CA certificate (its key is never written)
     OUT/<role>/router-cert.pem   this host's router certificate: CN router-<role>, valid for
     OUT/<role>/router-key.pem    localhost, 127.0.0.1 and the host's lab address
+    OUT/<role>/router-peers.json the other routers: Zenoh id and the addresses their
+                                 certificates name (``services.router --peers``)
 
 Copy ``OUT/<role>/`` to the host that runs that role, and nothing else.
 
@@ -60,6 +63,7 @@ from schemas.streams import (
     STREAMS,
     Stream,
 )
+from services.router import PEERS_FILE
 
 __all__ = ["C4G_EMULATOR", "OPERATOR"]
 
@@ -188,24 +192,35 @@ def peers(role: str) -> list[str]:
 
 @dataclass(frozen=True)
 class Secrets:
-    """Passwords of every identity and the Zenoh id of every router."""
+    """Passwords of every identity on every host, and the Zenoh ids of routers and observers.
 
-    passwords: Mapping[str, str]
+    A client identity has its own password **on each host** (``passwords[(role, name)]``):
+    the operator of the vision PC and the operator of the control PC are two passwords, so
+    one host's folder opens no session on another host's router. A router's password
+    (``passwords[router-<role>]``) is in its own folder and in the dictionary of the router
+    it logs in to, and nowhere else. An observer's fixed Zenoh id is per host too
+    (``client_zids[(role, name)]``), written only in that host's folder.
+    """
+
+    passwords: Mapping[str | tuple[str, str], str]
     zids: Mapping[str, str]  # role -> hex Zenoh id of its router
-    client_zids: Mapping[str, str] = field(default_factory=dict)  # observer -> its Zenoh id
+    client_zids: Mapping[tuple[str, str], str] = field(default_factory=dict)
 
     @staticmethod
     def fresh(roles: Iterable[str]) -> Secrets:
         """New random passwords (32 url-safe bytes), router and observer ids."""
-        from ballcatch.launcher import SERVICE_MODULES
-
         roles = list(roles)
-        names = [*SERVICE_MODULES, OPERATOR, *(router_user(r) for r in roles)]
+        clients = [(r, n) for r in roles for n in role_identities(r)]
+        keys: list[str | tuple[str, str]] = [*clients, *(router_user(r) for r in roles)]
         return Secrets(
-            passwords={n: secrets.token_urlsafe(32) for n in names},
+            passwords={k: secrets.token_urlsafe(32) for k in keys},
             zids={r: _zid() for r in roles},
-            client_zids={n: _zid() for n in OBSERVERS},
+            client_zids={(r, n): _zid() for r, n in clients if n in OBSERVERS},
         )
+
+    def password(self, role: str, name: str) -> str:
+        """The password of identity ``name`` on the router of ``role``."""
+        return self.passwords[(role, name)]
 
 
 def _zid() -> str:
@@ -245,8 +260,8 @@ def access_control(role: str, sec: Secrets) -> dict[str, Any]:
     for n in role_identities(role):
         local: dict[str, Any] = {"id": f"user-{n}", "usernames": [n],
                                  "interfaces": list(LOCAL_INTERFACES)}
-        if n in sec.client_zids:  # an observer: only with its own id (the one qos drops to)
-            local["zids"] = [sec.client_zids[n]]
+        if (role, n) in sec.client_zids:  # an observer: only with its own id (qos drops to)
+            local["zids"] = [sec.client_zids[(role, n)]]
         subjects.append(local)
     for p in peers(role):
         if p not in sec.zids:
@@ -276,12 +291,37 @@ def _is_hub_of(peer: str, role: str) -> bool:
 
 def dictionary(role: str, sec: Secrets) -> str:
     """The router's ``dictionary_file``: its clients and the routers that connect to it."""
-    names = [*role_identities(role),
-             *(router_user(p) for p in peers(role) if p in sec.zids and not _is_hub_of(p, role))]
-    return "".join(f"{n}:{sec.passwords[n]}\n" for n in names)
+    lines = [f"{n}:{sec.password(role, n)}\n" for n in role_identities(role)]
+    lines += [f"{router_user(p)}:{sec.passwords[router_user(p)]}\n" for p in peers(role)
+              if p in sec.zids and not _is_hub_of(p, role)]
+    return "".join(lines)
 
 
 # ----------------------------------------------------------------------- certificates
+CERT_LOOPBACK = ("127.0.0.1", "::1")
+"""Addresses every router certificate names besides its host's lab addresses."""
+
+
+def cert_addresses(role: str, addresses: Mapping[str, Iterable[str]]) -> list[str]:
+    """The IP addresses the certificate of ``role``'s router names."""
+    return [*CERT_LOOPBACK, *addresses.get(role, ())]
+
+
+def peer_routers(role: str, sec: Secrets,
+                 addresses: Mapping[str, Iterable[str]]) -> list[dict[str, Any]]:
+    """What the router of ``role`` knows of the routers it links with (``router-peers.json``).
+
+    For each: its name, its Zenoh id and the addresses its certificate names. Zenoh 1.10
+    authenticates a router by its certificate and password, which a copied folder carries,
+    and has no access-control subject for the remote address; ``services.router --peers``
+    checks every link against this list (a known router's id from an address its certificate
+    does not name is a copied folder: the router stops, naming it).
+    """
+    return [{"name": router_user(p), "zid": sec.zids[p],
+             "addresses": cert_addresses(p, addresses)}
+            for p in peers(role) if p in sec.zids]
+
+
 @dataclass(frozen=True)
 class Pki:
     """The lab's CA certificate and one certificate + key per router (PEM bytes)."""
@@ -323,7 +363,7 @@ class Pki:
         for role in roles:
             key = ec.generate_private_key(ec.SECP256R1())
             alt: list[x509.GeneralName] = [x509.DNSName("localhost")]
-            for a in ("127.0.0.1", "::1", *addresses.get(role, ())):
+            for a in cert_addresses(role, addresses):
                 try:
                     alt.append(x509.IPAddress(ipaddress.ip_address(a)))
                 except ValueError as exc:
@@ -401,7 +441,8 @@ def observer_qos(role: str, sec: Secrets) -> list[dict[str, Any]]:
     whose session has stopped reading (a callback that never returns) and, through the
     router, stall every participant; for the observers' faces it becomes DROP.
     """
-    zids = [sec.client_zids[n] for n in role_identities(role) if n in sec.client_zids]
+    zids = [sec.client_zids[(role, n)] for n in role_identities(role)
+            if (role, n) in sec.client_zids]
     if not zids:
         return []
     return [{"id": "observers-drop", "zids": zids, "flows": ["egress"],
@@ -416,16 +457,21 @@ def relocate(conf: dict[str, Any], folder: Path) -> dict[str, Any]:
     return conf
 
 
-def client_config(name: str, sec: Secrets, connect: str = DEFAULT_LISTEN) -> dict[str, Any]:
-    """The client session of one identity (the launcher still passes ``--connect``)."""
+def client_config(name: str, sec: Secrets, role: str,
+                  connect: str = DEFAULT_LISTEN) -> dict[str, Any]:
+    """The client session of identity ``name`` on the host of ``role``.
+
+    (The launcher still passes ``--connect``.)
+    """
     conf: dict[str, Any] = {
         "mode": "client",
         "connect": {"endpoints": [connect]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": name, "password": sec.passwords[name]}}},
+        "transport": {"auth": {"usrpwd": {"user": name,
+                                          "password": sec.password(role, name)}}},
     }
-    if name in sec.client_zids:
-        conf["id"] = sec.client_zids[name]
+    if (role, name) in sec.client_zids:
+        conf["id"] = sec.client_zids[(role, name)]
     return conf
 
 
@@ -449,7 +495,8 @@ def generate(out: Path, roles: Iterable[str] | None = None, sec: Secrets | None 
     """
     roles = list(roles or _roles())
     sec = sec or Secrets.fresh(roles)
-    pki = Pki.fresh(roles, LAB_ADDRESSES if addresses is None else addresses)
+    addresses = LAB_ADDRESSES if addresses is None else addresses
+    pki = Pki.fresh(roles, addresses)
     out.mkdir(parents=True, exist_ok=True)
     os.chmod(out, 0o700)
     folders: dict[str, Path] = {}
@@ -463,8 +510,10 @@ def generate(out: Path, roles: Iterable[str] | None = None, sec: Secrets | None 
         write_secret(d / "router-key.pem", pki.certs[role][1])
         conf = router_config(role, sec, d)
         write_secret(d / "router.json5", json.dumps(conf, indent=2) + "\n")
+        write_secret(d / PEERS_FILE, json.dumps(
+            {"peers": peer_routers(role, sec, addresses)}, indent=2) + "\n")
         for name in role_identities(role):
-            write_secret(d / f"{name}.json5", json.dumps(client_config(name, sec), indent=2)
+            write_secret(d / f"{name}.json5", json.dumps(client_config(name, sec, role), indent=2)
                          + "\n")
         folders[role] = d
     return folders

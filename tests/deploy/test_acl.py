@@ -135,3 +135,55 @@ def test_stale_local_credentials_are_made_again(tmp_path: Path):
     assert stale_rules(json.loads(router.read_text()), "all")
     assert local_credentials(tmp_path / "runs") == folder
     assert stale_rules(json.loads(router.read_text()), "all") == []
+
+
+def _passwords(folder: Path) -> dict[str, str]:
+    return dict(line.split(":", 1) for line in (folder / "credentials.txt").read_text().split())
+
+
+def test_each_host_has_its_own_password_for_every_identity(tmp_path: Path):
+    """No password opens a session on two hosts' routers (issue 30 item 4): the operator of
+    every folder, the services present on several hosts, each a password of its own; a
+    router's password is in its folder and in the dictionary of the router it logs in to.
+    """
+    folders = generate(tmp_path / "s")
+    seen: dict[str, list[str]] = {}
+    for role, folder in folders.items():
+        for name, pw in _passwords(folder).items():
+            if not name.startswith("router-"):
+                seen.setdefault(pw, []).append(f"{role}/{name}")
+    assert all(len(v) == 1 for v in seen.values()), [v for v in seen.values() if len(v) > 1]
+    vision_router = json.loads((folders["vision-pc"] / "router.json5").read_text())
+    pw = vision_router["transport"]["auth"]["usrpwd"]["password"]
+    holders = sorted(r for r, f in folders.items() if pw in _passwords(f).values())
+    assert holders == ["control-pc", "control-pc-nosim"]  # the hubs it logs in to
+
+
+def test_another_hosts_folder_opens_no_session_here(tmp_path: Path):
+    """The vision PC's operator and vision identities, tried on the control PC's router."""
+    folders = generate(tmp_path / "s")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = _open_router(folders["control-pc"], endpoint)
+    try:
+        zenoh.open(build_config(ZenohArgs(  # the control PC's own operator gets in
+            mode="client", connect=(endpoint,),
+            config=folders["control-pc"] / "operator.json5"))).close()
+        for name in ("operator", "vision"):
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(build_config(ZenohArgs(
+                    mode="client", connect=(endpoint,),
+                    config=folders["vision-pc"] / f"{name}.json5")))
+    finally:
+        router.close()
+
+
+def test_the_dashboards_id_is_written_only_in_its_own_hosts_folder(tmp_path: Path):
+    """Its fixed Zenoh id (issue 30 item 5) is per host, and no other host's folder has it."""
+    folders = generate(tmp_path / "s")
+    ids = {r: json.loads((f / "dashboard.json5").read_text())["id"]
+           for r, f in folders.items() if (f / "dashboard.json5").is_file()}
+    assert len(set(ids.values())) == len(ids) >= 2
+    for role, zid in ids.items():
+        having = sorted(r for r, f in folders.items()
+                        if any(zid in p.read_text() for p in f.glob("*.json5")))
+        assert having == [role]
