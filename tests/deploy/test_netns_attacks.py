@@ -72,8 +72,28 @@ def _open(config: Path, endpoint: str = f"tcp/127.0.0.1:{PORT}", zid: str | None
             time.sleep(0.3)
 
 
-def forge_numbers(config: Path) -> dict[str, Any]:
-    """Attack 1: vision's own streams, each once with sequence number 2^53."""
+def _ticks(s: Any, keys: Any) -> tuple[Any, list[Any]]:
+    """Subscribe to the simulator's ticks (the attacker's identity may: a participant's)."""
+    import threading
+
+    from schemas.clock import ClockTick
+    from services.codec import decode
+
+    seen: list[Any] = []
+    got = threading.Event()
+
+    def on_tick(sample: Any) -> None:
+        seen.append(decode(ClockTick, sample.payload.to_bytes()))
+        got.set()
+
+    return (s.declare_subscriber(keys.clock_tick, on_tick), got), seen
+
+
+def forge_numbers(config: Path, wait_s: float = 120.0) -> dict[str, Any]:
+    """Attack 1: vision's own acknowledgement and measurement, each once at 2^53.
+
+    Sent at the first tick of the next throw.
+    """
     from schemas.camera import Roi
     from schemas.clock import LockstepAck
     from schemas.keys import Keys
@@ -82,32 +102,51 @@ def forge_numbers(config: Path) -> dict[str, Any]:
 
     keys = Keys(ROBOT)
     with _open(config) as s:
-        time.sleep(1.0)  # the declarations reach the routers
-        t = time.time()
+        (sub, got), seen = _ticks(s, keys)
+        if not got.wait(wait_s):
+            return {"error": f"no tick within {wait_s} s"}
+        tick, t = seen[-1], time.time()
         s.put(keys.clock_ack("vision"), encode(LockstepAck(
-            stamp=t, seq=BIG, source="vision", step=0, rnd=0, published={})))
+            stamp=tick.stamp, seq=BIG, source="vision", step=tick.step, rnd=tick.rnd,
+            published={})))
         s.put(keys.ball, encode(BallMeasurement(
-            stamp=t, seq=BIG, source="vision", frame_number=0, found=False,
-            roi=Roi(x=0, y=0, w=150, h=150))))
+            stamp=tick.stamp, seq=BIG, source="vision", frame_number=0, found=False,
+            roi=Roi(x0=0, y0=0, w=150, h=150))))
         time.sleep(1.0)
-    return {"sent": [keys.clock_ack("vision"), keys.ball], "seq": BIG}
+        sub.undeclare()
+    return {"sent": [keys.clock_ack("vision"), keys.ball], "seq": BIG, "at_step": tick.step,
+            "wall": t}
 
 
-def forge_claims(config: Path) -> dict[str, Any]:
-    """Attack 2: the estimator's acknowledgement claiming the controller's and bridge's keys."""
+def forge_claims(config: Path, wait_s: float = 120.0, n: int = 30) -> dict[str, Any]:
+    """Attack 2: the estimator's acknowledgements claiming others' keys at 2^53.
+
+    One for each of ``n`` ticks of the next throw, claiming the controller's command and
+    the bridge's servo reference.
+    """
     from schemas.clock import LockstepAck
     from schemas.keys import Keys
     from services.codec import encode
 
     keys = Keys(ROBOT)
+    sent = 0
     with _open(config) as s:
-        time.sleep(1.0)
-        for step in range(3):
-            s.put(keys.clock_ack("estimator"), encode(LockstepAck(
-                stamp=time.time(), seq=BIG + step, source="estimator", step=step, rnd=0,
-                published={keys.joint_cmd: BIG, keys.sim_joint_ref: BIG})))
-        time.sleep(1.0)
-    return {"claimed": [keys.joint_cmd, keys.sim_joint_ref], "seq": BIG}
+        (sub, got), seen = _ticks(s, keys)
+        if not got.wait(wait_s):
+            return {"error": f"no tick within {wait_s} s"}
+        done = 0
+        deadline = time.monotonic() + 30.0
+        while sent < n and time.monotonic() < deadline:
+            while done < len(seen) and sent < n:
+                tick = seen[done]
+                done += 1
+                s.put(keys.clock_ack("estimator"), encode(LockstepAck(
+                    stamp=tick.stamp, seq=BIG + sent, source="estimator", step=tick.step,
+                    rnd=tick.rnd, published={keys.joint_cmd: BIG, keys.sim_joint_ref: BIG})))
+                sent += 1
+            time.sleep(0.001)
+        sub.undeclare()
+    return {"claimed": [keys.joint_cmd, keys.sim_joint_ref], "seq": BIG, "acks": sent}
 
 
 def forge_time(config: Path, hold_s: float) -> dict[str, Any]:
@@ -235,10 +274,14 @@ class Lab3:
 
     def throw(self, seed: int = SEED, timeout_s: float = 90.0) -> dict[str, Any]:
         """``ballcatch throw --seed S --json`` on the control PC: the result, or the error."""
-        r = self.py("control", [
-            "-m", "ballcatch.cli", "throw", "--seed", str(seed), "--json", "--config",
-            str(self.secrets / "control-pc" / "operator.json5"), "--connect",
-            f"tcp/127.0.0.1:{PORT}"], timeout_s=timeout_s)
+        try:
+            r = self.py("control", [
+                "-m", "ballcatch.cli", "throw", "--seed", str(seed), "--json", "--config",
+                str(self.secrets / "control-pc" / "operator.json5"), "--connect",
+                f"tcp/127.0.0.1:{PORT}", "--timeout", str(timeout_s)],
+                timeout_s=timeout_s + 30.0)
+        except subprocess.TimeoutExpired:
+            return {"outcome": None, "error": f"no result within {timeout_s + 30.0:.0f} s"}
         if r.returncode != 0:
             return {"outcome": None, "error": (r.stdout + r.stderr).strip()[-400:]}
         out = json.loads(r.stdout.strip().splitlines()[-1])
@@ -347,19 +390,18 @@ def first_throw(lab: Lab3, timeout_s: float = 180.0) -> dict[str, Any]:
         time.sleep(2.0)
 
 
-def run_attacks(lab: Lab3) -> dict[str, Any]:
-    """Every attack in turn, each with the clean throw during and after it."""
+def run_attacks(lab: Lab3, only: str | None = None) -> dict[str, Any]:
+    """Every attack in turn, or the one numbered ``only``.
+
+    Each with the clean throw during and after it.
+    """
     out: dict[str, Any] = {"reference": first_throw(lab)}
+
+    def want(item: str) -> bool:
+        return only is None or only == item
+
     vis, ctl = lab.secrets / "vision-pc", lab.secrets / "control-pc"
 
-    # 1 and 2: one message each, then the throws
-    out["1_forged_numbers"] = {"attack": lab.attacker("vision", "forge-numbers", str(
-        vis / "vision.json5")), "during": lab.throw(), "after": lab.throw()}
-    out["2_forged_claims"] = {"attack": lab.attacker("control", "forge-claims", str(
-        ctl / "estimator.json5")), "during": lab.throw(), "after": lab.throw()}
-
-    # 3: the vision side measures (alone), the forger comes up, the vision side re-syncs
-    # while it answers, and a throw runs meanwhile
     def bg(*argv: str) -> subprocess.Popen[str]:
         return subprocess.Popen(
             ["ip", "netns", "exec", *argv[:1], sys.executable, "-m",
@@ -367,6 +409,37 @@ def run_attacks(lab: Lab3) -> dict[str, Any]:
             env={**os.environ, "PYTHONPATH": str(HERE)}, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True)
 
+    def during(host: str, what: str, config: Path) -> dict[str, Any]:
+        """The forger waits for the throw's first tick and strikes during it."""
+        forger = bg(lab.ns[host], what, str(config))
+        time.sleep(3.0)  # its subscription reaches the routers
+        thrown = lab.throw()
+        attack = _last_json(forger.communicate(timeout=150)[0])
+        return {"attack": attack, "during": thrown, "after": lab.throw()}
+
+    # 1 and 2: forgeries with the participants' own passwords, during a throw
+    if want("1"):
+        out["1_forged_numbers"] = during("vision", "forge-numbers", vis / "vision.json5")
+    if want("2"):
+        out["2_forged_claims"] = during("control", "forge-claims", ctl / "estimator.json5")
+    if want("3"):
+        out.update(_forged_time(lab, bg))
+    if want("5"):
+        # (5 and 6 are over at once: the throw after them is the one that tells)
+        out["5_lab_login"] = {"attack": lab.attacker("attacker", "lab-login", str(vis),
+                                                     CONTROL), "after": lab.throw()}
+    if want("6"):
+        out.update(_insecure_role(lab))
+    if want("4"):
+        out.update(_copied_folder(lab))
+    return out
+
+
+def _forged_time(lab: Lab3, bg: Any) -> dict[str, Any]:
+    vis, ctl = lab.secrets / "vision-pc", lab.secrets / "control-pc"
+
+    # 3: the vision side measures (alone), the forger comes up, the vision side re-syncs
+    # while it answers, and a throw runs meanwhile
     probe = bg(lab.ns["vision"], "probe-time", str(vis / "vision.json5"), "10")
     time.sleep(5.0)
     forger = bg(lab.ns["control"], "forge-time", str(ctl / "bridge.json5"), "30")
@@ -374,13 +447,10 @@ def run_attacks(lab: Lab3) -> dict[str, Any]:
     during = lab.throw()
     side = _last_json(probe.communicate(timeout=120)[0])
     forger.communicate(timeout=120)
-    out["3_forged_time"] = {"vision_side": side, "during": during, "after": lab.throw()}
+    return {"3_forged_time": {"vision_side": side, "during": during, "after": lab.throw()}}
 
-    # 5: a login from the attacker with the vision PC's folder
-    # (5 and 6 are over at once: the throw after them is the one that tells)
-    out["5_lab_login"] = {"attack": lab.attacker("attacker", "lab-login", str(vis), CONTROL),
-                          "after": lab.throw()}
 
+def _insecure_role(lab: Lab3) -> dict[str, Any]:
     # 6: a lab role without --secure
     try:
         r = lab.py("vision", ["-m", "ballcatch.cli", "up", "--role", "vision-pc",
@@ -389,8 +459,11 @@ def run_attacks(lab: Lab3) -> dict[str, Any]:
         rc, said = r.returncode, (r.stdout + r.stderr)[-400:]
     except subprocess.TimeoutExpired as exc:  # it started: what an older version did
         rc, said = None, f"ran for 30 s without credentials: {exc.stdout!r}"[-400:]
-    out["6_insecure_lab_role"] = {"rc": rc, "said": said, "after": lab.throw()}
+    return {"6_insecure_lab_role": {"rc": rc, "said": said, "after": lab.throw()}}
 
+
+def _copied_folder(lab: Lab3) -> dict[str, Any]:
+    vis = lab.secrets / "vision-pc"
     # 4 (last: it ends the control PC's router): the vision PC cut off, a copy of its folder
     # from the attacker's address links to the control PC's router as the vision router
     _ip("-n", lab.ns["vision"], "link", "set", lab.dev["vision"], "down")
@@ -399,12 +472,11 @@ def run_attacks(lab: Lab3) -> dict[str, Any]:
     during = lab.throw(timeout_s=60)
     router_log = next((lab.tmp / "control").glob("*/router.log"), None)
     text = router_log.read_text(errors="replace") if router_log else ""
-    out["4_copied_folder"] = {
+    return {"4_copied_folder": {
         "attack": copy, "during": during,
         "router_stopped": "foreign router link" in text,
         "router_log": [ln for ln in text.splitlines() if "fault" in ln][-2:],
-    }
-    return out
+    }}
 
 
 # ---------------------------------------------------------------------------- tests
@@ -497,6 +569,9 @@ def main(argv: list[str] | None = None) -> int:
     de = sub.add_parser("demo")
     de.add_argument("--out", type=Path, required=True)
     de.add_argument("--root", type=Path, default=HERE)
+    de.add_argument("--only", choices=("1", "2", "3", "4", "5", "6"), default=None,
+                    help="one attack (a fresh lab: an older version wedged by one attack "
+                    "misses every throw after it)")
     ns = p.parse_args(argv)
     if ns.what == "forge-numbers":
         res = forge_numbers(ns.config)
@@ -518,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
             print(reason, file=sys.stderr)
             return 2
         with tempfile.TemporaryDirectory() as d, lab3(Path(d), ns.root.resolve()) as lab:
-            res = run_attacks(lab)
+            res = run_attacks(lab, ns.only)
             res["root"] = str(ns.root)
         ns.out.write_text(json.dumps(res, indent=2))
     print(json.dumps(res), flush=True)
