@@ -7,7 +7,6 @@ lockstep rounds are derived from each handler's ``rounds`` (:func:`lockstep_roun
 
 from __future__ import annotations
 
-import importlib
 from functools import cache
 from pathlib import Path
 from types import ModuleType
@@ -26,8 +25,32 @@ BUILDERS: dict[str, str] = {
 
 
 def builder(name: str) -> ModuleType:
-    """The builder module of service ``name``."""
-    return importlib.import_module(BUILDERS[name])
+    """The builder module of service ``name`` (imported here, when first asked for).
+
+    Raises:
+        KeyError: ``name`` is not one of :data:`BUILDERS`.
+    """
+    if name == "c4g_emulator":
+        from robot_bridge.c4g import service as c4g_emulator
+
+        return c4g_emulator
+    if name == "bridge":
+        from robot_bridge import service as bridge
+
+        return bridge
+    if name == "vision":
+        from vision_service import service as vision
+
+        return vision
+    if name == "estimator":
+        from estimator_service import service as estimator
+
+        return estimator
+    if name == "controller":
+        from controller_service import service as controller
+
+        return controller
+    raise KeyError(name)
 
 
 @cache

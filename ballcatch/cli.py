@@ -17,8 +17,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ballcatch.builders import BUILDERS
+from ballcatch.argtypes import non_negative_int, positive_float, positive_int, scale_or_auto
 from ballcatch.launcher import Launch
+from ballcatch.overrides import add_override_flags, check_conditions, overrides_from
+from ballcatch.topology import DEFAULT_ROUTER, ROLES
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
@@ -27,7 +29,6 @@ from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zeno
 
 def _up(ns: argparse.Namespace) -> int:
     from ballcatch.launcher import (
-        ROLES,
         ServiceSpec,
         available,
         free_udp_port,
@@ -142,104 +143,6 @@ def _watch_sim_clock(ns: argparse.Namespace, endpoint: str) -> Any:
         return watch_sim_clock(conf, Keys(ns.robot), lambda line: print(line, flush=True))
     except zenoh.ZError:
         return None
-
-
-def _service_configs(items: list[str]) -> dict[str, Path]:
-    """``NAME=FILE`` flags as a mapping; a bad name or a missing file fails at start.
-
-    Raises:
-        ConfigError: naming the flag at fault.
-    """
-    from ballcatch.launcher import SERVICE_MODULES
-    from schemas.errors import ConfigError
-
-    out: dict[str, Path] = {}
-    for item in items:
-        name, sep, file = item.partition("=")
-        if not sep or name not in SERVICE_MODULES:
-            raise ConfigError(f"--service-config {item!r}: expected NAME=FILE with NAME one "
-                              f"of {', '.join(SERVICE_MODULES)}")
-        if not Path(file).is_file():
-            raise ConfigError(f"--service-config {item!r}: no such file {file}")
-        out[name] = Path(file)
-    return out
-
-
-CONFIGURABLE = ("sim", *BUILDERS)
-"""The services that read a config (``--service-config NAME=FILE``, ``--set NAME.F=V``)."""
-
-
-def add_override_flags(p: argparse.ArgumentParser, service_config: bool = True) -> None:
-    """``--world``, ``--world-set``, ``--set NAME.FIELD=VALUE`` (and ``--service-config``)."""
-    from services.world import add_world_flags
-
-    add_world_flags(p)
-    p.add_argument("--set", action="append", default=[], metavar="NAME.FIELD=VALUE",
-                   help="override one field of a service's config, e.g. estimator.drag=off "
-                   f"(NAME: {', '.join(CONFIGURABLE)}; fields: docs/config.md)")
-    if service_config:
-        p.add_argument("--service-config", action="append", default=[], metavar="NAME=FILE",
-                       help="a service's JSON5 config, e.g. bridge=deploy/bridge-c4g.json5")
-
-
-def overrides_from(ns: argparse.Namespace, profile: str) -> Any:
-    """The run's :class:`~ballcatch.campaign.Overrides`, every part loaded once here.
-
-    A bad world, file or field fails here, before anything starts, with the flag named (the
-    services would each fail the same way, but only in their own logs).
-
-    Raises:
-        ConfigError: the first bad flag, named.
-    """
-    from ballcatch.builders import split_overrides
-    from ballcatch.campaign import Overrides
-    from schemas.errors import ConfigError
-    from services.config_io import load_config
-    from sim_service.config import SimConfig
-
-    # (a Namespace built by a caller, not by the parser, may lack the flags: none given)
-    files = _service_configs(list(getattr(ns, "service_config", None) or []))
-    sets = split_overrides(list(getattr(ns, "set", None) or []), CONFIGURABLE)
-    sim_set = list(getattr(ns, "sim_set", None) or [])
-    ov = Overrides(world_file=getattr(ns, "world", None),
-                   world_set=tuple(getattr(ns, "world_set", None) or ()),
-                   configs=tuple(sorted(files.items())),
-                   sets=tuple((n, v) for n in sorted(sets) for v in sets[n]))
-    try:
-        ov.world()
-    except ConfigError as exc:
-        raise ConfigError(f"--world/--world-set: {exc}") from exc
-    for name in sorted(set(files) | set(sets) | ({"sim"} if sim_set else set())):
-        if name not in CONFIGURABLE:
-            continue
-        flags = ([f"--service-config {name}={files[name]}"] if name in files else []) + \
-            ([f"--set {name}.*"] if name in sets else []) + \
-            (["--sim-set"] if name == "sim" and sim_set else [])
-        try:
-            if name == "sim":
-                load_config(SimConfig, files.get("sim"), [*sim_set, *sets.get("sim", [])])
-            else:
-                ov.config(name, profile)
-        except ConfigError as exc:
-            raise ConfigError(f"{' '.join(flags)}: {exc}") from exc
-    return ov
-
-
-def check_conditions(path: Path | None) -> None:
-    """Load a ``--conditions`` file here, before anything starts (None: nothing to check).
-
-    Raises:
-        ConfigError: unreadable, an unknown field or a value out of range, the flag named.
-    """
-    from schemas.errors import ConfigError
-    from sim_service.conditions import load_conditions
-
-    if path is None:
-        return
-    try:
-        load_conditions(path)
-    except ConfigError as exc:
-        raise ConfigError(f"--conditions {path}: {exc}") from exc
 
 
 class StartupFailed(BallCatchError):
@@ -392,7 +295,6 @@ THROW_FLAGS = {"distance": "--distance", "flight_time": "--flight-time",
                "release_height": "--release-height"}
 THROW_DEFAULTS = {"distance": 6.2, "flight_time": 0.8, "arrival_y": 0.0, "arrival_z": 1.3,
                   "release_height": 1.8}
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"  # the router `ballcatch up` starts on this machine
 
 
 def explicit_throw(ns: argparse.Namespace) -> ExplicitThrow | None:
@@ -497,32 +399,16 @@ def _router(ns: argparse.Namespace) -> int:
     return router.main(argv)
 
 
-def _scale_or_auto(text: str) -> float | str:
-    """``bench realtime --time-scale``: ``auto``, or a time scale as every service takes it."""
-    from services.process import parse_time_scale
+def _campaign(ns: argparse.Namespace) -> int:
+    from ballcatch.campaign import main_campaign
 
-    return text if text == "auto" else parse_time_scale(text)
-
-
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v}: expected 1 or more")
-    return v
+    return main_campaign(ns)
 
 
-def _non_negative_int(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{v}: expected 0 or more")
-    return v
+def _endurance(ns: argparse.Namespace) -> int:
+    from ballcatch.endurance import main_endurance
 
-
-def _positive_float(text: str) -> float:
-    v = float(text)
-    if not v > 0.0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text}: expected a positive number")
-    return v
+    return main_endurance(ns)
 
 
 def _add_inspection(sub: Any) -> None:
@@ -553,6 +439,9 @@ CONDITIONS_HELP = ("JSON5 conditions of the throws and the scene (distance_m, fl
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``ballcatch`` argument parser."""
+    from ballcatch.topics import describe_zenoh_flags
+    from estimator_service import offline
+
     p = argparse.ArgumentParser(prog="ballcatch", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
 
@@ -563,11 +452,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "its part of a two-PC lab (docs/two_pcs.md)")
     up.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
                     help="lockstep (deterministic, default) or wall (real time)")
-    up.add_argument("--time-scale", type=_positive_float, default=None,
+    up.add_argument("--time-scale", type=positive_float, default=None,
                     help="with --clock wall: the common clock runs this fast (0.2: five "
                     "times slower than the wall, for a machine that cannot render in real "
                     "time); default 1")
-    up.add_argument("--throws", type=_non_negative_int, default=0,
+    up.add_argument("--throws", type=non_negative_int, default=0,
                     help="inject N seeded throws, then stop (default 0: run until Ctrl-C)")
     up.add_argument("--seed", type=int, default=0,
                     help="seed of the first throw; throw i gets seed + i (default 0)")
@@ -616,7 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     th = sub.add_parser("throw", help="inject one throw into a running system")
     add_zenoh_flags(th)
-    __import__("ballcatch.topics").topics.describe_zenoh_flags(th, local_default=True)
+    describe_zenoh_flags(th, local_default=True)
     th.add_argument("--robot", default="smartsix",
                     help="robot name: every key is bc/<robot>/... (default smartsix)")
     th.add_argument("--seed", type=int, default=None,
@@ -633,14 +522,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="[m] arrival height on the goal plane, 0.2-2.5 (default 1.3)")
     th.add_argument("--release-height", type=float, default=None,
                     help="[m] release height, 0.5-3 (default 1.8)")
-    th.add_argument("--timeout", type=_positive_float, default=300.0,
+    th.add_argument("--timeout", type=positive_float, default=300.0,
                     help="[s] wait this long for the throw's result (default 300)")
     th.add_argument("--json", action="store_true",
                     help="print the ThrowResult as one line of JSON")
     th.set_defaults(func=_throw)
 
     ca = sub.add_parser("campaign", help="N seeded throws; results.jsonl and summary.json")
-    ca.add_argument("--throws", type=_positive_int, default=20, help="throws (default 20)")
+    ca.add_argument("--throws", type=positive_int, default=20, help="throws (default 20)")
     ca.add_argument("--seed", type=int, default=0,
                     help="seed of the first throw; throw i gets seed + i (default 0)")
     ca.add_argument("--out", type=Path, default=Path("runs/campaign"),
@@ -669,7 +558,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--conditions", type=Path, default=None, metavar="FILE",
                     help=CONDITIONS_HELP)
     add_override_flags(ca)
-    ca.set_defaults(func=lambda ns: __import__("ballcatch.campaign").campaign.main_campaign(ns))
+    ca.set_defaults(func=_campaign)
 
     en = sub.add_parser("endurance", help="a long multi-process campaign watched for memory "
                         "growth and message backlogs (endurance.json)")
@@ -688,8 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument("--max-growth-pct", type=float, default=10.0,
                     help="[%%] largest accepted growth of a service's resident memory, end "
                     "median against start median (default 10)")
-    en.set_defaults(
-        func=lambda ns: __import__("ballcatch.endurance").endurance.main_endurance(ns))
+    en.set_defaults(func=_endurance)
 
     be = sub.add_parser("bench", help="benchmarks (figures and JSON)")
     be.add_argument("what", choices=("transport", "sim", "vision", "release", "estimator", "loop",
@@ -707,7 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="campaign: throws (0: 20); realtime: throws (0: 10)")
     be.add_argument("--seed", type=int, default=7000,
                     help="realtime: the first throw's seed (default 7000)")
-    be.add_argument("--time-scale", type=_scale_or_auto, default="auto",
+    be.add_argument("--time-scale", type=scale_or_auto, default="auto",
                     help="realtime: the time scale of the wall-clock run, 0.01-1, or auto "
                     "(default): the largest at which the simulator keeps its pace here")
     be.add_argument("--profile", choices=("best", "paper"), default="best",
@@ -724,15 +612,14 @@ def build_parser() -> argparse.ArgumentParser:
     be.set_defaults(func=_bench)
 
     es = sub.add_parser("estimate", help="the estimator on recorded observations (JSON lines)")
-    __import__("estimator_service.offline").offline.add_arguments(es)
-    es.set_defaults(
-        func=lambda ns: __import__("estimator_service.offline").offline.main_estimate(ns))
+    offline.add_arguments(es)
+    es.set_defaults(func=offline.main_estimate)
 
     _add_inspection(sub)
 
     ro = sub.add_parser("router", help="run a Zenoh router")
     add_zenoh_flags(ro)
-    __import__("ballcatch.topics").topics.describe_zenoh_flags(ro, local_default=False)
+    describe_zenoh_flags(ro, local_default=False)
     ro.set_defaults(func=_router)
     return p
 

@@ -1,6 +1,6 @@
 """A campaign's throws on a Ray cluster (``ballcatch campaign --in-process --ray ADDRESS``).
 
-Each Ray actor is one worker of :func:`ballcatch.campaign.parallel_results`: it builds its
+Each Ray actor is one worker of :func:`ballcatch.workers.parallel_results`: it builds its
 own simulator and handlers once and runs whole throws; a throw's result depends only on its
 seed and its index in the campaign, so a cluster run gives the results of a one-process
 run, line for line. Traces come back with the results and are written by the campaign's
@@ -31,13 +31,13 @@ class _Runner:
 
     def __init__(self, profile: str, sim_set: list[str] | None, backend: str,
                  conditions: Any = None, overrides: Any = None) -> None:
-        from ballcatch.campaign import worker_init
+        from ballcatch.workers import worker_init
 
         worker_init(profile, sim_set, backend, conditions, overrides)
 
     def run(self, task: tuple[int, int, bool]) -> tuple[str, str | None]:
         """One throw ``(index, seed, traced)``: result and trace as JSON."""
-        from ballcatch.campaign import worker_throw
+        from ballcatch.workers import worker_throw
 
         return worker_throw(task)
 
@@ -70,10 +70,10 @@ def ray_results(seeds: list[int], profile: str, address: str, actors: int | None
                 conditions: Any = None, overrides: Any = None) -> Iterator[ThrowResult]:
     """The throws of ``seeds`` on ``actors`` Ray actors (default: the cluster's CPUs).
 
-    Yields the results in campaign order (as :func:`ballcatch.campaign.parallel_results`).
+    Yields the results in campaign order (as :func:`ballcatch.workers.parallel_results`).
     ``conditions``: the campaign's :class:`~sim_service.conditions.Conditions` (None: standard).
     """
-    from ballcatch.campaign import keep_trace, throw_tasks
+    from ballcatch.workers import keep_trace, throw_tasks
 
     ray = connect(address)
     try:

@@ -13,7 +13,6 @@ field without a comment shows none.
 from __future__ import annotations
 
 import ast
-import importlib
 import inspect
 import io
 import sys
@@ -44,6 +43,23 @@ SERVICES: tuple[tuple[str, str, str, str], ...] = (
      "a number or `[lo, hi]`, drawn per throw from its seed; deploy/conditions/)"),
 )
 """(service, module, model, where it is set) of every documented config."""
+
+
+def config_models() -> dict[str, type[BaseModel]]:
+    """The model of every documented config, by service (as :data:`SERVICES` names them)."""
+    from controller_service.config import ControllerConfig
+    from estimator_service.config import EstimatorConfig
+    from robot_bridge.c4g.config import EmulatorConfig
+    from robot_bridge.config import BridgeConfig
+    from services.world import WorldConfig
+    from sim_service.conditions import Conditions
+    from sim_service.config import SimConfig
+    from vision_service.config import VisionConfig
+
+    return {"world": WorldConfig, "sim": SimConfig, "bridge": BridgeConfig,
+            "c4g_emulator": EmulatorConfig, "vision": VisionConfig,
+            "estimator": EstimatorConfig, "controller": ControllerConfig,
+            "conditions": Conditions}
 
 
 @cache
@@ -225,8 +241,9 @@ def render() -> str:
         "objects; unknown fields and values out of range are refused at start.",
         "",
     ]
+    models = config_models()
     for service, module, model, where in SERVICES:
-        cls = getattr(importlib.import_module(module), model)
+        cls = models[service]
         doc = (inspect.getdoc(cls) or "").split("\n\n")[0].replace("\n", " ")
         out += [f"## {service}: `{module}.{model}`", "", f"Set for the {where}. {doc}", "",
                 "| field | type | default | range | description |",

@@ -157,7 +157,7 @@ def run_endurance(throws: int, seed: int, out: Path, profile: str = "best",
     Returns the endurance summary (also written to ``out/endurance.json``); ``crashed``
     names the services that exited before the end (the campaign stops there).
     """
-    from ballcatch.campaign import run_campaign
+    from ballcatch.campaign import CampaignSpec, run_campaign
 
     out.mkdir(parents=True, exist_ok=True)
     mon = EnduranceMonitor(out)
@@ -177,7 +177,7 @@ def run_endurance(throws: int, seed: int, out: Path, profile: str = "best",
             print(f"{last_line[0]}  rss total {rss:.0f} MiB", flush=True)
 
     try:
-        campaign = run_campaign(throws, seed, out, profile, in_process=False,
+        campaign = run_campaign(CampaignSpec(throws, seed, out, profile, in_process=False),
                                 progress=progress, on_result=on_result,
                                 on_start=mon.attach)
     except RuntimeError as exc:  # a service exited: that is the finding

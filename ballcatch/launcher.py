@@ -20,28 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from ballcatch.builders import BUILDERS, lockstep_rounds
-from schemas.streams import VISION_PC
+from ballcatch.topology import SERVICE_MODULES
 from services.process import LAUNCHER_PID_ENV
 from services.world import world_args
-
-SERVICE_MODULES: dict[str, str] = {
-    "sim": "sim_service",
-    "bridge": "robot_bridge",
-    "vision": "vision_service",
-    "estimator": "estimator_service",
-    "controller": "controller_service",
-    "dashboard": "ballcatch.dashboard",
-    "c4g_emulator": "robot_bridge.c4g",
-}
-
-ROLES: dict[str, tuple[str, ...]] = {
-    "all": ("sim", "bridge", "vision", "estimator", "controller", "dashboard"),
-    "vision-pc": VISION_PC,
-    "control-pc": ("sim", "bridge", "estimator", "controller", "dashboard"),
-    "control-pc-nosim": ("bridge", "estimator", "controller", "dashboard"),
-    "sim-host": ("sim",),
-}
-
 
 BACKENDS = ("mujoco", "c4g", "c4g-robot")
 """Robot backends of the bridge: the simulator's robot over Zenoh; the C4G Open link to the

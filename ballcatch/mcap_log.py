@@ -191,7 +191,7 @@ def record_in_process(path: Path, seeds: list[int], profile: str = "best",
     and servo references included; no clock ticks: the in-process bus has none). Returns
     the throws' results.
     """
-    from ballcatch.campaign import close_handlers, make_bus, run_throw
+    from ballcatch.workers import close_handlers, make_bus, run_throw
 
     bus = make_bus(profile)
     results = []
@@ -485,20 +485,21 @@ def main_replay(ns: argparse.Namespace) -> int:
 
 def add_record_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``ballcatch record``."""
-    from ballcatch.topics import _non_negative_float, _positive_int, add_common_flags
+    from ballcatch.argtypes import non_negative_seconds, positive_int
+    from ballcatch.topics import add_common_flags
 
     p.add_argument("file", type=Path, metavar="FILE.mcap", help="the MCAP file to write")
     add_common_flags(p)
     p.add_argument("--key", action="append", default=[], metavar="TAIL",
                    help="record only this key tail (repeatable; default: every readable key)")
-    p.add_argument("--duration", type=_non_negative_float, default=None,
+    p.add_argument("--duration", type=non_negative_seconds, default=None,
                    help="[s] stop after this long (default: until Ctrl-C)")
-    p.add_argument("--count", type=_positive_int, default=None,
+    p.add_argument("--count", type=positive_int, default=None,
                    help="stop after N messages (default: until Ctrl-C)")
     p.add_argument("--in-process", action="store_true",
                    help="record seeded throws run in this process instead of a router "
                    "(every key, commands included; Zenoh flags unused)")
-    p.add_argument("--throws", type=_positive_int, default=1,
+    p.add_argument("--throws", type=positive_int, default=1,
                    help="with --in-process: throws (default 1)")
     p.add_argument("--seed", type=int, default=0,
                    help="with --in-process: seed of the first throw (default 0)")

@@ -87,7 +87,7 @@ Grant = tuple[str, str, str]  # (flow, message, key expression)
 
 
 def _roles() -> dict[str, tuple[str, ...]]:
-    from ballcatch.launcher import ROLES
+    from ballcatch.topology import ROLES
 
     return dict(ROLES)
 
@@ -197,7 +197,7 @@ class Secrets:
     @staticmethod
     def fresh(roles: Iterable[str]) -> Secrets:
         """New random passwords (32 url-safe bytes), router and observer ids."""
-        from ballcatch.launcher import SERVICE_MODULES
+        from ballcatch.topology import SERVICE_MODULES
 
         roles = list(roles)
         names = [*SERVICE_MODULES, OPERATOR, *(router_user(r) for r in roles)]

@@ -40,6 +40,8 @@ from typing import Any
 
 import zenoh
 
+from ballcatch.argtypes import non_negative_seconds, positive_int
+from ballcatch.topology import DEFAULT_ROUTER
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader, RoiRequest
 from schemas.clock import ClockTick, LockstepAck
@@ -336,8 +338,6 @@ def _unreachable(s: Session, exc: Exception) -> str:
 
 def open_tap(ns: argparse.Namespace, tails: list[str]) -> Tap:
     """The tap for ``tails`` from the command line's Zenoh flags and ``--identity``."""
-    from ballcatch.cli import DEFAULT_ROUTER
-
     zargs = zenoh_args_from(ns)
     if not zargs.connect and zargs.config is None and zargs.mode == "client":
         zargs = ZenohArgs(zargs.mode, (DEFAULT_ROUTER,), zargs.listen, None)
@@ -510,13 +510,6 @@ def _hz_out(ns: argparse.Namespace, key: str, st: RateStats) -> str:
     return json.dumps({"key": key, **s}) if ns.json else hz_line(key, s)
 
 
-def _non_negative_float(text: str) -> float:
-    v = float(text)
-    if not v >= 0.0 or v == math.inf:
-        raise argparse.ArgumentTypeError(f"{text}: expected 0 or more seconds")
-    return v
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``topics`` subcommands and their flags (Zenoh flags on each)."""
     sub = p.add_subparsers(dest="topics_cmd", required=True)
@@ -525,19 +518,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     hz = sub.add_parser("hz", help="rate statistics of KEY")
     for q in (li, ec, hz):
         add_common_flags(q)
-    li.add_argument("--duration", type=_non_negative_float, default=2.0,
+    li.add_argument("--duration", type=non_negative_seconds, default=2.0,
                     help="[s] how long to listen (default 2)")
     li.add_argument("--json", action="store_true", help="one JSON object per key")
     for q in (ec, hz):
         q.add_argument("key", metavar="KEY", help="key, short (robot/joint_state, health/*) "
                        "or full (bc/<robot>/...)")
-        q.add_argument("--count", type=_positive_int, default=None,
+        q.add_argument("--count", type=positive_int, default=None,
                        help="stop after N messages (default: run until Ctrl-C)")
-        q.add_argument("--duration", type=_non_negative_float, default=None,
+        q.add_argument("--duration", type=non_negative_seconds, default=None,
                        help="[s] stop after this long (default: run until Ctrl-C)")
-    hz.add_argument("--every", type=_non_negative_float, default=1.0,
+    hz.add_argument("--every", type=non_negative_seconds, default=1.0,
                     help="[s] print the statistics this often (default 1)")
-    hz.add_argument("--window", type=_positive_int, default=1000,
+    hz.add_argument("--window", type=positive_int, default=1000,
                     help="samples in the sliding window (default 1000)")
     hz.add_argument("--json", action="store_true", help="JSON lines")
     li.set_defaults(topics_func=topics_list)
@@ -580,13 +573,6 @@ def describe_zenoh_flags(p: argparse.ArgumentParser, local_default: bool) -> Non
         for flag in a.option_strings:
             if flag in helps:
                 a.help = helps[flag]
-
-
-def _positive_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v}: expected 1 or more")
-    return v
 
 
 def main_topics(ns: argparse.Namespace) -> int:

@@ -10,8 +10,8 @@ import sys
 import numpy as np
 
 import controller_service.core as cc
-from ballcatch.campaign import build_handlers
 from ballcatch.inprocess import InProcessBus
+from ballcatch.workers import build_handlers
 from schemas.keys import Keys
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver

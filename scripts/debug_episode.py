@@ -6,8 +6,8 @@ import sys
 from collections import Counter
 from typing import Any
 
-from ballcatch.campaign import build_handlers
 from ballcatch.inprocess import InProcessBus
+from ballcatch.workers import build_handlers
 from schemas.keys import Keys
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver

@@ -2,7 +2,9 @@
 
 Used by the layer test (which package may import which) and by ``conftest`` (a test module is
 a unit test when nothing it reaches, through the project's own modules, imports Zenoh or
-MuJoCo). Every ``import`` statement counts, also those inside functions.
+MuJoCo). Every ``import`` statement counts, also those inside functions, and every dynamic
+import whose target is a string literal (``importlib.import_module("a.b")``,
+``__import__("a.b")``); :func:`dynamic_imports` lists them all, those without a literal too.
 """
 
 from __future__ import annotations
@@ -35,6 +37,36 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+DYNAMIC_IMPORTERS = frozenset({"import_module", "__import__"})
+"""Functions that import a module named by a string (``importlib.import_module``)."""
+
+
+def _dynamic_target(node: ast.AST) -> tuple[bool, str | None]:
+    """(is a dynamic import, its target when a string literal, else None)."""
+    if not isinstance(node, ast.Call):
+        return False, None
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+    if name not in DYNAMIC_IMPORTERS:
+        return False, None
+    arg = node.args[0] if node.args else None
+    if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+        return True, arg.value
+    return True, None
+
+
+@cache
+def dynamic_imports(path: Path) -> tuple[tuple[int, str | None], ...]:
+    """Each dynamic import of the file: (line, target; None where it is not a literal)."""
+    tree = ast.parse(path.read_text(), str(path))
+    out = []
+    for node in ast.walk(tree):
+        dynamic, target = _dynamic_target(node)
+        if dynamic:
+            out.append((node.lineno, target))
+    return tuple(sorted(out, key=lambda t: (t[0], t[1] or "")))
+
+
 @cache
 def imports_of(path: Path) -> frozenset[str]:
     """Absolute names imported by the file (``from a import b`` gives ``a`` and ``a.b``)."""
@@ -61,6 +93,10 @@ def imports_of(path: Path) -> frozenset[str]:
               and node.func.attr == "importorskip" and node.args
               and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
             out.add(node.args[0].value)  # pytest.importorskip("name")
+        else:
+            _, target = _dynamic_target(node)
+            if target is not None:  # importlib.import_module("a.b"), __import__("a.b")
+                out.add(target)
     return frozenset(out)
 
 

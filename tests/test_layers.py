@@ -1,8 +1,11 @@
 """The house's layers: imports point one way, and a world fact is written once.
 
 ``schemas`` (contracts) -> ``services`` (runtime, shared models) -> the five service packages
-(none imports another) -> ``ballcatch`` (the app). Imports are read with ``ast``
-(:mod:`tests.levels`), lazy ones inside functions included.
+(none imports another) -> ``ballcatch`` (the app). Inside ``ballcatch`` the modules import each
+other without a cycle. Imports are read with ``ast`` (:mod:`tests.levels`), lazy ones inside
+functions included, and dynamic ones (``importlib.import_module``, ``__import__``) by their
+string literal: a dynamic import without one is a violation of its own, since no test could
+see where it points.
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from tests.levels import ROOT, module_name, project_imports
+from tests.levels import ROOT, dynamic_imports, module_file, module_name, project_imports
 
 SERVICE_PACKAGES = ("vision_service", "estimator_service", "controller_service",
                     "robot_bridge", "sim_service")
@@ -59,6 +62,91 @@ def test_the_walker_sees_a_violation(tmp_path: Path) -> None:
         "probe (layer 2) imports ballcatch.cli (layer 3)",
         "probe imports another service: estimator_service.core",
     ]
+
+
+def _unseen_imports(files: list[Path]) -> list[str]:
+    """The dynamic imports of ``files`` whose target is not a string literal."""
+    return [f"{module_name(f) if f.is_relative_to(ROOT) else f.name}:{line} imports a module "
+            "named at run time" for f in files for line, target in dynamic_imports(f)
+            if target is None]
+
+
+def test_every_dynamic_import_names_its_module() -> None:
+    """No ``importlib.import_module(x)`` / ``__import__(x)`` with ``x`` not a literal."""
+    assert _unseen_imports([f for pkg in LAYER for f in _files(pkg)]) == []
+
+
+def test_the_walker_sees_dynamic_imports(tmp_path: Path) -> None:
+    """A literal dynamic import is an import like any other; one from a variable is refused."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("import importlib\n\ndef f(name):\n"
+                     "    a = importlib.import_module('ballcatch.cli')\n"
+                     "    b = __import__('estimator_service.core')\n"
+                     "    return a, b, importlib.import_module(name)\n")
+    assert _file_violations("services", probe, "probe") == [
+        "probe (layer 1) imports ballcatch.cli (layer 3)",
+        "probe (layer 1) imports estimator_service.core (layer 2)",
+    ]
+    assert _unseen_imports([probe]) == ["probe.py:6 imports a module named at run time"]
+
+
+def _app_graph(files: list[Path]) -> dict[str, set[str]]:
+    """Module -> the modules of ``ballcatch`` it imports (packages' ``__init__`` left out)."""
+    graph: dict[str, set[str]] = {}
+    for f in files:
+        me = module_name(f)
+        deps = set()
+        for imp in project_imports(f):
+            target = module_file(imp)
+            if imp.split(".")[0] == "ballcatch" and target is not None \
+                    and target.name != "__init__.py":
+                deps.add(module_name(target))
+        graph[me] = deps - {me}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``graph``: each strongly connected part of two or more modules."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan's algorithm
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            part = []
+            while True:
+                w = stack.pop()
+                part.append(w)
+                if w == v:
+                    break
+            if len(part) > 1:
+                cycles.append(sorted(part))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(cycles)
+
+
+def test_the_app_modules_import_each_other_without_a_cycle() -> None:
+    """No module of ``ballcatch`` reaches itself through the others (lazy imports count)."""
+    assert import_cycles(_app_graph(_files("ballcatch"))) == []
+
+
+def test_the_cycle_check_sees_a_cycle() -> None:
+    """The check can fail: a cycle of three through a lazy import, next to an acyclic part."""
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"d"}}
+    assert import_cycles(graph) == [["a", "b", "c"]]
+    assert import_cycles({"x": {"y"}, "y": {"x"}, "z": {"x"}}) == [["x", "y"]]
 
 
 GRAVITY_LITERAL = re.compile(r"9\.8\d*")

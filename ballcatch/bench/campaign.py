@@ -7,7 +7,7 @@ One run, the same seeds twice:
    estimator and controller handlers, writing the results line, and the bus (delivery,
    message building, the lockstep rounds: what remains). The fractions add up to 1.
 2. **workers**: the same throws in ``workers`` worker processes
-   (:func:`ballcatch.campaign.parallel_results`), uninstrumented; ``identical`` tells whether
+   (:func:`ballcatch.workers.parallel_results`), uninstrumented; ``identical`` tells whether
    their results.jsonl lines equal the one-process run's.
 
 Setting up the simulator and the handlers (model compile, first renderer) is timed apart
@@ -79,7 +79,8 @@ def _install(t: _Timers) -> None:
 def bench_campaign(throws: int = 20, workers: int = 2, first_seed: int = 1000,
                    profile: str = "best") -> dict[str, Any]:
     """Run ``throws`` seeded throws in one process, then in ``workers``; the figures."""
-    from ballcatch.campaign import make_bus, parallel_results, result_record, run_throw
+    from ballcatch.campaign import result_record
+    from ballcatch.workers import make_bus, parallel_results, run_throw
 
     seeds = list(range(first_seed, first_seed + throws))
     timers = _Timers()

@@ -184,7 +184,7 @@ def _render_times(core: Any) -> tuple[list[float], list[float]]:
 
 def _workers(ns: argparse.Namespace) -> int:
     """``--workers``, or the machine's cores when not given."""
-    from ballcatch.campaign import default_workers
+    from ballcatch.workers import default_workers
 
     return int(ns.workers) if ns.workers is not None else default_workers()
 

@@ -358,7 +358,7 @@ def bench_realtime(throws: int = 10, seed: int = 7000, time_scale: float | str =
                    profile: str = "best", workers: int = 1,
                    say: Any = None) -> dict[str, Any]:
     """Run ``throws`` seeded throws on the wall clock and the same in lockstep; the figures."""
-    from ballcatch.campaign import in_process_results, parallel_results
+    from ballcatch.workers import in_process_results, parallel_results
 
     say = say or (lambda s: None)
     load = os.getloadavg()[0]

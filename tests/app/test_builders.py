@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from ballcatch.builders import BUILDERS, builder, lockstep_rounds, service_config, split_overrides
-from ballcatch.campaign import Overrides, build_handlers, close_handlers
+from ballcatch.overrides import Overrides
+from ballcatch.workers import build_handlers, close_handlers
 from schemas.errors import ConfigError
 from schemas.keys import Keys
 from services.world import Ball, WorldConfig

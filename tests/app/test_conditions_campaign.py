@@ -11,17 +11,11 @@ from typing import Any
 
 import pytest
 
-from ballcatch.campaign import (
-    build_handlers,
-    close_handlers,
-    make_bus,
-    multi_process_results,
-    run_campaign,
-    run_throw,
-)
+from ballcatch.campaign import CampaignSpec, multi_process_results, run_campaign
 from ballcatch.cli import main
 from ballcatch.inprocess import InProcessBus
 from ballcatch.report import write_report
+from ballcatch.workers import build_handlers, close_handlers, make_bus, run_throw
 from controller_service.handler import ControllerHandler
 from schemas.keys import Keys
 from schemas.robot import HandCommand
@@ -138,8 +132,8 @@ def test_conditions_give_the_same_results_in_workers_and_over_zenoh(tmp_path: Pa
     runs = {}
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        s = run_campaign(3, 21, out, "best", in_process=True, trace_throws=0,
-                         progress=lambda _: None, workers=workers, conditions=f)
+        s = run_campaign(CampaignSpec(3, 21, out, "best", in_process=True, trace_throws=0,
+                                      workers=workers, conditions=f), progress=lambda _: None)
         assert s["conditions"] == {"file": str(f), "values": json.loads(
             load_conditions(f).model_dump_json())}
         assert s["frames_dropped"] == sum(r["frames_dropped"] for r in _lines(out)) > 0

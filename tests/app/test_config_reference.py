@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
-from ballcatch.config_reference import SERVICES, comment_of, render, rows
+from ballcatch.config_reference import SERVICES, comment_of, config_models, render, rows
 from sim_service.config import SimConfig
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "config.md"
@@ -37,6 +37,14 @@ def test_every_service_config_is_documented():
     text = _rendered()
     for service, module, model, _ in SERVICES:
         assert f"## {service}: `{module}.{model}`" in text
+
+
+def test_every_model_is_the_one_its_row_names():
+    """The models imported for the reference are the modules and classes of the table."""
+    models = config_models()
+    assert sorted(models) == sorted(service for service, *_ in SERVICES)
+    for service, module, model, _ in SERVICES:
+        assert (models[service].__module__, models[service].__name__) == (module, model)
 
 
 def test_comments_below_their_fields_stay_with_them():

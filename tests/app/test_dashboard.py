@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from rerun.chunk import ChunkStore, RrdReader
 
-from ballcatch.campaign import build_handlers
 from ballcatch.dashboard import DashboardRecorder, open_recording
 from ballcatch.inprocess import InProcessBus
+from ballcatch.workers import build_handlers
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
 from schemas.estimate import TrajectoryEstimate

@@ -188,11 +188,11 @@ def test_success_table_gives_intervals(synthetic: Path) -> None:
 
 def test_multi_process_campaign_report_has_the_same_figures(tmp_path: Path) -> None:
     """One throw through the services as processes: traces over Zenoh, the same figures."""
-    from ballcatch.campaign import run_campaign
+    from ballcatch.campaign import CampaignSpec, run_campaign
     from ballcatch.report import write_report as write
 
-    summary = run_campaign(1, 3, tmp_path, "best", in_process=False, trace_throws=1,
-                           progress=lambda s: None)
+    summary = run_campaign(CampaignSpec(1, 3, tmp_path, "best", in_process=False,
+                                        trace_throws=1), progress=lambda s: None)
     assert summary["mode"] == "multi-process" and summary["throws"] == 1
     traces = load_traces(tmp_path)
     assert [t.throw_id for t in traces] == [1] and traces[0].truth

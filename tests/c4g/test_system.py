@@ -12,9 +12,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from ballcatch.campaign import build_handlers, close_handlers
 from ballcatch.inprocess import InProcessBus
-from ballcatch.launcher import ROLES, backend_args, rounds_arg, with_backend
+from ballcatch.launcher import backend_args, rounds_arg, with_backend
+from ballcatch.topology import ROLES
+from ballcatch.workers import build_handlers, close_handlers
 from robot_bridge.c4g.backend import C4gBackend
 from robot_bridge.c4g.config import C4gConfig, EmulatorConfig
 from robot_bridge.c4g.emulator import C4gEmulator, EmulatorHandler, Fault, ServoAxes

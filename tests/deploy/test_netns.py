@@ -452,7 +452,7 @@ class Hosts:
 def _reference(seed: int) -> tuple[str, float]:
     """The one-process lockstep result of ``seed``: (outcome, miss distance)."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # the vision camera renders headless
-    from ballcatch.campaign import in_process_results
+    from ballcatch.workers import in_process_results
 
     (ref,) = list(in_process_results([seed], "best"))
     return ref.outcome, ref.miss_distance

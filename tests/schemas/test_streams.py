@@ -46,7 +46,7 @@ def test_the_dashboard_reads_only_table_streams():
 def test_identities_and_participants_match_the_launcher():
     """Every service the launcher starts is an identity; the rounds' members participate."""
     from ballcatch.builders import lockstep_rounds
-    from ballcatch.launcher import SERVICE_MODULES
+    from ballcatch.topology import SERVICE_MODULES
 
     assert set(SERVICE_MODULES) <= set(IDENTITIES)
     assert {p for r in lockstep_rounds() for p in r} == set(PARTICIPANTS)

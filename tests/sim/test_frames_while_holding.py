@@ -12,8 +12,8 @@ from typing import Any
 
 import pytest
 
-from ballcatch.campaign import build_handlers
 from ballcatch.inprocess import InProcessBus
+from ballcatch.workers import build_handlers
 from schemas.camera import CameraFrameHeader
 from schemas.health import ControllerStatus
 from schemas.keys import Keys

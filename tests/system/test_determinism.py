@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballcatch.campaign import build_handlers, multi_process_results
+from ballcatch.campaign import multi_process_results
 from ballcatch.inprocess import InProcessBus
+from ballcatch.workers import build_handlers
 from schemas.keys import Keys
 from schemas.truth import GroundTruth
 from sim_service.conditions import ConditionedThrows
@@ -70,13 +71,14 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
     Three throws on two workers: one worker runs two of them one after the other, so a
     throw's result must not depend on what its process ran before.
     """
-    from ballcatch.campaign import run_campaign
+    from ballcatch.campaign import CampaignSpec, run_campaign
 
     runs = {}
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        summary = run_campaign(3, 11, out, "best", in_process=True, trace_throws=2,
-                               progress=lambda s: None, workers=workers)
+        summary = run_campaign(CampaignSpec(3, 11, out, "best", in_process=True,
+                                            trace_throws=2, workers=workers),
+                               progress=lambda s: None)
         assert summary["workers"] == workers
         names = sorted(p.name for p in (out / "traces").glob("*.json"))
         traces = [json.loads((out / "traces" / n).read_text()) for n in names]
@@ -93,13 +95,13 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
 def test_a_local_ray_instance_gives_the_one_process_results(tmp_path: Path):
     """``campaign --ray local``: two throws as Ray actors equal the one-process run's."""
     pytest.importorskip("ray", reason="the cluster extra: BALLCATCH_EXTRAS=cluster bootstrap")
-    from ballcatch.campaign import run_campaign
+    from ballcatch.campaign import CampaignSpec, run_campaign
 
     lines = {}
     for name, kw in (("one", {"workers": 1}), ("ray", {"workers": 2, "ray": "local"})):
         out = tmp_path / name
-        summary = run_campaign(2, 21, out, "best", in_process=True, trace_throws=1,
-                               progress=lambda s: None, **kw)
+        summary = run_campaign(CampaignSpec(2, 21, out, "best", in_process=True,
+                                            trace_throws=1, **kw), progress=lambda s: None)
         lines[name] = (out / "results.jsonl").read_text().splitlines()
         assert [p.name for p in (out / "traces").glob("*.json")] == ["1.json"]
     assert summary["ray"] == "local"
@@ -130,11 +132,11 @@ def test_another_cpus_kernels_change_the_last_bits_not_the_outcomes(tmp_path: Pa
     import subprocess
     import sys
 
-    from ballcatch.campaign import run_campaign
+    from ballcatch.campaign import CampaignSpec, run_campaign
 
     seed, n = CROSS_SEEDS
-    run_campaign(n, seed, tmp_path / "here", "best", in_process=True, progress=lambda s: None,
-                 workers=1)
+    run_campaign(CampaignSpec(n, seed, tmp_path / "here", "best", in_process=True, workers=1),
+                 progress=lambda s: None)
     env = {**os.environ, **OTHER_CPU, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     proc = subprocess.run(
         [sys.executable, "-c", "from ballcatch.cli import main; raise SystemExit(main())",

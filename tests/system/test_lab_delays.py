@@ -15,8 +15,9 @@ from typing import Any
 
 import pytest
 
-from ballcatch.campaign import build_handlers, multi_process_results
+from ballcatch.campaign import multi_process_results
 from ballcatch.inprocess import InProcessBus
+from ballcatch.workers import build_handlers
 from schemas.keys import Keys
 from sim_service.conditions import ConditionedThrows, Conditions
 from sim_service.config import SimConfig

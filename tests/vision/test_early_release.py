@@ -22,7 +22,8 @@ from typing import Any
 
 import pytest
 
-from ballcatch.campaign import Overrides, close_handlers, make_bus, run_throw
+from ballcatch.overrides import Overrides
+from ballcatch.workers import close_handlers, make_bus, run_throw
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus
 from schemas.robot import HandCommand
