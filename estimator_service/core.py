@@ -26,6 +26,7 @@ from services.ballistics import (
     estimate_state,
     inverse_steps,
     perturbed_batch,
+    plane_distance,
     rk4_nodes,
     rk4_single,
     rk4_to_plane,
@@ -103,7 +104,7 @@ def _vacuum_tau(
     """(crosses, tau [s]) of :func:`vacuum_crossing` alone."""
     a = float(normal @ g)
     b = float(normal @ x[3:])
-    c = float(normal @ (x[:3] - point))
+    c = plane_distance(x[:3], point, normal)
     disc = b * b - 2.0 * a * c
     if disc < 0.0:
         return False, math.nan
@@ -184,7 +185,7 @@ def drag_crossing(
     differences of a batch of perturbed trajectories (columns [p0, v0 (, k) (, w)]).
     """
     P0, V0, ks, W = perturbed_batch(x, k, w, with_k, with_w)
-    f0 = float(normal @ (x[:3] - point))
+    f0 = plane_distance(x[:3], point, normal)
     forward = f0 >= 0.0
     vac_ok, tau_vac = _vacuum_tau(x, g, point, normal)  # the drag-free time: the first grid
     spans = [horizon]
@@ -227,7 +228,7 @@ def drag_crossing(
         vn = float(normal @ v)
         if not vn < 0.0:
             return _no_crossing()
-        delta -= float(normal @ (p - point)) / vn
+        delta -= plane_distance(p, point, normal) / vn
     jac = np.empty((3, 6 + int(with_k) + 3 * int(with_w)))
     jac[:, :3] = _EYE3
     jac[:, 3:] = (Pd[1:] - Pd[0]).T * inverse_steps(with_k, with_w)

@@ -467,30 +467,64 @@ def _reference_solve(y0: FloatArray, k: float, g: FloatArray, t_eval: FloatArray
     return y
 
 
-def goal_plane_crossing(
+def plane_distance(p: npt.ArrayLike, point: FloatArray, normal: FloatArray) -> float:
+    """Signed distance [m] of ``p`` from the plane through ``point`` with unit ``normal``.
+
+    Positive on the side the normal points to (the pitcher's, for the goal plane). Every
+    goal-plane crossing of the project is where this changes sign from + to - (the ball moving
+    towards -normal): the judge's (:func:`segment_crossing`), the throws' and the dashboard's
+    (:func:`plane_crossing`) and the estimator's (``estimator_service.core``).
+    """
+    return float(normal @ (np.asarray(p, np.float64) - point))
+
+
+def segment_crossing(
+    t0: float, p0: FloatArray, t1: float, p1: FloatArray, point: FloatArray, normal: FloatArray
+) -> tuple[float, FloatArray] | None:
+    """Where the straight segment from (t0, p0) to (t1, p1) crosses the plane towards -normal.
+
+    The crossing of two samples of a flight, interpolated linearly between them: (t, p), or
+    None when the segment does not go from in front of the plane (distance > 0) to on or
+    behind it (<= 0).
+    """
+    d0 = plane_distance(p0, point, normal)
+    d1 = plane_distance(p1, point, normal)
+    if not d0 > 0.0 >= d1:
+        return None
+    s = d0 / (d0 - d1)
+    return t0 + s * (t1 - t0), p0 + s * (p1 - p0)
+
+
+def plane_crossing(
     p0: FloatArray,
     v0: FloatArray,
     k: float,
     g: FloatArray,
-    plane_x: float,
+    point: FloatArray,
+    normal: FloatArray,
     t_max: float = 5.0,
 ) -> tuple[float, FloatArray] | None:
-    """First time and point where the ball's centre crosses x = ``plane_x`` moving towards -x.
+    """First time and point where the ball's centre crosses a plane moving towards -normal.
+
+    The flight a = g - k |v| v by the reference propagator (DOP853, tolerances 1e-12).
 
     Args:
         p0: release position [m] (3,).
         v0: release velocity [m/s] (3,).
         k: drag constant [1/m].
         g: gravity [m/s^2] (3,).
-        plane_x: the goal plane's x [m].
+        point: a point of the plane [m] (3,).
+        normal: the plane's unit normal (3,), towards the side the ball comes from.
         t_max: longest flight considered [s].
 
     Returns:
         (t, p) of the crossing, or None if the ball does not cross within ``t_max``.
     """
+    point = np.asarray(point, np.float64)
+    normal = np.asarray(normal, np.float64)
 
     def event(_t: float, y: FloatArray, _k: float, _g: FloatArray, _w: None) -> float:
-        return float(y[0] - plane_x)
+        return plane_distance(y[:3], point, normal)
 
     event.terminal = True  # type: ignore[attr-defined]
     event.direction = -1.0  # type: ignore[attr-defined]
@@ -509,6 +543,23 @@ def goal_plane_crossing(
     if len(sol.t_events[0]) == 0:
         return None
     return float(sol.t_events[0][0]), np.array(sol.y_events[0][0][:3])
+
+
+def goal_plane_crossing(
+    p0: FloatArray,
+    v0: FloatArray,
+    k: float,
+    g: FloatArray,
+    plane_x: float,
+    t_max: float = 5.0,
+) -> tuple[float, FloatArray] | None:
+    """:func:`plane_crossing` of the plane x = ``plane_x`` (normal +x), moving towards -x.
+
+    Kept for callers that know only an x; a world's goal plane, tilted or not, is
+    :meth:`services.world.GoalPlane.flight_crossing`.
+    """
+    return plane_crossing(p0, v0, k, g, np.array([plane_x, 0.0, 0.0]),
+                          np.array([1.0, 0.0, 0.0]), t_max)
 
 
 def positions_at(p0: FloatArray, v0: FloatArray, k: float, g: FloatArray,

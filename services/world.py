@@ -24,7 +24,7 @@ import numpy.typing as npt
 from pydantic import Field, model_validator
 
 from schemas.base import FrozenModel, Vec3
-from services.ballistics import ballistic_state
+from services.ballistics import ballistic_state, plane_crossing, plane_distance, segment_crossing
 from services.config_io import load_config
 
 FloatArray = npt.NDArray[np.float64]
@@ -49,9 +49,41 @@ class GoalPlane(FrozenModel):
         return n / np.linalg.norm(n)
 
     @property
+    def origin(self) -> FloatArray:
+        """The plane's point as an array [m]."""
+        return np.asarray(self.point, np.float64)
+
+    @property
     def x(self) -> float:
-        """World x of the plane when it is x = const (the standard set-up)."""
+        """World x of the plane's point (the plane's x where it is x = const, the standard)."""
         return float(self.point[0])
+
+    def distance(self, p: npt.ArrayLike) -> float:
+        """Signed distance [m] of ``p`` from the plane, positive on the pitcher's side."""
+        return plane_distance(p, self.origin, self.unit_normal)
+
+    def segment_crossing(self, t0: float, p0: FloatArray, t1: float,
+                         p1: FloatArray) -> tuple[float, FloatArray] | None:
+        """Where two samples of a flight cross the plane (ballistics.segment_crossing)."""
+        return segment_crossing(t0, p0, t1, p1, self.origin, self.unit_normal)
+
+    def flight_crossing(self, p0: FloatArray, v0: FloatArray, k: float, g: FloatArray,
+                        t_max: float = 5.0) -> tuple[float, FloatArray] | None:
+        """Where a flight from (p0, v0) crosses the plane (ballistics.plane_crossing)."""
+        return plane_crossing(p0, v0, k, g, self.origin, self.unit_normal, t_max)
+
+    def point_at(self, y: float, z: float) -> tuple[float, float, float]:
+        """The plane's point with world ``y`` and ``z`` [m] (its x solved from the plane).
+
+        Raises:
+            ValueError: the plane is parallel to x (no point of it has a single x).
+        """
+        n = self.unit_normal
+        if abs(float(n[0])) < 1e-9:
+            raise ValueError("goal.normal has no x component: the plane has no x for (y, z)")
+        px, py, pz = self.point
+        x = px - (float(n[1]) * (y - py) + float(n[2]) * (z - pz)) / float(n[0])
+        return float(x), float(y), float(z)
 
 
 class Ball(FrozenModel):

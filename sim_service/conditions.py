@@ -145,7 +145,7 @@ class Conditions(FrozenModel):
                 bounds(self.release_height_m), bounds(self.arrival_y_m),
                 bounds(self.arrival_z_m), (-d.release_lateral_max, d.release_lateral_max)):
             v = vacuum_release_velocity(np.array([d.camera_home_x + dist, lat, h]),
-                                        np.array([world.goal.x, y, z]), t, world.g)
+                                        np.array(world.goal.point_at(y, z)), t, world.g)
             if float(np.linalg.norm(v)) > worst:
                 worst, at = float(np.linalg.norm(v)), (dist, t)
         if worst > MAX_RELEASE_SPEED:

@@ -268,7 +268,7 @@ class SimCore:
             palm_side=self.cfg.robot.palm_side, ball_radius=self.world.ball.radius_m,
             hold_time=self.cfg.hold_time,
             hand_depth=self.cfg.robot.finger_length + self.world.ball.radius_m,
-            goal_plane_x=self.world.goal.x,
+            goal=self.world.goal,
         )
         self.reset()
 

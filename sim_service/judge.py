@@ -24,6 +24,9 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from services.ballistics import plane_distance, segment_crossing
+from services.world import GoalPlane
+
 NDArrayF = npt.NDArray[np.float64]
 
 OutcomeKind = Literal["caught", "intercepted", "missed"]
@@ -53,7 +56,7 @@ class Judge:
         ball_radius: float = 0.06,
         hold_time: float = 0.5,
         hand_depth: float = 0.15,
-        goal_plane_x: float = 1.0,
+        goal: GoalPlane | None = None,
         arrival_margin: float = 0.02,
         miss_settle: float = 0.1,
         timeout: float = 3.0,
@@ -65,7 +68,8 @@ class Judge:
             ball_radius: ball radius [m].
             hold_time: caught = still held this long after arrival [s].
             hand_depth: how far in front of the palm a held ball's centre may be [m].
-            goal_plane_x: world x of the goal plane (arrival when the palm is never reached) [m].
+            goal: the goal plane, any point and normal (arrival when the palm is never
+                reached; default: the standard world's, x = 1 m).
             arrival_margin: the ball arrives at palm-plane distance ball_radius + this [m].
             miss_settle: a miss is decided this long after arrival (closest approach) [s].
             timeout: a throw is decided missed this long after release at the latest [s].
@@ -74,7 +78,8 @@ class Judge:
         self.ball_radius = ball_radius
         self.hold_time = hold_time
         self.hand_depth = hand_depth
-        self.goal_plane_x = goal_plane_x
+        self.goal = goal if goal is not None else GoalPlane()
+        self._plane = (self.goal.origin, self.goal.unit_normal)  # (point, unit normal)
         self.arrival_margin = arrival_margin
         self.miss_settle = miss_settle
         self.timeout = timeout
@@ -153,9 +158,8 @@ class Judge:
             elif p[2] >= p0[2] and self._inside(p0):
                 self._arrival = (t0, b0, p0)  # closest approach inside the hand
                 self._intercepted = True
-            if self._plane_crossing is None and b0[0] > self.goal_plane_x >= b[0]:
-                s = (b0[0] - self.goal_plane_x) / (b0[0] - b[0])
-                self._plane_crossing = (t0 + s * (t - t0), b0 + s * (b - b0))
+            if self._plane_crossing is None:
+                self._plane_crossing = segment_crossing(t0, b0, t, b, *self._plane)
         self._prev = (t, b, p)
         self._decide(t, b, p, hand_closed)
         return self._outcome
@@ -182,7 +186,7 @@ class Judge:
                 self._finish("missed", ta, ba, pa, t)
             return
         release = self.release_time if self.release_time is not None else 0.0
-        past = self._plane_crossing is not None and b[0] < self.goal_plane_x - 0.5
+        past = self._plane_crossing is not None and plane_distance(b, *self._plane) < -0.5
         if past or b[2] < self.ball_radius * 0.5 or t > release + self.timeout:
             if self._plane_crossing is not None:
                 tc, bc = self._plane_crossing

@@ -48,7 +48,9 @@ class ThrowDistribution(FrozenModel):
 
     The release x is ``camera_home_x`` plus the release distance; the release lateral offset is
     relative to the camera's home y (= 0); arrival points are uniform over a window of the goal
-    plane (the world's, ``WorldConfig.goal``: x = const, normal +x).
+    plane (the world's, ``WorldConfig.goal``, any point and normal not parallel to x): the
+    window is of world y and z, the arrival point the plane's point there
+    (:meth:`~services.world.GoalPlane.point_at`).
     """
 
     camera_home_x: float = 0.90  # [m] x of the camera at the home pose
@@ -153,7 +155,12 @@ class ThrowGenerator:
         """
         self.dist = dist if dist is not None else ThrowDistribution()
         self.world = world if world is not None else WorldConfig()
-        self.goal_x = self.world.goal.x
+        self.goal = self.world.goal
+        self.goal_x = self.goal.x  # [m] x of the goal plane's point
+        try:
+            self.goal.point_at(0.0, 0.0)
+        except ValueError as exc:
+            raise ThrowError(str(exc)) from exc
         if self.dist.camera_home_x + self.dist.release_distance_min <= self.goal_x:
             raise ThrowError("release_distance_min puts the release behind the goal plane")
 
@@ -193,8 +200,9 @@ class ThrowGenerator:
         """A throw given by its parameters (the fields of ``schemas.throw.ExplicitThrow``).
 
         Args:
-            distance: release to goal plane along x [m] (as in ExplicitThrow; note that the
-                distribution's release distance is measured from the camera's home x).
+            distance: release to goal plane along x [m], at the release's y and z (as in
+                ExplicitThrow; note that the distribution's release distance is measured
+                from the camera's home x).
             flight_time: release to goal plane [s].
             arrival_y: arrival y on the goal plane [m].
             arrival_z: arrival z on the goal plane [m].
@@ -202,7 +210,8 @@ class ThrowGenerator:
             release_lateral: release y [m].
             seed: recorded in the spec, not used.
         """
-        release = (self.goal_x + distance, release_lateral, release_height)
+        plane_x = self.goal.point_at(release_lateral, release_height)[0]
+        release = (plane_x + distance, release_lateral, release_height)
         spec = self._build(release, flight_time, arrival_y, arrival_z, seed)
         speed = float(np.linalg.norm(spec.release_vel))
         if speed > MAX_RELEASE_SPEED:
@@ -238,7 +247,7 @@ class ThrowGenerator:
     ) -> ThrowSpec:
         d = self.dist
         k = self.world.ball.drag_k
-        arrival = (self.goal_x, float(arrival_y), float(arrival_z))
+        arrival = self.goal.point_at(float(arrival_y), float(arrival_z))
         v0 = solve_release_velocity(np.array(release), np.array(arrival), flight_time, k,
                                     self.world.g)
         return ThrowSpec(
