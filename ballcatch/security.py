@@ -5,7 +5,7 @@ Every service is an *identity* (its service name: ``sim``, ``bridge``, ``vision`
 ``ballcatch throw`` and the launcher's throw injection) with its own user name and, on each
 host, its own password (one host's folder opens no session on another's router);
 every host's router is an identity too (``router-<role>``), with a certificate of that
-common name. ``generate`` writes one folder per role of :data:`ballcatch.launcher.ROLES`::
+common name. ``generate`` writes one folder per role of :data:`ballcatch.topology.ROLES`::
 
     OUT/<role>/credentials.txt   the router's user:password dictionary (mode 0600)
     OUT/<role>/router.json5      the router: usrpwd, TLS (mutual) and access_control
@@ -91,7 +91,7 @@ Grant = tuple[str, str, str]  # (flow, message, key expression)
 
 
 def _roles() -> dict[str, tuple[str, ...]]:
-    from ballcatch.launcher import ROLES
+    from ballcatch.topology import ROLES
 
     return dict(ROLES)
 

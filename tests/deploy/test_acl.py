@@ -142,9 +142,11 @@ def _passwords(folder: Path) -> dict[str, str]:
 
 
 def test_each_host_has_its_own_password_for_every_identity(tmp_path: Path):
-    """No password opens a session on two hosts' routers (issue 30 item 4): the operator of
-    every folder, the services present on several hosts, each a password of its own; a
-    router's password is in its folder and in the dictionary of the router it logs in to.
+    """No password opens a session on two hosts' routers (issue 30 item 4).
+
+    The operator of every folder and the services present on several hosts each have a
+    password of their own; a router's password is in its folder and in the dictionary of
+    the router it logs in to.
     """
     folders = generate(tmp_path / "s")
     seen: dict[str, list[str]] = {}

@@ -91,11 +91,12 @@ def test_a_known_router_from_a_foreign_address_stops_the_hub(tmp_path: Path):
         hub = _hub(run, folders["control-pc"], [lab], entry)
         vision = None
         try:
-            assert wait(lambda: b"router up" in (run / "hub.log").read_bytes(), 30.0)
-            vision = open_router(folders["vision-pc"], [f"tcp/127.0.0.1:{free_port()}"],
-                                 [lab], acl=False)
+            log_file = run / "hub.log"
+            assert wait(lambda f=log_file: b"router up" in f.read_bytes(), 30.0)
+            vision = v = open_router(folders["vision-pc"], [f"tcp/127.0.0.1:{free_port()}"],
+                                     [lab], acl=False)
             if expect_up:
-                assert wait(lambda: len(list(vision.info.routers_zid())) == 1, 30.0)
+                assert wait(lambda v=v: len(list(v.info.routers_zid())) == 1, 30.0)
                 time.sleep(1.0)
                 assert hub.poll() is None, (run / "hub.log").read_text()
             else:
