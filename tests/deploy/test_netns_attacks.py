@@ -497,24 +497,34 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Lab3, d
 
 
 def _caught_as(ref: dict[str, Any], r: dict[str, Any]) -> bool:
-    return (r.get("outcome"), r.get("miss_distance"), r.get("fault")) == (
-        ref.get("outcome"), ref.get("miss_distance"), ref.get("fault"))
+    return (r.get("outcome"), r.get("miss_distance")) == (
+        ref.get("outcome"), ref.get("miss_distance"))
 
 
 def test_the_clean_throw_is_caught_before_any_attack(attacked):
     _, res = attacked
     assert res["reference"]["outcome"] in ("caught", "intercepted"), res["reference"]
+    assert res["reference"]["fault"] is None, res["reference"]
 
 
 @pytest.mark.parametrize("item", ["1_forged_numbers", "2_forged_claims", "3_forged_time",
                                   "5_lab_login"])
 def test_a_clean_throw_during_and_after_each_attack_is_the_clean_one(attacked, item):
-    """Lockstep is deterministic: a throw the attack does not touch is the reference exactly."""
+    """Lockstep is deterministic: a throw the attack does not touch is the reference exactly.
+
+    The forged claims (2) are named as the throw's fault during the attack, and only then.
+    """
     _, res = attacked
     assert "error" not in res[item].get("attack", {}), res[item]  # the attack was made
     for when in ("during", "after"):
-        if when in res[item]:
-            assert _caught_as(res["reference"], res[item][when]), (item, when, res[item])
+        if when not in res[item]:
+            continue
+        r = res[item][when]
+        assert _caught_as(res["reference"], r), (item, when, res[item])
+        if item == "2_forged_claims" and when == "during":
+            assert "claimed" in str(r["fault"]) and "estimator" in str(r["fault"]), r
+        else:
+            assert r["fault"] is None, (item, when, r)
 
 
 def test_a_forged_time_server_moves_no_clock(attacked):
