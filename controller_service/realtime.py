@@ -63,6 +63,11 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
     """Period error and compute time percentiles of a loop run [us]."""
     late = np.asarray(stats.lateness_ns[100:] or stats.lateness_ns or [0], dtype=float) / 1e3
     comp = np.asarray(stats.compute_ns[100:] or stats.compute_ns or [0], dtype=float) / 1e3
+    pairs = [(w, c) for w, c in zip(stats.compute_ns[100:] or stats.compute_ns,
+                                    stats.compute_cpu_ns[100:] or stats.compute_cpu_ns,
+                                    strict=False) if c >= 0] or [(0, 0)]
+    cpu = np.asarray([c for _, c in pairs], dtype=float) / 1e3
+    wait = np.asarray([w - c for w, c in pairs], dtype=float) / 1e3
     return {
         "cycles": stats.cycles, "late_cycles": stats.late_cycles, "skipped": stats.skipped,
         "period_err_us_p50": float(np.percentile(late, 50)),
@@ -70,5 +75,10 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
         "period_err_us_max": float(np.max(late)),
         "compute_us_p50": float(np.percentile(comp, 50)),
         "compute_us_p99": float(np.percentile(comp, 99)),
+        # where a cycle's time goes: its own CPU, and the rest (waiting for the interpreter
+        # lock or a core): docs/benchmarks.md "The 2 ms loop"
+        "compute_cpu_us_p50": float(np.percentile(cpu, 50)),
+        "compute_cpu_us_p99": float(np.percentile(cpu, 99)),
+        "compute_wait_us_p99": float(np.percentile(wait, 99)),
         "cycles_over_1ms_late": int(np.sum(late > 1000.0)),
     }

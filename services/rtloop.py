@@ -29,17 +29,24 @@ class LoopStats:
     late_cycles: int = 0  # started more than ``late_threshold_ns`` after their deadline
     skipped: int = 0  # deadlines passed over because a cycle overran a whole period
     lateness_ns: list[int] = field(default_factory=list)
-    compute_ns: list[int] = field(default_factory=list)
+    compute_ns: list[int] = field(default_factory=list)  # wall time of the body
+    compute_cpu_ns: list[int] = field(default_factory=list)  # its thread's CPU time
 
-    def record(self, lateness: int, compute: int, late: bool) -> None:
-        """Add one cycle."""
+    def record(self, lateness: int, compute: int, late: bool, compute_cpu: int = -1) -> None:
+        """Add one cycle (``compute_cpu``: the body's thread CPU time; -1 not measured).
+
+        The wall time less the CPU time is what the body waited: for the interpreter lock
+        (held by the process's Zenoh callback threads) or for a core (other processes).
+        """
         self.cycles += 1
         self.late_cycles += int(late)
         if len(self.lateness_ns) >= self.capacity:
             del self.lateness_ns[: self.capacity // 2]
             del self.compute_ns[: self.capacity // 2]
+            del self.compute_cpu_ns[: self.capacity // 2]
         self.lateness_ns.append(lateness)
         self.compute_ns.append(compute)
+        self.compute_cpu_ns.append(compute_cpu)
 
 
 def try_realtime(logger: logging.Logger, cpu: int | None = None, priority: int = 80) -> bool:
@@ -84,10 +91,12 @@ def run_periodic(
             while time.monotonic_ns() < deadline:
                 pass
             start = time.monotonic_ns()
+            cpu0 = time.thread_time_ns()
             body(cycle, deadline)
             end = time.monotonic_ns()
+            cpu = time.thread_time_ns() - cpu0
             lateness = start - deadline
-            stats.record(lateness, end - start, lateness > late_threshold)
+            stats.record(lateness, end - start, lateness > late_threshold, cpu)
             cycle += 1
             deadline += period
             if end > deadline:  # overran: skip to the next deadline in the future

@@ -401,6 +401,9 @@ def bench_realtime(throws: int = 10, seed: int = 7000, time_scale: float | str =
         "loop": {
             "compute_us_p50": loop.get("compute_us_p50"),
             "compute_us_p99": loop.get("compute_us_p99"),
+            "compute_cpu_us_p50": loop.get("compute_cpu_us_p50"),
+            "compute_cpu_us_p99": loop.get("compute_cpu_us_p99"),
+            "compute_wait_us_p99": loop.get("compute_wait_us_p99"),
             "late_cycles": loop.get("late_cycles"),
             "max_late_us": loop.get("period_err_us_max"),
             "cycles_over_1ms_late": loop.get("cycles_over_1ms_late"),

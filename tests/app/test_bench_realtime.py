@@ -154,7 +154,8 @@ KEYS = {"time_scale", "time_scale_probes", "sim_pace", "sim_pace_min", "sim_lag_
         "lockstep_outcomes", "differ", "latency_ms", "loop", "load", "cpus", "logs"}
 HOPS = {"exposure_to_measurement", "measurement_to_estimate", "estimate_to_command",
         "command_to_servo"}
-LOOP = {"compute_us_p50", "compute_us_p99", "late_cycles", "max_late_us",
+LOOP = {"compute_us_p50", "compute_us_p99", "compute_cpu_us_p50", "compute_cpu_us_p99",
+        "compute_wait_us_p99", "late_cycles", "max_late_us",
         "cycles_over_1ms_late", "cycles"}
 
 

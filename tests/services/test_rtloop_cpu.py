@@ -1,0 +1,39 @@
+"""The loop's statistics split a cycle's wall time into its CPU and its wait."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from controller_service.realtime import loop_summary
+from services.rtloop import LoopStats, run_periodic
+
+
+def test_a_cycle_that_sleeps_is_wait_and_one_that_spins_is_cpu():
+    """Sleeping 1 ms in a cycle is waiting (not CPU); spinning 1 ms is CPU.
+
+    Bounds are loose (a shared machine), but the two cases cannot be confused: a sleep
+    costs almost no CPU, a spin almost all of its wall time.
+    """
+    def run(body_kind: str) -> dict[str, float]:
+        stats = LoopStats()
+        n = [0]
+
+        def body(cycle: int, deadline_ns: int) -> None:
+            n[0] += 1
+            if body_kind == "sleep":
+                time.sleep(0.001)
+            else:
+                t = time.thread_time_ns()
+                while time.thread_time_ns() - t < 1_000_000:
+                    pass
+
+        stop = threading.Event()
+        threading.Timer(0.6, stop.set).start()
+        run_periodic(0.004, body, stop.is_set, stats)
+        return loop_summary(stats)
+
+    slept, spun = run("sleep"), run("spin")
+    assert slept["compute_cpu_us_p50"] < 300 < slept["compute_us_p50"]
+    assert spun["compute_cpu_us_p50"] >= 900
+    assert slept["compute_wait_us_p99"] >= 500
