@@ -12,7 +12,8 @@ credentials) is thrown before, during and after each attack. The attacks:
 2. the estimator's own password on the control PC: an acknowledgement whose ``published``
    claims ``robot/joint_cmd`` and ``sim/joint_ref`` at 2^53;
 3. the bridge's own password on the control PC: four queryables on ``time/sync/bridge``
-   answering 1000 s ahead, while the vision PC's side estimates the offset;
+   answering 1000 s ahead, while the vision PC's start-up estimate runs (the re-sync bound
+   is ``tests/services/test_timesync.py``'s);
 5. from the attacker: a session on the control PC's lab listener with the vision PC's
    certificate and the vision PC's operator password;
 6. ``ballcatch up --role vision-pc`` with the lab file and no ``--secure``;
@@ -165,33 +166,22 @@ def forge_time(config: Path, hold_s: float) -> dict[str, Any]:
     return {"queryables": 4, "ahead_s": 1000.0}
 
 
-def probe_time(config: Path, wait_s: float) -> dict[str, Any]:
-    """The vision PC's side of attack 3, as ``vision_service`` does it.
-
-    The start-up estimate, then a re-sync after ``wait_s`` (the forger is up by then).
-    """
-    from schemas.keys import Keys
-    from services.timesync import ClockOffset, TimeSyncError, estimate_offset
-
-    key = Keys(ROBOT).time_sync("bridge")
-    out: dict[str, Any] = {}
-    with _open(config) as s:
-        time.sleep(1.0)
-        clock = ClockOffset()
-        try:
-            clock.update(estimate_offset(s, key))
-            out["start_offset_s"] = clock.offset_s
-        except TimeSyncError as exc:
-            out["start_error"] = str(exc)
-        time.sleep(wait_s)
-        try:
-            est = estimate_offset(s, key)
-            out["resync_estimate_s"] = est.offset_s
-            out["resync_adopted"] = clock.update(est)
-        except TimeSyncError as exc:
-            out["resync_error"] = str(exc)
-        out["offset_in_use_s"] = clock.offset_s
-    return out
+PROBE_TIME = """
+import json, sys, time, zenoh
+from schemas.keys import Keys
+from services.timesync import TimeSyncError, estimate_offset
+conf = json.loads(open(sys.argv[1]).read())
+conf["connect"] = {"endpoints": ["tcp/127.0.0.1:PORT"]}
+with zenoh.open(zenoh.Config.from_json5(json.dumps(conf))) as s:
+    time.sleep(1.0)
+    try:
+        est = estimate_offset(s, Keys("ROBOT").time_sync("bridge"))
+        print(json.dumps({"offset_s": est.offset_s, "samples": est.samples}))
+    except TimeSyncError as exc:
+        print(json.dumps({"refused": str(exc)}))
+""".replace("PORT", str(PORT)).replace("ROBOT", ROBOT)
+"""The vision service's start-up estimate (``vision_service.__main__.setup``), run with the
+code of the checkout under test (``python -c``, its ``services.timesync``)."""
 
 
 def lab_login(folder: Path, hub: str) -> dict[str, Any]:
@@ -437,15 +427,13 @@ def run_attacks(lab: Lab3, only: str | None = None) -> dict[str, Any]:
 
 def _forged_time(lab: Lab3, bg: Any) -> dict[str, Any]:
     vis, ctl = lab.secrets / "vision-pc", lab.secrets / "control-pc"
-
-    # 3: the vision side measures (alone), the forger comes up, the vision side re-syncs
-    # while it answers, and a throw runs meanwhile
-    probe = bg(lab.ns["vision"], "probe-time", str(vis / "vision.json5"), "10")
-    time.sleep(5.0)
+    # 3: the forger answers beside the bridge; the vision PC's start-up estimate (the code
+    # under test) runs meanwhile, and so does a throw
     forger = bg(lab.ns["control"], "forge-time", str(ctl / "bridge.json5"), "30")
-    time.sleep(3.0)
+    time.sleep(4.0)
+    probe = lab.py("vision", ["-c", PROBE_TIME, str(vis / "vision.json5")], timeout_s=60)
+    side = _last_json(probe.stdout + probe.stderr)
     during = lab.throw()
-    side = _last_json(probe.communicate(timeout=120)[0])
     forger.communicate(timeout=120)
     return {"3_forged_time": {"vision_side": side, "during": during, "after": lab.throw()}}
 
@@ -528,12 +516,10 @@ def test_a_clean_throw_during_and_after_each_attack_is_the_clean_one(attacked, i
 
 
 def test_a_forged_time_server_moves_no_clock(attacked):
+    """With the forger answering beside the bridge the estimate refuses to pick one."""
     _, res = attacked
     side = res["3_forged_time"]["vision_side"]
-    assert "error" not in side, side
-    # with the forger up, the estimate either fails (two sessions answer) or is refused
-    assert "resync_error" in side or side.get("resync_adopted") is False, side
-    assert abs(side["offset_in_use_s"]) < 0.5, side
+    assert "2 sessions answer" in side.get("refused", ""), side
 
 
 def test_another_hosts_folder_gets_no_session_from_the_lab(attacked):
@@ -566,9 +552,6 @@ def main(argv: list[str] | None = None) -> int:
     ft = sub.add_parser("forge-time")
     ft.add_argument("config", type=Path)
     ft.add_argument("hold_s", type=float)
-    pt = sub.add_parser("probe-time")
-    pt.add_argument("config", type=Path)
-    pt.add_argument("wait_s", type=float)
     ll = sub.add_parser("lab-login")
     ll.add_argument("folder", type=Path)
     ll.add_argument("hub")
@@ -589,8 +572,6 @@ def main(argv: list[str] | None = None) -> int:
         res = forge_claims(ns.config)
     elif ns.what == "forge-time":
         res = forge_time(ns.config, ns.hold_s)
-    elif ns.what == "probe-time":
-        res = probe_time(ns.config, ns.wait_s)
     elif ns.what == "lab-login":
         res = lab_login(ns.folder, ns.hub)
     elif ns.what == "copy-router":
