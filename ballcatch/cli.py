@@ -24,6 +24,7 @@ from ballcatch.topology import DEFAULT_ROUTER, ROLES
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
+from services.world import WorldConfig
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zenoh_args_from
 
 
@@ -332,7 +333,8 @@ def explicit_throw(ns: argparse.Namespace) -> ExplicitThrow | None:
             else err["msg"]
         raise ConfigError(f"{THROW_FLAGS.get(name, name)} {fields.get(name)}: {allowed}")\
             from None
-    ThrowGenerator().explicit(**explicit.model_dump())  # raises for an impossible throw
+    # raises for an impossible throw (in the standard world: the simulator checks its own)
+    ThrowGenerator(world=WorldConfig()).explicit(**explicit.model_dump())
     return explicit
 
 

@@ -46,6 +46,7 @@ from schemas.robot import JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import encode
 from services.handler import SeqEmitterBase
+from services.world import WorldConfig
 
 SCHEMA_PREFIX = "ballcatch."
 RAW_IMAGE_SCHEMA: dict[str, Any] = {
@@ -419,11 +420,11 @@ def build_replay_handlers(profile: str, controller: bool = True) -> tuple[Any, A
     kin = RobotKinematics()
     keys = Keys("smartsix")
     est = EstimatorHandler(EstimatorConfig(method="paper" if profile == "paper" else "best"),
-                           keys, kin)
+                           keys, kin, world=WorldConfig())
     if not controller:
         return est, None
     ctrl = paper_config() if profile == "paper" else best_config()
-    return est, ControllerHandler(ctrl, keys, kin)
+    return est, ControllerHandler(ctrl, keys, kin, world=WorldConfig())
 
 
 def replay(path: Path, profile: str = "best", controller: bool = True,

@@ -121,7 +121,7 @@ def make_bus(profile: str, sim_set: list[str] | None = None, backend: str = "muj
     driver = SimDriver(load_config(SimConfig, sim_path, [*(sim_set or []), *ov.sim_sets()]),
                        keys, world)
     bus = InProcessBus(driver, build_handlers(keys, profile, backend, overrides=ov))
-    bus.throws = ConditionedThrows(conditions, driver.cfg, world)  # type: ignore[attr-defined]
+    bus.throws = ConditionedThrows(conditions, driver.cfg, world=world)  # type: ignore[attr-defined]
     return bus
 
 
@@ -130,7 +130,7 @@ def run_throw(bus: Any, index: int, seed: int) -> ThrowResult:
     from sim_service.conditions import ConditionedThrows
 
     throws = getattr(bus, "throws", None) or ConditionedThrows(
-        None, bus.driver.cfg, getattr(bus.driver, "world", None))
+        None, bus.driver.cfg, world=bus.driver.world)
     bus.driver.throw_id = index  # begin() makes it index + 1
     return bus.run_episode(throws.sample(seed))  # type: ignore[no-any-return]
 

@@ -177,12 +177,11 @@ class _Catch:
 class ControllerCore:
     """The 2 ms controller: phases, laws (4), (7), (12)-(15), hand timing."""
 
-    def __init__(self, cfg: ControllerConfig, kin: Kinematics,
-                 world: WorldConfig | None = None) -> None:
+    def __init__(self, cfg: ControllerConfig, kin: Kinematics, world: WorldConfig) -> None:
         """Bind the configuration and the robot model; no state until the first step."""
         self.cfg = cfg
         self.kin = kin
-        self.ball_radius = (world if world is not None else WorldConfig()).ball.radius_m
+        self.ball_radius = world.ball.radius_m
         self.lim = JointLimits.of(kin)
         self.home = np.asarray(kin.home_q, dtype=np.float64)
         self.phase = Phase.IDLE

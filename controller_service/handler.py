@@ -64,10 +64,10 @@ class ControllerHandler(ServiceHandler):
     rounds = (1,)
 
     def __init__(self, cfg: ControllerConfig, keys: Keys, kin: Kinematics,
-                 status_every: int = 5, world: WorldConfig | None = None) -> None:
+                 status_every: int = 5, *, world: WorldConfig) -> None:
         """Build the core."""
         self.cfg = cfg
-        self.world = world if world is not None else WorldConfig()
+        self.world = world
         self.keys = keys
         self.kin = kin
         self.status_every = status_every

@@ -301,11 +301,10 @@ def _is_rotation(R: FloatArray) -> bool:
 class TrajectoryEstimator:
     """Accumulates the rays of one throw and re-solves the trajectory at every new sample."""
 
-    def __init__(self, cfg: EstimatorConfig | None = None,
-                 world: WorldConfig | None = None) -> None:
+    def __init__(self, cfg: EstimatorConfig | None = None, *, world: WorldConfig) -> None:
         """Build an estimator for ``cfg.method`` ("paper" or "best") in ``world``."""
         self.cfg = cfg if cfg is not None else EstimatorConfig()
-        self.world = world if world is not None else WorldConfig()
+        self.world = world
         self._g = self.world.g
         self._normal = self.world.goal.unit_normal
         self._point = np.asarray(self.world.goal.point, np.float64)
@@ -554,8 +553,8 @@ class TrajectoryEstimator:
         return result
 
 
-def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None,
-                   world: WorldConfig | None = None) -> EstimateResult:
+def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None, *,
+                   world: WorldConfig) -> EstimateResult:
     """Appendix B's rough initial estimate before the first fit: the mean throw.
 
     The state at ``t_release`` is the world's prior (``WorldConfig.prior``: the mean release
@@ -564,7 +563,6 @@ def prior_estimate(t_release: float, cfg: EstimatorConfig | None = None,
     for the visual law (4).
     """
     cfg = cfg if cfg is not None else EstimatorConfig()
-    world = world if world is not None else WorldConfig()
     pr = world.prior
     g = world.g
     x = np.concatenate((np.asarray(pr.release_pos), np.asarray(pr.release_vel)))

@@ -93,15 +93,15 @@ class EstimatorHandler(ServiceHandler):
     HOLD_BACK = 40  # measurements kept while the throw is not yet confirmed (~0.36 s)
     WAIT_FOR_HISTORY_S = 0.1  # [s] real time: how long a measurement may wait for joints
 
-    def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel,
-                 world: WorldConfig | None = None) -> None:
+    def __init__(self, cfg: EstimatorConfig, keys: Keys, kin: CameraPoseModel, *,
+                 world: WorldConfig) -> None:
         """Use ``kin`` for the camera pose at exposure time, ``world`` for the flight model."""
         self.cfg = cfg
-        self.world = world if world is not None else WorldConfig()
+        self.world = world
         self.keys = keys
         self.kin = kin
         self.history = JointHistory(capacity=2000)
-        self.est = TrajectoryEstimator(cfg, self.world)
+        self.est = TrajectoryEstimator(cfg, world=self.world)
         self._pending: list[BallMeasurement] = []
         self._recent: deque[BallMeasurement] = deque(maxlen=self.HOLD_BACK)
         self._withdrawn: set[float] = set()  # [s] releases withdrawn this throw
@@ -179,7 +179,7 @@ class EstimatorHandler(ServiceHandler):
         """Turn pending measurements into rays and publish every update."""
         if self._release is not None and not self._prior_sent:
             self._prior_sent = True
-            prior = prior_estimate(self._release, self.cfg, self.world)
+            prior = prior_estimate(self._release, self.cfg, world=self.world)
             out.emit(self.keys.estimate, TrajectoryEstimate, **estimate_fields(prior, t, 0.0))
         if self._release is None:  # still in the pitcher's hand: not a ballistic flight
             self._pending = self._pending[-self.HOLD_BACK:]

@@ -115,8 +115,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="[s] frames before it are the wind-up, not fitted (default: none)")
     p.add_argument("--pixel-sigma", type=float, default=0.3, metavar="PX",
                    help="[px] image noise, the floor of the fit's noise estimate (default 0.3)")
-    p.add_argument("--drag-k", type=float, default=0.0213, metavar="K",
-                   help="[1/m] prior mean of the drag constant (default 0.0213, a handball)")
+    from services.world import Ball
+
+    drag_k = Ball().drag_k  # the standard world's ball (a handball)
+    p.add_argument("--drag-k", type=float, default=drag_k, metavar="K",
+                   help=f"[1/m] prior mean of the drag constant (default {drag_k}, a handball)")
     p.add_argument("--drag-k-std", type=float, default=0.2, metavar="STD",
                    help="[1/m] prior standard deviation of the drag constant (default 0.2)")
     p.add_argument("--ball-radius", type=float, default=None, metavar="M",
@@ -312,7 +315,7 @@ def estimate_file(
                 flipped = GoalPlane(point=world.goal.point,
                                     normal=tuple(-x for x in world.goal.normal))
                 world = world.model_copy(update={"goal": flipped})
-            est = TrajectoryEstimator(cfg, world)
+            est = TrajectoryEstimator(cfg, world=world)
             if ns.release_time is not None:
                 est.set_release_time(float(ns.release_time))
         c0 = time.thread_time()

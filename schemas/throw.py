@@ -52,7 +52,7 @@ class ThrowConditions(FrozenModel):
     blur_px: Annotated[Finite, Field(ge=0.0, le=100.0)] = 0.0  # [px] Gaussian blur sigma
     pixel_noise: Annotated[Finite, Field(ge=0.0, le=255.0)] = 2.0  # [grey levels] noise sigma
     frame_drop_prob: Annotated[Finite, Field(ge=0.0, lt=1.0)] = 0.0  # [-] per frame
-    ball_radius_m: Annotated[Finite, Field(gt=0.0, le=1.0)] = 0.06  # [m]
+    ball_radius_m: Annotated[Finite, Field(gt=0.0, le=1.0)]  # [m] (the world's unless drawn)
     # [ms] exposure -> the frame at the vision service (lockstep: services.link_delay)
     camera_latency_ms: Annotated[Finite, Field(ge=0.0, le=1000.0)] = 0.0
     # [ms] each message between the vision PC's and the control PC's services

@@ -13,6 +13,7 @@ import controller_service.core as cc
 from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
 from schemas.keys import Keys
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -22,7 +23,7 @@ def main(seed: int, profile: str = "best") -> None:
     """Run one throw and print phase, camera, target, plan, scaling and image error."""
     keys = Keys("smartsix")
     handlers = build_handlers(keys, profile)
-    bus = InProcessBus(SimDriver(SimConfig(), keys), handlers)
+    bus = InProcessBus(SimDriver(SimConfig(), keys, WorldConfig()), handlers)
     kin = handlers[3].kin
     orig = cc.ControllerCore.step
     lines: list[str] = []
@@ -41,7 +42,7 @@ def main(seed: int, profile: str = "best") -> None:
         return out
 
     cc.ControllerCore.step = step  # type: ignore[method-assign]
-    r = bus.run_episode(ThrowGenerator().sample(seed))
+    r = bus.run_episode(ThrowGenerator(world=WorldConfig()).sample(seed))
     print("\n".join(lines))
     print(r.outcome, round(r.miss_distance, 3), r.arrival_point)
 

@@ -9,6 +9,7 @@ from typing import Any
 from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
 from schemas.keys import Keys
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -17,7 +18,7 @@ from sim_service.throws import ThrowGenerator
 def main(seed: int = 1, profile: str = "best") -> None:
     """Print counts, phase changes and the first detections of one throw."""
     keys = Keys("smartsix")
-    driver = SimDriver(SimConfig(), keys)
+    driver = SimDriver(SimConfig(), keys, WorldConfig())
     bus = InProcessBus(driver, build_handlers(keys, profile))
     counts: Counter[str] = Counter()
     events: list[str] = []
@@ -50,7 +51,7 @@ def main(seed: int = 1, profile: str = "best") -> None:
                           f" cam={tuple(round(x, 2) for x in msg.camera_pos)} {msg.phase}")
 
     bus.taps.append(tap)
-    spec = ThrowGenerator().sample(seed)
+    spec = ThrowGenerator(world=WorldConfig()).sample(seed)
     print(spec)
     r = bus.run_episode(spec)
     for e in events:

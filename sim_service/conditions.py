@@ -192,12 +192,12 @@ class ConditionedThrows:
     """Draws throws and their scene from :class:`Conditions`, deterministically per seed."""
 
     def __init__(self, conditions: Conditions | None = None,
-                 sim: SimConfig | None = None, world: WorldConfig | None = None) -> None:
+                 sim: SimConfig | None = None, *, world: WorldConfig) -> None:
         """Keep the conditions (default: standard), the simulator config and the world."""
         self.conditions = conditions if conditions is not None else Conditions()
         self.sim = sim if sim is not None else SimConfig()
-        self.world = world if world is not None else WorldConfig()
-        self.gen = ThrowGenerator(self.conditions.distribution(), self.world)
+        self.world = world
+        self.gen = ThrowGenerator(self.conditions.distribution(), world=self.world)
 
     def scene(self, seed: int | None) -> dict[str, float]:
         """The scene's values for ``seed`` (None: the middle of each range)."""

@@ -227,18 +227,18 @@ def _poly_acc(c: NDArrayF, s: float) -> NDArrayF:
 class SimCore:
     """The simulated world, stepped one control period at a time."""
 
-    def __init__(self, cfg: SimConfig | None = None, render: bool = True,
-                 world: WorldConfig | None = None) -> None:
+    def __init__(self, cfg: SimConfig | None = None, render: bool = True, *,
+                 world: WorldConfig) -> None:
         """Build the MuJoCo model.
 
         Args:
             cfg: simulation config (defaults if None).
             render: produce camera frames in :meth:`step` (False for fast physics-only runs).
-            world: gravity, the ball (radius, mass, drag) and the goal plane (the standard
-                world if None): the truth the ball obeys.
+            world: gravity, the ball (radius, mass, drag) and the goal plane: the truth the
+                ball obeys (no default: the run's world, ``services.world.world_from``).
         """
         self.cfg = cfg or SimConfig()
-        self.world = world or WorldConfig()
+        self.world = world
         self.render_enabled = render
         self.model = mujoco.MjModel.from_xml_string(build_world_mjcf(self.cfg, self.world))
         self.data = mujoco.MjData(self.model)

@@ -50,7 +50,7 @@ class SimDriver:
 
     cfg: SimConfig
     keys: Keys
-    world: WorldConfig = field(default_factory=WorldConfig)  # the truth the ball obeys
+    world: WorldConfig  # the truth the ball obeys (no default: the run's world)
     core: SimCore = field(init=False)
     step: int = 0
     episode: int = 0

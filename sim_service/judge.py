@@ -53,10 +53,11 @@ class Judge:
     def __init__(
         self,
         palm_side: float = 0.11,
-        ball_radius: float = 0.06,
+        *,
+        ball_radius: float,
         hold_time: float = 0.5,
         hand_depth: float = 0.15,
-        goal: GoalPlane | None = None,
+        goal: GoalPlane,
         arrival_margin: float = 0.02,
         miss_settle: float = 0.1,
         timeout: float = 3.0,
@@ -65,11 +66,11 @@ class Judge:
 
         Args:
             palm_side: side of the square palm [m].
-            ball_radius: ball radius [m].
+            ball_radius: ball radius [m] (the world's: no default here).
             hold_time: caught = still held this long after arrival [s].
             hand_depth: how far in front of the palm a held ball's centre may be [m].
             goal: the goal plane, any point and normal (arrival when the palm is never
-                reached; default: the standard world's, x = 1 m).
+                reached; the world's: no default here).
             arrival_margin: the ball arrives at palm-plane distance ball_radius + this [m].
             miss_settle: a miss is decided this long after arrival (closest approach) [s].
             timeout: a throw is decided missed this long after release at the latest [s].
@@ -78,7 +79,7 @@ class Judge:
         self.ball_radius = ball_radius
         self.hold_time = hold_time
         self.hand_depth = hand_depth
-        self.goal = goal if goal is not None else GoalPlane()
+        self.goal = goal
         self._plane = (self.goal.origin, self.goal.unit_normal)  # (point, unit normal)
         self.arrival_margin = arrival_margin
         self.miss_settle = miss_settle

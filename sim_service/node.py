@@ -368,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(SimConfig, ns.service_config, ns.set)
         world = world_from(ns)
-        throws = ConditionedThrows(load_conditions(ns.conditions), cfg, world)
+        throws = ConditionedThrows(load_conditions(ns.conditions), cfg, world=world)
         rounds = tuple(tuple(n for n in r.split(",") if n) for r in ns.participants.split("|"))
         if ns.clock == "lockstep" and not any(rounds):
             raise ConfigError("--participants: lockstep needs the rounds, e.g. "

@@ -144,17 +144,17 @@ standard campaign's are 8-9 m/s): a faster one cannot come from the simulated pi
 class ThrowGenerator:
     """Draws throws from a :class:`ThrowDistribution`, deterministically per seed."""
 
-    def __init__(self, dist: ThrowDistribution | None = None,
-                 world: WorldConfig | None = None) -> None:
+    def __init__(self, dist: ThrowDistribution | None = None, *,
+                 world: WorldConfig) -> None:
         """Keep the distribution (default: the standard campaign) and the world.
 
-        The world gives the goal plane, gravity and the ball's drag (default: the standard).
+        The world gives the goal plane, gravity and the ball's drag (no default: the run's).
 
         Raises:
             ThrowError: the nearest release lies behind the goal plane.
         """
         self.dist = dist if dist is not None else ThrowDistribution()
-        self.world = world if world is not None else WorldConfig()
+        self.world = world
         self.goal = self.world.goal
         self.goal_x = self.goal.x  # [m] x of the goal plane's point
         try:

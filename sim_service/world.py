@@ -164,19 +164,18 @@ def _actuators(cfg: SimConfig) -> str:
     return "".join(parts)
 
 
-def build_world_mjcf(cfg: SimConfig | None = None, world: WorldConfig | None = None) -> str:
+def build_world_mjcf(cfg: SimConfig | None, world: WorldConfig) -> str:
     """Generate the MJCF of the whole world.
 
     Args:
         cfg: simulation configuration (defaults if None).
-        world: gravity and the ball's radius and mass (the standard world if None).
+        world: gravity and the ball's radius and mass (no default: the run's world).
 
     Returns:
         An MJCF document: world, robot (from :mod:`services.robot.mjcf`), ball with free
         joint ``ball_free``, mocap glove ``pitcher_hand``, finger position actuators.
     """
     cfg = cfg or SimConfig()
-    world = world or WorldConfig()
     c = cfg.camera
     k = c.supersample  # the offscreen buffer holds a supersampled full frame
     cam_attrs = (

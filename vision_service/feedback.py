@@ -38,12 +38,11 @@ FloatArray = npt.NDArray[np.float64]
 class EstimateProjector:
     """Pixel (u, v) and radius of the ball at an exposure time, from estimate and joints (pure)."""
 
-    def __init__(self, cfg: VisionConfig, kin: CameraPoseModel,
-                 world: WorldConfig | None = None) -> None:
+    def __init__(self, cfg: VisionConfig, kin: CameraPoseModel, world: WorldConfig) -> None:
         """Use ``kin`` for the camera pose (the estimator's kinematics), ``world``'s ball."""
         self.cfg = cfg
         self.kin = kin
-        self.ball_radius_m = (world if world is not None else WorldConfig()).ball.radius_m
+        self.ball_radius_m = world.ball.radius_m
         self.reset()
 
     def reset(self) -> None:

@@ -52,7 +52,7 @@ class VisionHandler(ServiceHandler):
     rounds = (0,)
 
     def __init__(self, cfg: VisionConfig, keys: Keys, latest_only: bool = False,
-                 kin: CameraPoseModel | None = None, world: WorldConfig | None = None) -> None:
+                 kin: CameraPoseModel | None = None, *, world: WorldConfig) -> None:
         """Build the detector, the trackers and the estimate projector.
 
         ``kin``: the camera pose model (default: a fresh

@@ -140,7 +140,7 @@ def run_estimator_bench(
         the update costs, without the waits of a shared machine); then the ``flights_...`` keys
         of the real-flight-like sections.
     """
-    gen = ThrowGenerator()
+    gen = ThrowGenerator(world=WorldConfig())
     methods: tuple[Literal["paper"], Literal["best"]] = ("paper", "best")
     cfgs = {m: EstimatorConfig(method=m) for m in methods}
     pos: dict[str, list[float]] = {f"{m}_{h}": [] for m in methods for h in HORIZONS_MS}
@@ -156,7 +156,7 @@ def run_estimator_bench(
         obs = simulate_observations(spec, rng, spec.flight_time)
         arrival = np.array(spec.arrival_point)
         for m in methods:
-            est = TrajectoryEstimator(cfgs[m])
+            est = TrajectoryEstimator(cfgs[m], world=WorldConfig())
             results: list[EstimateResult] = []
             for o in obs:
                 c0 = time.thread_time()
@@ -181,7 +181,7 @@ def run_estimator_bench(
         spec = gen.explicit(9.0, 1.2, 0.2 * np.sin(j), 1.3 + 0.2 * np.cos(j), seed=j)
         obs = simulate_observations(spec, np.random.default_rng([seed, j, 11]), 1.2)
         for m in methods:
-            est = TrajectoryEstimator(cfgs[m])
+            est = TrajectoryEstimator(cfgs[m], world=WorldConfig())
             for o in obs:
                 t0 = time.perf_counter()
                 est.add(o)

@@ -150,7 +150,7 @@ def run_flight_bench(n_flights: int = 60) -> dict[str, float]:
             upd: list[float] = []
             upd_cpu: list[float] = []
             for f in flights:
-                est = TrajectoryEstimator(_config(f, m), _world(f))
+                est = TrajectoryEstimator(_config(f, m), world=_world(f))
                 res = []
                 for o in f.obs:
                     c0 = time.thread_time()

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from services.world import WorldConfig
+
 
 def _pct(xs: list[float] | np.ndarray, p: float) -> float:
     return float(np.percentile(np.asarray(xs, dtype=float), p))
@@ -124,9 +126,9 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
 
     def throwing(cfg: SimConfig) -> SimCore:
         """A simulator in the middle of throw 1 (pitcher, ball and glove in the scene)."""
-        core = SimCore(cfg)
+        core = SimCore(cfg, world=WorldConfig())
         core.reset()
-        core.start_throw(ThrowGenerator().sample(1))
+        core.start_throw(ThrowGenerator(world=WorldConfig()).sample(1))
         return core
 
     core = throwing(base)

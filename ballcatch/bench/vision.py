@@ -36,7 +36,7 @@ def mujoco_frames(n: int = 300, seed: int = 0, n_empty: int = 1000,
     from sim_service.core import SimCore
 
     cfg = sim or SimConfig()
-    core = SimCore(cfg)
+    core = SimCore(cfg, world=WorldConfig())
     core.reset()
     cam = cfg.camera
     rng = np.random.default_rng(seed)
@@ -109,7 +109,7 @@ def zenoh_latency(frames: list[LabelledFrame], n: int = 200) -> dict[str, float]
     # the frames come from the simulated camera: its node is "sim" (a source vision accepts)
     cam, vis = ZenohNode("sim", args, keys, log), ZenohNode("vision", args, keys, log)
     stop = threading.Event()
-    handler = VisionHandler(VisionConfig(), keys)
+    handler = VisionHandler(VisionConfig(), keys, world=WorldConfig())
     th = threading.Thread(target=run_event_loop, args=(vis, handler, stop, time.time),
                           daemon=True)
     th.start()
@@ -246,8 +246,8 @@ def _release_runs(seeds: list[int], cfg: Any, phase_jitter: bool, sim: Any = Non
     from vision_service.handler import VisionHandler
 
     keys = Keys("bench")
-    driver = SimDriver(sim or SimConfig(), keys)
-    gen = ThrowGenerator()
+    driver = SimDriver(sim or SimConfig(), keys, WorldConfig())
+    gen = ThrowGenerator(world=WorldConfig())
     period = 1.0 / driver.cfg.camera.fps
     out: list[tuple[float, float | None]] = []
     for seed in seeds:
@@ -258,7 +258,8 @@ def _release_runs(seeds: list[int], cfg: Any, phase_jitter: bool, sim: Any = Non
             if isinstance(msg, PitcherHandState) and msg.state == "thrown" and not got:
                 got.append((msg.stamp, msg.release_time))
 
-        bus = InProcessBus(driver, [VisionHandler(cfg or VisionConfig(), keys)])
+        bus = InProcessBus(driver, [VisionHandler(cfg or VisionConfig(), keys,
+                                                  world=WorldConfig())])
         bus.taps.append(tap)
         spec = gen.sample(seed)
         if phase_jitter:

@@ -18,6 +18,7 @@ import pytest
 from ballcatch.launcher import ClockLagWarning, watch_sim_clock
 from schemas.keys import Keys
 from services.node import ZenohNode
+from services.world import WorldConfig
 from services.zenoh_config import ZenohArgs, build_config
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
@@ -89,7 +90,7 @@ def test_slow_simulator_is_warned_about(router: str) -> None:
         heard.set()
 
     def simulate() -> None:  # the renderer's GL context belongs to the thread that made it
-        driver = SimDriver(SimConfig(), keys)
+        driver = SimDriver(SimConfig(), keys, WorldConfig())
         advance = driver.advance
 
         def slow_advance(*args: Any, **kwargs: Any) -> Any:
@@ -98,7 +99,8 @@ def test_slow_simulator_is_warned_about(router: str) -> None:
 
         driver.advance = slow_advance  # type: ignore[method-assign]
         try:
-            SimNode(node, driver, ThrowGenerator(), (("bridge",),)).serve_realtime(stop)
+            SimNode(node, driver, ThrowGenerator(world=WorldConfig()),
+                    (("bridge",),)).serve_realtime(stop)
         finally:
             driver.core.close()
 

@@ -21,6 +21,7 @@ from schemas.keys import Keys
 from schemas.robot import HandCommand
 from services.handler import Emitter
 from services.netutil import free_port
+from services.world import WorldConfig
 from sim_service.conditions import Conditions, load_conditions
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
@@ -76,13 +77,14 @@ def forced_episode() -> tuple[Any, dict[str, int]]:
     from sim_service.conditions import ConditionedThrows
 
     keys = Keys("smartsix")
-    driver = SimDriver(SimConfig(), keys)
+    driver = SimDriver(SimConfig(), keys, WorldConfig())
     handlers = build_handlers(keys, "best")
     ctrl = next(h for h in handlers if isinstance(h, ControllerHandler))
     forced = EarlyClosingController(ctrl.cfg, keys, ctrl.kin, world=ctrl.world)
     handlers[handlers.index(ctrl)] = forced
     bus = InProcessBus(driver, handlers)
-    bus.throws = ConditionedThrows(Conditions(frame_drop_prob=0.25), driver.cfg)  # type: ignore[attr-defined]
+    bus.throws = ConditionedThrows(  # type: ignore[attr-defined]
+        Conditions(frame_drop_prob=0.25), driver.cfg, world=WorldConfig())
     try:
         result = run_throw(bus, 0, 1003)
         vision = next(h for h in handlers if h.name == "vision")

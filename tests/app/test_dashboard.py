@@ -26,6 +26,7 @@ from schemas.keys import Keys
 from schemas.robot import JointState
 from schemas.truth import GroundTruth
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -57,7 +58,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
     """One throw in process, recorded to an .rrd by the DashboardRecorder tap."""
     path = tmp_path_factory.mktemp("dash") / "run.rrd"
     keys = Keys("smartsix")
-    bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
+    bus = InProcessBus(SimDriver(SimConfig(), keys, WorldConfig()), build_handlers(keys, "best"))
     rec = open_recording(path, spawn=False, serve=False)
     recorder = DashboardRecorder(keys, rec)
     wanted = {s.key for s in recorder.subscriptions()}
@@ -77,7 +78,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
             seen.joints.append(msg)
 
     bus.taps.append(tap)
-    bus.run_episode(ThrowGenerator().sample(SEED))
+    bus.run_episode(ThrowGenerator(world=WorldConfig()).sample(SEED))
     rec.flush()
     rec.disconnect()
     return Run(RrdReader(path).stream().collect(), seen, path)

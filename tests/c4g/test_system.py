@@ -26,6 +26,7 @@ from schemas.keys import Keys
 from schemas.robot import JointState
 from services.handler import M, SeqEmitterBase
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
@@ -45,7 +46,7 @@ def system() -> Iterator[tuple[InProcessBus, EmulatorHandler, BridgeHandler]]:
     keys = Keys("smartsix")
     handlers = build_handlers(keys, "best", backend="c4g",
                               bridge_cfg=BridgeConfig(cycle_timeout_s=0.05))
-    bus = InProcessBus(SimDriver(SimConfig(), keys), handlers)
+    bus = InProcessBus(SimDriver(SimConfig(), keys, WorldConfig()), handlers)
     emu, bridge = handlers[0], handlers[1]
     assert isinstance(emu, EmulatorHandler) and isinstance(bridge, BridgeHandler)
     yield bus, emu, bridge
@@ -56,7 +57,7 @@ def system() -> Iterator[tuple[InProcessBus, EmulatorHandler, BridgeHandler]]:
 def test_throw_caught_through_c4g(system):
     """A throw the MuJoCo backend catches is caught through C4G Open, within joint limits."""
     bus, emu, bridge = system
-    r = bus.run_episode(ThrowGenerator().sample(CAUGHT_SEED))
+    r = bus.run_episode(ThrowGenerator(world=WorldConfig()).sample(CAUGHT_SEED))
     assert r.outcome in ("caught", "intercepted")
     assert r.joint_limit_violations == 0
     assert isinstance(bridge.backend, C4gBackend)
@@ -77,7 +78,7 @@ def test_missing_cycle_drives_off_then_next_throw_works(system, caplog):
     backend = bridge.backend
     assert isinstance(backend, C4gBackend)
     keys = bus.driver.keys
-    spec = ThrowGenerator().sample(CAUGHT_SEED)
+    spec = ThrowGenerator(world=WorldConfig()).sample(CAUGHT_SEED)
     fault_step = bus.driver.step + int((spec.windup_s + 0.3) / DT)  # mid-flight
     sensor: dict[int, np.ndarray] = {}
     modes: dict[int, str] = {}

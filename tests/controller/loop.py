@@ -72,7 +72,7 @@ def run_throw(
     ``free_flight``: the estimates' flag (False: fits of the ball still in the glove), or
     the flag of the estimate at t; ``estimate``: (t, the default estimate) -> the one sent.
     """
-    core = ControllerCore(cfg, kin)
+    core = ControllerCore(cfg, kin, WorldConfig())
     q, qd = np.array(kin.home_q, dtype=np.float64), np.zeros(7)
     log = Log()
     frame_dt = 1.0 / 112.0

@@ -11,6 +11,7 @@ from controller_service.config import ControllerConfig, best_config, paper_confi
 from controller_service.core import ControllerCore, ControllerInput
 from controller_service.phases import Phase
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 from tests.controller.fakes import Ball, FakeEstimate, FakeKinematics
 from tests.controller.loop import Log, run_throw
 
@@ -118,7 +119,7 @@ def test_joint_state_loss_stops_and_holds() -> None:
 
 def test_no_joint_state_yet_gives_invalid_output() -> None:
     """Before the first joint state the output is flagged invalid (nothing to send)."""
-    core = ControllerCore(ControllerConfig(), FakeKinematics())
+    core = ControllerCore(ControllerConfig(), FakeKinematics(), WorldConfig())
     out = core.step(ControllerInput(t=0.0))
     assert not out.valid and out.phase is Phase.IDLE
     out = core.step(ControllerInput(t=0.002, q=np.zeros(7), qd=np.zeros(7), joint_stamp=0.002))
@@ -128,7 +129,7 @@ def test_no_joint_state_yet_gives_invalid_output() -> None:
 def test_start_away_from_home_returns_first() -> None:
     """Starting away from home, the core goes home smoothly before waiting for a throw."""
     kin = FakeKinematics()
-    core = ControllerCore(best_config(), kin)
+    core = ControllerCore(best_config(), kin, WorldConfig())
     q = np.array([0.2, 0.1, -0.1, 0.1, 0.3, 0.0, 0.0])
     qd = np.zeros(7)
     phases = []
@@ -146,7 +147,7 @@ def _at_home_for_five_steps() -> tuple[ControllerCore, np.ndarray, float]:
     """A core fed fresh joint states at home for five periods: (core, home, next time)."""
     cfg = best_config()
     kin = FakeKinematics()
-    core = ControllerCore(cfg, kin)
+    core = ControllerCore(cfg, kin, WorldConfig())
     q0 = np.array(kin.home_q, dtype=float)
     t = 0.0
     for _ in range(5):

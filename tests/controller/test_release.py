@@ -6,6 +6,7 @@ import numpy as np
 
 from controller_service.config import best_config
 from controller_service.phases import Phase
+from services.world import WorldConfig
 from tests.controller.fakes import Ball, FakeEstimate, FakeKinematics
 from tests.controller.loop import run_throw
 
@@ -127,7 +128,7 @@ def _intercept_targets(fits: list[tuple[float, object]], t_end: float) -> list[n
     from controller_service.core import ControllerCore, ControllerInput, MeasuredPoint
 
     kin = FakeKinematics()
-    core = ControllerCore(best_config(), kin)
+    core = ControllerCore(best_config(), kin, WorldConfig())
     prior = replace(FakeEstimate.of(_throw(), 1.0, stable=False), valid=False)
     dt, targets = best_config().dt, []
     for k in range(round(t_end / dt)):

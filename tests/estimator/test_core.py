@@ -79,7 +79,7 @@ def test_drag_crossing_beyond_the_first_span_is_found() -> None:
 
 def test_estimator_catch_point_and_time_noise_free() -> None:
     """The paper's fit of noise-free parabola rays gives the closed-form catch point."""
-    est = TrajectoryEstimator(EstimatorConfig(method="paper"))
+    est = TrajectoryEstimator(EstimatorConfig(method="paper"), world=WorldConfig())
     for o in observe(parabola(P0, V0), np.arange(60) / 112.0):
         res = est.add(o)
     assert res.valid and res.method == "paper"
@@ -97,7 +97,7 @@ def _static_obs(t: float, s: tuple[float, float] = (0.0, 0.0)) -> Observation:
 
 def test_degenerate_inputs_give_reasons_not_exceptions() -> None:
     """NaN, bad rotation, old samples, too few samples, no baseline, parallel rays: reasons."""
-    est = TrajectoryEstimator(EstimatorConfig(method="paper"))
+    est = TrajectoryEstimator(EstimatorConfig(method="paper"), world=WorldConfig())
     bad = Observation(t=0.0, c=np.array([np.nan, 0, 0]), R=np.eye(3), s=(0.0, 0.0))
     assert est.add(bad).reason == "non-finite input"
     assert est.add(Observation(t=0.0, c=np.zeros(3), R=2 * np.eye(3), s=(0, 0))).reason == (
@@ -109,7 +109,8 @@ def test_degenerate_inputs_give_reasons_not_exceptions() -> None:
         res = est.add(_static_obs(i / 112.0))
     assert not res.valid and res.reason == "no baseline"
     for method in ("paper", "best"):  # the very same ray over and over, camera moving along it
-        est = TrajectoryEstimator(EstimatorConfig(method=method, min_baseline_m=0.0))
+        est = TrajectoryEstimator(EstimatorConfig(method=method, min_baseline_m=0.0),
+                                  world=WorldConfig())
         for i in range(60):
             o = _static_obs(i / 112.0)
             res = est.add(Observation(t=o.t, c=o.c + np.array([0.01 * i, 0, 0]), R=o.R, s=o.s))
@@ -124,7 +125,7 @@ def test_degenerate_inputs_give_reasons_not_exceptions() -> None:
 
 def test_receding_ball_estimate_reports_no_crossing() -> None:
     """A ball flying away from the robot gives valid=False, "never reaches the plane"."""
-    est = TrajectoryEstimator(EstimatorConfig(method="paper"))
+    est = TrajectoryEstimator(EstimatorConfig(method="paper"), world=WorldConfig())
     for o in observe(
         parabola(np.array([3.0, 0.0, 1.5]), np.array([6.0, 0.1, 2.0])), np.arange(60) / 112.0
     ):
@@ -138,7 +139,7 @@ def test_covariance_shrinks_with_more_samples() -> None:
     def traj(t: float) -> np.ndarray:
         return propagate(P0, V0, 0.0213, G, t)[0]
 
-    est = TrajectoryEstimator(EstimatorConfig(method="best"))
+    est = TrajectoryEstimator(EstimatorConfig(method="best"), world=WorldConfig())
     stds = {}
     for o in observe(traj, np.arange(75) / 112.0, sigma=0.3 / 500.0, seed=2):
         res = est.add(o)
@@ -151,7 +152,8 @@ def test_covariance_shrinks_with_more_samples() -> None:
 
 def test_stability_flag_follows_successive_catch_points() -> None:
     """stable_paper needs `stable_consecutive` successive changes below the tolerance."""
-    est = TrajectoryEstimator(EstimatorConfig(method="paper", stable_consecutive=3))
+    est = TrajectoryEstimator(EstimatorConfig(method="paper", stable_consecutive=3),
+                              world=WorldConfig())
     flags = [est.add(o).stable_paper for o in observe(parabola(P0, V0), np.arange(56) / 112.0)]
     assert flags[49:52] == [False, False, False] and all(flags[52:])
     est.reset()
@@ -160,12 +162,12 @@ def test_stability_flag_follows_successive_catch_points() -> None:
 
 def test_prior_is_the_mean_throw() -> None:
     """The prior (App. B) equals the campaign's mean throw and crosses the plane at ~(1, 0, 1.3)."""
-    mean = ThrowGenerator().mean_throw()
+    mean = ThrowGenerator(world=WorldConfig()).mean_throw()
     cfg = EstimatorConfig()
     prior = WorldConfig().prior
     np.testing.assert_allclose(prior.release_pos, mean.release_pos, atol=1e-9)
     np.testing.assert_allclose(prior.release_vel, mean.release_vel, atol=1e-3)
-    pr = prior_estimate(2.0, cfg)
+    pr = prior_estimate(2.0, cfg, world=WorldConfig())
     assert pr.method == "prior" and not pr.valid
     assert pr.catch_time == pytest.approx(2.8, abs=1e-3)
     np.testing.assert_allclose(pr.catch_point, [1.0, 0.0, 1.3], atol=1e-3)

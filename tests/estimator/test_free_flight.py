@@ -10,6 +10,7 @@ from estimator_service.config import EstimatorConfig
 from estimator_service.core import TrajectoryEstimator, vacuum_crossing
 from estimator_service.free_flight import find_start, prefix_end, tail_starts
 from estimator_service.rays import RayBuffer
+from services.world import WorldConfig
 from tests.estimator.synth import G, observe
 
 FPS = 112.0
@@ -36,7 +37,7 @@ def held_then_flight(t_rel: float) -> Callable[[float], np.ndarray]:
 
 
 def _run(times: np.ndarray, t_rel: float, sigma_px: float = 0.1) -> TrajectoryEstimator:
-    est = TrajectoryEstimator(CFG)
+    est = TrajectoryEstimator(CFG, world=WorldConfig())
     for o in observe(held_then_flight(t_rel), times, sigma=sigma_px / 500.0, seed=3):
         res = est.add(o)
     assert res.valid
@@ -46,7 +47,7 @@ def _run(times: np.ndarray, t_rel: float, sigma_px: float = 0.1) -> TrajectoryEs
 def test_a_glove_bound_prefix_is_found_and_dropped() -> None:
     """A release declared 0.25 s early: the fit ends on the free flight, from the release."""
     times = np.arange(round(0.05 * FPS), round(0.75 * FPS)) / FPS  # declared at 0.05 s
-    est = TrajectoryEstimator(CFG)
+    est = TrajectoryEstimator(CFG, world=WorldConfig())
     results = [est.add(o) for o in observe(held_then_flight(T_REL), times, sigma=0.1 / 500.0,
                                            seed=3)]
     last = results[-1]
@@ -77,7 +78,7 @@ def test_find_start_on_a_buffer_with_a_held_prefix() -> None:
     buf = RayBuffer(400)
     for o in observe(held_then_flight(T_REL), times, sigma=0.1 / 500.0, seed=5):
         buf.append(o)
-    found = find_start(buf, CFG, TrajectoryEstimator(CFG).world)
+    found = find_start(buf, CFG, TrajectoryEstimator(CFG, world=WorldConfig()).world)
     assert found is not None
     assert -3.0 / FPS <= found.t_start - T_REL <= 0.0, (found.t_start - T_REL) * FPS
 
@@ -92,9 +93,9 @@ def test_a_held_ball_alone_is_not_free_flight_before_the_span() -> None:
     """
     times = np.arange(0, round(0.3 * FPS)) / FPS
     obs = observe(held_then_flight(0.5), times, sigma=0.1 / 500.0, seed=5)
-    est = TrajectoryEstimator(CFG)
+    est = TrajectoryEstimator(CFG, world=WorldConfig())
     assert not any(est.add(o).free_flight for o in obs)
-    est = TrajectoryEstimator(CFG)
+    est = TrajectoryEstimator(CFG, world=WorldConfig())
     est.set_separated(True)  # the vision's word, not the rays'; and a span of 0.2 s
     free = [o.t for o in obs if est.add(o).free_flight]
     assert free and free[0] >= times[0] + CFG.free_flight_min_span_separated_s

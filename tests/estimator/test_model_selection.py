@@ -6,6 +6,7 @@ import numpy as np
 
 from estimator_service.config import EstimatorConfig
 from estimator_service.core import EstimateResult, TrajectoryEstimator
+from services.world import WorldConfig
 from tests.estimator.flights import Flight, make_flight
 from tests.estimator.synth import G, observe, parabola
 
@@ -15,7 +16,7 @@ def _run(f: Flight, **kw: object) -> tuple[EstimateResult, TrajectoryEstimator]:
         focal_px=f.focal_px,
         pixel_sigma_px=0.2, **kw,
     )
-    est = TrajectoryEstimator(cfg, f.world())
+    est = TrajectoryEstimator(cfg, world=f.world())
     last = None
     for o, t in zip(f.observations(), f.times, strict=True):
         r = est.add(o)
@@ -55,7 +56,7 @@ def test_drag_constant_is_estimated_from_a_table_tennis_like_flight() -> None:
 def test_drag_and_spin_off_is_equation_9_exactly() -> None:
     """With drag and spin off, noise-free parabola rays give the parabola to 1e-9, no spin."""
     p0, v0 = np.array([7.0, 0.2, 1.8]), np.array([-8.0, -0.3, 3.5])
-    est = TrajectoryEstimator(EstimatorConfig(drag="off", spin="off"))
+    est = TrajectoryEstimator(EstimatorConfig(drag="off", spin="off"), world=WorldConfig())
     for o in observe(parabola(p0, v0), np.arange(40) / 112.0):
         res = est.add(o)
     assert res.valid and res.drag_k == 0.0

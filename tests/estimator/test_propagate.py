@@ -17,6 +17,7 @@ from services.ballistics import (
     rk4_grid,
     vacuum_positions,
 )
+from services.world import WorldConfig
 from tests.estimator.flights import integrate
 from tests.estimator.synth import G, observe
 
@@ -56,7 +57,7 @@ def test_an_estimate_predicts_its_own_state_at_t_ref() -> None:
     def traj(t: float) -> np.ndarray:
         return integrate(P0, V0, 0.0213, np.zeros(3), np.array([t + 1e-12]))[0][0]
 
-    est = TrajectoryEstimator(EstimatorConfig(method="best"))
+    est = TrajectoryEstimator(EstimatorConfig(method="best"), world=WorldConfig())
     res: EstimateResult | None = None
     for o in observe(traj, np.arange(1, 40) / 112.0):
         res = est.add(o)

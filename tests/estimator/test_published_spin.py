@@ -26,7 +26,7 @@ def _spinning_estimate() -> EstimateResult:
     f = make_flight(210, 0.7, 0.15, spin_accel=4.0, heading=np.pi)
     cfg = EstimatorConfig(focal_px=f.focal_px, pixel_sigma_px=0.2, drag="estimate",
                           drag_k_prior_std=0.2, spin="auto")
-    est = TrajectoryEstimator(cfg, f.world())
+    est = TrajectoryEstimator(cfg, world=f.world())
     last = None
     for o, t in zip(f.observations(), f.times, strict=True):
         r = est.add(o)

@@ -121,7 +121,7 @@ def test_validity_needs_the_plane_within_the_extrapolation_ratio() -> None:
     for ratio in (0.0, 1.0):
         cfg = EstimatorConfig(focal_px=f.focal_px, drag="estimate", drag_k_prior_std=0.2,
                               spin="auto", max_extrapolation_ratio=ratio)
-        est = TrajectoryEstimator(cfg, f.world())
+        est = TrajectoryEstimator(cfg, world=f.world())
         results = [est.add(o) for o in f.observations()]
         valid = [r for r in results if r.valid]
         counts[ratio] = len(valid)

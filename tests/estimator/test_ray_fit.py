@@ -42,7 +42,8 @@ def test_linear_fit_recovers_parabola_from_noise_free_rays() -> None:
 
 def test_best_drag_off_recovers_parabola() -> None:
     """The "best" estimator without drag converges to the exact parabola (1e-9)."""
-    est = TrajectoryEstimator(EstimatorConfig(method="best", drag="off", gn_iterations_cold=10))
+    est = TrajectoryEstimator(EstimatorConfig(method="best", drag="off", gn_iterations_cold=10),
+                              world=WorldConfig())
     for o in observe(parabola(P0, V0), np.arange(40) / 112.0):
         res = est.add(o)
     assert res.valid
@@ -78,8 +79,7 @@ def test_drag_jacobian_matches_finite_differences() -> None:
 def test_drag_aware_fit_recovers_a_drag_trajectory() -> None:
     """Noise-free rays of a drag trajectory: the drag-aware fit recovers the state (1e-5)."""
     est = TrajectoryEstimator(
-        EstimatorConfig(method="best", rk4_step_s=0.02, gn_iterations_cold=10)
-    )
+        EstimatorConfig(method="best", rk4_step_s=0.02, gn_iterations_cold=10), world=WorldConfig())
     times = np.arange(60) / 112.0
     for o in observe(_drag_traj, times):
         res = est.add(o)
@@ -96,7 +96,7 @@ def test_drag_free_fit_of_drag_data_is_biased_and_drag_aware_is_not() -> None:
     obs = observe(_drag_traj, times)
     errs = {}
     for drag in ("off", "known"):
-        est = TrajectoryEstimator(EstimatorConfig(method="best", drag=drag))
+        est = TrajectoryEstimator(EstimatorConfig(method="best", drag=drag), world=WorldConfig())
         for o in obs:
             res = est.add(o)
         t_true = res.catch_time
@@ -112,8 +112,7 @@ def test_estimated_drag_constant_converges_near_truth() -> None:
     """
     est = TrajectoryEstimator(
         EstimatorConfig(method="best", drag="estimate", gn_iterations_cold=10),
-        WorldConfig(ball=Ball(drag_k=0.03)),
-    )
+        world=WorldConfig(ball=Ball(drag_k=0.03)))
     for o in observe(_drag_traj, np.arange(80) / 112.0):
         res = est.add(o)
     assert res.valid
@@ -130,7 +129,7 @@ def test_outliers_are_gated() -> None:
         bad[i] = type(o)(t=o.t, c=o.c, R=o.R, s=(o.s[0] + 30 / 500.0, o.s[1]))
     res = {}
     for name, seq in (("clean", obs), ("bad", bad)):
-        est = TrajectoryEstimator(EstimatorConfig(method="best"))
+        est = TrajectoryEstimator(EstimatorConfig(method="best"), world=WorldConfig())
         for o in seq:
             r = est.add(o)
         res[name] = r

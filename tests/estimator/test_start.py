@@ -24,7 +24,7 @@ def _cfg(f: Flight, **kw: object) -> EstimatorConfig:
 
 
 def _run(f: Flight, cfg: EstimatorConfig, world: WorldConfig | None = None) -> list[EstimateResult]:
-    est = TrajectoryEstimator(cfg, world if world is not None else f.world())
+    est = TrajectoryEstimator(cfg, world=world if world is not None else f.world())
     return [est.add(o) for o in f.observations()]
 
 
@@ -73,7 +73,7 @@ def test_a_warm_start_that_stops_fitting_is_dropped() -> None:
     """A warm solution put behind the camera is rejected and the linear start recovers."""
     f = make_flight(4, 0.7, 0.1, heading=np.pi)
     obs = f.observations()
-    est = TrajectoryEstimator(_cfg(f), f.world())
+    est = TrajectoryEstimator(_cfg(f), world=f.world())
     for o in obs[:60]:
         est.add(o)
     fitter = est._fitter

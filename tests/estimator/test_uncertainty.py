@@ -36,7 +36,7 @@ def coverage(n: int, spin_accel: float, **kw: object) -> tuple[float, float, int
             focal_px=f.focal_px, pixel_sigma_px=0.2, drag="estimate", drag_k_prior_std=0.2,
             **kw,
         )
-        est = TrajectoryEstimator(cfg, f.world())
+        est = TrajectoryEstimator(cfg, world=f.world())
         res = [est.add(o) for o in f.observations()]
         for before in (0.2, 0.1):
             r = [r for t, r in zip(f.times, res, strict=True) if t <= f.catch_time - before][-1]

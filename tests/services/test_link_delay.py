@@ -6,6 +6,7 @@ import pytest
 
 from schemas.throw import ThrowConditions
 from services.link_delay import LinkDelays, delayed_pairs
+from services.world import WorldConfig
 
 DT = 0.002
 BALL = "bc/r/vision/ball"
@@ -71,7 +72,8 @@ def test_the_same_seed_gives_the_same_deliveries() -> None:
 
 def test_the_throws_conditions_give_its_delays() -> None:
     c = ThrowConditions(distance_m=6.0, flight_time_s=0.8, arrival_y_m=0.0, arrival_z_m=1.3,
-                        release_height_m=1.8, camera_latency_ms=6.0, link_latency_ms=2.0)
+                        release_height_m=1.8, ball_radius_m=WorldConfig().ball.radius_m,
+                        camera_latency_ms=6.0, link_latency_ms=2.0)
     d = LinkDelays.of_throw(c, 5, "r", DT)
     assert d.lag[(FRAME, "vision")] == 3 and d.lag[(BALL, "controller")] == 1
     assert not LinkDelays.of_throw(None, 5, "r", DT).active

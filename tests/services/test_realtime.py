@@ -20,6 +20,7 @@ from schemas.vision import BallMeasurement, PitcherHandState
 from services.handler import SeqEmitterBase
 from services.process import ScaledWallClock, base_parser
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 
 KEYS = Keys("smartsix")
 
@@ -97,7 +98,7 @@ def test_estimator_waits_for_the_joint_state_of_a_measurement_in_real_time() -> 
     """
     kin = RobotKinematics()
     for rnd, expect_rejected in ((-1, 0), (0, 1)):
-        h = EstimatorHandler(EstimatorConfig(), KEYS, kin)
+        h = EstimatorHandler(EstimatorConfig(), KEYS, kin, world=WorldConfig())
         out = ListEmitter()
         h.on_message(KEYS.pitcher, PitcherHandState(source="vision", seq=0, stamp=1.0,
                                                     frame_number=0, state="thrown",

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 from sim_service.camera import PalmCamera, clamp_roi
 from sim_service.config import CameraConfig, SimConfig
 from sim_service.world import build_world_mjcf
@@ -15,7 +16,7 @@ from sim_service.world import build_world_mjcf
 
 def _world(cfg: SimConfig) -> tuple[mujoco.MjModel, mujoco.MjData, PalmCamera, SimConfig]:
     """The world of ``cfg`` with the robot at home, and its palm camera."""
-    m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg))
+    m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg, WorldConfig()))
     d = mujoco.MjData(m)
     d.qpos[:7] = cfg.robot.home_q
     mujoco.mj_forward(m, d)
@@ -97,7 +98,7 @@ def test_every_window_size_is_a_viewport_of_one_context() -> None:
     from sim_service.config import SimConfig
     from sim_service.core import SimCore
 
-    core = SimCore(SimConfig())
+    core = SimCore(SimConfig(), world=WorldConfig())
     core.reset()
     window = None
     for i in range(24):
@@ -218,9 +219,9 @@ def test_cameras_collected_unclosed_leave_the_others_frames_intact() -> None:
     from sim_service.throws import ThrowGenerator
 
     def throwing(seed: int) -> SimCore:
-        c = SimCore(SimConfig())
+        c = SimCore(SimConfig(), world=WorldConfig())
         c.reset()
-        c.start_throw(ThrowGenerator().sample(seed))
+        c.start_throw(ThrowGenerator(world=WorldConfig()).sample(seed))
         return c
 
     kept = throwing(1)

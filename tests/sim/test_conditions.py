@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from schemas.errors import ConfigError
+from services.world import WorldConfig
 from sim_service.conditions import ConditionedThrows, Conditions, load_conditions
 from sim_service.config import SimConfig
 from sim_service.core import SimCore
@@ -26,10 +27,10 @@ def _conditions(text: str, tmp_path: Path) -> Conditions:
 # ------------------------------------------------------------------------------ the model
 def test_default_conditions_draw_the_standard_campaigns_throws() -> None:
     """No file, or the standard preset: the throws of the standard campaign, bit for bit."""
-    default = ConditionedThrows()
-    preset = ConditionedThrows(load_conditions(DEPLOY / "standard.json5"))
+    default = ConditionedThrows(world=WorldConfig())
+    preset = ConditionedThrows(load_conditions(DEPLOY / "standard.json5"), world=WorldConfig())
     for seed in SEEDS:
-        plain = ThrowGenerator().sample(seed)
+        plain = ThrowGenerator(world=WorldConfig()).sample(seed)
         a, b = default.sample(seed), preset.sample(seed)
         assert a.model_copy(update={"conditions": None}) == plain
         assert a == b
@@ -46,14 +47,15 @@ def test_a_number_is_every_throws_a_range_is_drawn_per_seed(tmp_path: Path) -> N
     """``blur_px: 1.5`` gives 1.5 to every throw; ``[0.3, 2.0]`` a spread inside it."""
     c = _conditions("{ blur_px: 1.5, light_scale: [0.3, 2.0], distance_m: [5.0, 7.5] }",
                     tmp_path)
-    draws = [ConditionedThrows(c).sample(s) for s in SEEDS]
+    draws = [ConditionedThrows(c, world=WorldConfig()).sample(s) for s in SEEDS]
     conds = [d.conditions for d in draws if d.conditions is not None]
     assert {x.blur_px for x in conds} == {1.5}
     light = np.array([x.light_scale for x in conds])
     assert np.all((light >= 0.3) & (light <= 2.0)) and np.ptp(light) > 0.5
     dist = np.array([d.release_pos[0] - 0.9 for d in draws])
     assert np.all((dist >= 5.0) & (dist <= 7.5)) and np.ptp(dist) > 1.0
-    assert [ConditionedThrows(c).sample(s) for s in SEEDS] == draws  # the same per seed
+    # the same per seed
+    assert [ConditionedThrows(c, world=WorldConfig()).sample(s) for s in SEEDS] == draws
 
 
 def test_the_scene_draws_leave_the_throw_as_it_was(tmp_path: Path) -> None:
@@ -61,8 +63,9 @@ def test_the_scene_draws_leave_the_throw_as_it_was(tmp_path: Path) -> None:
     c = _conditions("{ light_scale: [0.3, 2.0], blur_px: [0, 2], frame_drop_prob: 0.2 }",
                     tmp_path)
     for seed in SEEDS:
-        a = ConditionedThrows(c).sample(seed)
-        assert a.model_copy(update={"conditions": None}) == ThrowGenerator().sample(seed)
+        a = ConditionedThrows(c, world=WorldConfig()).sample(seed)
+        assert a.model_copy(update={"conditions": None}) == ThrowGenerator(
+            world=WorldConfig()).sample(seed)
 
 
 @pytest.mark.parametrize(("text", "says"), [
@@ -99,7 +102,7 @@ def test_every_preset_loads() -> None:
 
 # -------------------------------------------------------------------------- the simulator
 def _spec(seed: int = 7, **fields: object) -> ThrowSpec:
-    return ConditionedThrows(Conditions(**fields)).sample(seed)  # type: ignore[arg-type]
+    return ConditionedThrows(Conditions(**fields), world=WorldConfig()).sample(seed)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("distance", [5.0, 5.5, 7.5])
@@ -112,9 +115,10 @@ def test_the_pitcher_stands_where_one_throwing_from_there_would(distance: float)
     behind it, and lunged forwards through the wind-up).
     """
     cfg = SimConfig()
-    core = SimCore(cfg, render=False)
+    core = SimCore(cfg, render=False, world=WorldConfig())
     for seed in SEEDS:  # the standard releases: the stance of every one is pitcher_x
-        assert core.stance_shift(ThrowGenerator().sample(seed).release_pos[0]) == 0.0
+        x = ThrowGenerator(world=WorldConfig()).sample(seed).release_pos[0]
+        assert core.stance_shift(x) == 0.0
     spec = _spec(distance_m=distance)
     x_rel = spec.release_pos[0]
     core.start_throw(spec)
@@ -132,7 +136,7 @@ def test_the_pitcher_stands_where_one_throwing_from_there_would(distance: float)
 
 
 def _first_frames(spec: ThrowSpec, n: int = 3, **cfg: object) -> list[np.ndarray]:
-    core = SimCore(SimConfig(**cfg))  # type: ignore[arg-type]
+    core = SimCore(SimConfig(**cfg), world=WorldConfig())  # type: ignore[arg-type]
     core.reset(seed=5)
     core.start_throw(spec)
     q, _ = core.joint_state()
@@ -172,7 +176,7 @@ def test_pixel_noise_is_the_conditions_sigma() -> None:
 
 def test_dropped_frames_leave_gaps_in_the_frame_numbers() -> None:
     """``frame_drop_prob: 0.3``: about 30 % of the exposures never come, numbered gaps."""
-    core = SimCore()
+    core = SimCore(world=WorldConfig())
     core.reset(seed=3)
     core.start_throw(_spec(frame_drop_prob=0.3))
     q, _ = core.joint_state()
@@ -189,12 +193,13 @@ def test_dropped_frames_leave_gaps_in_the_frame_numbers() -> None:
 
 def test_ball_radius_is_the_conditions(tmp_path: Path) -> None:
     """A 10 % bigger ball: the MuJoCo sphere and the judge's radius, for that throw only."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     gid = core.model.geom("ball_geom").id
     core.start_throw(_spec(ball_radius_m=0.066))
     assert core.model.geom_size[gid][0] == 0.066 and core.judge.ball_radius == 0.066
     core.reset()
-    core.start_throw(ThrowGenerator().sample(3))  # no conditions: the config's ball
+    # no conditions: the config's ball
+    core.start_throw(ThrowGenerator(world=WorldConfig()).sample(3))
     assert core.model.geom_size[gid][0] == 0.06 and core.judge.ball_radius == 0.06
 
 
@@ -217,8 +222,8 @@ def test_the_judge_counts_a_hand_closed_before_the_release() -> None:
     The command applies from the start of its control period: one that starts 2 ms before
     the release is early, one that starts at the release is not.
     """
-    core = SimCore(render=False)
-    spec = ThrowGenerator().sample(11)
+    core = SimCore(render=False, world=WorldConfig())
+    spec = ThrowGenerator(world=WorldConfig()).sample(11)
     release = spec.windup_s  # from t = 0 after a reset
     period = core.cfg.control_period
     assert _throw_closing(core, spec, 0.1, 0.2)  # mid wind-up, opened again

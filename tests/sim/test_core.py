@@ -7,6 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
+from services.world import WorldConfig
 from sim_service.config import CameraConfig, SimConfig
 from sim_service.core import SimCore
 from sim_service.throws import ThrowSpec
@@ -44,7 +45,7 @@ def _run_throw(core: SimCore, spec: ThrowSpec, close_at: float | None) -> None:
 
 def test_drag_shortens_the_flight_as_computed() -> None:
     """A 0.8 s, ~8.5 m/s throw lands ~0.37 m short of vacuum; the flight obeys a = g - k|v|v."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     p0 = np.array([7.2, 0.1, 1.8])
     v0 = (np.array([1.0, 0.0, 1.3]) - p0) / 0.8 - 0.5 * G * 0.8  # vacuum solution, 8.4 m/s
     spec = ThrowSpec(seed=None, release_pos=tuple(p0), release_vel=tuple(v0),
@@ -65,7 +66,7 @@ def test_same_seed_same_references_same_truth() -> None:
     cfg = SimConfig(seed=3)
     runs = []
     for _ in range(2):
-        core = SimCore(cfg)
+        core = SimCore(cfg, world=WorldConfig())
         core.start_throw(_spec_to(core, np.array([1.0, 0.2, 1.4])))
         q0, _ = core.joint_state()
         images, truths = [], []
@@ -85,7 +86,7 @@ def test_same_seed_same_references_same_truth() -> None:
 
 def test_servo_respects_velocity_acceleration_and_position_limits() -> None:
     """A far step reference: |qd| <= qd_max, |qdd| <= qdd_max, q stays inside the limits."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     q_ref = np.where(np.arange(7) % 2 == 0, core.q_max + 0.5, core.q_min - 0.5)
     qs, qds = [], []
     for _ in range(1500):
@@ -105,7 +106,7 @@ def test_servo_respects_velocity_acceleration_and_position_limits() -> None:
 
 def test_servo_tracks_a_smooth_reference() -> None:
     """With velocity feed-forward a smooth 0.5 Hz motion from rest is followed within 0.5 mrad."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     q0 = core.home_q.copy()
     errs = []
     for i in range(1000):
@@ -120,7 +121,7 @@ def test_servo_tracks_a_smooth_reference() -> None:
 
 def test_frames_at_112_fps_with_the_roi() -> None:
     """About 112 frames per second, exposed within half a substep of n / 112 s, ROI applied."""
-    core = SimCore(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0)))
+    core = SimCore(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0)), world=WorldConfig())
     core.set_roi((300, 100, 150, 150))
     frames = []
     q, _ = core.joint_state()
@@ -135,7 +136,7 @@ def test_frames_at_112_fps_with_the_roi() -> None:
 
 def test_a_stopped_camera_exposes_nothing_and_resumes_on_its_clock() -> None:
     """set_acquiring(False): no frames; on again: frames numbered by exposure time; reset: on."""
-    core = SimCore(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0)))
+    core = SimCore(SimConfig(camera=CameraConfig(pixel_noise_sigma=0.0)), world=WorldConfig())
     q, _ = core.joint_state()
 
     def run(n: int) -> list[int]:
@@ -156,12 +157,12 @@ def test_a_stopped_camera_exposes_nothing_and_resumes_on_its_clock() -> None:
 
 def test_closing_time_is_the_ax12_figure() -> None:
     """Open -> closed takes about 0.3 s (90 deg sweep at the AX-12's speed)."""
-    assert 0.22 < SimCore(render=False).measure_closing_time() < 0.35
+    assert 0.22 < SimCore(render=False, world=WorldConfig()).measure_closing_time() < 0.35
 
 
 def test_ball_into_a_closing_hand_is_caught() -> None:
     """Aimed at the palm, fingers closing 0.05 s before arrival: caught (held 0.5 s)."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     r, c = core.camera_pose()
     spec = _spec_to(core, c + 0.07 * r[:, 2])
     t_close = 0.4 + 0.8 - 0.05
@@ -174,7 +175,7 @@ def test_ball_into_a_closing_hand_is_caught() -> None:
 
 def test_ball_beside_the_palm_is_missed_with_its_distance() -> None:
     """Aimed 0.25 m beside the palm centre: missed, miss distance = closest approach."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     r, c = core.camera_pose()
     target = c + 0.25 * r[:, 0]
     spec = _spec_to(core, target)
@@ -190,7 +191,7 @@ def test_ball_beside_the_palm_is_missed_with_its_distance() -> None:
 
 def test_glove_releases_the_ball_at_the_spec_state() -> None:
     """During wind-up the ball is held; just after release it has the release velocity."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     spec = _spec_to(core, np.array([1.0, 0.0, 1.3]), windup=0.3)
     core.start_throw(spec)
     q, _ = core.joint_state()
@@ -207,7 +208,7 @@ def test_glove_releases_the_ball_at_the_spec_state() -> None:
 
 def test_lighting_varies_smoothly_within_bounds() -> None:
     """Light diffuse factors stay within 1 +- 40 %, change over a throw, and change smoothly."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     ts = np.arange(0.0, 5.0, 0.002)
     f = np.array([core.light_factors(t) for t in ts])
     assert np.all(f >= 0.6) and np.all(f <= 1.4)

@@ -18,6 +18,7 @@ from schemas.camera import CameraFrameHeader
 from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.throw import ThrowResult
+from services.world import WorldConfig
 from sim_service.conditions import ConditionedThrows
 from sim_service.config import CameraConfig, SimConfig
 from sim_service.driver import HOLDING_PHASES, SimDriver
@@ -28,7 +29,7 @@ SEED = 1003
 def _throw(render_while_holding: bool) -> tuple[ThrowResult, list[tuple[str, float]]]:
     keys = Keys("smartsix")
     cfg = SimConfig(camera=CameraConfig(render_while_holding=render_while_holding))
-    bus = InProcessBus(SimDriver(cfg, keys), build_handlers(keys, "best"))
+    bus = InProcessBus(SimDriver(cfg, keys, WorldConfig()), build_handlers(keys, "best"))
     events: list[tuple[str, float]] = []
 
     def tap(key: str, msg: Any, payload: bytes | None) -> None:
@@ -38,7 +39,7 @@ def _throw(render_while_holding: bool) -> tuple[ThrowResult, list[tuple[str, flo
             events.append((msg.phase, msg.stamp))
 
     bus.taps.append(tap)
-    result = bus.run_episode(ConditionedThrows().sample(SEED))
+    result = bus.run_episode(ConditionedThrows(world=WorldConfig()).sample(SEED))
     return result, events
 
 

@@ -8,12 +8,13 @@ import numpy as np
 import pydantic
 import pytest
 
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.core import GlovePath, SimCore
 from sim_service.throws import ThrowGenerator
 
 CFG = SimConfig()
-GEN = ThrowGenerator()
+GEN = ThrowGenerator(world=WorldConfig())
 
 
 def path(seed: int, **kw: float) -> GlovePath:
@@ -112,7 +113,7 @@ def test_turn_direction_is_configurable_and_validated() -> None:
 
 def test_core_glove_leaves_the_ball_after_release() -> None:
     """In the simulator the ball pulls away from a glove that had its velocity at release."""
-    core = SimCore(render=False)
+    core = SimCore(render=False, world=WorldConfig())
     spec = GEN.sample(3)
     core.start_throw(spec)
     q, _ = core.joint_state()

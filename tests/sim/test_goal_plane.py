@@ -65,7 +65,7 @@ def test_a_tilted_throw_crosses_the_plane_where_it_was_aimed() -> None:
 def _judged_crossing(world: WorldConfig, seed: int) -> tuple[float, np.ndarray]:
     """The judge's arrival (the plane's crossing: the palm is far away) of the throw ``seed``."""
     spec = ThrowGenerator(world=world).sample(seed)
-    judge = Judge(goal=world.goal)
+    judge = Judge(ball_radius=world.ball.radius_m, goal=world.goal)
     judge.reset(0.0)
     ts = np.arange(0.0, 3.0, DT)
     ps = positions_at(np.array(spec.release_pos), np.array(spec.release_vel), spec.drag_k,

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.world import WorldConfig
 from sim_service.judge import Judge
+
+WORLD = WorldConfig()  # the standard world: the judge takes its ball and goal plane
 
 R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # palm faces +x
 C = np.array([0.9, 0.0, 1.3])
@@ -16,7 +19,7 @@ def _run(judge: Judge, offset_y: float, stop: bool, closed: bool) -> None:
         t = 1.0 + k * 0.002
         x = 2.0 - 8.0 * (t - 1.0)
         if stop:
-            x = max(x, 0.9 + 0.06)
+            x = max(x, 0.9 + WORLD.ball.radius_m)
         judge.update(t, np.array([x, offset_y, 1.3]), R, C, closed)
         if judge.outcome() is not None:
             return
@@ -24,7 +27,7 @@ def _run(judge: Judge, offset_y: float, stop: bool, closed: bool) -> None:
 
 def test_ball_held_in_closed_hand_is_caught() -> None:
     """A ball stopping in the palm of a closed hand is caught 0.5 s after arrival."""
-    j = Judge()
+    j = Judge(ball_radius=WORLD.ball.radius_m, goal=WORLD.goal)
     j.reset(1.0)
     _run(j, 0.01, stop=True, closed=True)
     oc = j.outcome()
@@ -36,7 +39,7 @@ def test_ball_held_in_closed_hand_is_caught() -> None:
 
 def test_ball_in_open_hand_is_only_intercepted() -> None:
     """Within the square but not held by a closed hand: intercepted, not caught."""
-    j = Judge()
+    j = Judge(ball_radius=WORLD.ball.radius_m, goal=WORLD.goal)
     j.reset(1.0)
     _run(j, -0.05, stop=True, closed=False)
     oc = j.outcome()
@@ -46,7 +49,7 @@ def test_ball_in_open_hand_is_only_intercepted() -> None:
 
 def test_ball_beside_the_palm_is_missed_with_the_distance() -> None:
     """Passing 0.2 m beside the palm: missed, miss distance 0.2 m (closest approach)."""
-    j = Judge()
+    j = Judge(ball_radius=WORLD.ball.radius_m, goal=WORLD.goal)
     j.reset(1.0)
     _run(j, 0.2, stop=False, closed=True)
     oc = j.outcome()
@@ -56,7 +59,7 @@ def test_ball_beside_the_palm_is_missed_with_the_distance() -> None:
 
 def test_no_decision_before_release() -> None:
     """Samples before the release time are ignored; no throw, no outcome."""
-    j = Judge()
+    j = Judge(ball_radius=WORLD.ball.radius_m, goal=WORLD.goal)
     assert j.update(0.1, np.zeros(3), R, C, False) is None
     j.reset(5.0)
     assert j.update(1.0, C, R, C, True) is None

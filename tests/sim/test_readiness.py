@@ -21,6 +21,7 @@ from schemas.clock import ClockTick
 from schemas.keys import Keys
 from services.codec import decode
 from services.node import ZenohNode
+from services.world import WorldConfig
 from services.zenoh_config import ZenohArgs, build_config
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
@@ -37,9 +38,10 @@ def test_a_throw_waits_for_missing_services_then_is_refused_naming_them(router: 
     up = threading.Event()
 
     def simulate() -> None:  # the renderer's GL context belongs to the thread that made it
-        driver = SimDriver(SimConfig(), keys)
+        driver = SimDriver(SimConfig(), keys, WorldConfig())
         try:
-            sim = SimNode(node, driver, ThrowGenerator(), (("bridge", "estimator"),))
+            sim = SimNode(node, driver, ThrowGenerator(world=WorldConfig()),
+                          (("bridge", "estimator"),))
             up.set()
             sim.serve_realtime(stop, 1.0, ready_timeout_s=3.0)
         finally:

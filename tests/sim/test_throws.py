@@ -62,7 +62,7 @@ def test_shooting_hits_arrival_point_at_flight_time() -> None:
 
 def test_standard_campaign_flight_times_and_arrival_window() -> None:
     """200 seeded throws cross the goal plane after 0.7-0.9 s inside the arrival window."""
-    gen = ThrowGenerator()
+    gen = ThrowGenerator(world=WorldConfig())
     for seed in range(200):
         spec = gen.sample(seed)
         t, p = _crossing(spec)
@@ -76,8 +76,8 @@ def test_standard_campaign_flight_times_and_arrival_window() -> None:
 
 def test_sample_is_deterministic_per_seed() -> None:
     """The same seed gives the same throw; different seeds differ."""
-    gen = ThrowGenerator()
-    assert gen.sample(42) == ThrowGenerator().sample(42)
+    gen = ThrowGenerator(world=WorldConfig())
+    assert gen.sample(42) == ThrowGenerator(world=WorldConfig()).sample(42)
     assert gen.sample(42) != gen.sample(43)
 
 
@@ -86,7 +86,7 @@ def test_drag_shortfall_matches_design_section_5() -> None:
 
     docs/design.md section 5.
     """
-    spec = ThrowGenerator().mean_throw()
+    spec = ThrowGenerator(world=WorldConfig()).mean_throw()
     p_r, p_a = np.array(spec.release_pos), np.array(spec.arrival_point)
     v_vac = vacuum_release_velocity(p_r, p_a, 0.8, G)
     assert 8.0 < np.linalg.norm(v_vac) < 8.7
@@ -97,7 +97,8 @@ def test_drag_shortfall_matches_design_section_5() -> None:
 
 def test_explicit_throw_uses_distance_to_goal_plane() -> None:
     """explicit() releases ``distance`` in front of the goal plane and meets its arrival point."""
-    spec = ThrowGenerator().explicit(6.0, 0.8, 0.2, 1.4, release_height=1.7, seed=None)
+    spec = ThrowGenerator(world=WorldConfig()).explicit(6.0, 0.8, 0.2, 1.4, release_height=1.7,
+                                                        seed=None)
     assert spec.release_pos == (7.0, 0.0, 1.7)
     t, p = _crossing(spec)
     assert abs(t - 0.8) < 1e-6

@@ -13,6 +13,7 @@ from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
 from schemas.keys import Keys
 from schemas.truth import GroundTruth
+from services.world import WorldConfig
 from sim_service.conditions import ConditionedThrows
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
@@ -22,12 +23,12 @@ SEED = 4
 
 def _in_process(seed: int):
     keys = Keys("smartsix")
-    bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
+    bus = InProcessBus(SimDriver(SimConfig(), keys, WorldConfig()), build_handlers(keys, "best"))
     truth: list[tuple[float, tuple[float, float, float]]] = []
     bus.taps.append(lambda k, m, p: truth.append((m.stamp, m.ball_pos))
                     if isinstance(m, GroundTruth) else None)
     # the standard conditions, drawn and recorded as the simulator service does
-    result = bus.run_episode(ConditionedThrows().sample(seed))
+    result = bus.run_episode(ConditionedThrows(world=WorldConfig()).sample(seed))
     return result, truth
 
 

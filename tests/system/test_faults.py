@@ -44,6 +44,7 @@ from services.codec import decode
 from services.log import read_events
 from services.netutil import free_port
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 from services.zenoh_config import ZenohArgs, build_config
 
 ROBOT = "faults"
@@ -386,10 +387,10 @@ def test_servo_watchdog_stops_at_the_acceleration_limits() -> None:
     from sim_service.driver import SimDriver
     from sim_service.throws import ThrowGenerator
 
-    d = SimDriver(SimConfig(), Keys(ROBOT))
+    d = SimDriver(SimConfig(), Keys(ROBOT), WorldConfig())
     d.core.render_enabled = False
     try:
-        d.begin(ThrowGenerator().sample(CATCH_SEED))
+        d.begin(ThrowGenerator(world=WorldConfig()).sample(CATCH_SEED))
         q = KIN.home_q.copy()
         qd = 0.5 * KIN.qd_max * np.array([1, -1, 1, -1, 1, -1, 1])
         for k in range(100):  # a steady motion, fresh references every period

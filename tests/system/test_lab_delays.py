@@ -19,6 +19,7 @@ from ballcatch.campaign import multi_process_results
 from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
 from schemas.keys import Keys
+from services.world import WorldConfig
 from sim_service.conditions import ConditionedThrows, Conditions
 from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
@@ -30,7 +31,7 @@ KEYS = Keys("smartsix")
 def _run(conditions: Conditions) -> tuple[Any, dict[tuple[str, str, int], tuple[int, int]],
                                           dict[tuple[str, int], tuple[int, int]]]:
     """One throw; (result, (reader, key, seq) -> (step, round) delivered, published)."""
-    bus = InProcessBus(SimDriver(SimConfig(), KEYS), build_handlers(KEYS, "best"))
+    bus = InProcessBus(SimDriver(SimConfig(), KEYS, WorldConfig()), build_handlers(KEYS, "best"))
     published: dict[tuple[str, int], tuple[int, int]] = {}
     delivered: dict[tuple[str, str, int], tuple[int, int]] = {}
     bus.taps.append(lambda k, m, p: published.setdefault((k, m.seq), bus._now))
@@ -40,7 +41,7 @@ def _run(conditions: Conditions) -> tuple[Any, dict[tuple[str, str, int], tuple[
             delivered.setdefault((h.name, key, msg.seq), bus._now)
             inner(key, msg, payload)
         h.on_message = on_message  # type: ignore[method-assign]
-    result = bus.run_episode(ConditionedThrows(conditions).sample(SEED))
+    result = bus.run_episode(ConditionedThrows(conditions, world=WorldConfig()).sample(SEED))
     return result, delivered, published
 
 

@@ -12,6 +12,7 @@ from ballcatch.inprocess import _Emitter
 from schemas.camera import Roi, RoiRequest
 from schemas.keys import Keys
 from schemas.vision import BallMeasurement
+from services.world import WorldConfig
 from vision_service.cameras import CameraError, CameraPump, OpenCvCamera, VideoFileCamera
 from vision_service.config import VisionConfig
 from vision_service.handler import VisionHandler
@@ -48,7 +49,7 @@ def test_video_file_frames_are_measured(tmp_path: Path):
     while pump.pump_one():
         pass
     assert pump.frames == len(centres)
-    handler = VisionHandler(VisionConfig(), keys)
+    handler = VisionHandler(VisionConfig(), keys, world=WorldConfig())
     for key, msg, payload in bus.items:
         handler.on_message(key, msg, payload)
     out = _Collect()

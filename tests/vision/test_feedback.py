@@ -10,6 +10,7 @@ from schemas.estimate import TrajectoryEstimate
 from schemas.robot import JointState
 from services.ballistics import drag_state_at
 from services.robot.kinematics import RobotKinematics
+from services.world import WorldConfig
 from vision_service.config import CameraIntrinsics, VisionConfig
 from vision_service.feedback import EstimateProjector
 
@@ -47,7 +48,7 @@ def test_projection_matches_opencv_project_points() -> None:
     t_ref = 0.95
     tau = t - t_ref
     p0 = p_t - v0 * tau - 0.5 * G * tau * tau
-    proj = EstimateProjector(VisionConfig(intrinsics=DISTORTED), KIN)
+    proj = EstimateProjector(VisionConfig(intrinsics=DISTORTED), KIN, WorldConfig())
     proj.set_estimate(estimate(t_ref, p0, v0))
     proj.set_joint_state(joints(t_q, q, QD))
     pred = proj.predict(t)
@@ -65,7 +66,7 @@ def test_projection_matches_opencv_project_points() -> None:
 
 def test_drag_estimate_is_predicted_with_its_drag() -> None:
     """With drag_k > 0 the ball follows a = g - k |v| v (a fine RK4 agrees to a micrometre)."""
-    proj = EstimateProjector(VisionConfig(), KIN)
+    proj = EstimateProjector(VisionConfig(), KIN, WorldConfig())
     p0, v0, k = np.array([6.5, 0.1, 1.8]), np.array([-8.5, -0.1, 3.0]), 0.0213
     proj.set_estimate(estimate(0.3, p0, v0, drag_k=k))
     p = proj.ball_world(0.4)
@@ -76,7 +77,7 @@ def test_drag_estimate_is_predicted_with_its_drag() -> None:
 
 
 def _ready(**cfg: float) -> EstimateProjector:
-    proj = EstimateProjector(VisionConfig(**cfg), KIN)  # type: ignore[arg-type]
+    proj = EstimateProjector(VisionConfig(**cfg), KIN, WorldConfig())  # type: ignore[arg-type]
     r_wc, c_w = KIN.camera_pose(KIN.home_q)
     proj.set_estimate(estimate(1.0, c_w + r_wc @ np.array([0.0, 0.0, 3.0]), (-8.0, 0.0, 3.0)))
     proj.set_joint_state(joints(1.0, KIN.home_q, np.zeros(7)))
@@ -104,7 +105,7 @@ def test_no_prediction_without_fresh_inputs() -> None:
 
 def test_ball_behind_the_camera_gives_no_prediction() -> None:
     """A ball that has passed the camera cannot be projected."""
-    proj = EstimateProjector(VisionConfig(), KIN)
+    proj = EstimateProjector(VisionConfig(), KIN, WorldConfig())
     r_wc, c_w = KIN.camera_pose(KIN.home_q)
     proj.set_estimate(estimate(1.0, c_w - r_wc @ np.array([0.0, 0.0, 0.5]), (0.0, 0.0, 0.0)))
     proj.set_joint_state(joints(1.0, KIN.home_q, np.zeros(7)))

@@ -8,6 +8,7 @@ from ballcatch.inprocess import _Emitter
 from schemas.camera import CameraFrameHeader, Roi
 from schemas.keys import Keys
 from schemas.vision import BallMeasurement
+from services.world import WorldConfig
 from vision_service.config import VisionConfig
 from vision_service.handler import VisionHandler
 from vision_service.roi import TrackState
@@ -37,7 +38,7 @@ def _frame(n: int, full=(500, 375), roi=(0, 0, 500, 375), ball=True):
 
 
 def _run(frames):
-    h = VisionHandler(VisionConfig(), KEYS)
+    h = VisionHandler(VisionConfig(), KEYS, world=WorldConfig())
     out = _Collect()
     for hdr, payload in frames:
         h.on_message(KEYS.camera_frame, hdr, payload)
@@ -97,7 +98,7 @@ def _fly(cfg: VisionConfig, hidden: range, n_frames: int):
     from schemas.estimate import TrajectoryEstimate
     from schemas.robot import JointState
 
-    h = VisionHandler(cfg, KEYS, kin=_SlidingCamera())
+    h = VisionHandler(cfg, KEYS, kin=_SlidingCamera(), world=WorldConfig())
     out = _Collect()
     em = _Emitter("vision", out)
     h.on_message(KEYS.estimate, TrajectoryEstimate(
@@ -164,7 +165,7 @@ def test_without_the_estimate_a_miss_searches_the_full_frame():
 
 def test_estimate_and_joint_state_sources_are_restricted():
     """Estimates only from the estimator, joint states only from the bridge."""
-    subs = {s.key: s for s in VisionHandler(VisionConfig(), KEYS,
-                                            kin=_SlidingCamera()).subscriptions()}
+    handler = VisionHandler(VisionConfig(), KEYS, kin=_SlidingCamera(), world=WorldConfig())
+    subs = {s.key: s for s in handler.subscriptions()}
     assert subs[KEYS.estimate].sources == ("estimator",)
     assert subs[KEYS.joint_state].sources == ("bridge",)

@@ -14,6 +14,7 @@ mujoco = pytest.importorskip("mujoco")
 world = pytest.importorskip("sim_service.world")
 camera = pytest.importorskip("sim_service.camera")
 from services.robot.description import CAMERA_FRAME  # noqa: E402
+from services.world import WorldConfig  # noqa: E402
 from sim_service.config import SimConfig  # noqa: E402
 from vision_service.config import VisionConfig  # noqa: E402
 from vision_service.detector import BallDetector  # noqa: E402
@@ -24,7 +25,7 @@ from vision_service.intrinsics import project_point_camera  # noqa: E402
 def rig() -> tuple[Any, Any, Any]:
     cfg = SimConfig()
     try:
-        model = mujoco.MjModel.from_xml_string(world.build_world_mjcf(cfg))
+        model = mujoco.MjModel.from_xml_string(world.build_world_mjcf(cfg, WorldConfig()))
     except Exception as exc:
         pytest.skip(f"world does not compile yet: {exc}")
     data = mujoco.MjData(model)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+from services.world import WorldConfig
 from sim_service.config import SimConfig
 from sim_service.core import SimCore
 from vision_service.config import VisionConfig
@@ -28,7 +29,7 @@ ACC_PX = 0.6  # [px/frame^2] the ball's departure 0.5 a s^2 (the standard throws
 
 @pytest.fixture(scope="module")
 def core() -> SimCore:
-    return SimCore(SimConfig())
+    return SimCore(SimConfig(), world=WorldConfig())
 
 
 def _throw(core: SimCore, seed: int) -> tuple[list[ThrowState], float | None, float,
