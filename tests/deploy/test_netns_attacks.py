@@ -203,7 +203,7 @@ def lab_login(folder: Path, hub: str) -> dict[str, Any]:
     try:
         s = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
     except zenoh.ZError as exc:
-        return {"accepted": False, "error": str(exc)[:300]}
+        return {"accepted": False, "refused": str(exc)[:300]}
     s.close()
     return {"accepted": True}
 
@@ -416,8 +416,13 @@ def run_attacks(lab: Lab3, only: str | None = None) -> dict[str, Any]:
         out.update(_forged_time(lab, bg))
     if want("5"):
         # (5 and 6 are over at once: the throw after them is the one that tells)
+        # the control PC's own folder from the same place shows the listener answers: the
+        # refusal is the password's
         out["5_lab_login"] = {"attack": lab.attacker("attacker", "lab-login", str(vis),
-                                                     CONTROL), "after": lab.throw()}
+                                                     CONTROL),
+                              "own_folder": lab.attacker("attacker", "lab-login", str(ctl),
+                                                         CONTROL),
+                              "after": lab.throw()}
     if want("6"):
         out.update(_insecure_role(lab))
     if want("4"):
@@ -523,8 +528,10 @@ def test_a_forged_time_server_moves_no_clock(attacked):
 
 
 def test_another_hosts_folder_gets_no_session_from_the_lab(attacked):
+    """The vision PC's folder is refused where the control PC's own is let in."""
     _, res = attacked
     assert res["5_lab_login"]["attack"].get("accepted") is False, res["5_lab_login"]
+    assert res["5_lab_login"]["own_folder"].get("accepted") is True, res["5_lab_login"]
 
 
 def test_a_lab_role_without_credentials_refuses_to_start(attacked):
