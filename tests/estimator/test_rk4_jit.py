@@ -106,6 +106,7 @@ def test_only_the_estimator_loads_numba() -> None:
             "assert 'numba' not in sys.modules, 'numba imported'\n"
             "import estimator_service.service\n"
             "from estimator_service.core import TrajectoryEstimator\n"
+            "from services.world import WorldConfig\n"
             "TrajectoryEstimator(world=WorldConfig())\n"
             "assert 'numba' in sys.modules\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
