@@ -43,41 +43,17 @@ import zenoh
 from ballcatch.argtypes import non_negative_seconds, positive_int
 from ballcatch.topology import DEFAULT_ROUTER
 from schemas.base import Message
-from schemas.camera import CameraFrameHeader, RoiRequest
-from schemas.clock import ClockTick, LockstepAck
+from schemas.camera import CameraFrameHeader
 from schemas.errors import ConfigError, MessageError
-from schemas.estimate import TrajectoryEstimate
-from schemas.health import ControllerStatus, ServiceHealth
 from schemas.keys import Keys
-from schemas.robot import HandCommand, HandState, JointCommand, JointState
 from schemas.streams import DASHBOARD, OPERATOR, PUBSUB, STREAMS
-from schemas.throw import ThrowResult
-from schemas.truth import GroundTruth
-from schemas.vision import BallMeasurement, PitcherHandState
 from services.codec import decode
 from services.zenoh_config import ZenohArgs, build_config, zenoh_args_from
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    "clock/tick": ClockTick,
-    "clock/ack/*": LockstepAck,
-    "camera/frame": CameraFrameHeader,
-    "camera/roi": RoiRequest,
-    "vision/ball": BallMeasurement,
-    "vision/pitcher": PitcherHandState,
-    "estimator/estimate": TrajectoryEstimate,
-    "robot/joint_state": JointState,
-    "robot/joint_cmd": JointCommand,
-    "hand/cmd": HandCommand,
-    "hand/state": HandState,
-    "controller/status": ControllerStatus,
-    "sim/joint_sensor": JointState,
-    "sim/joint_ref": JointCommand,
-    "sim/hand_ref": HandCommand,
-    "sim/truth": GroundTruth,
-    "sim/throw_result": ThrowResult,
-    "health/*": ServiceHealth,
-}
-"""Message type of every published key tail under ``bc/<robot>/`` (``*``: one chunk)."""
+    s.pattern: s.message for s in STREAMS if s.message is not None}
+"""Message type of every published key tail under ``bc/<robot>/`` (``*``: one chunk), from
+the stream table (a family, such as ``health/*``, once)."""
 
 FRAME_TAIL = "camera/frame"  # header in the attachment, pixels in the payload
 INSPECTORS = (DASHBOARD, OPERATOR)

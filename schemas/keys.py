@@ -1,7 +1,9 @@
 """Key expressions of every stream, namespaced per robot: ``bc/<robot>/...``.
 
 One place names them all, so a topic is spelled once. ``Keys("smartsix").joint_state``
-gives ``bc/smartsix/robot/joint_state``.
+gives ``bc/smartsix/robot/joint_state``. Each key is a stream of :data:`schemas.streams.STREAMS`
+(or a wildcard over one of its families), and each stream has its key here
+(``tests/schemas/test_streams.py`` checks both ways).
 """
 
 from __future__ import annotations
@@ -132,6 +134,11 @@ class Keys:
         return self._k("sim/throw_result")
 
     # housekeeping
+    @property
+    def echo(self) -> str:
+        """Queryable: the link's round trip between two hosts (tests/deploy/test_netns.py)."""
+        return self._k("test/echo")
+
     def health(self, service: str) -> str:
         """Health of one service."""
         return self._k(f"health/{service}")
