@@ -1,8 +1,9 @@
 """The services the app builds in process or launches, by name (see :mod:`services.builder`).
 
-One table (:data:`BUILDERS`) in lockstep order: within a round the services run in this
-order (the C4G emulator sends the step's C4G packet before the bridge waits for it). The
-lockstep rounds are derived from each handler's ``rounds`` (:func:`lockstep_rounds`).
+:data:`BUILDERS`, from the registry (:data:`ballcatch.topology.SERVICES`), in lockstep order:
+within a round the services run in this order (the C4G emulator sends the step's C4G packet
+before the bridge waits for it). The lockstep rounds are derived from each handler's
+``rounds`` (:func:`lockstep_rounds`).
 """
 
 from __future__ import annotations
@@ -12,20 +13,18 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from ballcatch.topology import BUILT
 from services.builder import load_service_config
 
-BUILDERS: dict[str, str] = {
-    "c4g_emulator": "robot_bridge.c4g.service",
-    "bridge": "robot_bridge.service",
-    "vision": "vision_service.service",
-    "estimator": "estimator_service.service",
-    "controller": "controller_service.service",
-}
+BUILDERS: dict[str, str] = {s.name: s.builder for s in BUILT if s.builder is not None}
 """Service name -> its builder module, in the order of the lockstep rounds."""
 
 
 def builder(name: str) -> ModuleType:
     """The builder module of service ``name`` (imported here, when first asked for).
+
+    Each import is written out (a module named at run time is one no import check can
+    follow); ``tests/app/test_builders.py`` checks each is the registry's.
 
     Raises:
         KeyError: ``name`` is not one of :data:`BUILDERS`.

@@ -23,30 +23,36 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from ballcatch import topology
+
+
+def _rows_of_registry() -> tuple[tuple[str, str, str, str], ...]:
+    out = []
+    for svc in topology.SERVICES:
+        if svc.config is not None:
+            module, _, model = svc.config.rpartition(".")
+            out.append((svc.name, module, model, svc.config_doc))
+    return tuple(out)
+
+
 SERVICES: tuple[tuple[str, str, str, str], ...] = (
     ("world", "services.world", "WorldConfig", "all services (`--world FILE`, "
      "`--world-set FIELD=VALUE`; the same for every process of a run)"),
-    ("sim", "sim_service.config", "SimConfig", "simulator (`--sim-set FIELD=VALUE`, "
-     "`--service-config sim=FILE`)"),
-    ("bridge", "robot_bridge.config", "BridgeConfig", "robot bridge (`--service-config "
-     "bridge=FILE`; `c4g.*`: the C4G Open link, robot_bridge/c4g/config.py)"),
-    ("c4g_emulator", "robot_bridge.c4g.config", "EmulatorConfig", "C4G emulator "
-     "(`--backend c4g`)"),
-    ("vision", "vision_service.config", "VisionConfig", "vision (`--service-config "
-     "vision=FILE`)"),
-    ("estimator", "estimator_service.config", "EstimatorConfig", "estimator "
-     "(`--service-config estimator=FILE`)"),
-    ("controller", "controller_service.config", "ControllerConfig", "controller "
-     "(`--service-config controller=FILE`)"),
+    *_rows_of_registry(),
     ("conditions", "sim_service.conditions", "Conditions", "campaign's throws and scene "
      "(`ballcatch campaign --conditions FILE`, `ballcatch up --conditions FILE`; each field "
      "a number or `[lo, hi]`, drawn per throw from its seed; deploy/conditions/)"),
 )
-"""(service, module, model, where it is set) of every documented config."""
+"""(service, module, model, where it is set) of every documented config: the world, each
+service of the registry (:data:`ballcatch.topology.SERVICES`) with a config, the conditions."""
 
 
 def config_models() -> dict[str, type[BaseModel]]:
-    """The model of every documented config, by service (as :data:`SERVICES` names them)."""
+    """The model of every documented config, by service (as :data:`SERVICES` names them).
+
+    Each import is written out (``tests/app/test_config_reference.py`` checks each is the
+    model its row names).
+    """
     from controller_service.config import ControllerConfig
     from estimator_service.config import EstimatorConfig
     from robot_bridge.c4g.config import EmulatorConfig

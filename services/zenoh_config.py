@@ -19,6 +19,13 @@ from schemas.errors import ConfigError
 
 MODES = ("peer", "client", "router")
 
+DEFAULT_PORT = 7447
+"""The port of the router ``ballcatch up`` starts (and every tool connects to by default)."""
+DEFAULT_HOST = "127.0.0.1"
+"""Where that router listens by default: this machine's loopback."""
+DEFAULT_ROUTER = f"tcp/{DEFAULT_HOST}:{DEFAULT_PORT}"
+"""The endpoint of the local router (:data:`DEFAULT_HOST`, :data:`DEFAULT_PORT`)."""
+
 
 @dataclass(frozen=True)
 class ZenohArgs:
@@ -61,13 +68,13 @@ def zenoh_args_from(ns: argparse.Namespace) -> ZenohArgs:
 def _check_endpoints(endpoints: Sequence[str], flag: str) -> None:
     for e in endpoints:
         if "/" not in e:
-            raise ConfigError(f"{flag} {e!r}: an endpoint looks like tcp/127.0.0.1:7447")
+            raise ConfigError(f"{flag} {e!r}: an endpoint looks like {DEFAULT_ROUTER}")
         addr = e.split("/", 1)[1].split("#", 1)[0]
         host, sep, port = addr.rpartition(":")
         if e.split("/", 1)[0] in ("tcp", "udp", "tls", "quic") and (
                 not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535):
             raise ConfigError(f"{flag} {e!r}: expected PROTOCOL/HOST:PORT with a port in "
-                              "1..65535, e.g. tcp/127.0.0.1:7447")
+                              f"1..65535, e.g. {DEFAULT_ROUTER}")
 
 
 def build_config(args: ZenohArgs) -> zenoh.Config:

@@ -28,8 +28,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-SERVICES = {"bridge": "robot_bridge", "estimator": "estimator_service",
-            "vision": "vision_service", "controller": "controller_service"}
+from ballcatch.topology import SERVICE_MODULES
+
+SERVICES = {n: SERVICE_MODULES[n] for n in ("bridge", "estimator", "vision", "controller")}
 HANG_S = 60.0  # [s] a service still running this long after SIGTERM is killed (and counted)
 
 

@@ -19,6 +19,7 @@ def test_every_builder_has_the_same_shape() -> None:
     for name in BUILDERS:
         b = builder(name)
         assert name == b.NAME
+        assert b.__name__ == BUILDERS[name]  # the registry's builder module
         assert b.HANDLER.rounds and all(r >= 0 for r in b.HANDLER.rounds)
         for profile in ("best", "paper"):
             assert isinstance(b.base_config(profile), b.CONFIG)
