@@ -18,12 +18,20 @@ from pathlib import Path
 from typing import Any
 
 from ballcatch.argtypes import non_negative_int, positive_float, positive_int, scale_or_auto
-from ballcatch.launcher import Launch
+from ballcatch.launcher import BACKENDS, Launch
 from ballcatch.overrides import add_override_flags, check_conditions, overrides_from
-from ballcatch.topology import DEFAULT_ROUTER, ROLES
+from ballcatch.topology import (
+    DEFAULT_HOST,
+    DEFAULT_PORT,
+    DEFAULT_ROUTER,
+    LOCAL_SECRETS,
+    ROLES,
+    RUN_DIR,
+)
 from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
+from services.builder import PROFILES
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zenoh_args_from
 
 
@@ -366,7 +374,7 @@ def _throw(ns: argparse.Namespace) -> int:
     if not zargs.connect and zargs.config is None and zargs.mode == "client":
         zargs = ZenohArgs(zargs.mode, (DEFAULT_ROUTER,), zargs.listen, zargs.config)
     tries = [zargs]
-    local = Path("runs/secrets/all/operator.json5")  # what `ballcatch up` made here
+    local = LOCAL_SECRETS / "operator.json5"  # what `ballcatch up` made here
     if zargs.config is None and local.is_file():  # log in as the local operator; a router
         # started with --insecure refuses a login, so then try without one
         tries.insert(0, ZenohArgs(zargs.mode, zargs.connect, zargs.listen, local))
@@ -446,8 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
 
     up = sub.add_parser("up", help="start a router and the services on this machine")
-    up.add_argument("--role", choices=("all", "vision-pc", "control-pc", "control-pc-nosim",
-                                       "sim-host"), default="all",
+    up.add_argument("--role", choices=tuple(ROLES), default="all",
                     help="which services this machine runs: all (default, one machine), or "
                     "its part of a two-PC lab (docs/two_pcs.md)")
     up.add_argument("--clock", choices=("lockstep", "wall"), default="lockstep",
@@ -463,14 +470,16 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--record", type=Path, default=None,
                     help="write a Rerun recording to this .rrd file (runs the dashboard; "
                     "default: none)")
-    up.add_argument("--run-dir", default="runs",
+    up.add_argument("--run-dir", default=RUN_DIR,
                     help="parent folder of the run folder RUN_DIR/<time>/ with the logs "
-                    "(default runs)")
-    up.add_argument("--host", default="127.0.0.1", help="router listen address (default 127.0.0.1)")
-    up.add_argument("--port", type=int, default=7447, help="router listen port (default 7447)")
+                    f"(default {RUN_DIR})")
+    up.add_argument("--host", default=DEFAULT_HOST,
+                    help=f"router listen address (default {DEFAULT_HOST})")
+    up.add_argument("--port", type=int, default=DEFAULT_PORT,
+                    help=f"router listen port (default {DEFAULT_PORT})")
     up.add_argument("--router-connect", action="append", default=[],
-                    help="endpoint of the other host's router, e.g. tls/192.168.10.12:7447 "
-                    "(repeatable; default none)")
+                    help="endpoint of the other host's router, e.g. "
+                    f"tls/192.168.10.12:{DEFAULT_PORT} (repeatable; default none)")
     up.add_argument("--no-router", action="store_true", help="use a router started elsewhere")
     up.add_argument("--router-config", type=Path, default=None,
                     help="router JSON5 with the lab's listen/connect endpoints "
@@ -489,13 +498,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulator config override, e.g. camera.pixel_noise_sigma=0 (repeatable; "
                     "fields, "
                     "units and ranges: docs/config.md)")
-    up.add_argument("--backend", choices=("mujoco", "c4g", "c4g-robot"), default="mujoco",
+    up.add_argument("--backend", choices=BACKENDS, default="mujoco",
                     help="robot backend of the bridge: c4g drives the simulated robot over "
                     "C4G Open through the C4G emulator (free loopback UDP port, lockstep); "
                     "c4g-robot drives a real C4G in real time (--clock wall, the C4G's "
                     "address in the bridge's --service-config, deploy/bridge-c4g.json5); "
                     "default mujoco")
-    up.add_argument("--profile", choices=("best", "paper"), default="best",
+    up.add_argument("--profile", choices=PROFILES, default="best",
                     help="best (default): this project's estimator and controller; paper: "
                     "the paper's method (docs/paper_profile.md)")
     add_override_flags(up)
@@ -535,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--out", type=Path, default=Path("runs/campaign"),
                     help="folder for results.jsonl, summary.json, report.md and the "
                     "figures (default runs/campaign)")
-    ca.add_argument("--profile", choices=("best", "paper"), default="best",
+    ca.add_argument("--profile", choices=PROFILES, default="best",
                     help="best (default): this project's estimator and controller; paper: "
                     "the paper's method (docs/paper_profile.md)")
     ca.add_argument("--in-process", action="store_true", help="all services in this process")
@@ -568,7 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
     en.add_argument("--out", type=Path, default=Path("runs/endurance"),
                     help="folder for endurance.json and the run's logs (default "
                     "runs/endurance)")
-    en.add_argument("--profile", choices=("best", "paper"), default="best",
+    en.add_argument("--profile", choices=PROFILES, default="best",
                     help="best (default) or paper: the estimator and controller profile")
     en.add_argument("--warmup", type=int, default=50,
                     help="throws before memory is judged (default 50)")
@@ -598,7 +607,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--time-scale", type=scale_or_auto, default="auto",
                     help="realtime: the time scale of the wall-clock run, 0.01-1, or auto "
                     "(default): the largest at which the simulator keeps its pace here")
-    be.add_argument("--profile", choices=("best", "paper"), default="best",
+    be.add_argument("--profile", choices=PROFILES, default="best",
                     help="realtime: the estimator and controller profile (default best)")
     be.add_argument("--sim-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="sim, vision, release: simulator config override, e.g. "

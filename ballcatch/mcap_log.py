@@ -44,8 +44,10 @@ from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
+from services.builder import PROFILES
 from services.codec import encode
 from services.handler import SeqEmitterBase
+from services.world import WorldConfig, add_world_flags, load_world
 
 SCHEMA_PREFIX = "ballcatch."
 RAW_IMAGE_SCHEMA: dict[str, Any] = {
@@ -408,26 +410,27 @@ def compare(ep: Episode, got: Replayed) -> dict[str, Any]:
     return out
 
 
-def build_replay_handlers(profile: str, controller: bool = True) -> tuple[Any, Any | None]:
-    """A fresh estimator (and controller) of ``profile``, as a campaign builds them."""
-    from controller_service.config import best_config, paper_config
-    from controller_service.handler import ControllerHandler
-    from estimator_service.config import EstimatorConfig
-    from estimator_service.handler import EstimatorHandler
-    from services.robot.kinematics import RobotKinematics
+def build_replay_handlers(profile: str, controller: bool = True,
+                          world: WorldConfig | None = None) -> tuple[Any, Any | None]:
+    """A fresh estimator (and controller) of ``profile`` in ``world`` (None: the standard one).
 
-    kin = RobotKinematics()
+    Built by the services' builders from the profile's base config, as a campaign builds
+    them (:mod:`ballcatch.builders`).
+    """
+    from ballcatch.builders import builder
+
+    w = world if world is not None else WorldConfig()
     keys = Keys("smartsix")
-    est = EstimatorHandler(EstimatorConfig(method="paper" if profile == "paper" else "best"),
-                           keys, kin)
-    if not controller:
-        return est, None
-    ctrl = paper_config() if profile == "paper" else best_config()
-    return est, ControllerHandler(ctrl, keys, kin)
+
+    def build(name: str) -> Any:
+        b = builder(name)
+        return b.build(w, b.base_config(profile), keys)
+
+    return build("estimator"), build("controller") if controller else None
 
 
 def replay(path: Path, profile: str = "best", controller: bool = True,
-           robot: str | None = None) -> list[dict[str, Any]]:
+           robot: str | None = None, world: WorldConfig | None = None) -> list[dict[str, Any]]:
     """Replay every throw of a recording through fresh handlers: one comparison per throw.
 
     Raises:
@@ -440,7 +443,7 @@ def replay(path: Path, profile: str = "best", controller: bool = True,
         raise ConfigError(f"FILE {path}: no robot/joint_state messages to replay")
     out = []
     for i, ep in enumerate(eps):
-        est, ctl = build_replay_handlers(profile, controller)
+        est, ctl = build_replay_handlers(profile, controller, world)
         out.append(compare(ep, replay_episode(ep, est, ctl, i + 1)))
     return out
 
@@ -473,7 +476,8 @@ def summary_lines(results: list[dict[str, Any]]) -> list[str]:
 
 def main_replay(ns: argparse.Namespace) -> int:
     """``ballcatch replay FILE.mcap``: the comparison summary (``--json``: one line a throw)."""
-    results = replay(ns.file, ns.profile, not ns.no_controller, ns.robot)
+    world = load_world(getattr(ns, "world", None), list(getattr(ns, "world_set", None) or []))
+    results = replay(ns.file, ns.profile, not ns.no_controller, ns.robot, world)
     if ns.json:
         for r in results:
             print(json.dumps(r))
@@ -503,7 +507,7 @@ def add_record_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --in-process: throws (default 1)")
     p.add_argument("--seed", type=int, default=0,
                    help="with --in-process: seed of the first throw (default 0)")
-    p.add_argument("--profile", choices=("best", "paper"), default="best",
+    p.add_argument("--profile", choices=PROFILES, default="best",
                    help="with --in-process: estimator and controller profile (default best)")
     p.add_argument("--frames", action="store_true",
                    help="also the camera's pixels, as foxglove.RawImage on "
@@ -513,11 +517,12 @@ def add_record_arguments(p: argparse.ArgumentParser) -> None:
 def add_replay_arguments(p: argparse.ArgumentParser) -> None:
     """Flags of ``ballcatch replay``."""
     p.add_argument("file", type=Path, metavar="FILE.mcap", help="a recording")
-    p.add_argument("--profile", choices=("best", "paper"), default="best",
+    p.add_argument("--profile", choices=PROFILES, default="best",
                    help="estimator and controller of this profile (default best; use the "
                    "recorded run's)")
     p.add_argument("--no-controller", action="store_true",
                    help="replay the estimator only")
+    add_world_flags(p)  # the recorded run's world (default: the standard one)
     p.add_argument("--robot", default=None,
                    help="only this robot's keys (default: the keys of any robot)")
     p.add_argument("--json", action="store_true", help="one JSON object per throw")

@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ballcatch.topology import DEFAULT_ROUTER, SECRETS_DIR
 from schemas.errors import ConfigError
 from schemas.streams import (
     C4G_EMULATOR,
@@ -67,7 +68,7 @@ from services.router import PEERS_FILE
 
 __all__ = ["C4G_EMULATOR", "OPERATOR"]
 
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEFAULT_LISTEN = DEFAULT_ROUTER
 DEPLOYMENTS: tuple[tuple[str, ...], ...] = (
     ("control-pc", "vision-pc"),
     ("control-pc-nosim", "vision-pc", "sim-host"),
@@ -519,7 +520,7 @@ def generate(out: Path, roles: Iterable[str] | None = None, sec: Secrets | None 
     return folders
 
 
-LOCAL_SECRETS = "secrets"
+LOCAL_SECRETS = SECRETS_DIR
 """Folder of the one-machine credentials under ``ballcatch up``'s ``--run-dir``."""
 
 

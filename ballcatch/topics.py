@@ -41,7 +41,7 @@ from typing import Any
 import zenoh
 
 from ballcatch.argtypes import non_negative_seconds, positive_int
-from ballcatch.topology import DEFAULT_ROUTER
+from ballcatch.topology import DEFAULT_ROUTER, LOCAL_SECRETS
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
 from schemas.errors import ConfigError, MessageError
@@ -58,7 +58,6 @@ the stream table (a family, such as ``health/*``, once)."""
 FRAME_TAIL = "camera/frame"  # header in the attachment, pixels in the payload
 INSPECTORS = (DASHBOARD, OPERATOR)
 """Identities this tool may log in as, in order of preference."""
-LOCAL_SECRETS = Path("runs/secrets/all")  # what `ballcatch up` made on this machine
 
 
 def _chunks_match(pattern: str, tail: str) -> bool:
@@ -523,7 +522,7 @@ def add_common_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="smartsix", help="robot name of the keys "
                    "(bc/<robot>/...; default smartsix)")
     p.add_argument("--identity", choices=("auto", *INSPECTORS), default="auto",
-                   help="log in with the local credentials (runs/secrets/all/) as this "
+                   help=f"log in with the local credentials ({LOCAL_SECRETS}/) as this "
                    "identity; auto (default): dashboard for what it reads, operator for "
                    "the rest (ignored with --config)")
 
@@ -534,15 +533,15 @@ def describe_zenoh_flags(p: argparse.ArgumentParser, local_default: bool) -> Non
     ``local_default``: a client that connects to the local router when neither
     ``--connect`` nor ``--config`` is given; False: ``ballcatch router``.
     """
-    where = ("default: the local router tcp/127.0.0.1:7447, with the local credentials "
-             "runs/secrets/all/ when they exist" if local_default else "default: none")
+    where = (f"default: the local router {DEFAULT_ROUTER}, with the local credentials "
+             f"{LOCAL_SECRETS}/ when they exist" if local_default else "default: none")
     helps = {
         "--mode": ("zenoh session mode: client (default), peer or router" if local_default
                    else "not used: a router runs in router mode (default client)"),
-        "--connect": f"endpoint of a router to connect to, e.g. tcp/127.0.0.1:7447 "
+        "--connect": f"endpoint of a router to connect to, e.g. {DEFAULT_ROUTER} "
                      f"(repeatable; {where})",
         "--listen": "endpoint to listen on (repeatable; default none)",
-        "--config": "zenoh JSON5 session config, e.g. runs/secrets/all/operator.json5 "
+        "--config": f"zenoh JSON5 session config, e.g. {LOCAL_SECRETS}/operator.json5 "
                     "(credentials; default none)",
     }
     for a in p._actions:
