@@ -80,6 +80,13 @@ def _floats(text: str, n: int, name: str) -> tuple[float, ...]:
     return vals
 
 
+def _default_drag_k() -> float:
+    """[1/m] the standard world's drag constant (its one definition: ``services.world.Ball``)."""
+    from services.world import Ball
+
+    return float(Ball().drag_k)
+
+
 def _default_ball_radius() -> float:
     """[m] the standard world's ball radius (its one definition: ``services.world.Ball``)."""
     from services.world import Ball
@@ -115,8 +122,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="[s] frames before it are the wind-up, not fitted (default: none)")
     p.add_argument("--pixel-sigma", type=float, default=0.3, metavar="PX",
                    help="[px] image noise, the floor of the fit's noise estimate (default 0.3)")
-    p.add_argument("--drag-k", type=float, default=0.0213, metavar="K",
-                   help="[1/m] prior mean of the drag constant (default 0.0213, a handball)")
+    p.add_argument("--drag-k", type=float, default=_default_drag_k(), metavar="K",
+                   help="[1/m] prior mean of the drag constant (default: the standard "
+                   f"world's ball, {_default_drag_k():g}, a handball)")
     p.add_argument("--drag-k-std", type=float, default=0.2, metavar="STD",
                    help="[1/m] prior standard deviation of the drag constant (default 0.2)")
     p.add_argument("--ball-radius", type=float, default=None, metavar="M",

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from services.ballistics import plane_distance, segment_crossing
-from services.world import GoalPlane
+from services.world import Ball, GoalPlane
 
 NDArrayF = npt.NDArray[np.float64]
 
@@ -53,7 +53,7 @@ class Judge:
     def __init__(
         self,
         palm_side: float = 0.11,
-        ball_radius: float = 0.06,
+        ball_radius: float | None = None,
         hold_time: float = 0.5,
         hand_depth: float = 0.15,
         goal: GoalPlane | None = None,
@@ -65,7 +65,7 @@ class Judge:
 
         Args:
             palm_side: side of the square palm [m].
-            ball_radius: ball radius [m].
+            ball_radius: ball radius [m] (default: the standard world's ball).
             hold_time: caught = still held this long after arrival [s].
             hand_depth: how far in front of the palm a held ball's centre may be [m].
             goal: the goal plane, any point and normal (arrival when the palm is never
@@ -75,7 +75,7 @@ class Judge:
             timeout: a throw is decided missed this long after release at the latest [s].
         """
         self.palm_side = palm_side
-        self.ball_radius = ball_radius
+        self.ball_radius = ball_radius if ball_radius is not None else Ball().radius_m
         self.hold_time = hold_time
         self.hand_depth = hand_depth
         self.goal = goal if goal is not None else GoalPlane()
