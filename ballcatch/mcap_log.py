@@ -12,7 +12,8 @@ the live recorder feeds it from Zenoh (:func:`record_live`, with the identities 
 
 **Replay.** :func:`replay` reads a recording back, decoded with the same schemas, and feeds
 its joint states and vision messages (ball, pitcher) to a *fresh* estimator and controller
-in process, step by step in the lockstep order (at step k the estimator sees the joint
+(built by their builders from the profile's config, in the run's world: ``--world``) in
+process, step by step in the lockstep order (at step k the estimator sees the joint
 states of steps before k and the vision of exposures up to t_{k-1}; the controller then
 sees the joint state of step k, the vision up to t_k and the replayed estimator's
 estimates), and compares their outputs with the recorded ones: estimates in order, joint

@@ -78,28 +78,13 @@ SERVICE_MODULES: dict[str, str] = {s.name: s.module for s in SERVICES}
 """Service name -> the module ``python -m`` runs."""
 
 ROLES: dict[str, tuple[str, ...]] = {
-    r: tuple(s.name for s in SERVICES if r in s.roles)
-    for r in ROLE_NAMES
-}
+    r: tuple(s.name for s in SERVICES if r in s.roles) for r in ROLE_NAMES}
 """Role of a host (``ballcatch up --role``) -> the services it runs (``vision-pc``: those of
-:data:`schemas.streams.VISION_PC`; ``tests/app/test_registry.py`` checks it)."""
+:data:`schemas.streams.VISION_PC`; ``tests/test_declared_once.py`` checks it)."""
 
 BUILT: tuple[Service, ...] = tuple(sorted((s for s in SERVICES if s.lockstep is not None),
                                           key=lambda s: s.lockstep or 0))
 """The services with a builder, in the order of the lockstep rounds."""
-
-
-def service(name: str) -> Service:
-    """The registry's entry of service ``name``.
-
-    Raises:
-        KeyError: no such service.
-    """
-    for s in SERVICES:
-        if s.name == name:
-            return s
-    raise KeyError(name)
-
 
 RUN_DIR = "runs"
 """Default parent folder of ``ballcatch up``'s run folders (``--run-dir``)."""
