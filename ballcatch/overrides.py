@@ -75,8 +75,16 @@ def service_configs(items: list[str]) -> dict[str, Path]:
     return out
 
 
-CONFIGURABLE = ("sim", *BUILDERS)
-"""The services that read a config (``--service-config NAME=FILE``, ``--set NAME.F=V``)."""
+def _configurable() -> tuple[str, ...]:
+    from ballcatch.topology import SERVICES
+
+    unbuilt = tuple(s.name for s in SERVICES if s.config is not None and s.name not in BUILDERS)
+    return (*unbuilt, *BUILDERS)
+
+
+CONFIGURABLE = _configurable()
+"""The services that read a config (``--service-config NAME=FILE``, ``--set NAME.F=V``): the
+registry's with a config model, those without a builder (the simulator) first."""
 
 
 def add_override_flags(p: argparse.ArgumentParser, service_config: bool = True) -> None:

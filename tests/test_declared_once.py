@@ -66,8 +66,8 @@ def test_every_service_is_declared_once():
     names = [s.name for s in SERVICES]
     assert _twice(names) == []
     assert set(names) <= set(IDENTITIES)
-    assert SERVICE_MODULES == {s.name: s.module for s in SERVICES}
-    assert BUILDERS == {s.name: s.builder for s in SERVICES if s.builder is not None}
+    assert {s.name: s.module for s in SERVICES} == SERVICE_MODULES
+    assert {s.name: s.builder for s in SERVICES if s.builder is not None} == BUILDERS
     assert list(BUILDERS) == [s.name for s in sorted(
         (s for s in SERVICES if s.lockstep is not None), key=lambda s: s.lockstep or 0)]
     assert ROLES["vision-pc"] == VISION_PC  # the host fact's home is the stream table's
