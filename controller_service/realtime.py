@@ -18,7 +18,7 @@ from services.handler import ServiceHandler
 from services.lockstep import deliver
 from services.log import log_event
 from services.node import ZenohNode
-from services.rtloop import LoopStats, run_periodic, try_realtime
+from services.rtloop import LoopStats, lift_helper_threads, run_periodic, try_realtime
 
 
 def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
@@ -36,7 +36,8 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
         node.subscribe(sub)
     episodes = EpisodeWatch(node, handler)
     node.announce()
-    try_realtime(node.log, cpu=None)
+    if try_realtime(node.log, cpu=None):
+        lift_helper_threads(node.log)  # the lock's other holders (docs/benchmarks.md)
     clock = ScaledWallClock(scale)
     stats = LoopStats()
     if isinstance(handler, ControllerHandler):

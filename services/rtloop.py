@@ -11,6 +11,7 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -66,6 +67,37 @@ def try_realtime(logger: logging.Logger, cpu: int | None = None, priority: int =
             log_event(logger, logging.WARNING, "CPU affinity not available", cpu=cpu,
                       error=str(exc))
     return ok
+
+
+def lift_helper_threads(logger: logging.Logger, priority: int = 70) -> int:
+    """Put this process's other threads under SCHED_FIFO at ``priority``; returns how many.
+
+    A real-time loop in Python waits for the interpreter lock whenever another thread of
+    its process holds it: Zenoh's callback threads do, for every sample they hand over.
+    Under the normal scheduler such a thread, holding the lock, can be preempted by any
+    other process for milliseconds (a renderer on a 2-core machine), and the loop waits
+    behind it: a priority inversion. Lifted just below the loop (which stays at its own
+    higher priority), a thread holding the lock runs until it lets go. The threads of a
+    Zenoh session block on I/O when idle, so this costs the machine nothing; Linux's
+    real-time throttling (95 % of each second by default) bounds a runaway one.
+    """
+    me = threading.get_native_id()
+    lifted = 0
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return 0
+    for tid in tids:
+        if tid == me:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            lifted += 1
+        except (PermissionError, OSError, AttributeError, ProcessLookupError):
+            continue
+    log_event(logger, logging.INFO, "helper threads under SCHED_FIFO", threads=lifted,
+              of=len(tids) - 1, priority=priority)
+    return lifted
 
 
 def run_periodic(

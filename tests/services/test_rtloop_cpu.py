@@ -37,3 +37,38 @@ def test_a_cycle_that_sleeps_is_wait_and_one_that_spins_is_cpu():
     assert slept["compute_cpu_us_p50"] < 300 < slept["compute_us_p50"]
     assert spun["compute_cpu_us_p50"] >= 900
     assert slept["compute_wait_us_p99"] >= 500
+
+
+def test_helper_threads_are_lifted_below_the_loop():
+    """In a child process: another thread ends under SCHED_FIFO, the caller keeps its policy.
+
+    Without the right to, nothing is lifted and nothing raises.
+    """
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import logging, os, threading, time\n"
+        "from services.rtloop import lift_helper_threads\n"
+        "ev = threading.Event(); tid = []\n"
+        "def idle():\n"
+        "    tid.append(threading.get_native_id()); ev.wait()\n"
+        "t = threading.Thread(target=idle); t.start()\n"
+        "while not tid: time.sleep(0.01)\n"
+        "n = lift_helper_threads(logging.getLogger('t'), priority=10)\n"
+        "pol = os.sched_getscheduler(tid[0])\n"
+        "me = os.sched_getscheduler(0)\n"
+        "ev.set(); t.join()\n"
+        "print(n, pol == os.SCHED_FIFO, me == os.SCHED_FIFO)\n")
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, timeout=60)
+    assert out.returncode == 0, out.stderr
+    n, lifted, me_fifo = out.stdout.split()
+    assert me_fifo == "False"  # the caller (the loop) is not touched
+    if int(n) > 0:  # allowed here (root, or CAP_SYS_NICE): the idle thread is lifted
+        assert lifted == "True"
+    else:  # not allowed: refused quietly
+        assert lifted == "False"
