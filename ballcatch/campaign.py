@@ -183,7 +183,7 @@ def _run_in_process(bus: Any, seeds: list[int], record: Path | None,
     if record is not None:
         from ballcatch.dashboard import DashboardRecorder, open_recording
 
-        recorder = DashboardRecorder(keys, open_recording(record, False, False))
+        recorder = DashboardRecorder(keys, open_recording(record))
         wanted = {s.key for s in recorder.subscriptions()}
         bus.taps.append(lambda k, m, p: recorder.on_message(k, m, p) if k in wanted else None)
     bus.taps.extend(taps or [])

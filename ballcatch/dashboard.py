@@ -8,16 +8,27 @@ one instead of on top of it), ``throw`` (the throw's number) and ``step`` (contr
 Camera images are JPEG-compressed and decimated; high-rate series are decimated and the
 stream batches rows into chunks of up to a second, so that logging never slows the 2 ms
 loop (the dashboard is not a lockstep participant).
+
+Two streams (:class:`Dashboard`): the recording (``--save``, an ``.rrd`` file) gets every
+row the recorder makes; the live stream (``--spawn``: the native viewer, ``--serve``: the web
+viewer) gets a thinned copy, at most :data:`LIVE_HZ` rows a second of wall time per group of
+entities and :data:`LIVE_IMAGE_HZ` camera images, in chunks flushed every
+:data:`LIVE_FLUSH_S`, from a gRPC server that keeps only the last :data:`LIVE_MEMORY` for a
+viewer that connects late. A viewer on a software rasterizer ingests a few hundred chunks a
+second: the complete stream put it a minute behind the system (docs/benchmarks.md, "The live
+dashboard").
 """
 
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import tempfile
 import threading
+import time
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +56,20 @@ BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=4 << 20,
                                  flush_num_rows=4096)
 """Rows are gathered into chunks of up to a second (or 4 MiB): a recording of a few large
 chunks instead of thousands of tiny ones."""
+LIVE_HZ = 10.0
+"""Live stream: rows a second (wall clock) per group of entities (ball and camera pose, robot
+pose and joint plots, detection, controller status, estimate)."""
+LIVE_IMAGE_HZ = 4.0
+"""Live stream: palm-camera images a second (wall clock)."""
+LIVE_FLUSH_S = 0.5
+"""Live stream: the batcher's flush period [s], the most it adds to the viewer's latency."""
+LIVE_BATCHING = rr.ChunkBatcherConfig(flush_tick=LIVE_FLUSH_S, flush_num_bytes=1 << 20,
+                                      flush_num_rows=4096)
+LIVE_CATCH_SERIES = ("estimate_y", "estimate_z", "true_y", "true_z")
+"""Live stream: the series of ``/plots/catch`` [m] (true: from the last ground truth)."""
+LIVE_MEMORY = "32MiB"
+"""What the live gRPC server keeps for a viewer that connects late (the oldest is dropped;
+static data, the robot's model and the blueprint, is always kept)."""
 ARM_JOINTS = ("track", "j1", "j2", "j3", "j4", "j5", "j6")
 """The URDF joints posed by :class:`~schemas.robot.JointState` ``q``, in its order."""
 ROBOT_PREFIX = "world"
@@ -164,24 +189,26 @@ class UrdfRobot:
                          joint.compute_transform(float(value), clamp=False))
 
 
-def blueprint() -> rrb.Blueprint:
-    """3D world and camera image on top, time series and events below."""
+def blueprint(live: bool = False) -> rrb.Blueprint:
+    """3D world and camera image on top, time series and events below.
+
+    ``live``: without the views of what only the recording has (joint rates, estimator,
+    loop): fewer views to draw each frame.
+    """
+    plots = [rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
+             rrb.TimeSeriesView(name="catch point: estimate vs true [m]", origin="plots/catch"),
+             rrb.TimeSeriesView(name="joints [m, rad]", origin="plots/joint_q")]
+    if not live:
+        plots += [rrb.TimeSeriesView(name="joint rates [m/s, rad/s]", origin="plots/joint_qd"),
+                  rrb.TimeSeriesView(name="estimator", origin="plots/estimator"),
+                  rrb.TimeSeriesView(name="loop [us]", origin="plots/loop")]
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
                 rrb.Spatial3DView(name="world", origin="world"),
                 rrb.Spatial2DView(name="palm camera", origin="camera"),
             ),
-            rrb.Horizontal(
-                rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
-                rrb.TimeSeriesView(name="catch point: estimate vs true [m]",
-                                   origin="plots/catch"),
-                rrb.TimeSeriesView(name="joints [m, rad]", origin="plots/joint_q"),
-                rrb.TimeSeriesView(name="joint rates [m/s, rad/s]", origin="plots/joint_qd"),
-                rrb.TimeSeriesView(name="estimator", origin="plots/estimator"),
-                rrb.TimeSeriesView(name="loop [us]", origin="plots/loop"),
-                rrb.TextLogView(name="events", origin="events"),
-            ),
+            rrb.Horizontal(*plots, rrb.TextLogView(name="events", origin="events")),
             row_shares=[3, 2],
         ),
         rrb.TimePanel(state="collapsed", timeline="sim_time"),  # one time over all throws
@@ -189,16 +216,56 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
+def subscriptions(k: Keys) -> list[Sub]:
+    """Everything worth seeing: the dashboard's streams."""
+    return [
+        Sub(k.truth, GroundTruth), Sub(k.joint_state, JointState),
+        Sub(k.camera_frame, CameraFrameHeader, frames=True, latest_only=True),
+        Sub(k.ball, BallMeasurement), Sub(k.pitcher, PitcherHandState),
+        Sub(k.estimate, TrajectoryEstimate), Sub(k.controller_status, ControllerStatus),
+        Sub(k.throw_result, ThrowResult),
+    ]
+
+
+def _full_frame(msg: CameraFrameHeader, payload: bytes) -> np.ndarray:
+    """The camera's full frame, black outside the ROI whose pixels ``payload`` holds."""
+    r = msg.roi
+    full = np.zeros((msg.full_height, msg.full_width, 3), np.uint8)
+    full[r.y0:r.y0 + r.h, r.x0:r.x0 + r.w] = np.frombuffer(payload, np.uint8).reshape(
+        r.h, r.w, 3)
+    return full
+
+
+@dataclass(frozen=True)
+class LiveRate:
+    """At most ``hz`` rows a second of wall clock per group of entities (live stream)."""
+
+    hz: float = LIVE_HZ
+    image_hz: float = LIVE_IMAGE_HZ
+    clock: Callable[[], float] = time.monotonic
+
+
 class DashboardRecorder:
-    """Logs bus messages to a Rerun recording stream."""
+    """Logs bus messages to a Rerun recording stream.
+
+    ``live`` (for the live stream) thins the rows further: each group of entities (ball and
+    camera pose, robot pose and joint plots, detection, controller status, estimate, image)
+    gets at most one row per ``1 / hz`` of wall clock; events and throw results are all kept.
+    Without it (the recording) every ``image_every``-th frame and ``joints_every``-th joint
+    state, and every other message, is logged.
+    """
 
     def __init__(self, keys: Keys, rec: rr.RecordingStream, image_every: int = 2,
-                 joints_every: int = 5, world: WorldConfig | None = None) -> None:
+                 joints_every: int = 5, world: WorldConfig | None = None,
+                 live: LiveRate | None = None) -> None:
         """Log the static scene (goal plane) and remember the decimation factors."""
         self.keys = keys
         self.rec = rec
         self.image_every = image_every
         self.joints_every = joints_every
+        self.live = live
+        self._due: dict[str, float] = {}  # live: the group's next wall-clock time
+        self._status_row = True
         self._frames = 0
         self._estimates = 0
         self._last_truth: GroundTruth | None = None
@@ -213,17 +280,16 @@ class DashboardRecorder:
         rec.log("world/goal_plane", rr.Boxes3D(centers=[[self.goal_x, 0.0, 1.3]],
                                               half_sizes=[[0.002, 0.5, 0.4]],
                                               colors=[[80, 80, 200]]), static=True)
+        if live is not None:  # the live stream's batched series and its camera, named once
+            rec.log("world/camera", rr.Pinhole(focal_length=500.0, width=500, height=375,
+                                               image_plane_distance=0.3), static=True)
+            rec.log("plots/joint_q", rr.SeriesLines(names=[n for n, _ in JOINT_PLOTS]),
+                    static=True)
+            rec.log("plots/catch", rr.SeriesLines(names=list(LIVE_CATCH_SERIES)), static=True)
 
     def subscriptions(self) -> list[Sub]:
         """Everything worth seeing."""
-        k = self.keys
-        return [
-            Sub(k.truth, GroundTruth), Sub(k.joint_state, JointState),
-            Sub(k.camera_frame, CameraFrameHeader, frames=True, latest_only=True),
-            Sub(k.ball, BallMeasurement), Sub(k.pitcher, PitcherHandState),
-            Sub(k.estimate, TrajectoryEstimate), Sub(k.controller_status, ControllerStatus),
-            Sub(k.throw_result, ThrowResult),
-        ]
+        return subscriptions(self.keys)
 
     def _time(self, stamp: float, step: int | None = None) -> None:
         # each throw's simulated time starts at 0 again: the next throw goes after this one
@@ -236,9 +302,46 @@ class DashboardRecorder:
         if step is not None:
             self.rec.set_time("step", sequence=step)
 
+    def _take(self, group: str) -> bool:
+        """Whether the live stream takes a row of ``group`` now (always without ``live``)."""
+        if self.live is None:
+            return True
+        now = self.live.clock()
+        if now < self._due.get(group, -np.inf):
+            return False
+        hz = self.live.image_hz if group == "image" else self.live.hz
+        self._due[group] = now + 1.0 / hz
+        return True
+
+    def _wanted(self, msg: Message, payload: bytes | None) -> bool:
+        """Whether ``msg`` is logged at all (the decimation; live: the rate per group)."""
+        if isinstance(msg, GroundTruth):
+            self._truth_n += 1
+            return self._take("truth")
+        if isinstance(msg, JointState):
+            return msg.step % self.joints_every == 0 and self._take("joints")
+        if isinstance(msg, CameraFrameHeader):
+            if payload is None:
+                return False
+            self._frames += 1
+            return self._frames % self.image_every == 0 and self._take("image")
+        if isinstance(msg, BallMeasurement):
+            return msg.found and self._take("ball")
+        if isinstance(msg, TrajectoryEstimate):
+            return msg.valid and self._take("estimate")
+        if isinstance(msg, ControllerStatus):  # live: only its events
+            self._status_row = self.live is None
+            return self._status_row or bool(msg.detail)
+        return True
+
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
         """Log one message."""
+        if not self._wanted(msg, payload):
+            self._time(msg.stamp)  # a new throw is still noticed
+            return
         self._time(msg.stamp, getattr(msg, "step", None))
+        if self.live is not None and self._log_live(msg, payload):
+            return
         rec = self.rec
         if isinstance(msg, GroundTruth):
             self._last_truth = msg
@@ -250,32 +353,25 @@ class DashboardRecorder:
                                                image_plane_distance=0.3), static=False)
             rec.log("world/glove", rr.Points3D([msg.glove_pos], radii=[0.05],
                                                colors=[[25, 150, 50]]))
-            self._truth_n += 1
             if msg.phase == "flight" and self._truth_n % 2 == 0:
                 self._log_true_crossing(msg)
         elif isinstance(msg, JointState):
-            if msg.step % self.joints_every == 0:
-                self.robot.pose(msg.q)  # the URDF model, posed by the measured joints
-                for name, q, qd in zip(JOINT_PLOTS, msg.q, msg.qd, strict=True):
-                    rec.log(f"plots/joint_q/{name[0]}", rr.Scalars(q))
-                    rec.log(f"plots/joint_qd/{name[1]}", rr.Scalars(qd))
+            self.robot.pose(msg.q)  # the URDF model, posed by the measured joints
+            for name, q, qd in zip(JOINT_PLOTS, msg.q, msg.qd, strict=True):
+                rec.log(f"plots/joint_q/{name[0]}", rr.Scalars(q))
+                rec.log(f"plots/joint_qd/{name[1]}", rr.Scalars(qd))
         elif isinstance(msg, CameraFrameHeader) and payload is not None:
-            self._frames += 1
-            if self._frames % self.image_every == 0:
-                r = msg.roi
-                img = np.frombuffer(payload, np.uint8).reshape(r.h, r.w, 3)
-                full = np.zeros((msg.full_height, msg.full_width, 3), np.uint8)
-                full[r.y0:r.y0 + r.h, r.x0:r.x0 + r.w] = img
-                rec.log("camera/image", rr.Image(full).compress(jpeg_quality=80))
-                rec.log("camera/roi", rr.Boxes2D(mins=[[r.x0, r.y0]], sizes=[[r.w, r.h]],
-                                                 colors=[[255, 255, 0]]))
+            r = msg.roi
+            rec.log("camera/image", rr.Image(_full_frame(msg, payload)).compress(jpeg_quality=80))
+            rec.log("camera/roi", rr.Boxes2D(mins=[[r.x0, r.y0]], sizes=[[r.w, r.h]],
+                                             colors=[[255, 255, 0]]))
         elif isinstance(msg, BallMeasurement):
-            if msg.found:  # a ring on the ball's outline, the ball itself stays visible
-                rec.log("camera/detection", rr.Ellipses2D(
-                    centers=[[msg.u, msg.v]], half_sizes=[[msg.radius_px, msg.radius_px]],
-                    line_radii=[1.0], colors=[[0, 255, 255]]))
-                rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
-                    msg.u - 250.0, msg.v - 187.5))))
+            # a ring on the ball's outline, the ball itself stays visible
+            rec.log("camera/detection", rr.Ellipses2D(
+                centers=[[msg.u, msg.v]], half_sizes=[[msg.radius_px, msg.radius_px]],
+                line_radii=[1.0], colors=[[0, 255, 255]]))
+            rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
+                msg.u - 250.0, msg.v - 187.5))))
         elif isinstance(msg, PitcherHandState):
             if msg.state == "thrown" and msg.release_time != self._release_logged:
                 self._release_logged = msg.release_time  # one event per throw
@@ -284,14 +380,59 @@ class DashboardRecorder:
         elif isinstance(msg, TrajectoryEstimate):
             self._log_estimate(msg)
         elif isinstance(msg, ControllerStatus):
-            rec.log("plots/image/controller_error_px", rr.Scalars(msg.image_error_px))
-            rec.log("plots/loop/compute_us", rr.Scalars(msg.compute_s * 1e6))
+            if self._status_row:
+                rec.log("plots/image/controller_error_px", rr.Scalars(msg.image_error_px))
+                rec.log("plots/loop/compute_us", rr.Scalars(msg.compute_s * 1e6))
             if msg.detail:
                 rec.log("events", rr.TextLog(f"phase {msg.phase}: {msg.detail}", level="INFO"))
         elif isinstance(msg, ThrowResult):
             rec.log("events", rr.TextLog(
                 f"throw {msg.throw_id}: {msg.outcome}, miss {msg.miss_distance * 100:.1f} cm",
                 level="WARN" if msg.outcome == "missed" else "INFO"))
+
+    def _log_live(self, msg: Message, payload: bytes | None) -> bool:
+        """The live stream's own rows for ``msg``; False: it logs them as the recording does.
+
+        Fewer entities than the recording (each entity is a chunk per flush, and a viewer on
+        a software rasterizer ingests few chunks a frame): ball and glove as one entity, the
+        ROI drawn into the image, the joint positions and the catch point's four series as
+        one entity each; no joint rates, estimator diagnostics, loop time or controller
+        image error (the recording has them all).
+        """
+        rec = self.rec
+        if isinstance(msg, GroundTruth):
+            self._last_truth = msg
+            rec.log("world/bodies", rr.Points3D([msg.ball_pos, msg.glove_pos], radii=[0.06, 0.05],
+                                                colors=[[255, 115, 0], [25, 150, 50]]))
+            rec.log("world/camera", rr.Transform3D(translation=msg.camera_pos,
+                                                   mat3x3=np.array(msg.camera_rot)))
+        elif isinstance(msg, JointState):
+            self.robot.pose(msg.q)
+            rec.log("plots/joint_q", rr.Scalars(msg.q))  # one entity, seven series
+        elif isinstance(msg, CameraFrameHeader) and payload is not None:
+            img = _full_frame(msg, payload)
+            r = msg.roi  # the ROI's outline drawn in, 2 px
+            x1, y1 = r.x0 + r.w - 1, r.y0 + r.h - 1
+            for rows, cols in ((slice(r.y0, r.y0 + 2), slice(r.x0, x1 + 1)),
+                               (slice(y1 - 1, y1 + 1), slice(r.x0, x1 + 1)),
+                               (slice(r.y0, y1 + 1), slice(r.x0, r.x0 + 2)),
+                               (slice(r.y0, y1 + 1), slice(x1 - 1, x1 + 1))):
+                img[rows, cols] = (255, 255, 0)
+            rec.log("camera/image", rr.Image(img).compress(jpeg_quality=70))
+        elif isinstance(msg, TrajectoryEstimate):
+            true = [np.nan, np.nan]
+            t = self._last_truth
+            if t is not None and t.phase == "flight":
+                hit = goal_plane_crossing(np.array(t.ball_pos), np.array(t.ball_vel),
+                                          self.world.ball.drag_k, self.world.g, self.goal_x,
+                                          t_max=2.0)
+                if hit is not None:
+                    true = [float(hit[1][1]), float(hit[1][2])]
+            self._log_estimate(msg)
+            rec.log("plots/catch", rr.Scalars([msg.catch_point[1], msg.catch_point[2], *true]))
+        else:
+            return False
+        return True
 
     def _log_true_crossing(self, msg: GroundTruth) -> None:
         """Where the true ball will cross the goal plane (drag, from ground truth)."""
@@ -302,8 +443,6 @@ class DashboardRecorder:
             self.rec.log("plots/catch/true_z", rr.Scalars(float(hit[1][2])))
 
     def _log_estimate(self, msg: TrajectoryEstimate) -> None:
-        if not msg.valid:
-            return
         self._estimates += 1
         ts = msg.t_ref + np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
         pts = estimate_positions(msg, ts)  # its own model: gravity, drag, spin
@@ -312,46 +451,116 @@ class DashboardRecorder:
                                                         radii=[0.004]))
         self.rec.log("world/catch_point", rr.Points3D([msg.catch_point], radii=[0.03],
                                                       colors=[[255, 0, 0]]))
+        if self.live is not None:  # its catch point's series: with the true one (_log_live)
+            return
         self.rec.log("plots/catch/estimate_y", rr.Scalars(msg.catch_point[1]))
         self.rec.log("plots/catch/estimate_z", rr.Scalars(msg.catch_point[2]))
         self.rec.log("plots/estimator/residual", rr.Scalars(msg.residual_rms))
         self.rec.log("plots/estimator/update_ms", rr.Scalars(msg.update_s * 1e3))
 
 
-def open_recording(save: Path | None, spawn: bool, serve: bool,
-                   log: logging.Logger | None = None) -> rr.RecordingStream:
-    """A recording stream with the requested sinks; no display -> falls back to a file."""
+def open_recording(save: Path) -> rr.RecordingStream:
+    """The complete recording: a stream to the ``.rrd`` file ``save``, in chunks of a second."""
     rec = rr.RecordingStream("ballcatch", batcher_config=BATCHING)
-    sinks: list[object] = []
-    if save is not None:
-        save.parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(save)))  # type: ignore[attr-defined]
-    if serve:
-        url = rec.serve_grpc()
-        rr.serve_web_viewer(connect_to=url, open_browser=False)
-        print(f"web viewer: http://localhost:9090/?url={url}", flush=True)
-    if spawn:
-        import os
-
-        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-            fallback = save or Path("runs/dashboard.rrd")
-            print(f"no display to spawn a viewer on; saving to {fallback} instead "
-                  f"(open it with: rerun {fallback})", flush=True)
-            if save is None:
-                fallback.parent.mkdir(parents=True, exist_ok=True)
-                sinks.append(rr.FileSink(str(fallback)))  # type: ignore[attr-defined]
-        else:
-            import shutil
-
-            venv_bin = str(Path(sys.executable).parent)  # the viewer installed beside us
-            if shutil.which("rerun") is None and (Path(venv_bin) / "rerun").exists():
-                os.environ["PATH"] = venv_bin + os.pathsep + os.environ.get("PATH", "")
-            rec.spawn(connect=False)
-            sinks.append(rr.GrpcSink())  # type: ignore[attr-defined]
-    if sinks:
-        rec.set_sinks(*sinks)  # type: ignore[arg-type]
+    save.parent.mkdir(parents=True, exist_ok=True)
+    rec.set_sinks(rr.FileSink(str(save)))
     rec.send_blueprint(blueprint())
     return rec
+
+
+@dataclass
+class LiveStream:
+    """The live stream and, with the web viewer served, the address to open."""
+
+    rec: rr.RecordingStream
+    url: str | None = None  # the web viewer's page, fed by this stream (--serve)
+
+
+def open_live(spawn: bool, serve: bool, grpc_port: int | None = None,
+              web_port: int | None = None) -> LiveStream | None:
+    """The live stream to the native viewer (``spawn``) and/or the web viewer (``serve``).
+
+    Flushed every :data:`LIVE_FLUSH_S`; the web viewer's gRPC server keeps the last
+    :data:`LIVE_MEMORY` (a viewer that connects late starts near the present, not at the
+    system's start). None when there is neither, or ``spawn`` has no display (the caller
+    records to a file instead).
+    """
+    import os
+
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    spawn = spawn and display
+    if not (spawn or serve):
+        return None
+    rec = rr.RecordingStream("ballcatch", batcher_config=LIVE_BATCHING)
+    sinks: list[rr.GrpcSink | rr.GrpcServerSink] = []
+    live = LiveStream(rec)
+    if serve:
+        server = rr.GrpcServerSink(port=grpc_port or 9876, server_memory_limit=LIVE_MEMORY)
+        sinks.append(server)
+        port = web_port or 9090
+        rr.serve_web_viewer(web_port=port, connect_to=server.uri, open_browser=False)
+        live.url = f"http://localhost:{port}/?url={server.uri}"
+    if spawn:
+        import shutil
+
+        venv_bin = str(Path(sys.executable).parent)  # the viewer installed beside us
+        if shutil.which("rerun") is None and (Path(venv_bin) / "rerun").exists():
+            os.environ["PATH"] = venv_bin + os.pathsep + os.environ.get("PATH", "")
+        rec.spawn(connect=False)
+        sinks.append(rr.GrpcSink())
+    rec.set_sinks(*sinks)
+    rec.send_blueprint(blueprint(live=True))
+    return live
+
+
+class Dashboard:
+    """The dashboard's streams: every row to the recording, a thinned copy live.
+
+    ``save``: the ``.rrd`` recording (everything the recorder logs, as before);
+    ``spawn`` / ``serve``: the live stream to the native / the web viewer, with at most
+    :data:`LIVE_HZ` rows a second per group of entities (:class:`LiveRate`), the robot's
+    joints and the two-valued series as one entity each, and without the joint rates, the
+    estimator's diagnostics and the loop time (the recording has them). ``spawn`` without a
+    display records to ``save`` or, without one, to ``runs/dashboard.rrd``. The two are
+    separate recordings (their entities differ).
+    """
+
+    def __init__(self, keys: Keys, save: Path | None = None, spawn: bool = False,
+                 serve: bool = False, world: WorldConfig | None = None,
+                 grpc_port: int | None = None, web_port: int | None = None,
+                 live_rate: LiveRate | None = None) -> None:
+        """Open the streams and log their static scene."""
+        import os
+
+        self.keys = keys
+        self.live = open_live(spawn, serve, grpc_port, web_port)
+        self.url = self.live.url if self.live is not None else None
+        if spawn and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            save = save or Path("runs/dashboard.rrd")
+            print(f"no display to spawn a viewer on; saving to {save} instead "
+                  f"(open it with: rerun {save})", flush=True)
+        self.recording = open_recording(save) if save is not None else None
+        self.recorders: list[DashboardRecorder] = []
+        if self.recording is not None:
+            self.recorders.append(DashboardRecorder(keys, self.recording, world=world))
+        if self.live is not None:
+            self.recorders.append(DashboardRecorder(keys, self.live.rec, world=world,
+                                                    live=live_rate or LiveRate()))
+
+    def subscriptions(self) -> list[Sub]:
+        """What the recorders read (the same for both)."""
+        return subscriptions(self.keys)
+
+    def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
+        """Log one message to each stream."""
+        for r in self.recorders:
+            r.on_message(key, msg, payload)
+
+    def close(self) -> None:
+        """Flush and close the streams (the recording's file is complete after this)."""
+        for r in self.recorders:
+            r.rec.flush()
+            r.rec.disconnect()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -370,10 +579,11 @@ def main(argv: list[str] | None = None) -> int:
     log = setup_logging("dashboard", ns.log_level)
     stop = install_stop()
     keys = Keys(ns.robot)
-    rec = open_recording(ns.save, ns.spawn, ns.serve, log)
     from services.world import world_from
 
-    recorder = DashboardRecorder(keys, rec, world=world_from(ns))
+    recorder = Dashboard(keys, ns.save, ns.spawn, ns.serve, world=world_from(ns))
+    if recorder.url is not None:
+        print(f"web viewer: {recorder.url}", flush=True)
     node = ZenohNode("dashboard", zenoh_args_from(ns), keys, log, table_sources=True)
     for s in recorder.subscriptions():
         node.subscribe(s)
@@ -386,8 +596,7 @@ def main(argv: list[str] | None = None) -> int:
                     deliver(node, recorder)  # type: ignore[arg-type]
     finally:
         node.close()
-        rec.flush()
-        rec.disconnect()
+        recorder.close()
     return 0
 
 

@@ -58,7 +58,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
     path = tmp_path_factory.mktemp("dash") / "run.rrd"
     keys = Keys("smartsix")
     bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
-    rec = open_recording(path, spawn=False, serve=False)
+    rec = open_recording(path)
     recorder = DashboardRecorder(keys, rec)
     wanted = {s.key for s in recorder.subscriptions()}
     seen = Seen()
@@ -182,7 +182,7 @@ def test_recording_is_a_few_large_chunks(run: Run) -> None:
 def test_sim_time_is_monotonic_over_throws(tmp_path: Path) -> None:
     """Two throws whose stamps both start at 0: the second is placed after the first."""
     path = tmp_path / "two.rrd"
-    rec = open_recording(path, spawn=False, serve=False)
+    rec = open_recording(path)
     recorder = DashboardRecorder(Keys("smartsix"), rec)
     keys = Keys("smartsix")
     for throw in range(2):
