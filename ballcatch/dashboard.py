@@ -61,12 +61,15 @@ LIVE_HZ = 10.0
 pose and joint plots, detection, controller status, estimate)."""
 LIVE_IMAGE_HZ = 4.0
 """Live stream: palm-camera images a second (wall clock)."""
-LIVE_FLUSH_S = 0.5
+LIVE_FLUSH_S = 1.0
 """Live stream: the batcher's flush period [s], the most it adds to the viewer's latency."""
 LIVE_BATCHING = rr.ChunkBatcherConfig(flush_tick=LIVE_FLUSH_S, flush_num_bytes=1 << 20,
                                       flush_num_rows=4096)
 LIVE_CATCH_SERIES = ("estimate_y", "estimate_z", "true_y", "true_z")
 """Live stream: the series of ``/plots/catch`` [m] (true: from the last ground truth)."""
+LIVE_BODY_COLOURS = [[255, 115, 0], [25, 150, 50], [40, 40, 40], [255, 0, 0]]
+"""Live stream: ``/world/bodies`` are the ball, the glove, the palm camera and the latest
+estimated catch point."""
 LIVE_MEMORY = "32MiB"
 """What the live gRPC server keeps for a viewer that connects late (the oldest is dropped;
 static data, the robot's model and the blueprint, is always kept)."""
@@ -276,13 +279,18 @@ class DashboardRecorder:
         self.world = world if world is not None else WorldConfig()  # truth: the true crossing
         self.goal_x = self.world.goal.x
         self._truth_n = 0
-        self.robot = UrdfRobot(rec)  # fingers open: the URDF's zero, in its /tf_static
+        self._catch_point: tuple[float, float, float] | None = None
+        self._ring: tuple[float, float, float] | None = None  # the latest detection
+        if live is None:
+            self.robot: UrdfRobot | None = UrdfRobot(rec)  # fingers open: the URDF's zero
+        else:  # live: the arm as a line through its links' origins (one entity)
+            from services.robot.kinematics import RobotKinematics
+
+            self.robot, self.kinematics = None, RobotKinematics()
         rec.log("world/goal_plane", rr.Boxes3D(centers=[[self.goal_x, 0.0, 1.3]],
                                               half_sizes=[[0.002, 0.5, 0.4]],
                                               colors=[[80, 80, 200]]), static=True)
-        if live is not None:  # the live stream's batched series and its camera, named once
-            rec.log("world/camera", rr.Pinhole(focal_length=500.0, width=500, height=375,
-                                               image_plane_distance=0.3), static=True)
+        if live is not None:  # the live stream's batched series, named once
             rec.log("plots/joint_q", rr.SeriesLines(names=[n for n, _ in JOINT_PLOTS]),
                     static=True)
             rec.log("plots/catch", rr.SeriesLines(names=list(LIVE_CATCH_SERIES)), static=True)
@@ -336,6 +344,8 @@ class DashboardRecorder:
 
     def on_message(self, key: str, msg: Message, payload: bytes | None) -> None:
         """Log one message."""
+        if isinstance(msg, BallMeasurement):  # live: drawn into the next image
+            self._ring = (msg.u, msg.v, msg.radius_px) if msg.found else None
         if not self._wanted(msg, payload):
             self._time(msg.stamp)  # a new throw is still noticed
             return
@@ -355,7 +365,7 @@ class DashboardRecorder:
                                                colors=[[25, 150, 50]]))
             if msg.phase == "flight" and self._truth_n % 2 == 0:
                 self._log_true_crossing(msg)
-        elif isinstance(msg, JointState):
+        elif isinstance(msg, JointState) and self.robot is not None:
             self.robot.pose(msg.q)  # the URDF model, posed by the measured joints
             for name, q, qd in zip(JOINT_PLOTS, msg.q, msg.qd, strict=True):
                 rec.log(f"plots/joint_q/{name[0]}", rr.Scalars(q))
@@ -393,21 +403,26 @@ class DashboardRecorder:
     def _log_live(self, msg: Message, payload: bytes | None) -> bool:
         """The live stream's own rows for ``msg``; False: it logs them as the recording does.
 
-        Fewer entities than the recording (each entity is a chunk per flush, and a viewer on
-        a software rasterizer ingests few chunks a frame): ball and glove as one entity, the
-        ROI drawn into the image, the joint positions and the catch point's four series as
-        one entity each; no joint rates, estimator diagnostics, loop time or controller
-        image error (the recording has them all).
+        Fewer entities than the recording, since each entity is a chunk per flush and a
+        viewer on a software rasterizer ingests a few chunks a frame: the ball, the glove,
+        the camera and the latest catch point as the points of one entity, the arm as one
+        line through its links' origins (:meth:`RobotKinematics.fk_frames`; not the URDF
+        model, which takes an entity per joint), the ROI and the detection's ring drawn into
+        the image, the joint positions and the catch point's four series as one entity
+        each. No joint rates, estimator diagnostics, loop time or controller image error:
+        the recording has them all.
         """
         rec = self.rec
-        if isinstance(msg, GroundTruth):
+        if isinstance(msg, GroundTruth):  # ball, glove, camera and the latest catch point
             self._last_truth = msg
-            rec.log("world/bodies", rr.Points3D([msg.ball_pos, msg.glove_pos], radii=[0.06, 0.05],
-                                                colors=[[255, 115, 0], [25, 150, 50]]))
-            rec.log("world/camera", rr.Transform3D(translation=msg.camera_pos,
-                                                   mat3x3=np.array(msg.camera_rot)))
+            pts = [msg.ball_pos, msg.glove_pos, msg.camera_pos]
+            if self._catch_point is not None:
+                pts.append(self._catch_point)
+            rec.log("world/bodies", rr.Points3D(pts, radii=[0.06, 0.05, 0.04, 0.03][:len(pts)],
+                                                colors=LIVE_BODY_COLOURS[:len(pts)]))
         elif isinstance(msg, JointState):
-            self.robot.pose(msg.q)
+            links = [pos for _, _, pos in self.kinematics.fk_frames(msg.q)]
+            rec.log("world/arm", rr.LineStrips3D([links], radii=[0.04], colors=[[240, 150, 60]]))
             rec.log("plots/joint_q", rr.Scalars(msg.q))  # one entity, seven series
         elif isinstance(msg, CameraFrameHeader) and payload is not None:
             img = _full_frame(msg, payload)
@@ -418,7 +433,18 @@ class DashboardRecorder:
                                (slice(r.y0, y1 + 1), slice(r.x0, r.x0 + 2)),
                                (slice(r.y0, y1 + 1), slice(x1 - 1, x1 + 1))):
                 img[rows, cols] = (255, 255, 0)
+            if self._ring is not None:  # the latest detection's ring, 2 px
+                u, v, radius = self._ring
+                a = np.linspace(0.0, 2 * np.pi, max(int(2 * np.pi * radius * 2), 16))
+                for rr_ in (radius, radius + 1.0):
+                    x = np.round(u + rr_ * np.cos(a)).astype(int)
+                    y = np.round(v + rr_ * np.sin(a)).astype(int)
+                    ok = (x >= 0) & (x < img.shape[1]) & (y >= 0) & (y < img.shape[0])
+                    img[y[ok], x[ok]] = (0, 255, 255)
             rec.log("camera/image", rr.Image(img).compress(jpeg_quality=70))
+        elif isinstance(msg, BallMeasurement):  # the ring is in the image
+            rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
+                msg.u - 250.0, msg.v - 187.5))))
         elif isinstance(msg, TrajectoryEstimate):
             true = [np.nan, np.nan]
             t = self._last_truth
@@ -428,7 +454,10 @@ class DashboardRecorder:
                                           t_max=2.0)
                 if hit is not None:
                     true = [float(hit[1][1]), float(hit[1][2])]
-            self._log_estimate(msg)
+            self._catch_point = msg.catch_point
+            ts = msg.t_ref + np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
+            rec.log("world/estimates", rr.LineStrips3D([estimate_positions(msg, ts)],
+                                                       colors=[[90, 80, 255]], radii=[0.004]))
             rec.log("plots/catch", rr.Scalars([msg.catch_point[1], msg.catch_point[2], *true]))
         else:
             return False
@@ -451,8 +480,6 @@ class DashboardRecorder:
                                                         radii=[0.004]))
         self.rec.log("world/catch_point", rr.Points3D([msg.catch_point], radii=[0.03],
                                                       colors=[[255, 0, 0]]))
-        if self.live is not None:  # its catch point's series: with the true one (_log_live)
-            return
         self.rec.log("plots/catch/estimate_y", rr.Scalars(msg.catch_point[1]))
         self.rec.log("plots/catch/estimate_z", rr.Scalars(msg.catch_point[2]))
         self.rec.log("plots/estimator/residual", rr.Scalars(msg.residual_rms))

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Make this checkout runnable on a fresh machine: the system libraries MuJoCo's offscreen
-# rendering needs (EGL/Mesa), a virtual environment in .venv with the exact locked
-# versions, and the project itself. Safe to run again: it does only what is missing.
+# rendering needs (EGL/Mesa), Chromium (the web viewer's browser test), a virtual
+# environment in .venv with the exact locked versions, and the project itself. Safe to run
+# again: it does only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -14,12 +15,13 @@ if ! ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/*_dri.so >/dev/null 2>&1 \
   need_apt+=(mesa-dri)
 fi
 command -v ip >/dev/null 2>&1 || need_apt+=(iproute2)  # the two-host network test
+command -v chromium >/dev/null 2>&1 || need_apt+=(chromium)  # the web viewer's browser test
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "bootstrap: installing system packages (${need_apt[*]})"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq \
-    libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 iproute2 >/dev/null
+    libegl1 libgl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 iproute2 chromium >/dev/null
 fi
 
 PY=${PYTHON:-python3}

@@ -17,7 +17,7 @@ import pytest
 from rerun.chunk import ChunkStore, RrdReader
 
 from ballcatch.campaign import build_handlers
-from ballcatch.dashboard import DashboardRecorder, open_recording
+from ballcatch.dashboard import LIVE_HZ, LIVE_IMAGE_HZ, DashboardRecorder, LiveRate, open_recording
 from ballcatch.inprocess import InProcessBus
 from schemas.base import Message
 from schemas.camera import CameraFrameHeader
@@ -50,6 +50,8 @@ class Run:
     store: ChunkStore
     seen: Seen
     path: Path
+    live: ChunkStore  # the live stream's rows, thinned on a clock that is the bus's time
+    duration: float  # of the throw [s]
 
 
 @pytest.fixture(scope="module")
@@ -60,12 +62,18 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
     bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
     rec = open_recording(path)
     recorder = DashboardRecorder(keys, rec)
+    live_path = path.with_name("live.rrd")
+    live_rec = open_recording(live_path)
+    now = [0.0]
+    live = DashboardRecorder(keys, live_rec, live=LiveRate(clock=lambda: now[0]))
     wanted = {s.key for s in recorder.subscriptions()}
     seen = Seen()
 
     def tap(key: str, msg: Message, payload: bytes | None) -> None:
         if key in wanted:
             recorder.on_message(key, msg, payload)
+            now[0] = max(now[0], msg.stamp)
+            live.on_message(key, msg, payload)
         if isinstance(msg, GroundTruth) and key == keys.truth:
             seen.truth.append(msg)
         elif isinstance(msg, TrajectoryEstimate) and key == keys.estimate and msg.valid:
@@ -78,9 +86,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
 
     bus.taps.append(tap)
     bus.run_episode(ThrowGenerator().sample(SEED))
-    rec.flush()
-    rec.disconnect()
-    return Run(RrdReader(path).stream().collect(), seen, path)
+    for r in (rec, live_rec):
+        r.flush()
+        r.disconnect()
+    return Run(RrdReader(path).stream().collect(), seen, path,
+               RrdReader(live_path).stream().collect(), now[0])
 
 
 def rows(store: ChunkStore, entity: str, column: str) -> list[tuple[int, Any]]:
@@ -281,3 +291,27 @@ def test_robot_drawn_from_its_urdf_follows_the_joint_states(run: Run) -> None:
         palms.append(pos)
     travel = np.ptp(np.array(palms), axis=0)
     assert np.linalg.norm(travel) > 0.05  # the hand moved during the throw: a pose per state
+
+
+def test_live_stream_is_thinned_to_few_entities(run: Run) -> None:
+    """The live stream: the main views' entities, few of them, at most LIVE_HZ rows a second.
+
+    Each entity costs the viewer a chunk per flush (a viewer on a software rasterizer
+    ingests a few a frame), so the live stream has fewer entities than the recording and
+    at most ``LIVE_HZ`` rows a second of its clock per entity (``LIVE_IMAGE_HZ`` images).
+    """
+    got = entities(run.live)
+    temporal = {c.entity_path for c in run.live.stream() if not c.is_static}
+    for entity in ("/world/bodies", "/world/arm", "/world/estimates", "/camera/image",
+                   "/plots/catch", "/plots/joint_q", "/plots/image/error_px", "/events"):
+        assert entity in temporal, f"{entity} missing live; have {sorted(temporal)}"
+    assert len(temporal) <= 10, sorted(temporal)
+    assert not any(e.startswith("/tf/") for e in temporal)  # the arm is one entity live
+    bound = run.duration * LIVE_HZ + 2
+    for entity in temporal - {"/events", "/camera/image"}:
+        assert got[entity] <= bound, (entity, got[entity], bound)
+    assert 0 < got["/camera/image"] <= run.duration * LIVE_IMAGE_HZ + 2
+    full = entities(run.store)
+    assert got["/world/bodies"] < full["/world/ball_truth"] / 3  # thinned, the file is not
+    catch = [v for _, v in rows(run.live, "/plots/catch", "Scalars:scalars")]
+    assert catch and all(len(v) == 4 for v in catch)  # estimate y, z and true y, z

@@ -1,0 +1,158 @@
+"""The web viewer in a real browser: Chromium (the system's package), driven by Playwright.
+
+The dashboard serves its live stream and the web viewer (``Dashboard(serve=True)``, as
+``python -m ballcatch.dashboard --serve`` does); the live source is the system in lockstep,
+in process (the handlers of every service and the simulator, ``InProcessBus``), throwing
+while headless Chromium shows the viewer with software rendering (SwiftShader). The test
+asserts behaviour, not speed: the viewer loads (a canvas filling the page, no panic in the
+console), then the throws' data arrive and are drawn (the palm camera's view goes from
+empty to the camera's image, and the page changes while the system throws). Waits are
+generous: on this 2-core machine the viewer alone takes 15-45 s to start.
+
+Skips where Chromium (``/usr/bin/chromium``, ``chromium`` on ``PATH`` or
+``BALLCATCH_CHROMIUM``) or the ``playwright`` package (the ``dev`` extra) is missing.
+``BALLCATCH_DASHBOARD_SHOT=FILE.png`` saves the last screenshot there (docs/img/
+dashboard_web.png was made so).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ballcatch.campaign import build_handlers
+from ballcatch.dashboard import Dashboard, subscriptions
+from ballcatch.inprocess import InProcessBus
+from schemas.keys import Keys
+from services.netutil import free_port
+from sim_service.config import SimConfig
+from sim_service.driver import SimDriver
+from sim_service.throws import ThrowGenerator
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+VIEWPORT = {"width": 1280, "height": 720}
+CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+                 "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
+FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance.now();
+    function f() { n++; if (performance.now() - t0 < 1000) requestAnimationFrame(f);
+                   else done(n / (performance.now() - t0) * 1000); }
+    requestAnimationFrame(f); })"""
+"""Frames a second the page draws (the viewer blocks them while it loads or ingests)."""
+
+
+def chromium() -> str | None:
+    """The system's Chromium, if any."""
+    env = os.environ.get("BALLCATCH_CHROMIUM")
+    if env:
+        return env if Path(env).exists() else None
+    for name in ("/usr/bin/chromium", "chromium", "chromium-browser"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def camera_view(png: bytes) -> np.ndarray:
+    """The palm camera's view (top right quarter of the page), grey levels 0-255.
+
+    Empty, it is the viewer's light background and "No data available"; with the camera's
+    image, mostly the black outside the ROI.
+    """
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    h, w = img.shape
+    return img[int(0.1 * h):int(0.55 * h), int(0.55 * w):int(0.95 * w)]
+
+
+def drawn(png: bytes, empty: np.ndarray) -> bool:
+    """Whether the camera's view shows an image: far from the empty view."""
+    return float(np.mean(np.abs(camera_view(png) - empty))) > 25.0
+
+
+def wait_ready(page: Any, timeout_s: float) -> None:
+    """Until the viewer has loaded: the page draws frames freely again."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if page.evaluate(FPS_JS) > 10:
+            return
+    raise AssertionError(f"the web viewer did not finish loading in {timeout_s:.0f} s")
+
+
+@pytest.fixture()
+def browser() -> Iterator[Any]:
+    """Headless Chromium with software rendering, or a skip saying what is missing."""
+    exe = chromium()
+    if exe is None:
+        pytest.skip("no Chromium: apt-get install chromium (scripts/bootstrap.sh does)")
+    sync_api = pytest.importorskip("playwright.sync_api",
+                                   reason="playwright not installed (the dev extra)")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, headless=True, args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
+    """The served web viewer loads in Chromium and draws the throws as they happen."""
+    keys = Keys("smartsix")
+    dash = Dashboard(keys, save=tmp_path / "all.rrd", serve=True, grpc_port=free_port(),
+                     web_port=free_port())
+    assert dash.url is not None
+    wanted = {s.key for s in subscriptions(keys)}
+    bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
+    bus.taps.append(lambda k, m, p: dash.on_message(k, m, p) if k in wanted else None)
+    page = browser.new_page(viewport=VIEWPORT)
+    console: list[str] = []
+    page.on("console", lambda m: console.append(m.text))
+    page.on("pageerror", lambda e: console.append(f"pageerror: {e}"))
+    try:
+        page.goto(dash.url.replace("localhost", "127.0.0.1"))
+        wait_ready(page, 300.0)
+        box = page.locator("canvas").first.bounding_box()
+        assert box is not None and box["width"] >= 0.9 * VIEWPORT["width"], box
+        empty = camera_view(page.screenshot())  # no data yet
+
+        done = threading.Event()
+
+        def throws() -> None:
+            gen = ThrowGenerator()
+            for seed in (7, 8):
+                bus.run_episode(gen.sample(seed))
+            done.set()
+
+        threading.Thread(target=throws, daemon=True).start()
+        shots: list[bytes] = []
+        end = time.monotonic() + 400.0
+        while time.monotonic() < end:  # live data drawn while the system throws
+            time.sleep(2.0)
+            shots.append(page.screenshot())
+            if done.is_set() and drawn(shots[-1], empty):
+                break
+        assert done.wait(60.0), "the throws did not finish"
+        time.sleep(5.0)  # the last second's chunk
+        shots.append(page.screenshot())
+    finally:
+        page.close()
+        dash.close()
+    shot = os.environ.get("BALLCATCH_DASHBOARD_SHOT")
+    if shot:
+        Path(shot).write_bytes(shots[-1])
+    panics = [c for c in console if "panicked" in c or c.startswith("pageerror")]
+    assert not panics, panics[:3]
+    assert drawn(shots[-1], empty), "the camera's image was never drawn"
+    views = {camera_view(s).tobytes() for s in shots if drawn(s, empty)}
+    assert len(views) >= 2, "the camera's image did not change: no live data"
+    assert (tmp_path / "all.rrd").stat().st_size > 100_000  # the recording has everything
