@@ -62,9 +62,21 @@ pose and joint plots, detection, controller status, estimate)."""
 LIVE_IMAGE_HZ = 4.0
 """Live stream: palm-camera images a second (wall clock)."""
 LIVE_FLUSH_S = 1.0
-"""Live stream: the batcher's flush period [s], the most it adds to the viewer's latency."""
-LIVE_BATCHING = rr.ChunkBatcherConfig(flush_tick=LIVE_FLUSH_S, flush_num_bytes=1 << 20,
-                                      flush_num_rows=4096)
+"""Live stream to the web viewer: the batcher's flush period [s], the most it adds to the
+viewer's latency. Each flush sends a chunk per entity, and the web viewer (one thread,
+WebAssembly) ingests for 10 ms a frame: on a software rasterizer, about a frame a second,
+it keeps up with a chunk a second per entity but not with two."""
+NATIVE_FLUSH_S = 0.25
+"""Live stream to the native viewer alone (``--spawn`` without ``--serve``): it decodes on
+other threads and keeps up with four chunks a second per entity."""
+
+
+def live_batching(flush_s: float) -> rr.ChunkBatcherConfig:
+    """The live stream's batching: chunks of ``flush_s`` (or 1 MiB, or 4096 rows)."""
+    return rr.ChunkBatcherConfig(flush_tick=flush_s, flush_num_bytes=1 << 20,
+                                 flush_num_rows=4096)
+
+
 LIVE_CATCH_SERIES = ("estimate_y", "estimate_z", "true_y", "true_z")
 """Live stream: the series of ``/plots/catch`` [m] (true: from the last ground truth)."""
 LIVE_BODY_COLOURS = [[255, 115, 0], [25, 150, 50], [40, 40, 40], [255, 0, 0]]
@@ -507,7 +519,8 @@ def open_live(spawn: bool, serve: bool, grpc_port: int | None = None,
               web_port: int | None = None) -> LiveStream | None:
     """The live stream to the native viewer (``spawn``) and/or the web viewer (``serve``).
 
-    Flushed every :data:`LIVE_FLUSH_S`; the web viewer's gRPC server keeps the last
+    Flushed every :data:`LIVE_FLUSH_S` (:data:`NATIVE_FLUSH_S` for the native viewer
+    alone); the web viewer's gRPC server keeps the last
     :data:`LIVE_MEMORY` (a viewer that connects late starts near the present, not at the
     system's start). None when there is neither, or ``spawn`` has no display (the caller
     records to a file instead).
@@ -518,7 +531,8 @@ def open_live(spawn: bool, serve: bool, grpc_port: int | None = None,
     spawn = spawn and display
     if not (spawn or serve):
         return None
-    rec = rr.RecordingStream("ballcatch", batcher_config=LIVE_BATCHING)
+    rec = rr.RecordingStream("ballcatch", batcher_config=live_batching(
+        LIVE_FLUSH_S if serve else NATIVE_FLUSH_S))
     sinks: list[rr.GrpcSink | rr.GrpcServerSink] = []
     live = LiveStream(rec)
     if serve:

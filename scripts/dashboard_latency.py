@@ -1,0 +1,171 @@
+"""The dashboard's live latency as Rerun's viewers show it (a developer's tool).
+
+The system in lockstep, in process, throws ``--throws`` times while a viewer follows:
+
+- ``--viewer web``: the web viewer served by the dashboard, in headless Chromium (the
+  system's, SwiftShader) driven by Playwright, opened ``--open-after`` seconds after the
+  first throw, or before it (and loaded) with ``--open-after -1``;
+- ``--viewer native``: the spawned native viewer on the X display ``$DISPLAY`` (Xvfb with
+  Mesa's Vulkan: docs/inspection.md), its window grabbed with Pillow.
+
+``--stream live`` is the dashboard's live stream (:class:`ballcatch.dashboard.Dashboard`);
+``--stream full`` is the stream before it had one: every row of the recording, one
+entity per joint and series, chunks of a second, a gRPC server keeping 1 GiB. Every
+``--every`` seconds a screenshot goes to ``OUT/shotNN_<s>.png``, and ``OUT/strip.png`` puts
+their top bars (Rerun's "N s latency") beside their time cursors (the sim time shown),
+to read. Usage::
+
+    PYTHONPATH=. MUJOCO_GL=egl .venv/bin/python scripts/dashboard_latency.py --viewer web
+        --stream live --throws 8 --open-after -1 --out runs/dash_live
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import rerun as rr
+from PIL import Image, ImageGrab
+
+import ballcatch.dashboard as d
+from ballcatch.campaign import build_handlers
+from ballcatch.inprocess import InProcessBus
+from schemas.keys import Keys
+from services.netutil import free_port
+from sim_service.config import SimConfig
+from sim_service.driver import SimDriver
+from sim_service.throws import ThrowGenerator
+
+CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+                 "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
+FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance.now();
+    function f() { n++; if (performance.now() - t0 < 1000) requestAnimationFrame(f);
+                   else done(n / (performance.now() - t0) * 1000); }
+    requestAnimationFrame(f); })"""
+
+
+def full_stream(keys: Keys, spawn: bool, grpc_port: int) -> tuple[d.DashboardRecorder, str]:
+    """The dashboard's one stream as it was: everything, to the viewer (recorder, gRPC url)."""
+    rec = rr.RecordingStream("ballcatch", batcher_config=d.BATCHING)
+    if spawn:
+        rec.spawn(connect=False, port=grpc_port)
+        url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        rec.set_sinks(rr.GrpcSink(url))
+    else:
+        url = rec.serve_grpc(grpc_port=grpc_port)
+    rec.send_blueprint(d.blueprint())
+    return d.DashboardRecorder(keys, rec), url
+
+
+def strip(out: Path) -> None:
+    """``strip.png``: each shot's top bar (left half) beside its time cursor (right half)."""
+    shots = sorted(out.glob("shot*.png"))
+    if not shots:
+        return
+    w, h = Image.open(shots[0]).size
+    img = Image.new("RGB", (w, 34 * len(shots)), "white")
+    for i, f in enumerate(shots):
+        im = Image.open(f).convert("RGB")
+        img.paste(im.crop((0, 0, w // 2, 34)), (0, 34 * i))
+        img.paste(im.crop((w // 2, h - 34, w, h)), (w // 2, 34 * i))
+    img.save(out / "strip.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the throws, watch, write the shots."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--viewer", choices=("web", "native"), default="web")
+    p.add_argument("--stream", choices=("live", "full"), default="live")
+    p.add_argument("--throws", type=int, default=8)
+    p.add_argument("--open-after", type=float, default=-1.0,
+                   help="web: open the page this long after the first throw (-1: before)")
+    p.add_argument("--every", type=float, default=1.0, help="seconds between screenshots")
+    p.add_argument("--size", default="1280x720", help="the page's or window's size")
+    p.add_argument("--chromium", default="/usr/bin/chromium")
+    p.add_argument("--out", type=Path, required=True)
+    ns = p.parse_args(argv)
+    ns.out.mkdir(parents=True, exist_ok=True)
+    width, height = (int(v) for v in ns.size.split("x"))
+    keys = Keys("smartsix")
+    native = ns.viewer == "native"
+    if native:  # the viewer is found beside this interpreter
+        os.environ["PATH"] = str(Path(sys.executable).parent) + os.pathsep + os.environ["PATH"]
+    grpc_port, web_port = (9876 if native else free_port()), free_port()
+    sink: Any
+    if ns.stream == "full":
+        sink, url = full_stream(keys, native, grpc_port)
+        if not native:
+            rr.serve_web_viewer(web_port=web_port, connect_to=url, open_browser=False)
+    else:
+        sink = d.Dashboard(keys, spawn=native, serve=not native, grpc_port=grpc_port,
+                           web_port=web_port)
+        url = sink.url.split("url=", 1)[1] if sink.url else ""
+    wanted = {s.key for s in d.subscriptions(keys)}
+    bus = InProcessBus(SimDriver(SimConfig(), keys), build_handlers(keys, "best"))
+    bus.taps.append(lambda k, m, b: sink.on_message(k, m, b) if k in wanted else None)
+    done = threading.Event()
+    t0 = [time.time()]
+
+    def throws() -> None:
+        gen = ThrowGenerator()
+        for i in range(ns.throws):
+            start = time.time() - t0[0]
+            bus.run_episode(gen.sample(100 + i))
+            print(f"throw {i}: {start:.1f}-{time.time() - t0[0]:.1f} s", flush=True)
+        done.set()
+
+    def watch(shot: Any) -> None:
+        k = after = 0
+        while after < 4 and k < 60:
+            time.sleep(ns.every)
+            t = time.time() - t0[0]
+            shot(ns.out / f"shot{k:02d}_{t:05.1f}s.png")
+            print(f"shot {k} at {t:.1f} s (taken by {time.time() - t0[0]:.1f} s)", flush=True)
+            k, after = k + 1, after + done.is_set()
+
+    print(f"load before: {Path('/proc/loadavg').read_text().strip()}", flush=True)
+    if native:
+        time.sleep(20.0)  # the viewer starts
+        subprocess.run(["xdotool", "search", "--name", "Rerun", "windowmove", "0", "0",
+                        "windowsize", str(width), str(height)], check=False)
+        time.sleep(3.0)
+        t0[0] = time.time()
+        threading.Thread(target=throws, daemon=True).start()
+        display = os.environ.get("DISPLAY", ":0")
+        watch(lambda f: ImageGrab.grab(xdisplay=display).crop((0, 0, width, height)).save(f))
+    else:
+        from playwright.sync_api import sync_playwright
+
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=ns.chromium, headless=True,
+                                         args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": width, "height": height})
+            if ns.open_after >= 0:
+                threading.Thread(target=throws, daemon=True).start()
+                time.sleep(ns.open_after)
+            page.goto(f"http://127.0.0.1:{web_port}/?url={url}")
+            print(f"page opened at {time.time() - t0[0]:.1f} s", flush=True)
+            if ns.open_after < 0:  # the viewer loads, then the system throws
+                end = time.monotonic() + 300.0
+                while time.monotonic() < end and page.evaluate(FPS_JS) < 10:
+                    pass
+                print(f"viewer ready at {time.time() - t0[0]:.1f} s", flush=True)
+                t0[0] = time.time()
+                threading.Thread(target=throws, daemon=True).start()
+            watch(lambda f: page.screenshot(path=str(f)))
+            browser.close()
+    if isinstance(sink, d.Dashboard):
+        sink.close()
+    print(f"load after: {Path('/proc/loadavg').read_text().strip()}", flush=True)
+    strip(ns.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
