@@ -14,9 +14,10 @@ row the recorder makes; the live stream (``--spawn``: the native viewer, ``--ser
 viewer) gets a thinned copy, at most :data:`LIVE_HZ` rows a second of wall time per group of
 entities and :data:`LIVE_IMAGE_HZ` camera images, in chunks flushed every
 :data:`LIVE_FLUSH_S`, from a gRPC server that keeps only the last :data:`LIVE_MEMORY` for a
-viewer that connects late. A viewer on a software rasterizer ingests a few hundred chunks a
-second: the complete stream put it a minute behind the system (docs/benchmarks.md, "The live
-dashboard").
+viewer that connects late. Rerun sends a chunk per entity per flush, and the web viewer on a
+software rasterizer ingested only about ten chunks a second here: the complete stream, 39
+entities, put it a minute behind the system (docs/benchmarks.md, "The live dashboard";
+docs/architecture.md, "The dashboard: live and recorded").
 """
 
 from __future__ import annotations
@@ -57,18 +58,20 @@ BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=4 << 20,
 """Rows are gathered into chunks of up to a second (or 4 MiB): a recording of a few large
 chunks instead of thousands of tiny ones."""
 LIVE_HZ = 10.0
-"""Live stream: rows a second (wall clock) per group of entities (ball and camera pose, robot
-pose and joint plots, detection, controller status, estimate)."""
+"""Live stream: rows a second (wall clock) per group of entities: those of the ground truth
+(ball, glove, camera), of the joint states (arm, joint plot), of the detection, of the
+estimate."""
 LIVE_IMAGE_HZ = 4.0
 """Live stream: palm-camera images a second (wall clock)."""
 LIVE_FLUSH_S = 1.0
 """Live stream to the web viewer: the batcher's flush period [s], the most it adds to the
 viewer's latency. Each flush sends a chunk per entity, and the web viewer (one thread,
-WebAssembly) ingests for 10 ms a frame: on a software rasterizer, about a frame a second,
-it keeps up with a chunk a second per entity but not with two."""
+WebAssembly) ingests for 10 ms a frame: on a software rasterizer here, about a frame a
+second, it kept up with the live stream flushed every second, not every half second."""
 NATIVE_FLUSH_S = 0.25
-"""Live stream to the native viewer alone (``--spawn`` without ``--serve``): it decodes on
-other threads and keeps up with four chunks a second per entity."""
+"""Live stream to the native viewer alone (``--spawn`` without ``--serve``): it kept up with
+the complete stream's 39 chunks a second here, so it gets the live stream four times a
+second."""
 
 
 def live_batching(flush_s: float) -> rr.ChunkBatcherConfig:
