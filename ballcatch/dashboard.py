@@ -300,7 +300,7 @@ class DashboardRecorder:
         else:  # live: the arm as a line through its links' origins (one entity)
             from services.robot.kinematics import RobotKinematics
 
-            self.robot, self.kinematics = None, RobotKinematics()
+            self.robot, self.kinematics = None, RobotKinematics(self.world.robot)
         goal = self.world.goal  # a thin box in the plane, around its point, facing its normal
         n = goal.unit_normal
         axis = np.cross([1.0, 0.0, 0.0], n)

@@ -40,7 +40,7 @@ def build_handlers(keys: Keys, profile: str, backend: str = "mujoco",
 
     ov = overrides if overrides is not None else Overrides()
     world = ov.world()
-    kin = RobotKinematics()
+    kin = RobotKinematics(world.robot)
     bcfg = bridge_cfg if bridge_cfg is not None else ov.config("bridge", profile)
     front: list[Any] = []
     if backend == "mujoco":

@@ -22,5 +22,5 @@ def base_config(profile: str) -> ControllerConfig:
 def build(world: WorldConfig, cfg: ControllerConfig, keys: Keys,
           kin: Kinematics | None = None) -> ControllerHandler:
     """The controller of ``world`` (``kin``: the robot model, default the Smart-Six's)."""
-    return ControllerHandler(cfg, keys, kin if kin is not None else RobotKinematics(),
+    return ControllerHandler(cfg, keys, kin if kin is not None else RobotKinematics(world.robot),
                              world=world)

@@ -21,5 +21,5 @@ def base_config(profile: str) -> EstimatorConfig:
 def build(world: WorldConfig, cfg: EstimatorConfig, keys: Keys,
           kin: CameraPoseModel | None = None) -> EstimatorHandler:
     """The estimator of ``world`` (``kin``: the camera pose model, default the robot's)."""
-    return EstimatorHandler(cfg, keys, kin if kin is not None else RobotKinematics(),
+    return EstimatorHandler(cfg, keys, kin if kin is not None else RobotKinematics(world.robot),
                             world=world)

@@ -57,7 +57,7 @@ def make_backend(cfg: BridgeConfig, keys: Keys, lockstep: bool,
 def build(world: WorldConfig, cfg: BridgeConfig, keys: Keys, lockstep: bool = True,
           backend: RobotBackend | None = None) -> BridgeHandler:
     """The bridge (``backend``: given, else the configured one, started here)."""
-    kin = RobotKinematics()
+    kin = RobotKinematics(world.robot)
     limits = JointLimits.of(kin)
     robot = backend if backend is not None else make_backend(cfg, keys, lockstep, limits)
     return BridgeHandler(cfg, keys, limits, kin.home_q, robot)

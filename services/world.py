@@ -26,6 +26,7 @@ from pydantic import Field, model_validator
 from schemas.base import FrozenModel, Vec3
 from services.ballistics import ballistic_state, plane_crossing, plane_distance, segment_crossing
 from services.config_io import load_config
+from services.robot.description import RobotConfig
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -110,6 +111,8 @@ class WorldConfig(FrozenModel):
     goal: GoalPlane = GoalPlane()
     ball: Ball = Ball()
     prior: ThrowPrior = ThrowPrior()
+    # the robot on its track: the simulator's body and every service's kinematics
+    robot: RobotConfig = RobotConfig()
 
     @property
     def g(self) -> FloatArray:

@@ -7,7 +7,6 @@ import math
 from pydantic import Field, model_validator
 
 from schemas.base import FrozenModel, Vec3, Vec4
-from services.robot.description import RobotConfig
 
 
 class CameraConfig(FrozenModel):
@@ -111,7 +110,7 @@ class SimConfig(FrozenModel):
     ball: BallConfig = BallConfig()
     hand: HandConfig = HandConfig()
     lighting: LightingConfig = LightingConfig()
-    robot: RobotConfig = RobotConfig()
+    # (the robot is the world's: services.world.WorldConfig.robot, --world-set robot.FIELD=...)
 
     @model_validator(mode="after")
     def _check_turn_dir(self) -> SimConfig:

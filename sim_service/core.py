@@ -256,8 +256,8 @@ class SimCore:
         self._pitcher_mocap = int(m.body_mocapid[m.body("pitcher").id])
         self._lights = [m.light(f"{LIGHT_PREFIX}{i}").id for i in range(self.cfg.lighting.n_lights)]
         self._light_base = m.light_diffuse[self._lights].copy()
-        self.q_min, self.q_max, self.qd_max, self.qdd_max = limits(self.cfg.robot)
-        self.home_q = np.array(self.cfg.robot.home_q)
+        self.q_min, self.q_max, self.qd_max, self.qdd_max = limits(self.world.robot)
+        self.home_q = np.array(self.world.robot.home_q)
         self.dt = self.cfg.timestep
         self._wn = 2.0 * math.pi * self.cfg.servo_bandwidth_hz  # [rad/s]
         self._zeta = self.cfg.servo_damping
@@ -265,9 +265,9 @@ class SimCore:
         self._rng = np.random.default_rng(self.cfg.seed)
         self._scene_defaults()
         self.judge = Judge(
-            palm_side=self.cfg.robot.palm_side, ball_radius=self.world.ball.radius_m,
+            palm_side=self.world.robot.palm_side, ball_radius=self.world.ball.radius_m,
             hold_time=self.cfg.hold_time,
-            hand_depth=self.cfg.robot.finger_length + self.world.ball.radius_m,
+            hand_depth=self.world.robot.finger_length + self.world.ball.radius_m,
             goal=self.world.goal,
         )
         self.reset()
@@ -299,7 +299,7 @@ class SimCore:
         self._qd_ref = np.zeros(7)
         self._violation = False
         self._hand_close = False
-        open_angle = self.cfg.robot.finger_open
+        open_angle = self.world.robot.finger_open
         d.qpos[self._fing_qadr] = open_angle
         d.ctrl[self._fing_act] = open_angle
         self._glove: GlovePath | None = None
@@ -335,7 +335,7 @@ class SimCore:
 
     def hand_state(self) -> SimHand:
         """Finger angles and closed fraction."""
-        r = self.cfg.robot
+        r = self.world.robot
         a = np.array(self.data.qpos[self._fing_qadr])
         frac = np.clip((a - r.finger_open) / (r.finger_closed - r.finger_open), 0.0, 1.0)
         return SimHand(a, float(np.mean(frac)), self._hand_close)
@@ -471,7 +471,7 @@ class SimCore:
             m.geom_rbound[g] = r
             m.geom_aabb[g][3:] = r
         self.judge.ball_radius = r
-        self.judge.hand_depth = self.cfg.robot.finger_length + r
+        self.judge.hand_depth = self.world.robot.finger_length + r
 
     def _set_glove(self, p: NDArrayF, v: NDArrayF) -> None:
         self.data.mocap_pos[self._glove_mocap] = p
@@ -532,7 +532,7 @@ class SimCore:
                                              or np.any(np.abs(qdr) > self.qd_max))
         self._hand_close = bool(hand_close)
         self.judge.hand_command(self.time, self._hand_close)
-        r = self.cfg.robot
+        r = self.world.robot
         self.data.ctrl[self._fing_act] = r.finger_closed if hand_close else r.finger_open
         frames: list[Frame] = []
         self._maybe_render(frames)
@@ -694,10 +694,10 @@ class SimCore:
         m = self.model
         d = mujoco.MjData(m)
         d.qpos[self._arm_qadr] = self.home_q
-        d.qpos[self._fing_qadr] = self.cfg.robot.finger_open
+        d.qpos[self._fing_qadr] = self.world.robot.finger_open
         d.qpos[self._ball_q:self._ball_q + 3] = (50.0, 50.0, 1.0)  # far away
-        d.ctrl[self._fing_act] = self.cfg.robot.finger_closed
-        goal = self.cfg.robot.finger_closed - self.cfg.hand.closed_tolerance
+        d.ctrl[self._fing_act] = self.world.robot.finger_closed
+        goal = self.world.robot.finger_closed - self.cfg.hand.closed_tolerance
         n = int(timeout / self.dt)
         for k in range(n):
             d.qpos[self._arm_qadr] = self.home_q

@@ -151,8 +151,8 @@ def _lights(cfg: SimConfig) -> str:
     return "".join(parts)
 
 
-def _actuators(cfg: SimConfig) -> str:
-    h, r = cfg.hand, cfg.robot
+def _actuators(cfg: SimConfig, world: WorldConfig) -> str:
+    h, r = cfg.hand, world.robot
     parts = ["  <actuator>\n"]
     for name, act in zip(FINGER_NAMES, FINGER_ACTUATORS, strict=True):
         parts.append(
@@ -183,14 +183,14 @@ def build_world_mjcf(cfg: SimConfig | None, world: WorldConfig) -> str:
         f' focal="{c.fx * 1e-3!r} {c.fy * 1e-3!r}" principal="0 0"'
     )
     robot = robot_mjcf_body(
-        cfg.robot,
+        world.robot,
         camera_attrs=cam_attrs,
         finger_damping=cfg.hand.stall_torque / cfg.hand.noload_speed,
         finger_armature=cfg.hand.armature,
         contact_attrs=_contact_attrs(cfg),
     )
-    tx = cfg.robot.track_x
-    half = cfg.robot.track_half_length
+    tx = world.robot.track_x
+    half = world.robot.track_half_length
     return f"""<mujoco model="ball_catcher">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{cfg.timestep!r}" gravity="{_f(world.gravity)}" integrator="implicitfast"
@@ -208,5 +208,5 @@ def build_world_mjcf(cfg: SimConfig | None, world: WorldConfig) -> str:
     <geom name="track_rail" type="box" pos="{tx} 0 0.03" size="0.12 {half + 0.3} 0.03"
           rgba="0.3 0.3 0.32 1" contype="0" conaffinity="0"/>
 {_lights(cfg)}{_background(cfg)}{_pitcher(cfg, world)}{robot}{_ball(cfg, world)}  </worldbody>
-{_actuators(cfg)}</mujoco>
+{_actuators(cfg, world)}</mujoco>
 """

@@ -67,7 +67,7 @@ class VisionHandler(ServiceHandler):
         if kin is None:
             from services.robot.kinematics import RobotKinematics
 
-            kin = RobotKinematics()
+            kin = RobotKinematics(world.robot)
         self.projector = EstimateProjector(cfg, kin, world)
         self._ext_window = False  # the window of the current frame is at the estimate
         self._frames: list[tuple[CameraFrameHeader, bytes]] = []

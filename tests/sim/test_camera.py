@@ -18,7 +18,7 @@ def _world(cfg: SimConfig) -> tuple[mujoco.MjModel, mujoco.MjData, PalmCamera, S
     """The world of ``cfg`` with the robot at home, and its palm camera."""
     m = mujoco.MjModel.from_xml_string(build_world_mjcf(cfg, WorldConfig()))
     d = mujoco.MjData(m)
-    d.qpos[:7] = cfg.robot.home_q
+    d.qpos[:7] = WorldConfig().robot.home_q
     mujoco.mj_forward(m, d)
     return m, d, PalmCamera(m, d, cfg), cfg
 

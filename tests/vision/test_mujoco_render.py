@@ -30,7 +30,7 @@ def rig() -> tuple[Any, Any, Any]:
         pytest.skip(f"world does not compile yet: {exc}")
     data = mujoco.MjData(model)
     names = ["track"] + [f"j{i}" for i in range(1, 7)]
-    for name, q in zip(names, cfg.robot.home_q, strict=True):
+    for name, q in zip(names, WorldConfig().robot.home_q, strict=True):
         data.qpos[model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)]] = q
     try:
         cam = camera.PalmCamera(model, data, cfg)
