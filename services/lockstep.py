@@ -366,6 +366,24 @@ class LockstepMaster:
                         self.watermarks[key] = seq
                     self._owner.setdefault(key, name)
                 return
+            # not this round's (late, early or forged): nothing of it is adopted, but a claim
+            # on a stream its sender does not write is a fault wherever it arrives, so that
+            # whether it is named does not depend on when it came
+            for key, seq in ack.published.items():
+                why = self._foreign_claim(name, key)
+                if why is not None:
+                    self._reject_claim(name, key, seq, why, step, rnd, episode)
+
+    def _foreign_claim(self, name: str, key: str) -> str | None:
+        """Why ``key`` is not ``name``'s to claim (the stream table's writers), or None."""
+        if not self.node.table_sources:
+            return None
+        writers = writers_of(key)
+        if writers is None or not key.startswith(f"bc/{self.node.keys.robot}/"):
+            return "a key outside this robot's stream table"
+        if name not in writers:
+            return f"a stream {name} does not publish (its writers: {', '.join(writers)})"
+        return None
 
     def _bad_claim(self, name: str, key: str, seq: int) -> str | None:
         """Why ``name``'s claim that ``key`` reached ``seq`` cannot be adopted (None: it can).
@@ -376,12 +394,9 @@ class LockstepMaster:
         a claim for another's stream, or one far ahead, would make everyone wait for
         messages that never come.
         """
-        if self.node.table_sources:  # the services' node: the table says who writes what
-            writers = writers_of(key)
-            if writers is None or not key.startswith(f"bc/{self.node.keys.robot}/"):
-                return "a key outside this robot's stream table"
-            if name not in writers:
-                return f"a stream {name} does not publish (its writers: {', '.join(writers)})"
+        foreign = self._foreign_claim(name, key)  # the services' node: the table's writers
+        if foreign is not None:
+            return foreign
         last = max(self.watermarks.get(key, -1), self._floor.get(key, -1), 0)
         if seq > last + MAX_SEQ_JUMP:
             return f"sequence number {seq} more than {MAX_SEQ_JUMP} beyond {last}"
