@@ -30,6 +30,7 @@ from services.zenoh_config import ZenohArgs, build_config
 from tests.services.test_lockstep import Q7, Doubler, Summer, start_participants
 
 FORGE_AT = 10  # the step before which the forgeries are sent
+LATE_AT = 20  # the step before which an acknowledgement of step 0 arrives
 BIG = 2**53
 
 
@@ -81,6 +82,12 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
             if k == FORGE_AT:  # sent before the step, so the forged ack waits for its round
                 forge(k * 0.002)
                 time.sleep(0.3)  # ... and has reached everyone (another session: no order)
+            if k == LATE_AT:  # an ack of a round long past, claiming the controller's stream:
+                # never adopted, but its claim is checked all the same (not only in its round)
+                attacker.put(keys.clock_ack("bridge"), encode(LockstepAck(
+                    stamp=0.0, seq=BIG, source="bridge", step=0, rnd=0,
+                    published={keys.hand_cmd: 5})))
+                time.sleep(0.3)
             sim.emitter.emit(keys.sim_joint_sensor, JointState, stamp=k * 0.002, step=k,
                              q=Q7, qd=Q7)
             master.run_step(k, k * 0.002, episode=1)
@@ -95,10 +102,12 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
         assert len(seen) >= 39  # (the forged ack stood in for one real one: a round early)
         assert not master.lost  # nobody was wedged
         claims = [f for f in master.faults if "claimed" in f]
-        assert len(claims) == 1, master.faults  # one fault per participant and episode
+        assert len(claims) == 2, master.faults  # one fault per participant and episode
         assert (f"controller's acknowledgement claimed {keys.joint_state} at {BIG}: a stream "
                 "controller does not publish (its writers: bridge)") in claims[0]
-        assert sim.counters["ack_claims_rejected"] == 2
+        assert (f"bridge's acknowledgement claimed {keys.hand_cmd} at 5: a stream bridge "
+                "does not publish (its writers: controller)") in claims[1]  # the late one
+        assert sim.counters["ack_claims_rejected"] == 3
         assert master.watermarks[keys.joint_state] < MAX_SEQ_JUMP  # never adopted
         c = nodes[1].inbox_counters()  # the controller's: it reads the joint states
         assert c["robot/joint_state:jumped"] == 1
