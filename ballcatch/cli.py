@@ -32,6 +32,7 @@ from schemas.errors import BallCatchError
 from schemas.keys import Keys
 from schemas.throw import ExplicitThrow
 from services.builder import PROFILES
+from services.netutil import endpoint_host
 from services.world import WorldConfig
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config, zenoh_args_from
 
@@ -198,14 +199,12 @@ def _wait_forever(launch: Launch) -> int:
         _check_children(launch)  # any child that exits: named, with its last error
 
 
-LOOPBACK_HOSTS = ("localhost", "::1", "[::1]")
+LOOPBACK_HOSTS = ("localhost", "::1")
 
 
 def _off_host(endpoint: str) -> bool:
     """An endpoint (``proto/host:port``) that reaches beyond this machine's loopback."""
-    addr = endpoint.split("/", 1)[-1].split("#", 1)[0]
-    host = addr.rsplit(":", 1)[0] if addr.count(":") == 1 or addr.startswith("[") else addr
-    host = host.strip()
+    host = endpoint_host(endpoint)
     return not (host.startswith("127.") or host in LOOPBACK_HOSTS)
 
 

@@ -63,6 +63,14 @@ LIVE_HZ = 10.0
 estimate."""
 LIVE_IMAGE_HZ = 4.0
 """Live stream: palm-camera images a second (wall clock)."""
+WEB_VIEWER_CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+                            "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
+"""Chromium's flags for the web viewer (``--serve``) headless, rendered in software."""
+VIEWER_FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance.now();
+    function f() { n++; if (performance.now() - t0 < 1000) requestAnimationFrame(f);
+                   else done(n / (performance.now() - t0) * 1000); }
+    requestAnimationFrame(f); })"""
+"""Frames a second a page draws (the web viewer blocks them while it loads or ingests)."""
 LIVE_FLUSH_S = 1.0
 """Live stream to the web viewer: the batcher's flush period [s], the most it adds to the
 viewer's latency. Each flush sends a chunk per entity, and the web viewer (one thread,

@@ -43,12 +43,7 @@ from sim_service.config import SimConfig
 from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
 
-CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
-                 "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
-FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance.now();
-    function f() { n++; if (performance.now() - t0 < 1000) requestAnimationFrame(f);
-                   else done(n / (performance.now() - t0) * 1000); }
-    requestAnimationFrame(f); })"""
+CHROMIUM_ARGS, FPS_JS = d.WEB_VIEWER_CHROMIUM_ARGS, d.VIEWER_FPS_JS
 
 
 def full_stream(keys: Keys, spawn: bool, grpc_port: int) -> tuple[d.DashboardRecorder, str]:

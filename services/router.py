@@ -23,6 +23,7 @@ from typing import Any
 
 from schemas.errors import BallCatchError, ConfigError
 from services.log import log_event, setup_logging
+from services.netutil import endpoint_host
 from services.process import install_stop
 from services.zenoh_config import ZenohArgs, add_zenoh_flags, build_config
 
@@ -37,10 +38,8 @@ IpAddress = ipaddress.IPv4Address | ipaddress.IPv6Address
 
 def locator_address(locator: str) -> IpAddress | None:
     """The IP address of a Zenoh locator (``tls/10.0.0.1:7447``, ``tcp/[::1]:4000#...``)."""
-    body = locator.split("/", 1)[-1].split("#", 1)[0].split("?", 1)[0]
-    host = body.rsplit(":", 1)[0].strip("[]")
     try:
-        return ipaddress.ip_address(host)
+        return ipaddress.ip_address(endpoint_host(locator))
     except ValueError:
         return None
 

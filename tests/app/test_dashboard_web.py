@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from ballcatch.dashboard import VIEWER_FPS_JS as FPS_JS
+from ballcatch.dashboard import WEB_VIEWER_CHROMIUM_ARGS as CHROMIUM_ARGS
 from ballcatch.dashboard import Dashboard, subscriptions
 from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
@@ -42,13 +44,6 @@ from sim_service.throws import ThrowGenerator
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 VIEWPORT = {"width": 1280, "height": 720}
-CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
-                 "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
-FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance.now();
-    function f() { n++; if (performance.now() - t0 < 1000) requestAnimationFrame(f);
-                   else done(n / (performance.now() - t0) * 1000); }
-    requestAnimationFrame(f); })"""
-"""Frames a second the page draws (the viewer blocks them while it loads or ingests)."""
 
 
 def chromium() -> str | None:
