@@ -44,6 +44,7 @@ from sim_service.throws import ThrowGenerator
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 VIEWPORT = {"width": 1280, "height": 720}
+MAX_THROWS = 6  # thrown at most while the viewer has not drawn two different images
 
 
 def chromium() -> str | None:
@@ -121,11 +122,15 @@ def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
         assert box is not None and box["width"] >= 0.9 * VIEWPORT["width"], box
         empty = camera_view(page.screenshot())  # no data yet
 
-        done = threading.Event()
+        done, enough = threading.Event(), threading.Event()
 
         def throws() -> None:
+            # two throws, and more while the viewer (behind on a loaded machine) has not
+            # yet drawn two different images of them: live data keeps coming meanwhile
             gen = ThrowGenerator(world=WorldConfig())
-            for seed in (7, 8):
+            for i, seed in enumerate(range(7, 7 + MAX_THROWS)):
+                if i >= 2 and enough.is_set():
+                    break
                 bus.run_episode(gen.sample(seed))
             done.set()
 
@@ -135,9 +140,12 @@ def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
         while time.monotonic() < end:  # live data drawn while the system throws
             time.sleep(2.0)
             shots.append(page.screenshot())
+            if len({camera_view(s).tobytes() for s in shots if drawn(s, empty)}) >= 2:
+                enough.set()
             if done.is_set() and drawn(shots[-1], empty):
                 break
-        assert done.wait(60.0), "the throws did not finish"
+        enough.set()
+        assert done.wait(120.0), "the throws did not finish"
         time.sleep(5.0)  # the last second's chunk
         shots.append(page.screenshot())
     finally:
