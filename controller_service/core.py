@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from controller_service import ibvs
+from controller_service import ibvs, joint_map
 from controller_service.config import ControllerConfig
 from controller_service.joint_map import JointLimits, decelerate, map_twist
 from controller_service.phases import Phase, PhaseEvents, next_phase
@@ -183,6 +183,7 @@ class ControllerCore:
         self.kin = kin
         self.ball_radius = world.ball.radius_m
         self.lim = JointLimits.of(kin)
+        joint_map.warm_up()  # the compiled Eq. (7) solve: at the start, not in the first step
         self.home = np.asarray(kin.home_q, dtype=np.float64)
         self.phase = Phase.IDLE
         self.q_ref: Arr | None = None
@@ -526,11 +527,12 @@ class ControllerCore:
                 w, gains = ibvs.partitioned_rotation(s, ball, p_dot, cfg)
         v_c = np.concatenate([p_dot, w])
         q_ref_prev = self.q_ref if self.q_ref is not None else q
+        j = self.kin.camera_jacobian(q)
         cmd = map_twist(
-            v_c, r_wc, self.kin.camera_jacobian, q, q_ref_prev, self.qd_ref, self.lim, cfg
+            v_c, r_wc, self.kin.camera_jacobian, q, q_ref_prev, self.qd_ref, self.lim, cfg, j=j
         )
         self.q_ref, self.qd_ref = cmd.q, cmd.qd
-        self._track_camera_accel(q)
+        self._track_camera_accel(j)
         return ControllerDiagnostics(
             image_error_px=gains.error_px,
             k_so=gains.k_so,
@@ -546,9 +548,12 @@ class ControllerCore:
             catch_time=t_c,
         )
 
-    def _track_camera_accel(self, q: Arr) -> None:
-        """Low-pass estimate of the commanded camera acceleration (for the quintic start)."""
-        v = self.kin.camera_jacobian(q)[:3] @ self.qd_ref
+    def _track_camera_accel(self, j: Arr) -> None:
+        """Low-pass estimate of the commanded camera acceleration (for the quintic start).
+
+        j: the camera Jacobian at the step's joint state.
+        """
+        v = j[:3] @ self.qd_ref
         if self._v_cam_prev is not None:
             raw = (v - self._v_cam_prev) / self.cfg.dt
             self._a_cam = self._a_cam + 0.2 * (raw - self._a_cam)

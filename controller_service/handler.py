@@ -22,7 +22,7 @@ from schemas.health import ControllerStatus
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointCommand, JointState
 from schemas.vision import BallMeasurement, PitcherHandState
-from services.ballistics import estimate_state
+from services.ballistics import EstimateModel, warm_up
 from services.handler import Emitter, ServiceHandler, Sub
 from services.rtloop import LoopStats
 from services.world import WorldConfig
@@ -41,6 +41,8 @@ class EstimateView:
         self.stable_cov = msg.stable_cov
         self.free_flight = msg.free_flight
         self._memo: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        # its gravity, drag and spin, read once (compiled RK4: the same bits, microseconds)
+        self._model = EstimateModel(msg, compiled=True)
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Ball position and velocity at ``t`` from the estimate's model (drag, spin).
@@ -52,7 +54,7 @@ class EstimateView:
         if hit is None:
             if len(self._memo) >= 8:
                 self._memo.clear()
-            hit = estimate_state(self.msg, t)  # its gravity, drag and spin
+            hit = self._model.state(t)
             self._memo[t] = hit
         return hit[0].copy(), hit[1].copy()
 
@@ -72,6 +74,7 @@ class ControllerHandler(ServiceHandler):
         self.kin = kin
         self.status_every = status_every
         self.core = ControllerCore(cfg, kin, self.world)
+        warm_up()  # the compiled RK4 of EstimateView.predict: at the start, not in a step
         self._joint: JointState | None = None
         self._ball: CoreBall | None = None
         self._thrown: bool | None = None

@@ -23,6 +23,29 @@ def skew(a: Arr) -> Arr:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
+def cross(a: Arr, b: Arr) -> Arr:
+    """A x b of two 3-vectors (``np.cross``'s formula, without its overhead of ~10 us)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def pinv_apply(lm: Arr, v: Arr) -> Arr:
+    """L^+ v for a (2, 3) matrix L of full row rank: L^T (L L^T)^-1 v.
+
+    Both interaction blocks of (3) have full row rank (L_sp for any finite depth, L_so
+    everywhere: det(L_so L_so^T) >= 1), where this is the Moore-Penrose inverse that
+    ``np.linalg.pinv`` takes by an SVD (to rounding), at a tenth of the cost.
+    """
+    a = float(lm[0] @ lm[0])
+    b = float(lm[0] @ lm[1])
+    c = float(lm[1] @ lm[1])
+    v0, v1 = float(v[0]), float(v[1])
+    det = a * c - b * b
+    y0, y1 = (c * v0 - b * v1) / det, (a * v1 - b * v0) / det
+    return np.asarray(lm[0] * y0 + lm[1] * y1, dtype=np.float64)
+
+
 def interaction_matrix(s: Arr, z: float) -> Arr:
     """Eq. (3): the (2, 6) interaction matrix L_s of a point feature at depth z [m].
 
@@ -99,7 +122,7 @@ def ball_relative(p_w: Arr, v_w: Arr, r_wc: Arr, c_w: Arr, min_depth: float) -> 
     p_o = r_wc.T @ (p_w - c_w)
     pd_o = r_wc.T @ v_w
     n2 = float(p_o @ p_o)
-    w_o = np.cross(p_o, pd_o) / n2 if n2 > min_depth**2 else np.zeros(3)
+    w_o = cross(p_o, pd_o) / n2 if n2 > min_depth**2 else np.zeros(3)
     return BallRelative(p_o=p_o, pd_o=pd_o, w_o=np.asarray(w_o, dtype=np.float64))
 
 
@@ -110,7 +133,7 @@ def zero_ball(z: float) -> BallRelative:
 
 def compensation_translation(ball: BallRelative) -> Arr:
     """The ball-motion term of (4a): p_dot_o_hat - S(-p_o_hat) w_o_hat [m/s]."""
-    return np.asarray(ball.pd_o - skew(-ball.p_o) @ ball.w_o, dtype=np.float64)
+    return np.asarray(ball.pd_o - cross(-ball.p_o, ball.w_o), dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -175,11 +198,11 @@ def intercept_law(
         n = ray_direction(s)
         comp = comp - n * float(n @ comp)
     k_sp = np.asarray(cfg.k_sp) / (cfg.focal_px if cfg.k_sp_pixel_matrix else 1.0)
-    p_dot = np.linalg.pinv(lsp) @ (k_sp * e) + comp
+    p_dot = pinv_apply(lsp, k_sp * e) + comp
     if approach is not None:
         p_dot = p_dot + approach
     rot, gains = rotation_term(e, cfg)
-    w = np.linalg.pinv(l_so(s)) @ rot + ball.w_o
+    w = pinv_apply(l_so(s), rot) + ball.w_o
     return np.asarray(p_dot, dtype=np.float64), np.asarray(w, dtype=np.float64), gains
 
 
@@ -202,6 +225,6 @@ def partitioned_rotation(
     e = -np.asarray(s, dtype=np.float64)
     z = max(ball.z, cfg.min_depth)
     rot, gains = rotation_term(e, cfg)
-    rel = p_dot_c - ball.pd_o + skew(-ball.p_o) @ ball.w_o
-    w = np.linalg.pinv(l_so(s)) @ (rot - l_sp(s, z) @ rel) + ball.w_o
+    rel = p_dot_c - ball.pd_o + cross(-ball.p_o, ball.w_o)
+    w = pinv_apply(l_so(s), rot - l_sp(s, z) @ rel) + ball.w_o
     return np.asarray(w, dtype=np.float64), gains

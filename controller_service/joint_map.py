@@ -14,8 +14,10 @@ bound, so q_ref never leaves [q_min + margin, q_max - margin].
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +26,22 @@ from controller_service.config import ControllerConfig
 from services.robot.limits import JointLimits
 
 Arr = npt.NDArray[np.float64]
+
+
+@functools.cache
+def _jit() -> Any:
+    """The compiled solve (:mod:`controller_service.servo_jit`), imported on first use.
+
+    The controller pays for Numba, not every importer of this module.
+    """
+    from controller_service import servo_jit
+
+    return servo_jit
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled solve now: a controller's start, not its first step."""
+    _jit().warm_up()
 
 
 @dataclass(frozen=True)
@@ -168,44 +186,11 @@ def decelerate(qd_prev: Arr, lim: JointLimits, dt: float) -> Arr:
     return np.asarray(qd_prev * (1.0 - dt / t_stop), dtype=np.float64)
 
 
-def map_twist(
-    v_c: Arr,
-    r_wc: Arr,
-    jac: Callable[[Arr], Arr],
-    q: Arr,
-    q_ref_prev: Arr,
-    qd_prev: Arr,
-    lim: JointLimits,
-    cfg: ControllerConfig,
-    limits: bool = True,
-    secondary: bool = True,
-) -> JointStep:
-    """Eq. (7): the joint velocity and position references for a camera twist v_c.
-
-    Args:
-        v_c: camera twist [p_dot; w] in the camera frame (6,).
-        r_wc: camera orientation, world <- camera (3, 3).
-        jac: q -> (6, n) camera Jacobian in world axes.
-        q: joint state at which J is evaluated (measured).
-        q_ref_prev: previous position reference; the new one is q_ref_prev + qd dt.
-        qd_prev: previous velocity reference (acceleration limits are relative to it).
-        lim: joint limits.
-        cfg: controller configuration (weights, damping, gains, dt).
-        limits: False skips all limit scaling (tests).
-        secondary: False drops the null-space term N_J K_r q_dot_r.
-    """
-    j = jac(q)
-    n = q.size
-    v_w = twist_to_world(v_c, r_wc)
-    w_inv = np.ones(n)
-    w_inv[0] = 1.0 / cfg.track_weight
-    m = manipulability(j)
-    qd_r = np.zeros(n)
-    if secondary and (cfg.joint_limit_gain > 0.0 or cfg.manipulability_gain > 0.0):
-        grad = cfg.joint_limit_gain * joint_limit_gradient(q, lim)
-        if cfg.manipulability_gain > 0.0:
-            grad = grad - cfg.manipulability_gain * manipulability_gradient(q, jac, m)
-        qd_r = -w_inv * grad  # descent in the weighted metric; the track hardly moves
+def _solve_numpy(j: Arr, v_w: Arr, w_inv: Arr, qd_r: Arr, q_ref_prev: Arr, qd_prev: Arr,
+                 lim: JointLimits, cfg: ControllerConfig,
+                 limits: bool) -> tuple[Arr, float, float, float]:
+    """The solve of :func:`map_twist` in numpy (the reference of :mod:`servo_jit`)."""
+    n = w_inv.size
     fixed = np.zeros(n)  # velocities of joints taken out of the task (position limits)
     locked = np.zeros(n, dtype=bool)
     for _ in range(n if limits else 1):
@@ -225,7 +210,72 @@ def map_twist(
     scale = 1.0
     if limits:
         qd, scale = limit_command(qd, qd_prev, q_ref_prev, lim, cfg)
-    q_new = np.clip(q_ref_prev + qd * cfg.dt, lim.q_min, lim.q_max)
+    return qd, s_min, lam2, scale
+
+
+def map_twist(
+    v_c: Arr,
+    r_wc: Arr,
+    jac: Callable[[Arr], Arr],
+    q: Arr,
+    q_ref_prev: Arr,
+    qd_prev: Arr,
+    lim: JointLimits,
+    cfg: ControllerConfig,
+    limits: bool = True,
+    secondary: bool = True,
+    j: Arr | None = None,
+    compiled: bool = True,
+) -> JointStep:
+    """Eq. (7): the joint velocity and position references for a camera twist v_c.
+
+    Args:
+        v_c: camera twist [p_dot; w] in the camera frame (6,).
+        r_wc: camera orientation, world <- camera (3, 3).
+        jac: q -> (6, n) camera Jacobian in world axes.
+        q: joint state at which J is evaluated (measured).
+        q_ref_prev: previous position reference; the new one is q_ref_prev + qd dt.
+        qd_prev: previous velocity reference (acceleration limits are relative to it).
+        lim: joint limits.
+        cfg: controller configuration (weights, damping, gains, dt).
+        limits: False skips all limit scaling (tests).
+        secondary: False drops the null-space term N_J K_r q_dot_r.
+        j: ``jac(q)`` when the caller has it already.
+        compiled: False computes it in numpy (the reference) instead of the compiled
+            :func:`controller_service.servo_jit.map_twist_kernel` (the same steps; results
+            agree to rounding).
+    """
+    if j is None:
+        j = jac(q)
+    if compiled:
+        grad_extra = np.zeros(q.size)
+        use_secondary = secondary and (cfg.joint_limit_gain > 0.0
+                                       or cfg.manipulability_gain > 0.0)
+        if use_secondary and cfg.manipulability_gain > 0.0:
+            grad_extra = -cfg.manipulability_gain * manipulability_gradient(
+                q, jac, manipulability(j))
+        qd, q_new, scale, m, s_min, lam2 = _jit().map_twist_kernel(
+            np.ascontiguousarray(j, np.float64), np.asarray(v_c, np.float64),
+            np.ascontiguousarray(r_wc, np.float64), np.asarray(q, np.float64),
+            np.asarray(q_ref_prev, np.float64), np.asarray(qd_prev, np.float64), lim.q_min,
+            lim.q_max, lim.qd_max, lim.qdd_max, grad_extra, cfg.track_weight,
+            cfg.joint_limit_gain, use_secondary, cfg.limit_margin, cfg.dt, cfg.dls_epsilon,
+            cfg.dls_lambda_max, limits)
+    else:
+        n = q.size
+        v_w = twist_to_world(v_c, r_wc)
+        w_inv = np.ones(n)
+        w_inv[0] = 1.0 / cfg.track_weight
+        m = manipulability(j)
+        qd_r = np.zeros(n)
+        if secondary and (cfg.joint_limit_gain > 0.0 or cfg.manipulability_gain > 0.0):
+            grad = cfg.joint_limit_gain * joint_limit_gradient(q, lim)
+            if cfg.manipulability_gain > 0.0:
+                grad = grad - cfg.manipulability_gain * manipulability_gradient(q, jac, m)
+            qd_r = -w_inv * grad  # descent in the weighted metric; the track hardly moves
+        qd, s_min, lam2, scale = _solve_numpy(j, v_w, w_inv, qd_r, q_ref_prev, qd_prev, lim,
+                                              cfg, limits)
+        q_new = np.clip(q_ref_prev + qd * cfg.dt, lim.q_min, lim.q_max)
     return JointStep(
         qd=np.asarray(qd, dtype=np.float64),
         q=np.asarray(q_new, dtype=np.float64),

@@ -48,6 +48,9 @@ def _jit() -> Any:
     return rk4_jit
 
 
+_NO_SPIN = np.zeros(3)
+
+
 def warm_up() -> None:
     """Load the compiled loops now (a service's start), not at its first update."""
     _jit().warm_up()
@@ -330,9 +333,21 @@ def rk4_single(
 
 
 def drag_state_at(
-    x: FloatArray, k: float, g: FloatArray, tau: float, h: float, w: FloatArray | None = None
+    x: FloatArray, k: float, g: FloatArray, tau: float, h: float, w: FloatArray | None = None,
+    compiled: bool = False,
 ) -> FloatArray:
-    """The state [p; v] at tau of the flight with state x at 0 (RK4, steps <= h); x at tau = 0."""
+    """The state [p; v] at tau of the flight with state x at 0 (RK4, steps <= h); x at tau = 0.
+
+    ``compiled``: :func:`services.rk4_jit.single_kernel`, the same bits as :func:`rk4_single`
+    in a few microseconds instead of ~5 us a step (for the controller's 2 ms loop; it loads
+    Numba).
+    """
+    if compiled:
+        f64 = np.float64
+        spin = w is not None
+        return np.asarray(_jit().single_kernel(
+            np.ascontiguousarray(x[:6], f64), float(k), np.ascontiguousarray(g, f64),
+            float(tau), float(h), np.ascontiguousarray(w if spin else _NO_SPIN, f64), spin))
     return np.array(rk4_single(x, k, g, tau, h, w), np.float64)
 
 
@@ -344,17 +359,20 @@ def ballistic_state(
     tau: float,
     h: float = PREDICT_STEP_S,
     w: FloatArray | None = None,
+    compiled: bool = False,
 ) -> tuple[FloatArray, FloatArray]:
     """Ball position [m] and velocity [m/s] at tau [s] of the flight with (p0, v0) at 0.
 
     Eq. (9) when the drag constant k [1/m] is 0 and there is no spin, else the model
     a = g - k |v| v (+ w x v) (RK4, steps <= h): the model of a published estimate (``p0``,
-    ``v0`` at ``t_ref``, ``drag_k``). At tau = 0 it returns (p0, v0) exactly.
+    ``v0`` at ``t_ref``, ``drag_k``). At tau = 0 it returns (p0, v0) exactly. ``compiled``:
+    see :func:`drag_state_at` (the same bits).
     """
     no_spin = w is None or not np.any(w)
     if k == 0.0 and no_spin:
         return p0 + v0 * tau + 0.5 * g * tau * tau, v0 + g * tau
-    x = drag_state_at(np.concatenate((p0, v0)), k, g, tau, h, None if no_spin else w)
+    x = drag_state_at(np.concatenate((p0, v0)), k, g, tau, h, None if no_spin else w,
+                      compiled=compiled)
     return x[:3], x[3:]
 
 
@@ -629,15 +647,41 @@ def _estimate_model(e: FlightEstimate) -> tuple[FloatArray, FloatArray, float, F
             np.asarray(e.gravity, np.float64), spin)
 
 
-def estimate_state(e: FlightEstimate, t: float,
-                   h: float = PREDICT_STEP_S) -> tuple[FloatArray, FloatArray]:
+class EstimateModel:
+    """An estimate's flight model read once, for many :meth:`state` calls.
+
+    The controller's 2 ms loop asks one estimate for several times each step: the same
+    results as :func:`estimate_state`, without reading the estimate's fields again each time.
+    """
+
+    def __init__(self, e: FlightEstimate, h: float = PREDICT_STEP_S,
+                 compiled: bool = False) -> None:
+        """Read ``e``'s state, drag, gravity and spin; ``compiled``: see :func:`drag_state_at`."""
+        self.p0, self.v0, self.k, self.g, self.w = _estimate_model(e)
+        self.t_ref = float(e.t_ref)
+        self.h = h
+        self.compiled = compiled
+        self._vacuum = self.k == 0.0 and self.w is None  # Eq. (9) (w: None when no spin)
+        self._x0 = np.concatenate((self.p0, self.v0))
+
+    def state(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """:func:`estimate_state` of the estimate at ``t`` (:func:`ballistic_state`'s steps)."""
+        tau = t - self.t_ref
+        if self._vacuum:
+            return self.p0 + self.v0 * tau + 0.5 * self.g * tau * tau, self.v0 + self.g * tau
+        x = drag_state_at(self._x0, self.k, self.g, tau, self.h, self.w, compiled=self.compiled)
+        return x[:3], x[3:]
+
+
+def estimate_state(e: FlightEstimate, t: float, h: float = PREDICT_STEP_S,
+                   compiled: bool = False) -> tuple[FloatArray, FloatArray]:
     """Ball position [m] and velocity [m/s] at time ``t`` [s] from the estimate ``e``.
 
     :func:`ballistic_state` over t - t_ref with the estimate's gravity, drag and spin (Eq. (9)
-    when both are zero); (p0, v0) exactly at t = t_ref.
+    when both are zero); (p0, v0) exactly at t = t_ref. ``compiled``: see
+    :func:`drag_state_at` (the same bits).
     """
-    p0, v0, k, g, w = _estimate_model(e)
-    return ballistic_state(p0, v0, k, g, t - float(e.t_ref), h, w=w)
+    return EstimateModel(e, h, compiled).state(t)
 
 
 def estimate_positions(e: FlightEstimate, ts: npt.ArrayLike) -> FloatArray:

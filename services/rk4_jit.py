@@ -178,6 +178,62 @@ def model_kernel(P0: F, V0: F, k: F, W: F, spin: bool, g: F, tau: F, h: float,
     return P, J
 
 
+@njit(cache=True)
+def single_kernel(x: F, k: float, g: F, tau: float, h: float, w: F, spin: bool) -> F:
+    """:func:`services.ballistics.rk4_single` compiled: the state [p; v] at tau (6,).
+
+    The same steps, formulas and order of operations on floats (so the same bits); x's at
+    tau = 0.
+    """
+    out = np.empty(6)
+    px, py, pz, vx, vy, vz = x[0], x[1], x[2], x[3], x[4], x[5]
+    if tau == 0.0:
+        out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, vx, vy, vz
+        return out
+    gx, gy, gz = g[0], g[1], g[2]
+    wx, wy, wz = (w[0], w[1], w[2]) if spin else (0.0, 0.0, 0.0)
+    nk = -k
+    m = max(1, math.ceil(abs(tau) / h - 1e-9))
+    dt = tau / m
+    half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
+    for _ in range(m):
+        ux, uy, uz = vx, vy, vz
+        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
+        a1x, a1y, a1z = f * ux + gx, f * uy + gy, f * uz + gz
+        if spin:
+            a1x += wy * uz - wz * uy
+            a1y += wz * ux - wx * uz
+            a1z += wx * uy - wy * ux
+        ux, uy, uz = vx + half * a1x, vy + half * a1y, vz + half * a1z
+        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
+        a2x, a2y, a2z = f * ux + gx, f * uy + gy, f * uz + gz
+        if spin:
+            a2x += wy * uz - wz * uy
+            a2y += wz * ux - wx * uz
+            a2z += wx * uy - wy * ux
+        ux, uy, uz = vx + half * a2x, vy + half * a2y, vz + half * a2z
+        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
+        a3x, a3y, a3z = f * ux + gx, f * uy + gy, f * uz + gz
+        if spin:
+            a3x += wy * uz - wz * uy
+            a3y += wz * ux - wx * uz
+            a3z += wx * uy - wy * ux
+        ux, uy, uz = vx + dt * a3x, vy + dt * a3y, vz + dt * a3z
+        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
+        a4x, a4y, a4z = f * ux + gx, f * uy + gy, f * uz + gz
+        if spin:
+            a4x += wy * uz - wz * uy
+            a4y += wz * ux - wx * uz
+            a4z += wx * uy - wy * ux
+        sx, sy, sz = a1x + a2x + a3x, a1y + a2y + a3y, a1z + a2z + a3z
+        px, py, pz = px + dt * vx + c2 * sx, py + dt * vy + c2 * sy, pz + dt * vz + c2 * sz
+        vx += sixth * (sx + a2x + a3x + a4x)
+        vy += sixth * (sy + a2y + a3y + a4y)
+        vz += sixth * (sz + a2z + a3z + a4z)
+    out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, vx, vy, vz
+    return out
+
+
 @functools.cache
 def warm_up() -> None:
     """Load (or compile, the first time on a machine) every kernel for the types it is given.
@@ -193,3 +249,4 @@ def warm_up() -> None:
         dt, P, V, _ = rk4_kernel(P0, V0, k, g, 0.25, 0.1, W, spin, pt, nrm, STOP_BELOW)
         hermite_kernel(dt, P, V, np.array([0.05, 0.2]))
         model_kernel(P0, V0, k, W, spin, g, np.array([-0.1, 0.0]), 0.1, inv)
+        single_kernel(np.ones(6), 0.1, g, 0.25, 0.1, np.zeros(3), spin)

@@ -97,18 +97,29 @@ def test_model_jacobian_matches_central_differences() -> None:
         np.testing.assert_allclose(J[:, :, j], num, rtol=2e-5, atol=1e-6, err_msg=f"column {j}")
 
 
-def test_only_the_estimator_loads_numba() -> None:
-    """The controller, the vision and the simulator propagate estimates without Numba."""
-    code = ("import sys, numpy as np\n"
+def test_only_the_estimator_and_the_controller_load_numba() -> None:
+    """Vision and the simulator propagate estimates without Numba.
+
+    The controller's modules import without it, and its core (the 2 ms loop's compiled
+    Eq. (7)) loads it; so does the estimator.
+    """
+    head = ("import sys, numpy as np\n"
             "import controller_service.service, vision_service.service, sim_service.driver\n"
-            "from services.ballistics import ballistic_state\n"
-            "ballistic_state(np.zeros(3), np.ones(3), 0.02, np.array([0, 0, -9.81]), 0.3)\n"
-            "assert 'numba' not in sys.modules, 'numba imported'\n"
             "import estimator_service.service\n"
-            "from estimator_service.core import TrajectoryEstimator\n"
+            "from services.ballistics import ballistic_state\n"
             "from services.world import WorldConfig\n"
-            "TrajectoryEstimator(world=WorldConfig())\n"
-            "assert 'numba' in sys.modules\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, out.stderr
+            "ballistic_state(np.zeros(3), np.ones(3), 0.02, np.array([0, 0, -9.81]), 0.3)\n"
+            "assert 'numba' not in sys.modules, 'numba imported'\n")
+    loads = {
+        "controller": ("from controller_service.config import ControllerConfig\n"
+                       "from controller_service.core import ControllerCore\n"
+                       "from services.robot.kinematics import RobotKinematics\n"
+                       "ControllerCore(ControllerConfig(), RobotKinematics(), WorldConfig())\n"),
+        "estimator": ("from estimator_service.core import TrajectoryEstimator\n"
+                      "TrajectoryEstimator(world=WorldConfig())\n"),
+    }
+    for who, code in loads.items():
+        out = subprocess.run([sys.executable, "-c", head + code
+                              + "assert 'numba' in sys.modules\n"],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, (who, out.stderr)
