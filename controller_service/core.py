@@ -409,7 +409,7 @@ class ControllerCore:
         The approach axis (optical axis) points against the incoming velocity, so the
         palm sits one radius further along the ball's direction of travel.
         """
-        n = float(np.linalg.norm(v_in))
+        n = ibvs.norm(v_in)
         d = v_in / n if n > 1e-9 else np.array([-1.0, 0.0, 0.0])
         return np.asarray(catch_point + self.ball_radius * d, dtype=np.float64)
 

@@ -16,6 +16,7 @@ import numpy as np
 from controller_service.config import ControllerConfig
 from controller_service.core import ControllerCore, ControllerInput, Kinematics
 from controller_service.core import MeasuredPoint as CoreBall
+from controller_service.phases import Phase
 from schemas.base import Message
 from schemas.estimate import TrajectoryEstimate
 from schemas.health import ControllerStatus
@@ -86,6 +87,11 @@ class ControllerHandler(ServiceHandler):
         self.n_withdrawn = 0
         self.stats: LoopStats | None = None
         self.n_estimates = 0
+
+    @property
+    def servoing(self) -> bool:
+        """The core is in a servo phase (INTERCEPT, CATCH): its steps are the heavy ones."""
+        return self.core.phase in (Phase.INTERCEPT, Phase.CATCH)
 
     def subscriptions(self) -> list[Sub]:
         """Joint state, ball measurements, pitcher state, estimates."""

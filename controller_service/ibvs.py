@@ -23,6 +23,11 @@ def skew(a: Arr) -> Arr:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
+def norm(v: Arr) -> float:
+    """|v| of a short vector (``np.linalg.norm``'s sqrt of the dot, without its overhead)."""
+    return math.sqrt(sum(float(c) * float(c) for c in v))
+
+
 def cross(a: Arr, b: Arr) -> Arr:
     """A x b of two 3-vectors (``np.cross``'s formula, without its overhead of ~10 us)."""
     a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
@@ -74,12 +79,12 @@ def l_so(s: Arr) -> Arr:
 def ray_direction(s: Arr) -> Arr:
     """Unit vector along s~ = [X, Y, 1]: the null space of L_sp (motion along the ray)."""
     v = np.array([float(s[0]), float(s[1]), 1.0])
-    return np.asarray(v / np.linalg.norm(v), dtype=np.float64)
+    return np.asarray(v / norm(v), dtype=np.float64)
 
 
 def tau_eb1(e: Arr, e_b1: float) -> Arr:
     """Eq. (5): dead zone of radius e_b1, continuous at |e| = e_b1."""
-    n = float(np.linalg.norm(e))
+    n = norm(e)
     if n <= e_b1:
         return np.zeros(2)
     return np.asarray((1.0 - e_b1 / n) * e, dtype=np.float64)
@@ -87,7 +92,7 @@ def tau_eb1(e: Arr, e_b1: float) -> Arr:
 
 def k_so_gain(e: Arr, k_o: float, beta_o: float, e_b2: float, e_b3: float) -> float:
     """Eq. (6): the scalar of K_so(e) = k I2; grows exponentially between e_b2 and e_b3."""
-    n = float(np.linalg.norm(e))
+    n = norm(e)
     if n <= e_b2:
         return k_o
     return k_o * math.exp(beta_o * (min(n, e_b3) / e_b2 - 1.0))
@@ -150,9 +155,9 @@ def rotation_term(e: Arr, cfg: ControllerConfig) -> tuple[Arr, VisualGains]:
     k = k_so_gain(e, cfg.k_o, cfg.beta_o, cfg.e_b2_norm, cfg.e_b3_norm)
     tau = tau_eb1(e, cfg.e_b1_norm)
     gains = VisualGains(
-        error_px=float(np.linalg.norm(e)) * cfg.focal_px,
+        error_px=norm(e) * cfg.focal_px,
         k_so=k,
-        tau_norm=float(np.linalg.norm(tau)),
+        tau_norm=norm(tau),
     )
     return k * tau, gains
 
@@ -171,7 +176,7 @@ def approach_velocity(target_w: Arr, c_w: Arr, r_wc: Arr, s: Arr, cfg: Controlle
     if cfg.approach_along_ray_only:
         n = ray_direction(s)
         v = n * float(n @ v)
-    speed = float(np.linalg.norm(v))
+    speed = norm(v)
     if speed > cfg.approach_max_speed > 0.0:
         v = v * (cfg.approach_max_speed / speed)
     return np.asarray(v, dtype=np.float64)

@@ -47,6 +47,8 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
         episodes.poll()
         deliver(node, handler)
         handler.on_tick(cycle, clock.now(), -1, node.emitter)
+        if isinstance(handler, ControllerHandler):
+            stats.tag = int(handler.servoing)
 
     log_event(node.log, logging.INFO, "real-time loop", period_s=0.002, time_scale=scale,
               wall_period_s=0.002 / scale)
@@ -69,6 +71,10 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
                                     strict=False) if c >= 0] or [(0, 0)]
     cpu = np.asarray([c for _, c in pairs], dtype=float) / 1e3
     wait = np.asarray([w - c for w, c in pairs], dtype=float) / 1e3
+    # the cycles that servoed (INTERCEPT, CATCH: the heavy ones), alone
+    tagged = list(zip(stats.compute_ns[100:] or stats.compute_ns,
+                      stats.tags[100:] or stats.tags, strict=False))
+    servo = np.asarray([w for w, t in tagged if t == 1] or [0], dtype=float) / 1e3
     return {
         "cycles": stats.cycles, "late_cycles": stats.late_cycles, "skipped": stats.skipped,
         "period_err_us_p50": float(np.percentile(late, 50)),
@@ -82,4 +88,7 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
         "compute_cpu_us_p99": float(np.percentile(cpu, 99)),
         "compute_wait_us_p99": float(np.percentile(wait, 99)),
         "cycles_over_1ms_late": int(np.sum(late > 1000.0)),
+        "servo_cycles": sum(1 for _, t in tagged if t == 1),
+        "compute_servo_us_p50": float(np.percentile(servo, 50)),
+        "compute_servo_us_p99": float(np.percentile(servo, 99)),
     }

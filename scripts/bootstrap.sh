@@ -46,6 +46,7 @@ if [[ " ${BALLCATCH_EXTRAS:-} " == *" cluster "* ]]; then
     cp requirements-cluster.lock "$cstamp"
   fi
 fi
-# the estimator's compiled loops (Numba): compiled into services/__pycache__ once per machine
-# (seconds), so no service compiles them at its start; a few milliseconds when cached
-PYTHONPATH="$PWD" .venv/bin/python -c "from services.rk4_jit import warm_up; warm_up()"
+# the estimator's and the controller's compiled loops (Numba): compiled into __pycache__ once
+# per machine (seconds), so no service compiles them at its start; milliseconds when cached
+PYTHONPATH="$PWD" .venv/bin/python -c "from services.rk4_jit import warm_up; warm_up()
+from controller_service.servo_jit import warm_up as servo; servo()"

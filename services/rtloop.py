@@ -32,12 +32,18 @@ class LoopStats:
     lateness_ns: list[int] = field(default_factory=list)
     compute_ns: list[int] = field(default_factory=list)  # wall time of the body
     compute_cpu_ns: list[int] = field(default_factory=list)  # its thread's CPU time
+    # what the body said of its cycle (``tag``), -1 nothing: the controller marks the
+    # cycles that servo (1), the heavy ones, so that their figures are not hidden among
+    # the idle cycles of a system that is not catching
+    tags: list[int] = field(default_factory=list)
+    tag: int = -1  # set by the body during a cycle, taken by :meth:`record`
 
     def record(self, lateness: int, compute: int, late: bool, compute_cpu: int = -1) -> None:
         """Add one cycle (``compute_cpu``: the body's thread CPU time; -1 not measured).
 
         The wall time less the CPU time is what the body waited: for the interpreter lock
         (held by the process's Zenoh callback threads) or for a core (other processes).
+        The cycle's ``tag`` (what the body set) is kept beside it and reset.
         """
         self.cycles += 1
         self.late_cycles += int(late)
@@ -45,9 +51,12 @@ class LoopStats:
             del self.lateness_ns[: self.capacity // 2]
             del self.compute_ns[: self.capacity // 2]
             del self.compute_cpu_ns[: self.capacity // 2]
+            del self.tags[: self.capacity // 2]
         self.lateness_ns.append(lateness)
         self.compute_ns.append(compute)
         self.compute_cpu_ns.append(compute_cpu)
+        self.tags.append(self.tag)
+        self.tag = -1
 
 
 def try_realtime(logger: logging.Logger, cpu: int | None = None, priority: int = 80) -> bool:

@@ -46,7 +46,8 @@ code) for ``lockstep_caught``. One JSON object:
 
 - ``loop``: the controller's own loop figures (``compute_us_p50``, ``compute_us_p99``,
   ``late_cycles`` (started > 200 us late), ``max_late_us``, ``cycles_over_1ms_late``,
-  ``cycles``), over the whole run.
+  ``cycles``), over the whole run; ``servo_cycles`` and ``compute_servo_us_p50/p99``: the
+  cycles in INTERCEPT or CATCH alone (the heavy ones; a throw's other cycles only wait).
 - ``load``: the machine's 1-minute load average before the run; ``cpus``; ``logs``: the run
   folder with every service's log.
 
@@ -408,6 +409,9 @@ def bench_realtime(throws: int = 10, seed: int = 7000, time_scale: float | str =
             "max_late_us": loop.get("period_err_us_max"),
             "cycles_over_1ms_late": loop.get("cycles_over_1ms_late"),
             "cycles": loop.get("cycles"),
+            "servo_cycles": loop.get("servo_cycles"),
+            "compute_servo_us_p50": loop.get("compute_servo_us_p50"),
+            "compute_servo_us_p99": loop.get("compute_servo_us_p99"),
         },
         "profile": profile,
         "seed": seed,

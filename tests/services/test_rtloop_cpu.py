@@ -39,6 +39,30 @@ def test_a_cycle_that_sleeps_is_wait_and_one_that_spins_is_cpu():
     assert slept["compute_wait_us_p99"] >= 500
 
 
+def test_the_cycles_a_body_tags_are_summarised_alone():
+    """A body that tags every third cycle as servoing and spins in those.
+
+    The servo figures are those cycles' own; the tag is taken once per cycle and reset.
+    """
+    stats = LoopStats()
+
+    def body(cycle: int, deadline_ns: int) -> None:
+        if cycle % 3 == 0:
+            stats.tag = 1
+            t = time.thread_time_ns()
+            while time.thread_time_ns() - t < 800_000:
+                pass
+
+    stop = threading.Event()
+    threading.Timer(0.9, stop.set).start()
+    run_periodic(0.003, body, stop.is_set, stats)
+    s = loop_summary(stats)
+    assert len(stats.tags) == stats.cycles
+    assert set(stats.tags) == {-1, 1} and stats.tag == -1
+    assert s["servo_cycles"] == stats.tags[100:].count(1) > 0
+    assert s["compute_servo_us_p50"] >= 750 > s["compute_us_p50"]
+
+
 def test_helper_threads_are_lifted_below_the_loop():
     """In a child process: another thread ends under SCHED_FIFO, the caller keeps its policy.
 
