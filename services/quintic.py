@@ -9,7 +9,8 @@ solved in closed form. Works per axis for any dimension (Cartesian (3,) or joint
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -36,6 +37,15 @@ class Quintic:
     t_i: float
     t_f: float
     coeffs: Arr
+    # the coefficients per axis as floats: the polynomial in float arithmetic is the same
+    # numbers as numpy's on the arrays (the same operations in the same order), at a
+    # fraction of the cost for 3 to 7 axes (the controller's 2 ms loop evaluates it each step)
+    _axes: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        """Keep the coefficients per axis as floats for :meth:`evaluate`."""
+        cols = np.asarray(self.coeffs, dtype=np.float64).reshape(6, -1).T.tolist()
+        object.__setattr__(self, "_axes", tuple(tuple(c) for c in cols))
 
     @staticmethod
     def plan(
@@ -61,17 +71,26 @@ class Quintic:
             raise PlanningError(
                 f"boundary conditions of different shapes: {p_i.shape}, {p_f.shape}"
             )
-        if min_duration <= 0.0 or not np.isfinite(t_i) or not np.isfinite(t_f):
+        if min_duration <= 0.0 or not math.isfinite(t_i) or not math.isfinite(t_f):
             raise PlanningError(f"bad times t_i={t_i}, t_f={t_f}, min_duration={min_duration}")
         t_f = max(t_f, t_i + min_duration)
         T = t_f - t_i
-        h = p_f - p_i
-        c3 = (20.0 * h - (8.0 * v_f + 12.0 * v_i) * T - (3.0 * a_i - a_f) * T**2) / (2.0 * T**3)
-        c4 = (-30.0 * h + (14.0 * v_f + 16.0 * v_i) * T + (3.0 * a_i - 2.0 * a_f) * T**2) / (
-            2.0 * T**4
-        )
-        c5 = (12.0 * h - 6.0 * (v_f + v_i) * T + (a_f - a_i) * T**2) / (2.0 * T**5)
-        coeffs = np.stack([p_i, v_i, 0.5 * a_i, c3, c4, c5])
+        T2, T3, T4, T5 = T**2, T**3, T**4, T**5
+        pil, vil, ail = p_i.ravel().tolist(), v_i.ravel().tolist(), a_i.ravel().tolist()
+        c2, c3, c4, c5 = [], [], [], []
+        # per axis in floats: the closed form's operations in numpy's order, so the same bits
+        for pi, vi, ai, pf, vf, af in zip(pil, vil, ail, p_f.ravel().tolist(),
+                                          v_f.ravel().tolist(), a_f.ravel().tolist(),
+                                          strict=True):
+            h = pf - pi
+            c2.append(0.5 * ai)
+            c3.append((20.0 * h - (8.0 * vf + 12.0 * vi) * T - (3.0 * ai - af) * T2)
+                      / (2.0 * T3))
+            c4.append((-30.0 * h + (14.0 * vf + 16.0 * vi) * T + (3.0 * ai - 2.0 * af) * T2)
+                      / (2.0 * T4))
+            c5.append((12.0 * h - 6.0 * (vf + vi) * T + (af - ai) * T2) / (2.0 * T5))
+        coeffs = np.array([pil, vil, c2, c3, c4, c5], dtype=np.float64).reshape(
+            (6, *p_i.shape))
         return Quintic(t_i=t_i, t_f=t_f, coeffs=coeffs)
 
     def evaluate(self, t: float) -> tuple[Arr, Arr, Arr]:
@@ -81,14 +100,16 @@ class Quintic:
         after t_f the end state.
         """
         tau = min(max(t - self.t_i, 0.0), self.t_f - self.t_i)
-        c = self.coeffs
-        p = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
-        v = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
-        a = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
+        p, v, a = [], [], []
+        for c0, c1, c2, c3, c4, c5 in self._axes:  # Horner, as on the arrays before
+            p.append(c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5)))))
+            v.append(c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5))))
+            a.append(2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5)))
+        shape = self.coeffs.shape[1:]
         return (
-            np.asarray(p, dtype=np.float64),
-            np.asarray(v, dtype=np.float64),
-            np.asarray(a, dtype=np.float64),
+            np.reshape(np.array(p, dtype=np.float64), shape),
+            np.reshape(np.array(v, dtype=np.float64), shape),
+            np.reshape(np.array(a, dtype=np.float64), shape),
         )
 
     @property
