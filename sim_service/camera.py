@@ -12,14 +12,25 @@ top-left pixel is (x0, y0) lies at the pixel-edge coordinate (cx - x0 + 0.5, cy 
 which gives p = pitch * (w/2 - (cx - x0) - 0.5) and likewise for y.
 
 Where the time goes (``ballcatch bench sim``, docs/benchmarks.md): on a CPU (Mesa llvmpipe)
-a frame's cost is the geoms drawn and the samples shaded per pixel, not the update of the
-scene or the read-back. Three things keep it low; the first two change no pixel, the third
-only pixels that nothing measures:
+a frame's cost is the geoms drawn (their triangles: 10-20 us for a box out of sight, 0.15-0.2
+ms for a capsule in view, three times that with multisampling) and the samples shaded per
+pixel, not the update of the scene or the read-back. What keeps it low; all but the last
+change no pixel, the last only pixels that nothing measures:
 
-- **Frustum culling.** Before each render the geoms whose bounding sphere lies wholly
-  outside the window's frustum are left out of the scene (they would put no fragment in
-  it; no shadows or reflections are drawn): a 150 px window draws about a third of them.
-  The image is byte for byte the one of the whole scene (``tests/sim/test_camera.py``).
+- **Frustum culling.** Before each render the geoms that cannot put a fragment in the window
+  are left out of the scene (no shadows or reflections are drawn): those whose bounding
+  sphere or bounding box lies wholly outside one of the window's side planes or nearer than
+  the near clipping plane, and a closed convex solid fixed to the camera that holds it (the
+  wrist's capsule around the palm camera: from inside, every face of it faces away and the
+  renderer culls it). A 150 px window draws about a fifth of them. The image is byte for
+  byte the one of the whole scene (``tests/sim/test_camera.py``).
+- **The detail objects drawn once.** A ball or glove whose box the detail pass (below)
+  draws is left out of the window's pass: every pixel of it in the window lies in its box,
+  which is drawn anew (byte for byte the same image, tested).
+- **The rasterizer in the rendering thread** (``render_threads = 0``, llvmpipe's
+  ``LP_NUM_THREADS``, set while the process opens its first GL context): no hand-off of
+  each frame to helper threads, which on two cores shared with the other services cost
+  more than they gave.
 - **One GL context** for the window, its offscreen buffer sized for the largest render;
   every window size is a viewport of it (no context per size, no switch between them).
 - **A detail pass.** The window is drawn at one sample per pixel, without multisampling;
@@ -41,6 +52,10 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import mujoco
 import mujoco.gl_context
@@ -86,15 +101,21 @@ def clamp_roi(roi: Roi, width: int, height: int) -> Roi:
 def block_mean(img: npt.NDArray[np.uint8], k: int) -> npt.NDArray[np.uint8]:
     """Each k x k block of an (h k, w k, c) image averaged, rounded half up: (h, w, c).
 
-    Integer arithmetic: ``floor(sum / k^2 + 1/2) = (2 sum + k^2) // (2 k^2)``, the same values
-    as a float mean plus one half truncated, without the float pass over the image (the
-    sum is built from the k^2 strided sub-images, in uint32).
+    Integer arithmetic: ``floor(sum / k^2 + 1/2) = (sum + floor(k^2 / 2)) // k^2`` (sum an
+    integer), the same values as a float mean plus one half truncated, without the float
+    pass over the image (the sum is built from the k^2 strided sub-images, in uint16 while
+    it fits).
     """
-    acc = np.zeros((img.shape[0] // k, img.shape[1] // k, img.shape[2]), dtype=np.uint32)
+    n = k * k
+    acc: npt.NDArray[np.unsignedinteger[Any]] = img[0::k, 0::k].astype(
+        np.uint16 if 255 * n + n // 2 < 2**16 else np.uint32)
     for dy in range(k):
         for dx in range(k):
-            acc += img[dy::k, dx::k]
-    return ((2 * acc + k * k) // (2 * k * k)).astype(np.uint8)
+            if dy or dx:
+                acc += img[dy::k, dx::k]
+    acc += n // 2
+    acc //= n
+    return acc.astype(np.uint8)
 
 
 def blur(img: npt.NDArray[np.uint8], sigma_px: float) -> npt.NDArray[np.uint8]:
@@ -110,6 +131,42 @@ def blur(img: npt.NDArray[np.uint8], sigma_px: float) -> npt.NDArray[np.uint8]:
     return np.clip(np.rint(out), 0.0, 255.0).astype(np.uint8)
 
 
+RENDER_THREADS_ENV = "LP_NUM_THREADS"
+"""The variable Mesa's llvmpipe reads its rasterizer threads from, when a process opens its
+first GL context (``CameraConfig.render_threads``)."""
+
+
+@contextlib.contextmanager
+def render_threads(n: int) -> Iterator[None]:
+    """``LP_NUM_THREADS = n`` in this process's environment for the block, then as before.
+
+    Around the creation of a GL context: Mesa's llvmpipe reads it when the process's first
+    one opens the EGL display; restored afterwards, so processes started later (and the
+    later cameras' settings) are not affected. ``n < 0``: the environment is left alone.
+    """
+    if n < 0:
+        yield
+        return
+    saved = os.environ.get(RENDER_THREADS_ENV)
+    os.environ[RENDER_THREADS_ENV] = str(n)
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(RENDER_THREADS_ENV, None)
+        else:
+            os.environ[RENDER_THREADS_ENV] = saved
+
+
+def rasterizer_threads() -> int:
+    """Mesa llvmpipe's rasterizer threads in this process (named ``llvmpipe-N``; Linux)."""
+    n = 0
+    for comm in Path("/proc/self/task").glob("*/comm"):
+        with contextlib.suppress(OSError):
+            n += comm.read_text().startswith("llvmpipe-")
+    return n
+
+
 CULLED_GROUP = 5
 """The geom group a culled geom is moved to for one scene update (the camera's option hides it)."""
 
@@ -117,7 +174,23 @@ DETAIL_MARGIN_PX = 2.0
 """[px] margin around a detail object's projected bounding box."""
 
 CULL_MARGIN_M = 0.02
-"""[m] margin on each geom's bounding sphere in the frustum test."""
+"""[m] margin on each geom's bounding sphere and box in the frustum's side planes."""
+
+NEAR_MARGIN_M = 1.0e-3
+"""[m] margin on each geom's bounding sphere and box in the near clipping plane."""
+
+ENCLOSE_FRACTION = 0.9
+"""[-] a convex geom counts as holding the camera when the camera lies within this fraction
+of its radius (half-sizes) of its centre (axis, for a capsule or a cylinder)."""
+
+_OPENCV_AXES = np.array((1.0, -1.0, -1.0))
+"""MuJoCo's camera axes (x right, y up, z back) times these: OpenCV's (y down, z ahead)."""
+
+_SPHERE, _CAPSULE, _ELLIPSOID, _CYLINDER, _BOX = (
+    int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                     mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_CYLINDER,
+                     mujoco.mjtGeom.mjGEOM_BOX))
+"""Geom types drawn as closed convex solids."""
 
 
 class PalmCamera:
@@ -159,6 +232,12 @@ class PalmCamera:
         self._buffer = self._buffer_size()
         self._groups = np.array(model.geom_group, copy=True)
         self._cullable = model.geom_rbound > 0.0  # planes (rbound 0) are never culled
+        self._plane_margins = np.tile((NEAR_MARGIN_M,) + (CULL_MARGIN_M,) * 4, 8)
+        convex = np.isin(model.geom_type, (_SPHERE, _CAPSULE, _ELLIPSOID, _CYLINDER, _BOX))
+        self._convex_ids = np.flatnonzero(convex & (model.geom_matid < 0))
+        self._enclosed: list[int] | None = None  # (found at the first render)
+        self._aabb_offset = bool(np.any(model.geom_aabb[:, :3]))  # boxes off-centre (meshes)
+        self._cull_face = int(mujoco.mjtRndFlag.mjRND_CULL_FACE)
         self._detail = [g for g in (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)
                                     for n in (BALL_GEOM, GLOVE_GEOM)) if g >= 0]
         self.culled = 0
@@ -197,7 +276,8 @@ class PalmCamera:
             vis.global_.offwidth, vis.global_.offheight = w, h
             vis.quality.offsamples = c.detail_msaa if detail else c.msaa
             try:
-                gl = mujoco.gl_context.GLContext(w, h)
+                with render_threads(c.render_threads):
+                    gl = mujoco.gl_context.GLContext(w, h)
                 gl.make_current()
                 ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
                 mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, ctx)
@@ -237,39 +317,133 @@ class PalmCamera:
         py = PIXEL_PITCH * (h / 2.0 - (c.cy - y0) - 0.5)
         self.model.cam_intrinsic[i] = (c.fx * PIXEL_PITCH, c.fy * PIXEL_PITCH, px, py)
 
-    def _in_camera(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """World points (n, 3) in OpenCV camera coordinates (x right, y down, z ahead)."""
-        r = self.data.cam_xmat[self.cam_id].reshape(3, 3)
-        p = (points - self.data.cam_xpos[self.cam_id]) @ r  # MuJoCo's: x right, y up, z back
-        return np.stack((p[:, 0], -p[:, 1], -p[:, 2]), axis=1)
-
     def visible_geoms(self, roi: Roi) -> npt.NDArray[np.bool_]:
-        """Geoms whose bounding sphere (plus ``CULL_MARGIN_M``) meets the window's frustum.
+        """Geoms that may put a pixel in the window ``roi`` (the others are culled).
 
-        The four side planes through the optical centre and the pixel edges of the window,
-        and the camera's plane (what lies wholly behind it); planes (``geom_rbound`` 0) and
-        geoms the model hides anyway count as visible.
+        :meth:`visible_in` for one window.
+        """
+        return self.visible_in([roi])[0]
+
+    def visible_in(self, rois: list[Roi]) -> npt.NDArray[np.bool_]:
+        """(len(rois), ngeom): the geoms that may put a pixel in each window of ``rois``.
+
+        A geom is left out when its bounding sphere or its bounding box (MuJoCo's
+        ``geom_aabb``, in the geom's frame), each with ``CULL_MARGIN_M``, lies wholly
+        outside one of the window's side planes (through the optical centre and the pixel
+        edges), or wholly nearer than the near clipping plane (``znear``, with
+        ``NEAR_MARGIN_M``); and when it is a closed convex solid, opaque, fixed to the
+        camera with the camera well inside it (:meth:`_enclosing`): from inside, every face
+        of such a solid faces away from the camera and the renderer culls it (the wrist's
+        capsule around the palm camera). Planes (``geom_rbound`` 0) and geoms the model
+        hides anyway count as visible. All the windows in one pass over the geoms (the
+        window and its detail boxes).
         """
         c = self.cfg
-        x0, y0, w, h = roi
-        p = self._in_camera(self.data.geom_xpos)
-        x, y, z = p[:, 0], p[:, 1], p[:, 2]
-        rb = self.model.geom_rbound + CULL_MARGIN_M
-        ok = z > -rb
-        for a0, a1, q in (((x0 - 0.5 - c.cx) / c.fx, (x0 + w - 0.5 - c.cx) / c.fx, x),
-                          ((y0 - 0.5 - c.cy) / c.fy, (y0 + h - 0.5 - c.cy) / c.fy, y)):
-            ok &= (q - a0 * z) / math.hypot(1.0, a0) > -rb  # inside the left (top) plane
-            ok &= (a1 * z - q) / math.hypot(1.0, a1) > -rb  # inside the right (bottom) plane
-        return np.asarray(ok | ~self._cullable)
+        rows: list[tuple[float, float, float]] = []
+        for x0, y0, w, h in rois:
+            ax0, ax1 = (x0 - 0.5 - c.cx) / c.fx, (x0 + w - 0.5 - c.cx) / c.fx
+            ay0, ay1 = (y0 - 0.5 - c.cy) / c.fy, (y0 + h - 0.5 - c.cy) / c.fy
+            n0, n1, n2, n3 = (1.0 / math.hypot(1.0, a) for a in (ax0, ax1, ay0, ay1))
+            # inward unit normals in camera coordinates: near, left, right, top, bottom
+            rows += ((0.0, 0.0, 1.0), (n0, 0.0, -ax0 * n0), (-n1, 0.0, ax1 * n1),
+                     (0.0, n2, -ay0 * n2), (0.0, -n3, ay1 * n3))
+        rc = self.data.cam_xmat[self.cam_id].reshape(3, 3) * _OPENCV_AXES  # columns: x, y, z
+        nw = np.array(rows) @ rc.T  # the normals in the world frame
+        # inside a plane when n . p >= offset (the near plane znear ahead of the camera)
+        offsets = nw @ self.data.cam_xpos[self.cam_id]
+        offsets[::5] += c.znear
+        margins = self._plane_margins  # (the bounds reach this much further)
+        offsets -= margins[:len(rois) * 5] if len(rois) * 5 <= len(margins) else np.tile(
+            margins[:5], len(rois))
+        # signed distances of the centres, plus each bound's reach towards the plane
+        # (read each time: a throw may change the ball's radius)
+        xpos = self.data.geom_xpos
+        sphere = xpos @ nw.T
+        sphere += self.model.geom_rbound[:, None]
+        mats = self.data.geom_xmat.reshape(-1, 3, 3)
+        aabb = self.model.geom_aabb
+        centres = xpos
+        if self._aabb_offset:  # boxes not centred on their geom's frame (meshes)
+            centres = xpos + np.einsum("gij,gj->gi", mats, aabb[:, :3])
+        box = centres @ nw.T
+        box += np.einsum("gpj,gj->gp", np.abs(nw @ mats), aabb[:, 3:])
+        np.minimum(sphere, box, out=box)
+        box -= offsets
+        ok = box.reshape(len(xpos), len(rois), 5).min(axis=2).T > 0.0
+        ok[:, self._enclosing()] = False
+        ok |= ~self._cullable
+        return ok
 
-    def _draw(self, roi: Roi, k: int, detail: bool = False) -> npt.NDArray[np.uint8]:
+    def _enclosing(self) -> list[int]:
+        """Closed convex opaque geoms fixed to the camera with its centre well inside them.
+
+        Inside by a margin of ``1 - ENCLOSE_FRACTION`` of the solid's radius (half-sizes for
+        a box or an ellipsoid), more where the renderer's polygons (inscribed in a round
+        surface, ``numslices`` x ``numstacks``) are coarse, so that the camera lies inside
+        what is drawn too. Only geoms on bodies welded to the
+        camera's (no joint between them, no mocap body), whose pose relative to the camera
+        never changes: found at the first render, then kept. Only with back-face culling on
+        (MuJoCo's default). None of the others is left out this way.
+        """
+        if self._enclosed is None:
+            m, d = self.model, self.data
+            if abs(np.linalg.det(d.cam_xmat[self.cam_id].reshape(3, 3)) - 1.0) > 1e-6:
+                return []  # no kinematics yet (poses all zero): nothing found, look again
+            pc = d.cam_xpos[self.cam_id]
+            out = []
+            f = ENCLOSE_FRACTION
+            # round solids are drawn as polygons of numslices x numstacks, inscribed
+            q = m.vis.quality
+            fr = min(f, 0.95 * math.cos(math.pi / q.numslices) * math.cos(math.pi / q.numstacks))
+            for g in self._convex_ids.tolist():
+                if (m.geom_rgba[g, 3] < 0.995  # drawn with blending, in the transparent pass
+                        or not self._welded(int(m.geom_bodyid[g]), int(m.cam_bodyid[self.cam_id]))):
+                    continue
+                x, y, z = (pc - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)
+                t = int(m.geom_type[g])
+                s0, s1, s2 = m.geom_size[g].tolist()
+                if t == _SPHERE:
+                    inside = math.hypot(x, y, z) < fr * s0
+                elif t == _CAPSULE:
+                    inside = math.hypot(x, y, max(abs(z) - s1, 0.0)) < fr * s0
+                elif t == _CYLINDER:
+                    inside = math.hypot(x, y) < fr * s0 and abs(z) < f * s1
+                elif t == _ELLIPSOID:
+                    inside = math.hypot(x / s0, y / s1, z / s2) < fr
+                else:  # box
+                    inside = abs(x) < f * s0 and abs(y) < f * s1 and abs(z) < f * s2
+                if inside:
+                    out.append(g)
+            self._enclosed = out
+        return self._enclosed if self._scene.flags[self._cull_face] else []
+
+    def _welded(self, a: int, b: int) -> bool:
+        """Bodies ``a`` and ``b`` move as one: no joint and no mocap body between them."""
+        m = self.model
+
+        def chain(body: int) -> list[int]:
+            out = [body]
+            while body != 0:
+                body = int(m.body_parentid[body])
+                out.append(body)
+            return out
+
+        ca, cb = chain(a), chain(b)
+        common = next(x for x in ca if x in cb)
+        path = ca[:ca.index(common)] + cb[:cb.index(common)]
+        return all(m.body_jntnum[x] == 0 and m.body_mocapid[x] < 0 for x in path)
+
+    def _draw(self, roi: Roi, k: int, detail: bool = False,
+              hidden: npt.NDArray[np.bool_] | None = None) -> npt.NDArray[np.uint8]:
         """The window ``roi`` at k x k sub-pixels, box-averaged.
 
-        In the window's context (its MSAA), or with ``detail`` the detail pass's.
+        In the window's context (its MSAA), or with ``detail`` the detail pass's; the geoms
+        ``hidden`` left out (default: those outside the window, :meth:`visible_geoms`).
         """
         _, _, w, h = roi
         self.set_window(roi, k)
-        hidden = ~self.visible_geoms(roi)
+        if hidden is None:
+            hidden = ~self.visible_geoms(roi)
         self.culled = int(hidden.sum())
         groups = self.model.geom_group
         groups[hidden] = CULLED_GROUP
@@ -283,7 +457,7 @@ class PalmCamera:
         mujoco.mjr_render(rect, self._scene, ctx)
         buf = np.empty((h * k, w * k, 3), np.uint8)
         mujoco.mjr_readPixels(buf, None, rect, ctx)
-        img = np.flipud(buf)  # OpenGL's row 0 is the bottom
+        img = buf[::-1]  # OpenGL's row 0 is the bottom
         return block_mean(img, k) if k > 1 else np.ascontiguousarray(img)
 
     def detail_boxes(self, roi: Roi) -> list[Roi]:
@@ -294,29 +468,37 @@ class PalmCamera:
         overlapping boxes are merged; objects behind the camera or outside the window give
         none.
         """
+        return self._detail_boxes(roi)[0]
+
+    def _detail_boxes(self, roi: Roi) -> tuple[list[Roi], list[int]]:
+        """:meth:`detail_boxes`, and the detail geoms they hold (each wholly, in the window)."""
         c = self.cfg
         x0, y0, w, h = roi
         if not self._detail:
-            return []
-        p = self._in_camera(self.data.geom_xpos[self._detail])
-        rb = self.model.geom_rbound[self._detail]
+            return [], []
+        r = self.data.cam_xmat[self.cam_id].reshape(3, 3) * _OPENCV_AXES
+        pc = self.data.cam_xpos[self.cam_id]
+        p = (self.data.geom_xpos[self._detail] - pc) @ r  # OpenCV camera coordinates
         boxes: list[list[int]] = []
-        for (x, y, z), r in zip(p, rb, strict=True):
-            if z <= r + c.znear:
+        held: list[int] = []
+        m = DETAIL_MARGIN_PX
+        for g, (x, y, z) in zip(self._detail, p.tolist(), strict=True):
+            rb = float(self.model.geom_rbound[g])
+            if z <= rb + c.znear:
                 continue  # (partly) behind the camera or at its lens: no detail pass
-            s = r / math.sqrt(z * z - r * r)
+            s = rb / math.sqrt(z * z - rb * rb)
             u, v = c.fx * x / z + c.cx, c.fy * y / z + c.cy
             ru, rv = c.fx * s * math.hypot(1.0, x / z), c.fy * s * math.hypot(1.0, y / z)
-            m = DETAIL_MARGIN_PX
             b = [max(math.floor(u - ru - m + 0.5), x0), max(math.floor(v - rv - m + 0.5), y0),
                  min(math.ceil(u + ru + m + 0.5), x0 + w), min(math.ceil(v + rv + m + 0.5), y0 + h)]
             if b[0] < b[2] and b[1] < b[3]:
                 boxes.append(b)
+                held.append(g)
         if len(boxes) == 2 and not (boxes[0][2] <= boxes[1][0] or boxes[1][2] <= boxes[0][0]
                                     or boxes[0][3] <= boxes[1][1] or boxes[1][3] <= boxes[0][1]):
             a, b2 = boxes
             boxes = [[min(a[0], b2[0]), min(a[1], b2[1]), max(a[2], b2[2]), max(a[3], b2[3])]]
-        return [(b[0], b[1], b[2] - b[0], b[3] - b[1]) for b in boxes]
+        return [(b[0], b[1], b[2] - b[0], b[3] - b[1]) for b in boxes], held
 
     def render(
         self, roi: Roi | None = None, rng: np.random.Generator | None = None,
@@ -338,22 +520,29 @@ class PalmCamera:
         Raises:
             RenderError: the window does not lie inside the full frame.
         """
-        win = self.full_roi if roi is None else tuple(int(v) for v in roi)
-        x0, y0, w, h = win
+        x0, y0, w, h = self.full_roi if roi is None else (int(v) for v in roi)
+        win = (x0, y0, w, h)
         inside = x0 >= 0 and y0 >= 0 and x0 + w <= self.cfg.width and y0 + h <= self.cfg.height
         if w < 1 or h < 1 or not inside:
             raise RenderError(f"ROI {win} outside the {self.cfg.width}x{self.cfg.height} frame")
         k = self.supersample_of(w, h)
-        img = self._draw((x0, y0, w, h), k)
-        culled = self.culled
         c = self.cfg
         # the boxes at the sampling the earlier camera gave such a window: a search window
         # (a side longer than supersample_max_side) without sub-pixels, like the window
         kd = 1 if self._search(w, h) else c.detail_supersample
+        boxes: list[Roi] = []
+        held: list[int] = []
         if kd * max(c.detail_msaa, 1) > k * max(c.msaa, 1):
-            for bx, by, dw, dh in self.detail_boxes((x0, y0, w, h)):
-                img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
-                    (bx, by, dw, dh), kd, detail=True)
+            boxes, held = self._detail_boxes(win)
+        hidden = ~self.visible_in([win, *boxes])
+        # a detail object with a box is left out of the window's pass: its every pixel in
+        # the window lies in its box, which the detail pass draws anew (no pixel changes)
+        hidden[0, held] = True
+        img = self._draw(win, k, hidden=hidden[0])
+        culled = self.culled
+        for (bx, by, dw, dh), box_hidden in zip(boxes, hidden[1:], strict=True):
+            img[by - y0:by - y0 + dh, bx - x0:bx - x0 + dw] = self._draw(
+                (bx, by, dw, dh), kd, detail=True, hidden=box_hidden)
         self.culled = culled
         if blur_px > 0.0:
             img = blur(img, blur_px)

@@ -43,6 +43,13 @@ class CameraConfig(FrozenModel):
     # blob is found, not measured to a tenth of a pixel; the tracking and the pitcher's
     # windows (roi_size) keep it. 0: supersample every window
     supersample_max_side: int = Field(150, ge=0, le=4096)
+    # [-] threads Mesa's CPU renderer (llvmpipe) rasterizes with (LP_NUM_THREADS, set while
+    # the process opens its first GL context: Mesa reads it then, once a process, and the
+    # later cameras of the process share it). 0: in the rendering thread itself, no
+    # hand-off to helper threads (the fastest on a 2-core machine shared with the other
+    # services: docs/benchmarks.md); -1: the environment's LP_NUM_THREADS or Mesa's default
+    # (a thread a core). The images are the same; a GPU's driver ignores it
+    render_threads: int = Field(0, ge=-1, le=64)
     # frames exposed while the controller holds a caught ball or returns home (its phases
     # hold and return, from its status) are rendered only when true: in those phases the
     # controller reads nothing of the vision (controller_service.phases), so no outcome

@@ -149,6 +149,8 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
     full_1, roi_1 = _render_times(plain)
     plain.close()
     c = core.cfg.camera
+    from sim_service.camera import rasterizer_threads
+
     return {
         "control_steps_per_s": steps / dt,
         "steps_per_s": steps * core.cfg.substeps / dt,
@@ -158,7 +160,10 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
                 f"detail pass {c.detail_supersample}x{c.detail_supersample} with msaa "
                 f"{c.detail_msaa}), *_earlier with the earlier one (supersample 2, msaa 4 "
                 "everywhere), *_plain with one sample a pixel (no detail pass); each figure "
-                "from 100 renders of one throw's scene",
+                "from 100 renders of one throw's scene; render_threads: Mesa llvmpipe's "
+                f"rasterizer threads in this process (camera.render_threads {c.render_threads}"
+                ", 0: the rendering thread rasterizes)",
+        "render_threads": rasterizer_threads(),
         "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
         "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
         "render_full_ms_p50_earlier": _pct(full_e, 50),

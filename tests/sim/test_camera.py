@@ -112,25 +112,107 @@ def test_every_window_size_is_a_viewport_of_one_context() -> None:
     core.close()
 
 
-def test_culling_leaves_the_pixels_as_they_are(scene) -> None:  # type: ignore[no-untyped-def]
+CULL_WINDOWS = [(250, 150, 150, 150), (0, 0, 150, 150), (350, 225, 150, 150), (101, 37, 150, 150),
+                (0, 0, 500, 375), (300, 160, 40, 40), (200, 100, 64, 48)]
+
+
+@pytest.mark.parametrize("dq", [None, (0.25, -0.15, 0.2, 0.3, -0.25, 0.4, 0.0),
+                                (-0.3, 0.1, -0.2, -0.4, 0.3, -0.3, 0.0)])
+def test_culling_leaves_the_pixels_as_they_are(scene, dq) -> None:  # type: ignore[no-untyped-def]
     """A window drawn with the geoms outside its frustum culled equals the whole scene's.
 
-    Byte for byte, for windows all over the frame, with the ball in some of them; the
-    culling leaves geoms out of most windows (else it would test nothing).
+    Byte for byte, for windows all over the frame, with the ball in some of them, the arm at
+    home and turned two ways; the culling (bounding spheres and boxes outside the side
+    planes or nearer than the near plane; the wrist's capsule, which holds the camera)
+    leaves geoms out of most windows (else it would test nothing).
     """
     m, d, _, cfg = scene
+    if dq is not None:
+        m, d, _, cfg = _world(cfg)
+        d.qpos[:7] += np.array(dq)
+        mujoco.mj_forward(m, d)
     _place_ball(m, d, np.array([0.3, 0.1, 2.0]))
     culled = PalmCamera(m, d, cfg)
     whole = PalmCamera(m, d, cfg)
-    whole.visible_geoms = lambda roi: np.ones(m.ngeom, bool)  # type: ignore[method-assign]
+    whole.visible_in = lambda rois: np.ones((len(rois), m.ngeom), bool)  # type: ignore[method-assign]
     left_out = []
-    for roi in [(250, 150, 150, 150), (0, 0, 150, 150), (350, 225, 150, 150), (101, 37, 150, 150),
-                (0, 0, 500, 375), (300, 160, 40, 40), (200, 100, 64, 48)]:
+    for roi in CULL_WINDOWS:
         np.testing.assert_array_equal(culled.render(roi), whole.render(roi))
         left_out.append(culled.culled)
-    assert whole.culled == 0 and max(left_out) > m.ngeom // 3, left_out
+    assert whole.culled <= 2 and max(left_out) > m.ngeom // 3, left_out  # (ball, glove)
+    wrist = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "link_6_geom")
+    assert culled._enclosing() == [wrist]
+    assert not culled.visible_geoms((0, 0, 500, 375))[wrist]
     culled.close()
     whole.close()
+
+
+def test_detail_objects_are_left_out_of_the_window_pass_unchanged(scene) -> None:  # type: ignore[no-untyped-def]
+    """The ball and the glove, drawn over by their boxes, are left out of the window's pass.
+
+    Byte for byte the image with them drawn in the window's pass too, for windows with the
+    ball and the glove (apart and together), partly outside the window, and without.
+    """
+    m, d, _, cfg = scene
+    left_out = PalmCamera(m, d, cfg)
+    drawn = PalmCamera(m, d, cfg)
+    drawn._detail_boxes = lambda roi: (PalmCamera._detail_boxes(drawn, roi)[0], [])  # type: ignore[method-assign]
+    glove = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "glove_geom")
+    held = 0
+    for p_cam in [(0.3, 0.1, 2.0), (0.05, -0.03, 4.0)]:
+        _place_ball(m, d, np.array(p_cam))
+        for roi in [*CULL_WINDOWS, (210, 170, 30, 30)]:
+            np.testing.assert_array_equal(left_out.render(roi), drawn.render(roi))
+            held += len(left_out._detail_boxes(roi)[1])
+    assert held >= 6 and glove in left_out._detail_boxes(left_out.full_roi)[1]
+    left_out.close()
+    drawn.close()
+
+
+_THREADS_PROBE = """
+import hashlib, json, os
+os.environ["MUJOCO_GL"] = "egl"
+from OpenGL import GL
+from services.world import WorldConfig
+from sim_service.camera import rasterizer_threads
+from sim_service.config import CameraConfig, SimConfig
+from sim_service.core import SimCore
+from sim_service.throws import ThrowGenerator
+core = SimCore(SimConfig(camera=CameraConfig(render_threads={n})), world=WorldConfig())
+core.reset()
+core.start_throw(ThrowGenerator(world=WorldConfig()).sample(1))
+images = [core.render_window(w, noise=False) for w in ((175, 112, 150, 150), None)]
+print(json.dumps({{"threads": rasterizer_threads(), "env": os.environ.get("LP_NUM_THREADS"),
+                  "renderer": GL.glGetString(GL.GL_RENDERER).decode(),
+                  "md5": [hashlib.md5(i.tobytes()).hexdigest() for i in images]}}))
+"""
+
+
+def test_render_threads_sets_the_rasterizer_threads_and_keeps_the_images() -> None:
+    """``render_threads`` is llvmpipe's thread count in the process; the images stay the same.
+
+    Each setting in a process of its own (Mesa reads it once a process); the environment
+    is as it was afterwards (no LP_NUM_THREADS left for processes started later).
+    """
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from tests.levels import ROOT
+
+    env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    env["PYTHONPATH"] = str(ROOT)
+    got = {}
+    for n in (0, 2):
+        out = subprocess.run([sys.executable, "-c", _THREADS_PROBE.format(n=n)], env=env,
+                             capture_output=True, text=True, timeout=120, check=True)
+        got[n] = json.loads(out.stdout.strip().splitlines()[-1])
+    if "llvmpipe" not in got[0]["renderer"]:
+        pytest.skip(f"renderer {got[0]['renderer']!r}, not Mesa's llvmpipe")
+    assert (got[0]["threads"], got[2]["threads"]) == (0, 2)
+    assert got[0]["env"] is None and got[2]["env"] is None
+    assert got[0]["md5"] == got[2]["md5"]
 
 
 def _subpixel_track_error(**camera: int) -> float:
