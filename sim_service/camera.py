@@ -380,10 +380,9 @@ class PalmCamera:
         Inside by a margin of ``1 - ENCLOSE_FRACTION`` of the solid's radius (half-sizes for
         a box or an ellipsoid), more where the renderer's polygons (inscribed in a round
         surface, ``numslices`` x ``numstacks``) are coarse, so that the camera lies inside
-        what is drawn too. Only geoms on bodies welded to the
-        camera's (no joint between them, no mocap body), whose pose relative to the camera
-        never changes: found at the first render, then kept. Only with back-face culling on
-        (MuJoCo's default). None of the others is left out this way.
+        what is drawn too. Only geoms on bodies welded to the camera's (no joint between
+        them, no mocap body), whose pose relative to the camera never changes: found at the
+        first render, then kept. Only with back-face culling on (MuJoCo's default).
         """
         if self._enclosed is None:
             m, d = self.model, self.data
