@@ -1,7 +1,8 @@
 """Base models shared by every message and configuration.
 
 Every message carries a schema version, the time of the event it describes in the
-common time base (seconds), a sequence number and the name of its source.
+common time base (seconds), a sequence number, the publisher session that numbers it and the
+name of its source.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ N_JOINTS = 7
 
 MAX_STAMP_S = 1.0e10
 """Largest accepted event time [s] (about year 2286 in Unix time)."""
+
+MAX_SESSION = 2**63 - 1
+"""Largest publisher session id (:attr:`Message.session`: 63 random bits, drawn per emitter)."""
 
 
 class FrozenModel(BaseModel):
@@ -49,12 +53,19 @@ class Message(FrozenModel):
     ``stamp`` is the time of the event the message describes (exposure time for a frame,
     sample time for a joint state), in seconds of the common time base: simulated time in
     lockstep, the control PC's wall clock in real time.
+
+    ``seq`` counts the messages of one key within one publisher *session*: ``session`` is a
+    random id its emitter draws when it starts (a restarted process draws a new one and
+    counts from 0 again), so receivers keep numbers per (key, session) and the numbers of one
+    session never make another's look old. A message without it (an older build's) decodes
+    as session 0.
     """
 
     version: int = SCHEMA_VERSION
     stamp: Stamp  # [s] event time in the common time base
-    seq: Annotated[int, Field(ge=0)]  # per-publisher sequence number
+    seq: Annotated[int, Field(ge=0)]  # sequence number of the key within the session
     source: SourceName  # name of the publishing service
+    session: Annotated[int, Field(ge=0, le=MAX_SESSION)] = 0  # the publisher session
 
     @field_validator("version")
     @classmethod

@@ -13,6 +13,7 @@ messages in sequence order, keys in subscription order), both give identical res
 
 from __future__ import annotations
 
+import secrets
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
@@ -44,18 +45,33 @@ class Emitter(Protocol):
         ...
 
 
-class SeqEmitterBase:
-    """Shared part of emitters: per-key sequence numbers and message construction."""
+def new_session() -> int:
+    """A fresh publisher session id: 63 random bits, never 0 (an older build's messages).
 
-    def __init__(self, source: str) -> None:
-        """Start every key's sequence at 0."""
+    Drawn from the operating system's generator, not :mod:`random`: a seeded run's draws
+    stay the same whatever the sessions are.
+    """
+    return secrets.randbits(63) or 1
+
+
+class SeqEmitterBase:
+    """Shared part of emitters: one publisher session, per-key sequence numbers from 0.
+
+    ``session``: the id every message of this emitter names (:attr:`Message.session`);
+    None draws a fresh one (:func:`new_session`). A new emitter (a restarted process) is a
+    new session whose numbers start again at 0.
+    """
+
+    def __init__(self, source: str, session: int | None = None) -> None:
+        """Start every key's sequence at 0, in a new session unless ``session`` names one."""
         self.source = source
+        self.session = new_session() if session is None else session
         self.last_seq: dict[str, int] = {}
 
     def build(self, key: str, cls: type[M], fields: dict[str, Any]) -> M:
         """Construct the message with the next sequence number of ``key``."""
         seq = self.last_seq.get(key, -1) + 1
-        msg = cls(source=self.source, seq=seq, **fields)
+        msg = cls(source=self.source, seq=seq, session=self.session, **fields)
         self.last_seq[key] = seq
         return msg
 

@@ -21,20 +21,29 @@ episode (:meth:`LockstepMaster.begin_episode`) every lost participant whose live
 token is back rejoins; one still absent is a fault of that episode too (named in its
 throw result), so that a throw flown without a service never reads as an ordinary miss.
 
+Sessions. Every message names its publisher session (:attr:`schemas.base.Message.session`,
+drawn when the emitter starts), and its number counts within it; an acknowledgement names
+its sender's session (its own header's), which numbers everything it claims. The master
+keeps per stream the last number announced in each of its recent sessions, and the tick
+names, per stream, the session of the last claim adopted with its number: a subscriber
+waits on that session's numbers and delivers that session's messages only, so a number of
+another session (a forgery, a lost publisher's leftovers) delays nothing.
+
 A participant that (re)starts joins at the start of an episode (its first tick: round 0 at
 simulated time 0, where every episode starts), never in the middle of one. Its first
 tick's watermarks name streams it may have missed (published before it subscribed), so it
-waits for them only briefly and never again; its own streams continue their sequence
-numbers from that tick's watermarks (plus a gap), so its subscribers do not take a
-restarted service's messages for replays. Messages stamped later than the current tick
-(left from an episode that ended) are never delivered.
+waits for them only briefly and never again (in the sessions they name: a publisher that
+restarts later is waited for). A restarted service is a new session whose numbers start
+again at 0: its first acknowledgement switches its streams' watermarks to the new session,
+and nobody takes its messages for replays of the old one's. Messages stamped later than the
+current tick (left from an episode that ended) are never delivered.
 
 The lab's delays. A throw's conditions may give the camera's and the lab link's latency
 (:mod:`services.link_delay`): the tick then carries, per delayed reader, lower watermarks
-for its delayed streams (``ClockTick.lagged``: each stream's number at the same round of
-the last step whose messages are due), so that reader gets a delayed message exactly that
-many steps later, in the round it would have got it undelayed; everyone else, and the
-simulator, as before.
+for its delayed streams (``ClockTick.lagged``, in the sessions of ``lagged_sessions``: each
+stream's number at the same round of the last step whose messages are due), so that reader
+gets a delayed message exactly that many steps later, in the round it would have got it
+undelayed; everyone else, and the simulator, as before.
 
 Rejected input never stalls a round: a watermark is checked against what each stream's
 authorised publisher sent (:class:`services.node.ZenohNode`: wildcard puts, foreign
@@ -48,16 +57,16 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any, Protocol
+from typing import Protocol
 
 from schemas.base import Message
 from schemas.clock import ClockTick, LockstepAck
 from schemas.errors import LockstepError
 from schemas.streams import writers_of
-from services.handler import M, ServiceHandler, Sub
+from services.handler import ServiceHandler, Sub
 from services.link_delay import LinkDelays
 from services.log import log_event
-from services.node import MAX_SEQ_JUMP, SEQ_RESUME_GAP, Inbox, ZenohEmitter, ZenohNode
+from services.node import MAX_SEQ_JUMP, MAX_SESSIONS, Inbox, ZenohNode
 
 DEFAULT_ACK_TIMEOUT_S = 2.0  # [s] wall clock: a participant silent this long is lost
 JOIN_WAIT_S = 0.5  # [s] a joining participant's wait for data announced by its first tick
@@ -74,15 +83,17 @@ class Receiver(Protocol):
 
 def deliver(
     node: ZenohNode, handler: Receiver, watermarks: dict[str, int] | None = None,
-    not_after: float | None = None,
+    not_after: float | None = None, sessions: dict[str, int] | None = None,
 ) -> int:
     """Hand waiting messages (up to the watermarks) to the handler in the fixed order.
+
+    ``sessions``: the session each watermark counts in (:meth:`ZenohNode.drain`).
 
     With ``not_after`` (lockstep: the current tick's time), a message stamped later is
     dropped and counted (``lockstep_future_dropped``): nothing published in the current
     episode can be stamped after its current time, so it is a leftover of an earlier one.
     """
-    batch = node.drain(watermarks)
+    batch = node.drain(watermarks, sessions)
     n = 0
     for key, msg, payload in batch:
         if not_after is not None and msg.stamp > not_after + STAMP_EPS:
@@ -94,24 +105,12 @@ def deliver(
     return n
 
 
-class _ResumingEmitter:
-    """The node's emitter, continuing the sequence numbers of a previous life.
+def _past_floor(floor: tuple[int, int] | None, session: int, seq: int) -> bool:
+    """Whether (``session``, ``seq``) is past a joining participant's floor for its stream.
 
-    ``floors`` are the watermarks of the first tick this process served: a stream it
-    publishes that already has a watermark there was published by an earlier process of the
-    same service, so this one starts ``SEQ_RESUME_GAP`` above it (subscribers reject a
-    sequence number and a stamp both older than the last they accepted as a replay).
+    Another session than the floor's (a publisher restarted since) always is.
     """
-
-    def __init__(self, inner: ZenohEmitter) -> None:
-        self.inner = inner
-        self.floors: dict[str, int] = {}
-
-    def emit(self, key: str, cls: type[M], payload: bytes | None = None, **fields: Any) -> M:
-        last = self.inner.last_seq
-        if key not in last and key in self.floors:
-            last[key] = self.floors[key] + SEQ_RESUME_GAP
-        return self.inner.emit(key, cls, payload, **fields)
+    return floor is None or floor[0] != session or seq > floor[1]
 
 
 def _newer_episode_waiting(ticks: Inbox, episode: int) -> bool:
@@ -144,10 +143,11 @@ def run_participant(
     ticks = node.subscribe_internal(Sub(node.keys.clock_tick, ClockTick, sources=("sim",)))
     node.announce()
     ack_key = node.keys.clock_ack(handler.name)
-    out = _ResumingEmitter(node.emitter)
+    out = node.emitter  # one session: the acknowledgement's names the numbers it claims
     episode = -1
     joined = False
-    floor: dict[str, int] = {}  # watermarks of the first tick served: never waited on again
+    # (session, number) of each stream at the first tick served: never waited on again
+    floor: dict[str, tuple[int, int]] = {}
     last_tick = [0.0]
     node.now = lambda: last_tick[0]
     while not stop.is_set():
@@ -157,31 +157,37 @@ def run_participant(
         if not isinstance(tick, ClockTick):  # pragma: no cover - the inbox is typed
             raise LockstepError(f"{handler.name}: unexpected {type(tick).__name__}")
         last_tick[0] = tick.stamp
-        node.drop_unannounced(tick.watermarks)  # a number nobody announced wedges nothing
-        marks = tick.watermarks | tick.lagged.get(handler.name, {})  # the lab's delays
+        sessions = {k: tick.sessions.get(k, 0) for k in tick.watermarks}  # absent: an old tick
+        lag = tick.lagged.get(handler.name, {})  # the lab's delays
+        lag_sessions = tick.lagged_sessions.get(handler.name, {})
+        lagged = {k: lag_sessions.get(k, sessions.get(k, 0)) for k in lag}
+        # a number nobody announced, a session nobody named, wedges nothing
+        node.drop_unannounced(tick.watermarks, sessions, also=lagged)
+        marks = tick.watermarks | lag
+        marks_sessions = sessions | lagged
         if tick.episode < episode:
             continue  # a late tick of an episode already left behind
         if _newer_episode_waiting(ticks, tick.episode):
             if joined:  # keep the delivery order; the master no longer waits for this tick
-                deliver(node, handler, marks, not_after=tick.stamp)
+                deliver(node, handler, marks, not_after=tick.stamp, sessions=marks_sessions)
             continue
         if not joined:
             if tick.rnd != 0 or tick.stamp > STAMP_EPS:
                 continue  # a throw in progress without us: join at the start of the next
             joined = True
             try:
-                node.wait_for(marks, join_wait_s)
+                node.wait_for(marks, join_wait_s, marks_sessions)
             except LockstepError as exc:
                 log_event(node.log, logging.INFO, "joining: data published before this "
                           "service subscribed is not waited for", detail=str(exc))
-            floor = dict(marks)
-            out.floors = dict(tick.watermarks)
+            floor = {k: (marks_sessions[k], s) for k, s in marks.items()}
             log_event(node.log, logging.INFO, "lockstep joined", service=handler.name,
                       episode=tick.episode)
         else:
-            waits = {k: s for k, s in marks.items() if s > floor.get(k, -1)}
+            waits = {k: s for k, s in marks.items()
+                     if _past_floor(floor.get(k), marks_sessions[k], s)}
             try:
-                node.wait_for(waits, timeout_s)
+                node.wait_for(waits, timeout_s, marks_sessions)
             except LockstepError as exc:
                 node.counters["lockstep_data_timeouts"] = (
                     node.counters.get("lockstep_data_timeouts", 0) + 1)
@@ -190,7 +196,7 @@ def run_participant(
         if tick.episode != episode:
             episode = tick.episode
             handler.reset(episode)
-        deliver(node, handler, marks, not_after=tick.stamp)
+        deliver(node, handler, marks, not_after=tick.stamp, sessions=marks_sessions)
         if tick.rnd in handler.rounds:
             handler.on_tick(tick.step, tick.stamp, tick.rnd, out)
         out.emit(
@@ -230,14 +236,19 @@ class LockstepMaster:
                                        ordered=False)  # matched to the round here
             for p in self.participants
         }
-        self.watermarks: dict[str, int] = {}
+        self.watermarks: dict[str, int] = {}  # stream key -> number, in sessions[key]
+        self.sessions: dict[str, int] = {}  # stream key -> the session of its watermark
+        # stream key -> session -> last number announced (the MAX_SESSIONS most recent)
+        self._known: dict[str, dict[int, int]] = {}
         self.active: set[str] = set(self.participants)
         self.lost: dict[str, str] = {}  # name -> why it was dropped
         self.faults: list[str] = []  # what went wrong in the current episode
         self._owner: dict[str, str] = {}  # stream key -> the participant that publishes it
         self.delays: LinkDelays | None = None  # the lab's delays of the current episode
-        self._floor: dict[str, int] = {}  # watermarks before the episode's first step
-        self._snaps: dict[tuple[int, int], dict[str, int]] = {}  # (step, round) -> marks
+        # (session, number) per stream before the episode's first step
+        self._floor: dict[str, tuple[int, int]] = {}
+        # (step, round) -> (session, number) per delayed stream
+        self._snaps: dict[tuple[int, int], dict[str, tuple[int, int]]] = {}
         self._claims_faulted: set[str] = set()  # participants whose claim was rejected
 
     # ------------------------------------------------------------------ liveliness
@@ -277,7 +288,9 @@ class LockstepMaster:
         self.faults = []
         self._claims_faulted = set()
         self.delays = delays if delays is not None and delays.active else None
-        self._floor = self.watermarks | self.node.emitter.last_seq
+        own = self.node.emitter
+        self._floor = ({k: (self.sessions[k], w) for k, w in self.watermarks.items()}
+                       | {k: (own.session, s) for k, s in own.last_seq.items()})
         self._snaps = {}
         back: list[str] = []
         if self.lost:
@@ -316,34 +329,56 @@ class LockstepMaster:
         if self.delays is not None:
             self.delays.begin_step(step)
         for rnd, names in enumerate(self.rounds):
-            self.watermarks.update(emitter.last_seq)
+            for key, seq in emitter.last_seq.items():
+                self._adopt(key, emitter.session, seq)
+            lagged, lagged_sessions = self._lagged(step, rnd)
             emitter.emit(
                 self.node.keys.clock_tick, ClockTick, stamp=t, step=step, rnd=rnd,
                 episode=episode, dt=self.dt, watermarks=dict(self.watermarks),
-                lagged=self._lagged(step, rnd),
+                sessions=dict(self.sessions), lagged=lagged, lagged_sessions=lagged_sessions,
             )
             for name in names:
                 if name in self.active:
                     self._await_ack(name, step, rnd, episode, t)
         self._await_inputs(step, episode)
 
-    def _lagged(self, step: int, rnd: int) -> dict[str, dict[str, int]]:
-        """Each delayed reader's watermarks at tick (step, rnd): what has reached it.
+    def _adopt(self, key: str, session: int, seq: int) -> None:
+        """``key`` reached ``seq`` in ``session``: its watermark counts in that session now.
 
-        A stream's number at the tick of the same round of the last step whose messages are
-        due (:meth:`LinkDelays.visible_step`); before any is, the number before the episode.
+        Within a session a watermark never goes back; the master remembers the last number
+        of the :data:`~services.node.MAX_SESSIONS` sessions of a stream adopted last.
+        """
+        known = self._known.setdefault(key, {})
+        last = known.pop(session, -1)
+        known[session] = max(last, seq)  # now the most recent
+        while len(known) > MAX_SESSIONS:
+            del known[next(iter(known))]
+        self.sessions[key] = session
+        self.watermarks[key] = known[session]
+
+    def _lagged(self, step: int, rnd: int
+                ) -> tuple[dict[str, dict[str, int]], dict[str, dict[str, int]]]:
+        """Each delayed reader's watermarks at tick (step, rnd), and their sessions.
+
+        A stream's number (and session) at the tick of the same round of the last step whose
+        messages are due (:meth:`LinkDelays.visible_step`); before any is, the one before
+        the episode.
         """
         d = self.delays
         if d is None:
-            return {}
+            return {}, {}
         keys = {k for k, _ in d.lag}
-        self._snaps[(step, rnd)] = {k: self.watermarks.get(k, -1) for k in keys}
-        out: dict[str, dict[str, int]] = {}
+        self._snaps[(step, rnd)] = {k: (self.sessions.get(k, 0), self.watermarks.get(k, -1))
+                                    for k in keys}
+        marks: dict[str, dict[str, int]] = {}
+        sessions: dict[str, dict[str, int]] = {}
         for key, reader in d.lag:
             j = d.visible_step(key, reader, step)
-            mark = self._floor.get(key, -1) if j is None else self._snaps[(j, rnd)][key]
-            out.setdefault(reader, {})[key] = mark
-        return out
+            session, mark = (self._floor.get(key, (self.sessions.get(key, 0), -1)) if j is None
+                             else self._snaps[(j, rnd)][key])
+            marks.setdefault(reader, {})[key] = mark
+            sessions.setdefault(reader, {})[key] = session
+        return marks, sessions
 
     def _await_ack(self, name: str, step: int, rnd: int, episode: int, t: float) -> None:
         inbox = self._acks[name]
@@ -357,13 +392,12 @@ class LockstepMaster:
             if not isinstance(ack, LockstepAck):  # pragma: no cover - the inbox is typed
                 continue
             if (ack.step, ack.rnd) == (step, rnd) and abs(ack.stamp - t) <= STAMP_EPS:
-                for key, seq in ack.published.items():
-                    why = self._bad_claim(name, key, seq)
+                for key, seq in ack.published.items():  # numbers of the ack's session
+                    why = self._bad_claim(name, key, ack.session, seq)
                     if why is not None:
                         self._reject_claim(name, key, seq, why, step, rnd, episode)
                         continue
-                    if seq > self.watermarks.get(key, -1):
-                        self.watermarks[key] = seq
+                    self._adopt(key, ack.session, seq)
                     self._owner.setdefault(key, name)
                 return
             # not this round's (late, early or forged): nothing of it is adopted, but a claim
@@ -385,21 +419,23 @@ class LockstepMaster:
             return f"a stream {name} does not publish (its writers: {', '.join(writers)})"
         return None
 
-    def _bad_claim(self, name: str, key: str, seq: int) -> str | None:
-        """Why ``name``'s claim that ``key`` reached ``seq`` cannot be adopted (None: it can).
+    def _bad_claim(self, name: str, key: str, session: int, seq: int) -> str | None:
+        """Why ``name``'s claim that ``key`` reached ``seq`` in ``session`` cannot be adopted.
 
-        Only a stream's writers (:data:`schemas.streams.STREAMS`, on a node that checks
-        sources against the table) number it, and a number
-        moves by at most :data:`~services.node.MAX_SEQ_JUMP` over the last one announced:
-        a claim for another's stream, or one far ahead, would make everyone wait for
-        messages that never come.
+        None: it can. Only a stream's writers (:data:`schemas.streams.STREAMS`, on a node
+        that checks sources against the table) number it, and a number moves by at most
+        :data:`~services.node.MAX_SEQ_JUMP` over the last one announced in its session (a
+        session not seen yet counts from 0): a claim for another's stream, or one far
+        ahead, would make everyone wait for messages that never come.
         """
         foreign = self._foreign_claim(name, key)  # the services' node: the table's writers
         if foreign is not None:
             return foreign
-        last = max(self.watermarks.get(key, -1), self._floor.get(key, -1), 0)
+        known = self._known.get(key, {}).get(session)
+        last = max(known if known is not None else 0, 0)
         if seq > last + MAX_SEQ_JUMP:
-            return f"sequence number {seq} more than {MAX_SEQ_JUMP} beyond {last}"
+            new = "" if known is not None else " (a new session counts from 0)"
+            return f"sequence number {seq} more than {MAX_SEQ_JUMP} beyond {last}{new}"
         return None
 
     def _reject_claim(self, name: str, key: str, seq: int, why: str, step: int, rnd: int,
@@ -420,7 +456,7 @@ class LockstepMaster:
 
     def _await_inputs(self, step: int, episode: int) -> None:
         """Wait for the simulator's own inputs of the step, per publishing participant."""
-        self.node.drop_unannounced(self.watermarks)
+        self.node.drop_unannounced(self.watermarks, self.sessions)
         by_owner: dict[str, dict[str, int]] = {}
         for key, s in self.watermarks.items():
             owner = self._owner.get(key, "")
@@ -429,7 +465,8 @@ class LockstepMaster:
         deadline = time.monotonic() + self.timeout_s
         for owner, marks in sorted(by_owner.items()):
             try:
-                self.node.wait_for(marks, max(0.0, deadline - time.monotonic()))
+                self.node.wait_for(marks, max(0.0, deadline - time.monotonic()),
+                                   self.sessions)
             except LockstepError as exc:
                 if owner in self.active:
                     self._lose(owner, f"announced data did not arrive: {exc}", step,

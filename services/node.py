@@ -5,15 +5,21 @@ thread and put the message into the node's inbox; a malformed payload is counted
 logged (rate-limited), never raised. The service's own thread drains the inbox in a fixed
 order and calls its :class:`~services.handler.ServiceHandler`.
 
-What counts for lockstep (an inbox's ``last_seq``, which watermarks are checked against)
-is only what a stream's authorised publisher sent: a wildcard put, a message from a source
-not allowed on the key (the Sub's ``sources``, or for the services the writers of
-:data:`schemas.streams.STREAMS`), a malformed payload, a replay (older sequence number and
-stamp), a number more than :data:`MAX_SEQ_JUMP` beyond the last one accepted, or a stamp far
-from the receiver's clock is counted as rejected and changes nothing; ``last_seq`` never
-goes backwards, except in lockstep to the master's watermark, when it stands further above
-it than any publisher can have announced (:meth:`ZenohNode.drop_unannounced`: a forged
-number within the jump bound). Who may publish at all is the routers' access control
+Sequence numbers belong to one publisher session (:attr:`schemas.base.Message.session`: a
+random id each emitter draws when it starts; a restarted process is a new session counting
+from 0), so an inbox keeps the last number accepted per session (:class:`SessionSeq`, the
+:data:`MAX_SESSIONS` most recent), and a number of one session never makes another's look
+old. What counts for lockstep (the numbers watermarks are checked against: a tick names,
+per stream, the session and the number) is only what a stream's authorised publisher sent:
+a wildcard put, a message from a source not allowed on the key (the Sub's ``sources``, or
+for the services the writers of :data:`schemas.streams.STREAMS`), a malformed payload, a
+replay (in its session, an older sequence number and stamp), a number more than
+:data:`MAX_SEQ_JUMP` beyond the last one its session accepted, or a stamp far from the
+receiver's clock is counted as rejected and changes nothing; a session's number never goes
+backwards, except in lockstep to the master's watermark, when it stands further above it
+than any publisher can have announced (:meth:`ZenohNode.drop_unannounced`: a forged number
+within the jump bound), and messages of a session no tick names are dropped at the next
+tick but one. Who may publish at all is the routers' access control
 (:mod:`ballcatch.security`); these checks are what is left to a participant's own keys.
 """
 
@@ -45,31 +51,58 @@ M = TypeVar("M", bound=Message)
 
 MAX_FRAME_BYTES = 8192 * 8192 * 3
 
-SEQ_RESUME_GAP = 100_000
-"""Sequence numbers a restarted lockstep participant skips on each of its streams
-(:mod:`services.lockstep`: it resumes at the tick's watermark plus this gap)."""
-
 UNANNOUNCED_SLACK = 10_000
 """Lockstep: how far above the master's watermark a stream's accepted number may be (what
 its publishers sent in the current round, not yet acknowledged) before it is dropped
 (:meth:`ZenohNode.drop_unannounced`)."""
 
-MAX_SEQ_JUMP = 2 * SEQ_RESUME_GAP
-"""Largest accepted step of a stream's sequence number over the last one accepted: a restart's
-gap and what its subscriber missed fit; a number beyond (a forgery, a bug, a counter that
+MAX_SEQ_JUMP = 200_000
+"""Largest accepted step of a session's sequence number over the last one accepted (what a
+subscriber may have missed of it fits); a number beyond (a forgery, a bug, a counter that
 jumped) is rejected and counted (``jumped``), never adopted, so one message cannot make every
-real one after it look like a replay."""
+real one after it look like a replay. A session an inbox has not seen yet may start at any
+number (a subscriber that starts late meets a running publisher); a new session's claims in
+an acknowledgement count from 0 (:mod:`services.lockstep`)."""
+
+MAX_SESSIONS = 4
+"""Publisher sessions an inbox keeps numbers for per stream: the most recently accepted, and
+in lockstep always those the last tick names (:attr:`Inbox.pinned`). A message of another
+session evicts the least recently accepted of the rest (counted, ``evicted``): a flood of
+fresh session ids cannot grow the table, nor evict the session lockstep waits on."""
+
+MAX_UNNAMED_ITEMS = 256
+"""Lockstep: messages of sessions the last tick does not name that an inbox holds at most (a
+restarted publisher's first messages wait there for their announcement: one per stream and
+round); one more is rejected and counted (``unannounced``): between throws, when no tick
+comes to drop them, a flood of them cannot grow the queue without bound."""
+
+
+@dataclass
+class SessionSeq:
+    """What an inbox accepted of one publisher session."""
+
+    last_seq: int = -1  # highest sequence number accepted
+    last_stamp: float = -1.0  # [s] newest stamp accepted
+    used: int = 0  # the inbox's acceptance count at its last one (least recent: evicted first)
 
 
 @dataclass
 class Inbox:
-    """Validated messages of one subscription, waiting for the service thread."""
+    """Validated messages of one subscription, waiting for the service thread.
+
+    ``items`` hold each message with its payload and the tick count (``gen``) at its arrival.
+    """
 
     sub: Sub
     sources: tuple[str, ...] | None = None  # who may publish (None: anyone)
-    items: deque[tuple[Message, bytes | None]] = field(default_factory=deque)
-    last_seq: int = -1  # highest sequence number accepted
-    last_stamp: float = -1.0
+    items: deque[tuple[Message, bytes | None, int]] = field(default_factory=deque)
+    sessions: dict[int, SessionSeq] = field(default_factory=dict)  # per publisher session
+    latest: int = 0  # the session of the last message accepted
+    pinned: frozenset[int] = frozenset()  # lockstep: sessions the last tick names
+    mark: tuple[int, int] | None = None  # lockstep: (session, watermark) of the last tick
+    gen: int = 0  # lockstep: ticks seen (calls of drop_unannounced)
+    accepted: int = 0
+    watermarked: bool = False  # drained by watermarks (a service's, not the runtime's own)
     received: int = 0
     rejected: int = 0
     stale: int = 0
@@ -77,8 +110,46 @@ class Inbox:
     foreign: int = 0  # from a source not allowed on this key
     jumped: int = 0  # a sequence number beyond last_seq + MAX_SEQ_JUMP
     unannounced: int = 0  # numbers far above every watermark, dropped at a tick (lockstep)
+    evicted: int = 0  # session numbers forgotten for a newer session (MAX_SESSIONS)
     ordered: bool = True  # replays (older numbers) rejected; False: the reader matches itself
     dropped: int = 0  # latest-only: older samples replaced by a newer one
+
+    @property
+    def last_seq(self) -> int:
+        """The highest number accepted in the session of the last message accepted."""
+        return self.seq_of(self.latest)
+
+    def seq_of(self, session: int) -> int:
+        """The highest number accepted in ``session`` (-1: none).
+
+        A session whose numbers were evicted still counts what waits of it in the queue.
+        """
+        st = self.sessions.get(session)
+        if st is not None:
+            return st.last_seq
+        return max((it[0].seq for it in self.items if it[0].session == session), default=-1)
+
+    def session_for(self, key: str, sessions: dict[str, int] | None) -> int:
+        """The session ``sessions`` names for ``key``; unnamed: the last one accepted."""
+        if sessions is not None and key in sessions:
+            return sessions[key]
+        return self.latest
+
+    def admit(self, session: int) -> SessionSeq:
+        """The numbers of ``session``, a new entry if it has none (evicting one when full).
+
+        The entry evicted is the least recently accepted of those the last tick does not
+        name (the pinned ones are never evicted while another can be).
+        """
+        st = self.sessions.get(session)
+        if st is not None:
+            return st
+        if len(self.sessions) >= MAX_SESSIONS:
+            free = [s for s in self.sessions if s not in self.pinned] or list(self.sessions)
+            del self.sessions[min(free, key=lambda s: self.sessions[s].used)]
+            self.evicted += 1
+        st = self.sessions[session] = SessionSeq()
+        return st
 
 
 def _is_stream_key(sample_key: str, sub_key: str) -> bool:
@@ -139,7 +210,7 @@ class ZenohNode:
     # ----------------------------------------------------------------- subscriptions
     def subscribe(self, sub: Sub) -> Inbox:
         """Declare a subscription whose validated messages land in an :class:`Inbox`."""
-        inbox = Inbox(sub, sources=self._sources(sub))
+        inbox = Inbox(sub, sources=self._sources(sub), watermarked=True)
         self._inboxes[sub.key] = inbox
         self._declare(inbox)
         return inbox
@@ -208,29 +279,48 @@ class ZenohNode:
                 inbox.skewed += 1  # far in the past or the future of this service's clock
                 inbox.rejected += 1
                 return
-            if inbox.ordered and inbox.last_seq >= 0 and msg.seq > inbox.last_seq + MAX_SEQ_JUMP:
+            st = inbox.sessions.get(msg.session)
+            last = -1 if st is None else st.last_seq
+            if inbox.ordered and last >= 0 and msg.seq > last + MAX_SEQ_JUMP:
                 inbox.jumped += 1  # not adopted: the real numbers after it stay valid
                 inbox.rejected += 1
                 n = inbox.jumped
                 if n <= 5 or n % 1000 == 0:
                     log_event(self.log, logging.WARNING, "rejected a sequence number jump",
-                              key=inbox.sub.key, source=msg.source, seq=msg.seq,
-                              last_seq=inbox.last_seq, jumped=n)
+                              key=inbox.sub.key, source=msg.source, session=msg.session,
+                              seq=msg.seq, last_seq=last, jumped=n)
                 return
-            if inbox.ordered and msg.seq <= inbox.last_seq and (
-                    self.lockstep or msg.stamp <= inbox.last_stamp):
+            if inbox.ordered and st is not None and msg.seq <= last and (
+                    self.lockstep or msg.stamp <= st.last_stamp):
                 inbox.stale += 1  # a replay or a duplicate: older in seq (and time)
                 inbox.rejected += 1
                 return
-            # never backwards: an older sequence number with a newer stamp (a restarted
-            # publisher in real time, or a forgery) must not undo what a watermark counted
-            inbox.last_seq = max(inbox.last_seq, msg.seq)
-            inbox.last_stamp = max(inbox.last_stamp, msg.stamp)
+            if (self.lockstep and inbox.ordered and inbox.mark is not None
+                    and msg.session == inbox.mark[0]
+                    and msg.seq > inbox.mark[1] + UNANNOUNCED_SLACK):
+                inbox.unannounced += 1  # what drop_unannounced would undo: never taken
+                inbox.rejected += 1
+                return
+            if (self.lockstep and inbox.watermarked and inbox.ordered
+                    and msg.session not in inbox.pinned
+                    and sum(it[0].session not in inbox.pinned for it in inbox.items)
+                    >= MAX_UNNAMED_ITEMS):
+                inbox.unannounced += 1  # no tick named its session: a flood of them
+                inbox.rejected += 1
+                return
+            st = inbox.admit(msg.session)
+            # never backwards: in real time an older number with a newer stamp (a forgery in
+            # this session) is taken but must not undo what a watermark counted
+            st.last_seq = max(st.last_seq, msg.seq)
+            st.last_stamp = max(st.last_stamp, msg.stamp)
+            inbox.accepted += 1
+            st.used = inbox.accepted
+            inbox.latest = msg.session
             inbox.received += 1
             if inbox.sub.latest_only and inbox.items:
                 inbox.dropped += len(inbox.items)
                 inbox.items.clear()
-            inbox.items.append((msg, payload))
+            inbox.items.append((msg, payload, inbox.gen))
             self._cond.notify_all()
 
     @staticmethod
@@ -250,52 +340,89 @@ class ZenohNode:
         return header, payload
 
     def drain(
-        self, watermarks: dict[str, int] | None = None
+        self, watermarks: dict[str, int] | None = None, sessions: dict[str, int] | None = None,
     ) -> list[tuple[str, Message, bytes | None]]:
         """Take waiting messages: keys in subscription order, each in arrival order.
 
-        With ``watermarks`` (lockstep), only messages up to each key's watermark are taken;
-        later ones (published in the current round) wait for the next tick, so delivery
-        does not depend on network timing.
+        With ``watermarks`` (lockstep), only messages of the session ``sessions`` names for
+        the key (:meth:`Inbox.session_for`) up to its watermark are taken; later ones
+        (published in the current round) and other sessions' wait, so delivery does not
+        depend on network timing.
         """
         out: list[tuple[str, Message, bytes | None]] = []
         with self._cond:
             for key, inbox in self._inboxes.items():
-                limit = None if watermarks is None else watermarks.get(key, -1)
-                while inbox.items and (limit is None or inbox.items[0][0].seq <= limit):
-                    msg, payload = inbox.items.popleft()
-                    out.append((key, msg, payload))
+                if watermarks is None:
+                    out.extend((key, m, p) for m, p, _ in inbox.items)
+                    inbox.items.clear()
+                    continue
+                limit = watermarks.get(key, -1)
+                session = inbox.session_for(key, sessions)
+                kept: deque[tuple[Message, bytes | None, int]] = deque()
+                for it in inbox.items:
+                    if it[0].session == session and it[0].seq <= limit:
+                        out.append((key, it[0], it[1]))
+                    else:
+                        kept.append(it)
+                inbox.items = kept
         return out
 
-    def drop_unannounced(self, watermarks: dict[str, int],
+    def drop_unannounced(self, watermarks: dict[str, int], sessions: dict[str, int] | None = None,
+                         also: dict[str, int] | None = None,
                          slack: int = UNANNOUNCED_SLACK) -> int:
         """Lockstep, at a tick: forget numbers no watermark can account for; how many streams.
 
-        ``watermarks`` are the master's (every number its participants announced). A stream
-        whose accepted number is more than ``slack`` above its watermark took a number no
-        publisher announced (a forgery within :data:`MAX_SEQ_JUMP`, a counter that jumped):
-        its ``last_seq`` goes back to the watermark, and the queued messages above that
-        bound are dropped, so the real messages after it are accepted and delivered again
-        (counted as ``unannounced``). Messages of the current round, not yet announced, are
-        a few numbers above the watermark, well within ``slack``.
+        ``watermarks`` and ``sessions`` are the master's (every number its participants
+        announced, and the session it counts in); ``also``: another session named per key
+        (a delayed reader's lagged watermarks). Those sessions are pinned (never evicted,
+        :meth:`Inbox.admit`). A stream whose number in the named session is more than
+        ``slack`` above its watermark took a number no publisher announced (a forgery
+        within :data:`MAX_SEQ_JUMP`, a counter that jumped): it goes back to the watermark,
+        and the queued messages above that bound are dropped, so the real messages after
+        it are accepted and delivered again (a number that far above arrives after the tick
+        is rejected at once). A message of a session no tick named, queued
+        at the previous tick already, is never announced (a forged session, a lost
+        publisher's leftovers) and is dropped too: both counted as ``unannounced``.
+        Messages of the current round, not yet announced (a restarted publisher's first
+        ones in their new session), are a few numbers above the watermark, or have waited
+        no tick yet.
         """
         n = 0
         with self._cond:
             for key, ib in self._inboxes.items():
-                w = watermarks.get(key)
-                if w is None or not ib.ordered or ib.last_seq <= w + slack:
+                if not ib.ordered:
                     continue
-                ib.last_seq = w
-                kept = deque(it for it in ib.items if it[0].seq <= w + slack)
-                ib.unannounced += 1 + len(ib.items) - len(kept)
+                session = ib.session_for(key, sessions)
+                named = {session} if also is None or key not in also else {session, also[key]}
+                ib.pinned = frozenset(named)
+                w = watermarks.get(key)
+                ib.mark = None if w is None else (session, w)
+                st = ib.sessions.get(session)
+                over = w is not None and st is not None and st.last_seq > w + slack
+                if over and st is not None and w is not None:
+                    st.last_seq = w
+                kept = deque(it for it in ib.items
+                             if (it[0].session in named or it[2] >= ib.gen)
+                             and not (over and w is not None and it[0].session == session
+                                      and it[0].seq > w + slack))
+                gone = len(ib.items) - len(kept)
+                ib.gen += 1
+                if not over and not gone:
+                    continue
+                ib.unannounced += int(over) + gone
                 ib.items = kept
                 n += 1
-                log_event(self.log, logging.WARNING, "dropped unannounced sequence numbers",
-                          key=key, watermark=w, unannounced=ib.unannounced)
+                if over or ib.unannounced <= 5 or ib.unannounced % 1000 == 0:
+                    log_event(self.log, logging.WARNING, "dropped unannounced sequence numbers",
+                              key=key, session=session, watermark=w, unannounced=ib.unannounced)
         return n
 
-    def wait_for(self, watermarks: dict[str, int], timeout_s: float) -> None:
+    def wait_for(self, watermarks: dict[str, int], timeout_s: float,
+                 sessions: dict[str, int] | None = None) -> None:
         """Block until every subscribed key in ``watermarks`` reached its sequence number.
+
+        The number counts in the session ``sessions`` names for the key (unnamed: the
+        session of the last message the key accepted).
 
         Raises:
             LockstepError: naming the keys still missing after ``timeout_s``.
@@ -303,13 +430,16 @@ class ZenohNode:
         boxes = self._inboxes | self._internal
         relevant = {k: s for k, s in watermarks.items() if k in boxes}
 
+        def reached(k: str) -> int:
+            return boxes[k].seq_of(boxes[k].session_for(k, sessions))
+
         def done() -> bool:
-            return all(boxes[k].last_seq >= s for k, s in relevant.items())
+            return all(reached(k) >= s for k, s in relevant.items())
 
         with self._cond:
             if not self._cond.wait_for(done, timeout=timeout_s):
                 missing = {
-                    k: (boxes[k].last_seq, s) for k, s in relevant.items() if boxes[k].last_seq < s
+                    k: (reached(k), s) for k, s in relevant.items() if reached(k) < s
                 }
                 raise LockstepError(f"{self.name}: no data after {timeout_s}s on {missing}")
 
@@ -360,6 +490,7 @@ class ZenohNode:
                 out[f"{tail}:foreign"] = ib.foreign
                 out[f"{tail}:jumped"] = ib.jumped
                 out[f"{tail}:unannounced"] = ib.unannounced
+                out[f"{tail}:evicted"] = ib.evicted
                 out[f"{tail}:dropped"] = ib.dropped
         return out
 

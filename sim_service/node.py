@@ -125,7 +125,8 @@ class SimNode:
             for fault in master.faults[noted:]:
                 d.note_fault(fault)
             noted = len(master.faults)
-            deliver(self.node, d, master.watermarks, not_after=d.core.time)
+            deliver(self.node, d, master.watermarks, not_after=d.core.time,
+                    sessions=master.sessions)
             braking = d.servo_braking
             d.advance()
             if d.servo_braking and not braking:

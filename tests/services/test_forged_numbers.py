@@ -4,7 +4,11 @@ What got through before, with a participant's own credentials (so the routers' a
 control lets it): one acknowledgement or one measurement with sequence number 2^53 made
 every real one after it look like a replay (vision lost, 137 real measurements rejected);
 an acknowledgement claiming other services' streams at 2^53 made the bridge wait for a
-command that never came. Here the same forgeries hit a lockstep run over real Zenoh whose
+command that never came. Numbers belong to a publisher session now, so the forged joint
+states are sent twice: in another session (an attacker who does not know the real one: it
+costs the real stream nothing) and in the real session, read from a tick (every
+participant reads them: the jump bound and the next tick's reset defend it). Here the
+forgeries hit a lockstep run over real Zenoh whose
 two participants carry the names and streams of the real bridge (joint states, round 0)
 and controller (hand commands, round 1); the simulator's node checks sources against the
 stream table as the services' does. The run must give exactly the results of a run without
@@ -19,7 +23,7 @@ import time
 
 import zenoh
 
-from schemas.clock import LockstepAck
+from schemas.clock import ClockTick, LockstepAck
 from schemas.keys import Keys
 from schemas.robot import HandCommand, JointState
 from services.codec import decode, encode
@@ -60,22 +64,33 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
     sim.subscribe(Sub(keys.hand_cmd, HandCommand))
     master = LockstepMaster(sim, (("bridge",), ("controller",)), dt=0.002, timeout_s=10.0)
     last_state = [-1]
+    real = [0]  # the joint states' session, as the ticks name it
     with zenoh.open(build_config(args)) as attacker:
         def on_state(sample: zenoh.Sample) -> None:
             last_state[0] = max(last_state[0], decode(JointState, sample.payload.to_bytes()).seq)
 
+        def on_tick(sample: zenoh.Sample) -> None:
+            tick = decode(ClockTick, sample.payload.to_bytes())
+            real[0] = tick.sessions.get(keys.joint_state, real[0])
+
         def forge(t: float) -> None:
             # the controller's acknowledgement of round 1 of the coming step, claiming the
-            # bridge's joint states and another robot's key far ahead; and two forged joint
-            # states: one at 2^53, one within the jump bound (no watermark ever announces it)
+            # bridge's joint states and another robot's key far ahead; and forged joint
+            # states: at 2^53, and within the jump bound (no watermark ever announces it),
+            # in a session of its own (0: no session field) and in the real one
             attacker.put(keys.clock_ack("controller"), encode(LockstepAck(
                 stamp=t, seq=BIG, source="controller", step=FORGE_AT, rnd=1,
                 published={keys.joint_state: BIG, "bc/other/robot/joint_cmd": BIG})))
-            for seq in (BIG, last_state[0] + MAX_SEQ_JUMP // 2):
-                attacker.put(keys.joint_state, encode(JointState(
-                    stamp=t, seq=seq, source="bridge", step=999, q=Q7, qd=Q7)))
+            assert real[0] != 0
+            near = last_state[0] + MAX_SEQ_JUMP // 2  # (its own puts reach on_state too)
+            for session in (0, real[0]):
+                for seq in (BIG, near):
+                    attacker.put(keys.joint_state, encode(JointState(
+                        stamp=t, seq=seq, source="bridge", step=999, q=Q7, qd=Q7,
+                        session=session)))
 
         sub = attacker.declare_subscriber(keys.joint_state, on_state)
+        ticks = attacker.declare_subscriber(keys.clock_tick, on_tick)
         master.wait_participants(stop, timeout_s=10.0)
         time.sleep(0.3)  # the attacker's subscription reaches the router
         for k in range(40):
@@ -91,8 +106,9 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
             sim.emitter.emit(keys.sim_joint_sensor, JointState, stamp=k * 0.002, step=k,
                              q=Q7, qd=Q7)
             master.run_step(k, k * 0.002, episode=1)
-            deliver(sim, side, master.watermarks)  # type: ignore[arg-type]
+            deliver(sim, side, master.watermarks, sessions=master.sessions)  # type: ignore[arg-type]
         sub.undeclare()
+        ticks.undeclare()
     stop.set()
     for th in threads:
         th.join(timeout=5)
@@ -109,9 +125,13 @@ def test_forged_acks_claims_and_numbers_change_nothing(router: str) -> None:
                 "does not publish (its writers: controller)") in claims[1]  # the late one
         assert sim.counters["ack_claims_rejected"] == 3
         assert master.watermarks[keys.joint_state] < MAX_SEQ_JUMP  # never adopted
+        assert master.sessions[keys.joint_state] == nodes[0].emitter.session
         c = nodes[1].inbox_counters()  # the controller's: it reads the joint states
-        assert c["robot/joint_state:jumped"] == 1
-        assert c["robot/joint_state:unannounced"] >= 1
+        assert c["robot/joint_state:jumped"] == 1, str(c)  # 2^53 in the real session
+        # the one within the bound in the real session (its number reset), and the forged
+        # session's first (taken at 2^53, its next one then stale), never named
+        assert c["robot/joint_state:unannounced"] >= 2
+        assert c["robot/joint_state:stale"] == 1
     finally:
         for n in (sim, *nodes):
             n.close()

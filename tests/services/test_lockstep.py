@@ -87,7 +87,7 @@ def _run(make_node, n_steps: int, robot: str = "test") -> tuple[list[tuple[int, 
         sim.emitter.emit(sim.keys.sim_joint_sensor, JointState, stamp=k * 0.002, step=k, q=Q7,
                          qd=Q7)
         master.run_step(k, k * 0.002, episode=1)
-        deliver(sim, side, master.watermarks)  # type: ignore[arg-type]
+        deliver(sim, side, master.watermarks, sessions=master.sessions)  # type: ignore[arg-type]
     stop.set()
     for th in threads:
         th.join(timeout=5)

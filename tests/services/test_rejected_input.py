@@ -2,9 +2,10 @@
 
 Over real Zenoh on loopback, without access control (what the routers' ACL would stop is
 sent anyway): a wildcard put, a foreign source, a malformed payload, an exact replay and a
-forged older sequence number with a newer stamp. Each is rejected and counted; an inbox's
-``last_seq`` never goes back; the authorised publisher's next message is waited for and
-taken as usual.
+forged older sequence number with a newer stamp (in a session of its own: 0, and in the
+real one). Each is rejected and counted, or kept apart in its session; the real session's
+number never goes back; the authorised publisher's next message is waited for and taken
+as usual.
 """
 
 from __future__ import annotations
@@ -37,30 +38,33 @@ def _mark(beta: ZenohNode, mallory: ZenohNode) -> None:
     raise AssertionError("mallory's marker never arrived")
 
 
-def _msg(key: str, source: str, seq: int, stamp: float) -> bytes:
+def _msg(key: str, source: str, seq: int, stamp: float, session: int = 0) -> bytes:
     """A well-formed message of the key's type."""
     if key.endswith("joint_state"):
-        m: Message = JointState(source=source, seq=seq, stamp=stamp, step=99, q=Q7, qd=Q7)
+        m: Message = JointState(source=source, seq=seq, stamp=stamp, step=99, q=Q7, qd=Q7,
+                                session=session)
     else:
-        m = HandCommand(source=source, seq=seq, stamp=stamp, close=True)
+        m = HandCommand(source=source, seq=seq, stamp=stamp, close=True, session=session)
     return m.model_dump_json().encode()
 
 
-def _junk(mallory: ZenohNode, key: str, owner: str, seq: int, stamp: float) -> None:
+def _junk(mallory: ZenohNode, key: str, owner: str, seq: int, stamp: float,
+          session: int = 0) -> None:
     """Everything that must be rejected, on ``key`` whose only publisher is ``owner``."""
     prefix = key.rsplit("/", 1)[0]
     put = mallory.session.put  # (no publisher: nothing waits for matching subscribers)
     put(f"{prefix}/*", _msg(key, owner, 10**6, stamp))  # a wildcard put
     put(key, _msg(key, "mallory", 10**6, stamp))  # a foreign source
     put(key, b"\x00not json")  # malformed
-    put(key, _msg(key, owner, seq, stamp))  # an older seq, a newer stamp
+    put(key, _msg(key, owner, seq, stamp, session))  # an older seq, a newer stamp
 
 
 def test_rejected_messages_never_count_and_never_make_anyone_wait(make_node):
-    """After the junk, ``last_seq`` is still the owner's; its next message is taken at once.
+    """After the junk, the owner's session's number is still its own; its next is taken.
 
-    In real time a message with an older sequence number but a newer stamp is taken (a
-    restarted publisher) but does not move ``last_seq`` back; in lockstep it is a replay.
+    The forged older number in a session of its own (0) changes nothing of the owner's
+    session. In the owner's session, in real time a message with an older sequence number
+    but a newer stamp is taken but does not move the number back; in lockstep it is a replay.
     """
     alpha, beta, mallory = make_node("alpha"), make_node("beta"), make_node("mallory")
     key = alpha.keys.hand_cmd
@@ -71,20 +75,24 @@ def test_rejected_messages_never_count_and_never_make_anyone_wait(make_node):
         if beta.wait_any(0.05):
             break
     seq = alpha.emitter.last_seq[key]
-    beta.wait_for({key: seq}, timeout_s=10.0)
-    _junk(mallory, key, "alpha", seq=0, stamp=5.0)
+    real = {key: alpha.emitter.session}
+    beta.wait_for({key: seq}, timeout_s=10.0, sessions=real)
+    for session in (0, alpha.emitter.session):
+        _junk(mallory, key, "alpha", seq=0, stamp=5.0, session=session)
     _mark(beta, mallory)
-    assert inbox.last_seq == seq
-    assert inbox.foreign == 2  # the wildcard put and the foreign source
-    with pytest.raises(LockstepError):
-        beta.wait_for({key: seq + 1}, timeout_s=0.2)  # nothing stands in for alpha's next
+    assert inbox.seq_of(alpha.emitter.session) == seq
+    assert inbox.seq_of(0) == 0  # the forged session's own number
+    assert inbox.foreign == 4  # the wildcard puts and the foreign sources
+    with pytest.raises(LockstepError):  # nothing stands in for alpha's next
+        beta.wait_for({key: seq + 1}, timeout_s=0.2, sessions=real)
     alpha.emitter.emit(key, HandCommand, stamp=6.0, close=True)
-    beta.wait_for({key: seq + 1}, timeout_s=10.0)
+    beta.wait_for({key: seq + 1}, timeout_s=10.0, sessions=real)
     beta.lockstep = True  # lockstep: the forged older seq is a replay
     before = inbox.stale
-    _junk(mallory, key, "alpha", seq=0, stamp=7.0)
+    for session in (0, alpha.emitter.session):
+        _junk(mallory, key, "alpha", seq=0, stamp=7.0, session=session)
     _mark(beta, mallory)
-    assert inbox.stale == before + 1 and inbox.last_seq == seq + 1
+    assert inbox.stale == before + 2 and inbox.seq_of(alpha.emitter.session) == seq + 1
 
 
 class Doubler(ServiceHandler):
@@ -153,12 +161,17 @@ def _run(make_node, n_steps: int, robot: str, attack: bool):  # type: ignore[no-
             _junk(mallory, sim.keys.hand_cmd, "summer", seq=0, stamp=t + 1.0)
         sim.emitter.emit(sim.keys.sim_joint_sensor, JointState, stamp=t, step=k, q=Q7, qd=Q7)
         master.run_step(k, t, episode=1)
-        deliver(sim, SimSide(), master.watermarks)  # type: ignore[arg-type]
+        deliver(sim, SimSide(), master.watermarks,  # type: ignore[arg-type]
+                sessions=master.sessions)
     stop.set()
     for th in threads:
         th.join(timeout=5)
     timeouts = sum(n.counters.get("lockstep_data_timeouts", 0) for n in nodes)
-    rejected = sum(n.total_rejected() for n in [*nodes, sim])
+    # a forged session's first message is not rejected: kept apart, never named by a tick,
+    # and dropped as unannounced
+    rejected = sum(n.total_rejected() + sum(v for k, v in n.inbox_counters().items()
+                                            if k.endswith(":unannounced"))
+                   for n in [*nodes, sim])
     return handlers[1].log, seen, master.lost, timeouts, rejected  # type: ignore[attr-defined]
 
 
