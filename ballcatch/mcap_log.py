@@ -363,7 +363,8 @@ def _deliver(h: Any, keys: Keys, balls: list[BallMeasurement],
             at[j] += 1
 
 
-_IGNORED = {"source", "seq", "update_s", "version"}  # compute time differs run to run
+# compute time differs run to run; so do the publisher sessions and their numbers
+_IGNORED = {"source", "seq", "session", "update_s", "version"}
 
 
 def _same(a: Message, b: Message) -> bool:
@@ -371,9 +372,12 @@ def _same(a: Message, b: Message) -> bool:
 
 
 def _lost(msgs: list[Any]) -> int:
-    """Messages missing between the first and the last of one publisher's (by seq gaps)."""
-    seqs = sorted(m.seq for m in msgs)
-    return sum(b - a - 1 for a, b in itertools.pairwise(seqs) if b > a + 1)
+    """Messages missing between the first and the last of each publisher session's (seq gaps)."""
+    by_session: dict[int, list[int]] = {}
+    for m in msgs:
+        by_session.setdefault(m.session, []).append(m.seq)
+    return sum(b - a - 1 for seqs in by_session.values()
+               for a, b in itertools.pairwise(sorted(seqs)) if b > a + 1)
 
 
 def compare(ep: Episode, got: Replayed) -> dict[str, Any]:
