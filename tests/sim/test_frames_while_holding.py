@@ -45,7 +45,7 @@ def _throw(render_while_holding: bool) -> tuple[ThrowResult, list[tuple[str, flo
 
 def _fields(r: ThrowResult) -> dict[str, Any]:
     d = r.model_dump()
-    for volatile in ("stamp", "seq", "source"):
+    for volatile in ("stamp", "seq", "source", "session"):
         d.pop(volatile)
     return d
 

@@ -34,7 +34,7 @@ def _in_process(seed: int):
 
 def _key_fields(r):
     d = r.model_dump()
-    for volatile in ("stamp", "seq", "source"):
+    for volatile in ("stamp", "seq", "source", "session"):
         d.pop(volatile)
     return d
 
@@ -83,8 +83,9 @@ def test_worker_processes_give_the_one_process_results(tmp_path: Path):
         assert summary["workers"] == workers
         names = sorted(p.name for p in (out / "traces").glob("*.json"))
         traces = [json.loads((out / "traces" / n).read_text()) for n in names]
-        for t in traces:  # the bus's message counter, not part of the throw
+        for t in traces:  # the bus's message counter and session, not part of the throw
             t["result"].pop("seq")
+            t["result"].pop("session")
         runs[workers] = ((out / "results.jsonl").read_text().splitlines(), names, traces)
     assert len(runs[1][0]) == 3
     assert runs[1][0] == runs[2][0]

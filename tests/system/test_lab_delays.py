@@ -84,7 +84,7 @@ def test_delays_over_zenoh_give_the_one_process_result(tmp_path: Path) -> None:
     in_process, _, _ = _run(load_conditions(path))
     (mp,) = multi_process_results([SEED], "best", None, tmp_path / "mp", conditions=path)
     a, b = in_process.model_dump(), mp.model_dump()
-    for volatile in ("stamp", "seq", "source", "throw_id"):
+    for volatile in ("stamp", "seq", "source", "session", "throw_id"):
         a.pop(volatile), b.pop(volatile)
     assert a == b
     assert a["conditions"]["latency_jitter_ms"] == 4.0
