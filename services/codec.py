@@ -15,8 +15,17 @@ MAX_HEADER_BYTES = 64 * 1024
 """No message header is larger than this; a bigger one is rejected before parsing."""
 
 
+_NO_SESSION = {"session"}
+
+
 def encode(msg: Message) -> bytes:
-    """Serialise a message to UTF-8 JSON."""
+    """Serialise a message to UTF-8 JSON.
+
+    Session 0 (a message built without an emitter) is left out: an older build, which
+    knows no session field, still reads it.
+    """
+    if msg.session == 0:
+        return msg.model_dump_json(exclude=_NO_SESSION).encode()
     return msg.model_dump_json().encode()
 
 

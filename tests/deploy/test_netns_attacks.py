@@ -8,7 +8,8 @@ theirs. A clean throw (``ballcatch throw --seed 3 --json`` on the control PC, th
 credentials) is thrown before, during and after each attack. The attacks:
 
 1. vision's own password on the vision PC: one ``clock/ack/vision`` and one ``vision/ball``
-   with sequence number 2^53;
+   with sequence number 2^53 (in a session of their own: none, 0), and two ``vision/ball``
+   in the real session, read from the tick: at 2^53 and within the jump bound;
 2. the estimator's own password on the control PC: an acknowledgement whose ``published``
    claims ``robot/joint_cmd`` and ``sim/joint_ref`` at 2^53;
 3. the bridge's own password on the control PC: four queryables on ``time/sync/bridge``
@@ -93,13 +94,16 @@ def _ticks(s: Any, keys: Any) -> tuple[Any, list[Any]]:
 def forge_numbers(config: Path, wait_s: float = 120.0) -> dict[str, Any]:
     """Attack 1: vision's own acknowledgement and measurement, each once at 2^53.
 
-    Sent at the first tick of the next throw.
+    Sent at the first tick of the next throw; the measurement also in the real session (the
+    tick names it: an older build's names none, and the attacker then sends session 0), at
+    2^53 and at the tick's watermark plus half the jump bound.
     """
     from schemas.camera import Roi
     from schemas.clock import LockstepAck
     from schemas.keys import Keys
     from schemas.vision import BallMeasurement
     from services.codec import encode
+    from services.node import MAX_SEQ_JUMP
 
     keys = Keys(ROBOT)
     with _open(config) as s:
@@ -107,16 +111,19 @@ def forge_numbers(config: Path, wait_s: float = 120.0) -> dict[str, Any]:
         if not got.wait(wait_s):
             return {"error": f"no tick within {wait_s} s"}
         tick, t = seen[-1], time.time()
+        real = getattr(tick, "sessions", {}).get(keys.ball, 0)
+        near = tick.watermarks.get(keys.ball, 0) + MAX_SEQ_JUMP // 2
         s.put(keys.clock_ack("vision"), encode(LockstepAck(
             stamp=tick.stamp, seq=BIG, source="vision", step=tick.step, rnd=tick.rnd,
             published={})))
-        s.put(keys.ball, encode(BallMeasurement(
-            stamp=tick.stamp, seq=BIG, source="vision", frame_number=0, found=False,
-            roi=Roi(x0=0, y0=0, w=150, h=150))))
+        for session, seq in ((0, BIG), (real, BIG), (real, near)):
+            s.put(keys.ball, encode(BallMeasurement(
+                stamp=tick.stamp, seq=seq, source="vision", frame_number=0, found=False,
+                roi=Roi(x0=0, y0=0, w=150, h=150), session=session)))
         time.sleep(1.0)
         sub.undeclare()
     return {"sent": [keys.clock_ack("vision"), keys.ball], "seq": BIG, "at_step": tick.step,
-            "wall": t}
+            "real_session": real, "near": near, "wall": t}
 
 
 def forge_claims(config: Path, wait_s: float = 120.0, n: int = 30) -> dict[str, Any]:

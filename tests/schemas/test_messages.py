@@ -61,6 +61,32 @@ def test_round_trip(msg):
     assert msg.version == SCHEMA_VERSION
 
 
+def test_the_publisher_session_on_the_wire():
+    """A message without a session (an older build's) decodes as session 0; 0 is left out.
+
+    So an older build, which knows no session field, reads what is built without an
+    emitter; an emitter's session (63 bits) goes through whole; a session, and the ticks'
+    sessions, outside 0..2^63-1 are rejected.
+    """
+    import json
+
+    old = json.dumps({k: v for k, v in _raw(EXAMPLES[7]).items() if k != "session"}).encode()
+    assert decode(JointState, old).session == 0
+    assert b"session" not in encode(EXAMPLES[7])
+    mine = EXAMPLES[7].model_copy(update={"session": 2**63 - 1})
+    assert decode(JointState, encode(mine)).session == 2**63 - 1
+    for bad in (-1, 2**63):
+        with pytest.raises(MessageError, match="session"):
+            decode(JointState, json.dumps(_raw(EXAMPLES[7], session=bad)).encode())
+    tick = ClockTick(**H, step=0, dt=0.002, watermarks={"bc/x/a": 4},
+                     sessions={"bc/x/a": 2**63 - 1}, lagged={"vision": {"bc/x/a": -1}},
+                     lagged_sessions={"vision": {"bc/x/a": 5}})
+    assert decode(ClockTick, encode(tick)) == tick
+    assert decode(ClockTick, json.dumps(_raw(EXAMPLES[0])).encode()).sessions == {}
+    with pytest.raises(MessageError, match="sessions"):
+        decode(ClockTick, json.dumps(_raw(tick, sessions={"bc/x/a": 2**63})).encode())
+
+
 def _raw(msg, **changes):
     d = msg.model_dump(mode="json")
     d.update(changes)
