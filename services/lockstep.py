@@ -238,8 +238,8 @@ class LockstepMaster:
         }
         self.watermarks: dict[str, int] = {}  # stream key -> number, in sessions[key]
         self.sessions: dict[str, int] = {}  # stream key -> the session of its watermark
-        # stream key -> session -> last number announced (the MAX_SESSIONS most recent)
-        self._known: dict[str, dict[int, int]] = {}
+        # stream key -> session -> (last number announced, claims adopted): MAX_SESSIONS
+        self._known: dict[str, dict[int, tuple[int, int]]] = {}
         self.active: set[str] = set(self.participants)
         self.lost: dict[str, str] = {}  # name -> why it was dropped
         self.faults: list[str] = []  # what went wrong in the current episode
@@ -345,16 +345,20 @@ class LockstepMaster:
     def _adopt(self, key: str, session: int, seq: int) -> None:
         """``key`` reached ``seq`` in ``session``: its watermark counts in that session now.
 
-        Within a session a watermark never goes back; the master remembers the last number
-        of the :data:`~services.node.MAX_SESSIONS` sessions of a stream adopted last.
+        Within a session a watermark never goes back. The master remembers the last number
+        of :data:`~services.node.MAX_SESSIONS` sessions of a stream; a new one evicts the
+        one adopted fewest times (of those, the least recently): a real participant's
+        session is adopted every round, so forged acknowledgements in fresh sessions (each
+        must match a round) cannot make the master forget it, and then take its numbers,
+        far beyond the jump bound after a long run, for a new session's.
         """
         known = self._known.setdefault(key, {})
-        last = known.pop(session, -1)
-        known[session] = max(last, seq)  # now the most recent
+        last, count = known.pop(session, (-1, 0))
+        known[session] = (max(last, seq), count + 1)  # now the most recent
         while len(known) > MAX_SESSIONS:
-            del known[next(iter(known))]
+            del known[min((s for s in known if s != session), key=lambda s: known[s][1])]
         self.sessions[key] = session
-        self.watermarks[key] = known[session]
+        self.watermarks[key] = known[session][0]
 
     def _lagged(self, step: int, rnd: int
                 ) -> tuple[dict[str, dict[str, int]], dict[str, dict[str, int]]]:
@@ -432,7 +436,7 @@ class LockstepMaster:
         if foreign is not None:
             return foreign
         known = self._known.get(key, {}).get(session)
-        last = max(known if known is not None else 0, 0)
+        last = max(known[0] if known is not None else 0, 0)
         if seq > last + MAX_SEQ_JUMP:
             new = "" if known is not None else " (a new session counts from 0)"
             return f"sequence number {seq} more than {MAX_SEQ_JUMP} beyond {last}{new}"

@@ -31,7 +31,13 @@ from schemas.clock import ClockTick
 from schemas.robot import HandCommand, JointState
 from services.handler import Sub, new_session
 from services.lockstep import LockstepMaster, deliver, run_participant
-from services.node import MAX_SESSIONS, MAX_UNNAMED_ITEMS, UNANNOUNCED_SLACK, ZenohNode
+from services.node import (
+    MAX_SEQ_JUMP,
+    MAX_SESSIONS,
+    MAX_UNNAMED_ITEMS,
+    UNANNOUNCED_SLACK,
+    ZenohNode,
+)
 from tests.services.test_lockstep import Q7, Doubler, Summer
 from tests.services.test_rejected_input import _mark
 
@@ -294,11 +300,21 @@ def test_a_flood_of_fresh_sessions_is_bounded(make_node):
     while inbox.rejected == before and time.monotonic() < deadline:
         time.sleep(0.01)
     assert inbox.seq_of(alpha.emitter.session) == mark + 1 and not inbox.items
-    # the master: a stream's sessions, the most recent MAX_SESSIONS
+    # the master: MAX_SESSIONS of a stream's sessions; a long-lived one (its numbers far
+    # beyond the jump bound, adopted at every round) outlasts a flood of forged sessions
+    # (each adopted once: an acknowledgement that matched its round), so its next claim is
+    # still checked against its own number, not taken for a new session's
     sim = make_node("sim")
     master = LockstepMaster(sim, (("alpha",),), dt=0.002, timeout_s=1.0)
+    long_lived = new_session()
+    for i in range(50):
+        master._adopt(key, long_lived, 3 * MAX_SEQ_JUMP + i)
     for _ in range(1000):
         master._adopt(key, new_session(), 0)
+    assert len(master._known[key]) == MAX_SESSIONS and long_lived in master._known[key]
+    assert master._bad_claim("alpha", key, long_lived, 3 * MAX_SEQ_JUMP + 50) is None
+    assert "a new session counts from 0" in str(
+        master._bad_claim("alpha", key, new_session(), 3 * MAX_SEQ_JUMP))
     master._adopt(key, alpha.emitter.session, mark + 1)
     assert len(master._known[key]) == MAX_SESSIONS
     assert master.sessions[key] == alpha.emitter.session and master.watermarks[key] == mark + 1
