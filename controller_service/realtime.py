@@ -40,15 +40,16 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
         lift_helper_threads(node.log)  # the lock's other holders (docs/benchmarks.md)
     clock = ScaledWallClock(scale)
     stats = LoopStats()
-    if isinstance(handler, ControllerHandler):
-        handler.stats = stats
+    controller = handler if isinstance(handler, ControllerHandler) else None
+    if controller is not None:
+        controller.stats = stats
 
     def body(cycle: int, deadline_ns: int) -> None:
         episodes.poll()
         deliver(node, handler)
         handler.on_tick(cycle, clock.now(), -1, node.emitter)
-        if isinstance(handler, ControllerHandler):
-            stats.tag = int(handler.servoing)
+        if controller is not None:
+            stats.tag = int(controller.servoing)
 
     log_event(node.log, logging.INFO, "real-time loop", period_s=0.002, time_scale=scale,
               wall_period_s=0.002 / scale)

@@ -179,6 +179,19 @@ def model_kernel(P0: F, V0: F, k: F, W: F, spin: bool, g: F, tau: F, h: float,
 
 
 @njit(cache=True)
+def _accel1(ux: float, uy: float, uz: float, nk: float, gx: float, gy: float, gz: float,
+            wx: float, wy: float, wz: float, spin: bool) -> tuple[float, float, float]:
+    """G - k |u| u (+ w x u) of one velocity, as ``rk4_single``'s ``accel`` (nk = -k)."""
+    f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
+    ax, ay, az = f * ux + gx, f * uy + gy, f * uz + gz
+    if spin:
+        ax += wy * uz - wz * uy
+        ay += wz * ux - wx * uz
+        az += wx * uy - wy * ux
+    return ax, ay, az
+
+
+@njit(cache=True)
 def single_kernel(x: F, k: float, g: F, tau: float, h: float, w: F, spin: bool) -> F:
     """:func:`services.ballistics.rk4_single` compiled: the state [p; v] at tau (6,).
 
@@ -197,34 +210,13 @@ def single_kernel(x: F, k: float, g: F, tau: float, h: float, w: F, spin: bool) 
     dt = tau / m
     half, sixth, c2 = 0.5 * dt, dt / 6.0, dt * dt / 6.0
     for _ in range(m):
-        ux, uy, uz = vx, vy, vz
-        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
-        a1x, a1y, a1z = f * ux + gx, f * uy + gy, f * uz + gz
-        if spin:
-            a1x += wy * uz - wz * uy
-            a1y += wz * ux - wx * uz
-            a1z += wx * uy - wy * ux
-        ux, uy, uz = vx + half * a1x, vy + half * a1y, vz + half * a1z
-        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
-        a2x, a2y, a2z = f * ux + gx, f * uy + gy, f * uz + gz
-        if spin:
-            a2x += wy * uz - wz * uy
-            a2y += wz * ux - wx * uz
-            a2z += wx * uy - wy * ux
-        ux, uy, uz = vx + half * a2x, vy + half * a2y, vz + half * a2z
-        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
-        a3x, a3y, a3z = f * ux + gx, f * uy + gy, f * uz + gz
-        if spin:
-            a3x += wy * uz - wz * uy
-            a3y += wz * ux - wx * uz
-            a3z += wx * uy - wy * ux
-        ux, uy, uz = vx + dt * a3x, vy + dt * a3y, vz + dt * a3z
-        f = nk * math.sqrt(ux * ux + uy * uy + uz * uz)
-        a4x, a4y, a4z = f * ux + gx, f * uy + gy, f * uz + gz
-        if spin:
-            a4x += wy * uz - wz * uy
-            a4y += wz * ux - wx * uz
-            a4z += wx * uy - wy * ux
+        a1x, a1y, a1z = _accel1(vx, vy, vz, nk, gx, gy, gz, wx, wy, wz, spin)
+        a2x, a2y, a2z = _accel1(vx + half * a1x, vy + half * a1y, vz + half * a1z,
+                                nk, gx, gy, gz, wx, wy, wz, spin)
+        a3x, a3y, a3z = _accel1(vx + half * a2x, vy + half * a2y, vz + half * a2z,
+                                nk, gx, gy, gz, wx, wy, wz, spin)
+        a4x, a4y, a4z = _accel1(vx + dt * a3x, vy + dt * a3y, vz + dt * a3z,
+                                nk, gx, gy, gz, wx, wy, wz, spin)
         sx, sy, sz = a1x + a2x + a3x, a1y + a2y + a3y, a1z + a2z + a3z
         px, py, pz = px + dt * vx + c2 * sx, py + dt * vy + c2 * sy, pz + dt * vz + c2 * sz
         vx += sixth * (sx + a2x + a3x + a4x)

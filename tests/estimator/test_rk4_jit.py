@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from services.ballistics import model_positions, rk4_nodes, rk4_to_plane
+from services.ballistics import drag_state_at, model_positions, rk4_nodes, rk4_to_plane
 from tests.estimator.synth import G
 
 RNG = np.random.default_rng(7)
@@ -95,6 +95,22 @@ def test_model_jacobian_matches_central_differences() -> None:
         num = (pos(theta + d) - pos(theta - d)) / (2 * h)
         # forward differences (steps EPS_*): relative error ~1e-5 on k, the most curved
         np.testing.assert_allclose(J[:, :, j], num, rtol=2e-5, atol=1e-6, err_msg=f"column {j}")
+
+
+def test_the_compiled_single_flight_is_rk4_single_to_the_bit() -> None:
+    """``drag_state_at(compiled=True)`` (the controller's predict) against ``rk4_single``.
+
+    The same IEEE operations in the same order, in one process: the same numbers, with and
+    without spin, forwards and backwards, at tau = 0.
+    """
+    rng = np.random.default_rng(31)
+    for i in range(400):
+        x = rng.normal(size=6) * np.array([1, 1, 1, 8, 8, 8])
+        k = abs(float(rng.normal())) * 0.05
+        w = rng.normal(size=3) if i % 2 else None
+        tau = 0.0 if i % 50 == 0 else float(rng.uniform(-1.0, 1.0))
+        np.testing.assert_array_equal(drag_state_at(x, k, G, tau, 0.01, w, compiled=True),
+                                      drag_state_at(x, k, G, tau, 0.01, w))
 
 
 def test_only_the_estimator_and_the_controller_load_numba() -> None:

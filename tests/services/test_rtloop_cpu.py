@@ -9,6 +9,13 @@ from controller_service.realtime import loop_summary
 from services.rtloop import LoopStats, run_periodic
 
 
+def _spin(ns: int) -> None:
+    """Burn ``ns`` of this thread's CPU time."""
+    t = time.thread_time_ns()
+    while time.thread_time_ns() - t < ns:
+        pass
+
+
 def test_a_cycle_that_sleeps_is_wait_and_one_that_spins_is_cpu():
     """Sleeping 1 ms in a cycle is waiting (not CPU); spinning 1 ms is CPU.
 
@@ -24,9 +31,7 @@ def test_a_cycle_that_sleeps_is_wait_and_one_that_spins_is_cpu():
             if body_kind == "sleep":
                 time.sleep(0.001)
             else:
-                t = time.thread_time_ns()
-                while time.thread_time_ns() - t < 1_000_000:
-                    pass
+                _spin(1_000_000)
 
         stop = threading.Event()
         threading.Timer(0.6, stop.set).start()
@@ -49,9 +54,7 @@ def test_the_cycles_a_body_tags_are_summarised_alone():
     def body(cycle: int, deadline_ns: int) -> None:
         if cycle % 3 == 0:
             stats.tag = 1
-            t = time.thread_time_ns()
-            while time.thread_time_ns() - t < 800_000:
-                pass
+            _spin(800_000)
 
     stop = threading.Event()
     threading.Timer(0.9, stop.set).start()
