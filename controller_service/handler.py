@@ -87,6 +87,8 @@ class ControllerHandler(ServiceHandler):
         self.n_withdrawn = 0
         self.stats: LoopStats | None = None
         self.n_estimates = 0
+        self.last_step_ns = 0  # the last tick's wall time in the core's step [ns]
+        self.last_publish_ns = 0  # ... and in building and sending its messages [ns]
 
     @property
     def servoing(self) -> bool:
@@ -153,7 +155,7 @@ class ControllerHandler(ServiceHandler):
 
     def on_tick(self, step: int, t: float, rnd: int, out: Emitter) -> None:
         """One control step."""
-        t0 = time.perf_counter()
+        t0 = time.perf_counter_ns()
         j = self._joint
         inp = ControllerInput(
             t=t, q=None if j is None else np.array(j.q), qd=None if j is None else np.array(j.qd),
@@ -162,11 +164,12 @@ class ControllerHandler(ServiceHandler):
             robot_held=j is not None and j.mode == "held",
         )
         res = self.core.step(inp)
+        t1 = time.perf_counter_ns()
+        self.last_step_ns, self.last_publish_ns = t1 - t0, 0
         if not res.valid:
             return
         out.emit(self.keys.joint_cmd, JointCommand, stamp=t, step=step,
-                 q_ref=tuple(float(x) for x in res.q_ref),
-                 qd_ref=tuple(float(x) for x in res.qd_ref))
+                 q_ref=tuple(res.q_ref.tolist()), qd_ref=tuple(res.qd_ref.tolist()))
         if res.hand_close != self._hand:
             self._hand = res.hand_close
             out.emit(self.keys.hand_cmd, HandCommand, stamp=t, close=res.hand_close,
@@ -178,6 +181,7 @@ class ControllerHandler(ServiceHandler):
             out.emit(self.keys.controller_status, ControllerStatus, stamp=t, step=step,
                      phase=phase, image_error_px=float(d.image_error_px),
                      gain_k_so=float(d.k_so), scale=float(min(max(d.scale, 0.0), 1.0)),
-                     compute_s=time.perf_counter() - t0,
+                     compute_s=(time.perf_counter_ns() - t0) / 1e9,
                      detail=f"entered {phase}" if changed else "")
         self._phase = phase
+        self.last_publish_ns = time.perf_counter_ns() - t1

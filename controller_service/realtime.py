@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 import threading
+import time
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from controller_service.handler import ControllerHandler
 from services.handler import ServiceHandler
 from services.lockstep import deliver
 from services.log import log_event
-from services.node import ZenohNode
+from services.node import SenderEmitter, ZenohNode
 from services.rtloop import LoopStats, lift_helper_threads, run_periodic, try_realtime
 
 
@@ -35,6 +36,7 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
     for sub in handler.subscriptions():
         node.subscribe(sub)
     episodes = EpisodeWatch(node, handler)
+    sender = SenderEmitter(node)  # the puts off the cycle (started before the lift below)
     node.announce()
     if try_realtime(node.log, cpu=None):
         lift_helper_threads(node.log)  # the lock's other holders (docs/benchmarks.md)
@@ -45,16 +47,24 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
         controller.stats = stats
 
     def body(cycle: int, deadline_ns: int) -> None:
+        t0 = time.perf_counter_ns()
         episodes.poll()
         deliver(node, handler)
-        handler.on_tick(cycle, clock.now(), -1, node.emitter)
+        stats.mark("inputs", time.perf_counter_ns() - t0)
+        handler.on_tick(cycle, clock.now(), -1, sender)
         if controller is not None:
             stats.tag = int(controller.servoing)
+            stats.mark("step", controller.last_step_ns)
+            stats.mark("publish", controller.last_publish_ns)
 
     log_event(node.log, logging.INFO, "real-time loop", period_s=0.002, time_scale=scale,
               wall_period_s=0.002 / scale)
-    run_periodic(0.002 / scale, body, stop.is_set, stats)
+    try:
+        run_periodic(0.002 / scale, body, stop.is_set, stats)
+    finally:
+        sender.close()
     summary = loop_summary(stats)
+    summary["unsent"] = sender.failed  # joint commands and statuses the thread could not send
     summary["time_scale"] = scale
     log_event(node.log, logging.INFO, "loop stopped", **summary)
     out = ns.stats_out
@@ -76,6 +86,16 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
     tagged = list(zip(stats.compute_ns[100:] or stats.compute_ns,
                       stats.tags[100:] or stats.tags, strict=False))
     servo = np.asarray([w for w, t in tagged if t == 1] or [0], dtype=float) / 1e3
+    tags = stats.tags[100:] or stats.tags
+    parts: dict[str, float] = {}
+    for name, lst in sorted(stats.parts.items()):  # where the body's wall time went
+        vals = lst[100:] if stats.tags[100:] else lst
+        every = np.asarray(vals or [0], dtype=float) / 1e3
+        srv = np.asarray([v for v, t in zip(vals, tags, strict=False) if t == 1] or [0],
+                         dtype=float) / 1e3
+        for label, arr in (("", every), ("servo_", srv)):
+            parts[f"{label}{name}_us_p50"] = float(np.percentile(arr, 50))
+            parts[f"{label}{name}_us_p99"] = float(np.percentile(arr, 99))
     return {
         "cycles": stats.cycles, "late_cycles": stats.late_cycles, "skipped": stats.skipped,
         "period_err_us_p50": float(np.percentile(late, 50)),
@@ -92,4 +112,5 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
         "servo_cycles": sum(1 for _, t in tagged if t == 1),
         "compute_servo_us_p50": float(np.percentile(servo, 50)),
         "compute_servo_us_p99": float(np.percentile(servo, 99)),
+        **{f"part_{k}": v for k, v in parts.items()},
     }

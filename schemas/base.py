@@ -7,10 +7,9 @@ name of its source.
 
 from __future__ import annotations
 
-import math
 from typing import Annotated
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 SCHEMA_VERSION = 1
 """The one message schema version this build speaks; any other is rejected."""
@@ -31,13 +30,9 @@ class FrozenModel(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
-def _finite(v: float) -> float:
-    if not math.isfinite(v):
-        raise ValueError("value must be finite")
-    return v
-
-
-Finite = Annotated[float, AfterValidator(_finite)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+"""A finite float, checked in pydantic's core (no Python call per value: the 2 ms messages
+carry 14-30 of them)."""
 Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 Vec4 = tuple[Finite, Finite, Finite, Finite]

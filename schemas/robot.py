@@ -4,41 +4,37 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field
 
-from schemas.base import Finite, JointVec, Message
+from schemas.base import N_JOINTS, Finite, Message
 
 _ABS_LIMIT = 100.0  # [rad or m] anything beyond this is not a joint value but garbage
 
-
-def _bounded(v: tuple[float, ...]) -> tuple[float, ...]:
-    if any(abs(x) > _ABS_LIMIT for x in v):
-        raise ValueError(f"joint value beyond +-{_ABS_LIMIT}: {v}")
-    return v
+BoundedJointVec = Annotated[
+    tuple[Annotated[float, Field(allow_inf_nan=False, ge=-_ABS_LIMIT, le=_ABS_LIMIT)], ...],
+    Field(min_length=N_JOINTS, max_length=N_JOINTS)]
+"""Seven finite joint values within +-100 (rad or m): beyond is not a joint value but
+garbage. Checked in pydantic's core, every 2 ms on the bridge and the controller."""
 
 
 class JointState(Message):
     """Measured joint positions and velocities at sample time ``stamp`` (control step ``step``)."""
 
     step: Annotated[int, Field(ge=0)]
-    q: JointVec  # [m, rad] track then j1..j6
-    qd: JointVec  # [m/s, rad/s]
+    q: BoundedJointVec  # [m, rad] track then j1..j6
+    qd: BoundedJointVec  # [m/s, rad/s]
     # the bridge's: running, stopping, stopped (its watchdog), fault (a link fault), held
     # (the robot does not follow the PC's references: a C4G axis in standby or monitor,
     # the drives off; the bridge's reference tracks the measured pose meanwhile)
     mode: Literal["running", "stopping", "stopped", "fault", "held"] = "running"
-
-    _check_q = field_validator("q", "qd")(_bounded)
 
 
 class JointCommand(Message):
     """Position and velocity reference for control step ``step`` (sent every 2 ms)."""
 
     step: Annotated[int, Field(ge=0)]
-    q_ref: JointVec  # [m, rad]
-    qd_ref: JointVec  # [m/s, rad/s]
-
-    _check_q = field_validator("q_ref", "qd_ref")(_bounded)
+    q_ref: BoundedJointVec  # [m, rad]
+    qd_ref: BoundedJointVec  # [m/s, rad/s]
 
 
 class HandCommand(Message):

@@ -26,6 +26,7 @@ tick but one. Who may publish at all is the routers' access control
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from collections import deque
@@ -538,3 +539,57 @@ class ZenohEmitter(SeqEmitterBase):
         else:
             self.node.put(key, payload, attachment=encode(msg))
         return msg
+
+
+class SenderEmitter:
+    """The node's emitter, sending from a thread of its own (a real-time loop's outputs).
+
+    A message is built in the caller's thread, as :class:`ZenohEmitter` builds it (validated,
+    numbered in the node's publisher session: the same numbers), and handed over; the
+    thread encodes and puts the messages in the order they were emitted. The Zenoh put and
+    the encoding (tens of microseconds each cycle on a loaded 2-core machine: the
+    controller's "publish", docs/benchmarks.md) then run while the loop sleeps, not within
+    its cycle. A message that cannot be sent (the session closing) is counted in
+    ``failed`` and logged once; the loop goes on. :meth:`close` sends what is queued, then
+    stops the thread.
+    """
+
+    def __init__(self, node: ZenohNode) -> None:
+        """Start the sending thread (before :func:`services.rtloop.lift_helper_threads`)."""
+        self.node = node
+        self.base = node.emitter
+        self.failed = 0
+        self._queue: queue.SimpleQueue[tuple[str, Message, bytes | None] | None] = (
+            queue.SimpleQueue())
+        self._thread = threading.Thread(target=self._run, name=f"{node.name}-sender",
+                                        daemon=True)
+        self._thread.start()
+
+    def emit(self, key: str, cls: type[M], payload: bytes | None = None, **fields: Any) -> M:
+        """Build ``cls(**fields)`` (numbered, validated here) and queue it for the thread."""
+        msg = self.base.build(key, cls, fields)
+        self._queue.put((key, msg, payload))
+        return msg
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            key, msg, payload = item
+            try:
+                if payload is None:
+                    self.node.put(key, encode(msg))
+                else:
+                    self.node.put(key, payload, attachment=encode(msg))
+            except Exception as exc:  # a closing session: counted, logged once
+                self.failed += 1
+                if self.failed == 1:
+                    log_event(self.node.log, logging.WARNING, "message not sent", key=key,
+                              error=str(exc))
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Send what is queued, then stop the thread (idempotent)."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join(timeout_s)

@@ -37,6 +37,14 @@ class LoopStats:
     # the idle cycles of a system that is not catching
     tags: list[int] = field(default_factory=list)
     tag: int = -1  # set by the body during a cycle, taken by :meth:`record`
+    # where the body's wall time went, per named part (``mark``), one entry per cycle (0: the
+    # part did not run): the controller's "inputs", "step" and "publish"
+    parts: dict[str, list[int]] = field(default_factory=dict)
+    _marks: dict[str, int] = field(default_factory=dict)
+
+    def mark(self, part: str, ns: int) -> None:
+        """Add ``ns`` of wall time to ``part`` of the current cycle (taken by :meth:`record`)."""
+        self._marks[part] = self._marks.get(part, 0) + ns
 
     def record(self, lateness: int, compute: int, late: bool, compute_cpu: int = -1) -> None:
         """Add one cycle (``compute_cpu``: the body's thread CPU time; -1 not measured).
@@ -52,11 +60,18 @@ class LoopStats:
             del self.compute_ns[: self.capacity // 2]
             del self.compute_cpu_ns[: self.capacity // 2]
             del self.tags[: self.capacity // 2]
+            for lst in self.parts.values():
+                del lst[: self.capacity // 2]
         self.lateness_ns.append(lateness)
         self.compute_ns.append(compute)
         self.compute_cpu_ns.append(compute_cpu)
         self.tags.append(self.tag)
         self.tag = -1
+        for name in self._marks.keys() - self.parts.keys():  # a part first seen now
+            self.parts[name] = [0] * (len(self.tags) - 1)
+        for name, lst in self.parts.items():
+            lst.append(self._marks.get(name, 0))
+        self._marks.clear()
 
 
 def try_realtime(logger: logging.Logger, cpu: int | None = None, priority: int = 80) -> bool:

@@ -47,7 +47,10 @@ code) for ``lockstep_caught``. One JSON object:
 - ``loop``: the controller's own loop figures (``compute_us_p50``, ``compute_us_p99``,
   ``late_cycles`` (started > 200 us late), ``max_late_us``, ``cycles_over_1ms_late``,
   ``cycles``), over the whole run; ``servo_cycles`` and ``compute_servo_us_p50/p99``: the
-  cycles in INTERCEPT or CATCH alone (the heavy ones; a throw's other cycles only wait).
+  cycles in INTERCEPT or CATCH alone (the heavy ones; a throw's other cycles only wait);
+  ``part_{inputs,step,publish}_us_p50/p99`` and ``part_servo_...``: where a cycle's wall
+  time went (its inputs taken, the core's step, its messages built and queued for the
+  controller's sending thread), over every cycle and over the servo cycles.
 - ``load``: the machine's 1-minute load average before the run; ``cpus``; ``logs``: the run
   folder with every service's log.
 
@@ -412,6 +415,10 @@ def bench_realtime(throws: int = 10, seed: int = 7000, time_scale: float | str =
             "servo_cycles": loop.get("servo_cycles"),
             "compute_servo_us_p50": loop.get("compute_servo_us_p50"),
             "compute_servo_us_p99": loop.get("compute_servo_us_p99"),
+            # where a cycle's wall time went: inputs, the core's step, building and queueing
+            # its messages (sent by a thread of their own), p50 / p99 of every cycle and of
+            # the servo cycles
+            **{k: v for k, v in loop.items() if k.startswith("part_")},
         },
         "profile": profile,
         "seed": seed,

@@ -157,7 +157,9 @@ HOPS = {"exposure_to_measurement", "measurement_to_estimate", "estimate_to_comma
 LOOP = {"compute_us_p50", "compute_us_p99", "compute_cpu_us_p50", "compute_cpu_us_p99",
         "compute_wait_us_p99", "late_cycles", "max_late_us",
         "cycles_over_1ms_late", "cycles", "servo_cycles", "compute_servo_us_p50",
-        "compute_servo_us_p99"}
+        "compute_servo_us_p99"} | {
+        f"part_{servo}{part}_us_{p}" for servo in ("", "servo_")
+        for part in ("inputs", "step", "publish") for p in ("p50", "p99")}
 
 
 @pytest.mark.slow

@@ -115,7 +115,7 @@ def test_rejects_wrong_shapes_and_ranges():
     """Wrong vector lengths, out-of-range values and unknown fields are rejected."""
     with pytest.raises(ValueError, match="at least 7"):
         JointState(**H, step=1, q=Q7[:6], qd=Q7)
-    with pytest.raises(ValueError, match="beyond"):
+    with pytest.raises(ValueError, match="less than or equal to 100"):
         JointCommand(**H, step=1, q_ref=(1e6, *Q7[1:]), qd_ref=Q7)
     with pytest.raises(ValueError):
         BallMeasurement(**H, frame_number=1, found=True, confidence=1.5, roi=ROI)

@@ -99,3 +99,29 @@ def test_helper_threads_are_lifted_below_the_loop():
         assert lifted == "True"
     else:  # not allowed: refused quietly
         assert lifted == "False"
+
+
+def test_the_parts_a_body_marks_are_summarised_per_cycle():
+    """Parts marked in a cycle are kept one entry per cycle (0 where a part did not run).
+
+    "a" runs every cycle (2 us), "b" only in the tagged cycles (5 us, marked twice): the
+    summary gives each over every cycle and over the servo cycles, exactly.
+    """
+    stats = LoopStats()
+
+    def body(cycle: int, deadline_ns: int) -> None:
+        stats.mark("a", 2_000)
+        if cycle % 2 == 1:
+            stats.tag = 1
+            stats.mark("b", 2_000)
+            stats.mark("b", 3_000)
+
+    stop = threading.Event()
+    threading.Timer(0.5, stop.set).start()
+    run_periodic(0.002, body, stop.is_set, stats)
+    s = loop_summary(stats)
+    assert all(len(v) == stats.cycles for v in stats.parts.values())
+    assert stats.parts["b"][:2] == [0, 5_000]
+    assert s["part_a_us_p50"] == s["part_servo_a_us_p99"] == 2.0
+    assert s["part_servo_b_us_p50"] == s["part_servo_b_us_p99"] == 5.0
+    assert s["part_b_us_p99"] == 5.0
