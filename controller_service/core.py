@@ -184,6 +184,7 @@ class ControllerCore:
         self.ball_radius = world.ball.radius_m
         self.lim = JointLimits.of(kin)
         joint_map.warm_up()  # the compiled Eq. (7) solve: at the start, not in the first step
+        ibvs.warm_up()  # ... and the compiled visual laws
         self.home = np.asarray(kin.home_q, dtype=np.float64)
         self.phase = Phase.IDLE
         self.q_ref: Arr | None = None
@@ -314,7 +315,7 @@ class ControllerCore:
         """Compute the booleans that drive :func:`next_phase`."""
         cfg = self.cfg
         in_phase = t - self._t_phase
-        at_rest = bool(np.all(self.qd_ref == 0.0))
+        at_rest = not self.qd_ref.any()  # every joint exactly at rest (NaN is not)
         last_seen = max(self._s_stamp, self._t_throw)
         t_c = self._catch_time()
         catch_passed = t_c is not None and t >= t_c + cfg.hold_after_catch
@@ -426,7 +427,7 @@ class ControllerCore:
         bw = self._ball_world(t)
         if bw is None:
             return None
-        return ibvs.ball_relative(bw[0], bw[1], r_wc, c_w, self.cfg.min_depth)
+        return ibvs.ball_relative(bw[0], bw[1], r_wc, c_w, self.cfg.min_depth, compiled=True)
 
     # --------------------------------------------------------------- planning
     def _plan_catch(self, t: float, q: Arr, first: bool) -> None:
@@ -509,7 +510,7 @@ class ControllerCore:
                     if target is not None
                     else None
                 )
-                p_dot, w, gains = ibvs.intercept_law(s, rel, cfg, app)
+                p_dot, w, gains = ibvs.intercept_law(s, rel, cfg, app, compiled=True)
         else:
             self._maybe_replan(t, q)
             cat = self._catch
@@ -524,7 +525,7 @@ class ControllerCore:
             if s is None or ball is None or ball.z < cfg.min_depth:
                 w, gains = np.zeros(3), ibvs.VisualGains(0.0, 0.0, 0.0)
             else:
-                w, gains = ibvs.partitioned_rotation(s, ball, p_dot, cfg)
+                w, gains = ibvs.partitioned_rotation(s, ball, p_dot, cfg, compiled=True)
         v_c = np.concatenate([p_dot, w])
         q_ref_prev = self.q_ref if self.q_ref is not None else q
         j = self.kin.camera_jacobian(q)

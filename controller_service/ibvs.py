@@ -7,8 +7,10 @@ s = [X, Y] = [x_c / z_c, y_c / z_c]; the error is e_s = -s.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -16,6 +18,22 @@ import numpy.typing as npt
 from controller_service.config import ControllerConfig
 
 Arr = npt.NDArray[np.float64]
+
+
+@functools.cache
+def _jit() -> Any:
+    """The compiled laws (:mod:`controller_service.ibvs_jit`), imported on first use.
+
+    The controller pays for Numba, not every importer of this module.
+    """
+    from controller_service import ibvs_jit
+
+    return ibvs_jit
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled laws now: a controller's start, not its first step."""
+    _jit().warm_up()
 
 
 def skew(a: Arr) -> Arr:
@@ -118,12 +136,21 @@ class BallRelative:
         return float(self.p_o[2])
 
 
-def ball_relative(p_w: Arr, v_w: Arr, r_wc: Arr, c_w: Arr, min_depth: float) -> BallRelative:
+def ball_relative(p_w: Arr, v_w: Arr, r_wc: Arr, c_w: Arr, min_depth: float,
+                  compiled: bool = False) -> BallRelative:
     """Appendix B: p_o_hat = R^T (p - c), p_dot_o_hat = R^T v, w_o_hat = p x p_dot / |p|^2.
 
     The paper's text omits the camera origin c; the relative position is meant. When the
     ball is closer than ``min_depth`` the angular term is set to zero (it diverges).
+    ``compiled``: :func:`controller_service.ibvs_jit.ball_relative_kernel` (the same steps;
+    to rounding); False: this numpy code, its reference.
     """
+    if compiled:
+        c = np.ascontiguousarray  # one array layout for the kernels (compiled once)
+        p_o, pd_o, w_o = _jit().ball_relative_kernel(
+            c(p_w, dtype=np.float64), c(v_w, dtype=np.float64), c(r_wc, dtype=np.float64),
+            c(c_w, dtype=np.float64), float(min_depth))
+        return BallRelative(p_o=p_o, pd_o=pd_o, w_o=w_o)
     p_o = r_wc.T @ (p_w - c_w)
     pd_o = r_wc.T @ v_w
     n2 = float(p_o @ p_o)
@@ -139,6 +166,31 @@ def zero_ball(z: float) -> BallRelative:
 def compensation_translation(ball: BallRelative) -> Arr:
     """The ball-motion term of (4a): p_dot_o_hat - S(-p_o_hat) w_o_hat [m/s]."""
     return np.asarray(ball.pd_o - cross(-ball.p_o, ball.w_o), dtype=np.float64)
+
+
+_ZERO3 = np.zeros(3)  # no approach term (the kernels only read it)
+
+
+@functools.lru_cache(maxsize=8)
+def _rotation_params(cfg: ControllerConfig) -> tuple[float, ...]:
+    """The gains of Eq. (5)-(6) as the compiled laws take them (k_o ... e_b3, focal).
+
+    Read once per configuration (a frozen model: its properties cost microseconds a step).
+    """
+    return (float(cfg.k_o), float(cfg.beta_o), float(cfg.e_b1_norm), float(cfg.e_b2_norm),
+            float(cfg.e_b3_norm), float(cfg.focal_px))
+
+
+@functools.lru_cache(maxsize=8)
+def _intercept_params(cfg: ControllerConfig) -> tuple[float | bool, ...]:
+    """The compiled Eq. (4)'s settings after the approach: min_depth ... focal, read once.
+
+    K_sp's diagonal as (4a) applies it: divided by the focal length with
+    ``k_sp_pixel_matrix``.
+    """
+    div = cfg.focal_px if cfg.k_sp_pixel_matrix else 1.0
+    return (float(cfg.min_depth), bool(cfg.radial_compensation), cfg.k_sp[0] / div,
+            cfg.k_sp[1] / div, *_rotation_params(cfg))
 
 
 @dataclass(frozen=True)
@@ -183,7 +235,8 @@ def approach_velocity(target_w: Arr, c_w: Arr, r_wc: Arr, s: Arr, cfg: Controlle
 
 
 def intercept_law(
-    s: Arr, ball: BallRelative, cfg: ControllerConfig, approach: Arr | None = None
+    s: Arr, ball: BallRelative, cfg: ControllerConfig, approach: Arr | None = None,
+    compiled: bool = False,
 ) -> tuple[Arr, Arr, VisualGains]:
     """Eq. (4a) and (4b): the camera twist (p_dot_c, w_c) in the camera frame.
 
@@ -193,8 +246,16 @@ def intercept_law(
     the pseudo-inverse is that of the pixel-unit L_sp (f L_sp), so K_sp acts as K_sp / f. With
     ``cfg.radial_compensation`` False the compensation's component along the ray (which
     cannot move the image) is removed. ``approach`` is added as is (see
-    :func:`approach_velocity`).
+    :func:`approach_velocity`). ``compiled``:
+    :func:`controller_service.ibvs_jit.intercept_kernel` (the same steps; to rounding);
+    False: this numpy code, its reference.
     """
+    if compiled:
+        p_dot, w, err, k, tau = _jit().intercept_kernel(
+            np.ascontiguousarray(s, dtype=np.float64), ball.p_o, ball.pd_o, ball.w_o,
+            _ZERO3 if approach is None else np.ascontiguousarray(approach, dtype=np.float64),
+            approach is not None, *_intercept_params(cfg))
+        return p_dot, w, VisualGains(error_px=err, k_so=k, tau_norm=tau)
     e = -np.asarray(s, dtype=np.float64)
     z = max(ball.z, cfg.min_depth)
     lsp = l_sp(s, z)
@@ -220,13 +281,21 @@ def partitioned_translation(
 
 
 def partitioned_rotation(
-    s: Arr, ball: BallRelative, p_dot_c: Arr, cfg: ControllerConfig
+    s: Arr, ball: BallRelative, p_dot_c: Arr, cfg: ControllerConfig, compiled: bool = False
 ) -> tuple[Arr, VisualGains]:
     """Eq. (15): w_c = L_so^+ [K_so tau_eb1 - L_sp_hat (p_dot_c - p_dot_o + S(-p_o) w_o)] + w_o.
 
     The rotation also cancels the image motion that the commanded translation (14)
     causes, so the ball stays in view while the hand heads for the catch point.
+    ``compiled``: :func:`controller_service.ibvs_jit.partitioned_rotation_kernel` (the same
+    steps; to rounding); False: this numpy code, its reference.
     """
+    if compiled:
+        w, err, k, tau = _jit().partitioned_rotation_kernel(
+            np.ascontiguousarray(s, dtype=np.float64), ball.p_o, ball.pd_o, ball.w_o,
+            np.ascontiguousarray(p_dot_c, dtype=np.float64), float(cfg.min_depth),
+            *_rotation_params(cfg))
+        return w, VisualGains(error_px=err, k_so=k, tau_norm=tau)
     e = -np.asarray(s, dtype=np.float64)
     z = max(ball.z, cfg.min_depth)
     rot, gains = rotation_term(e, cfg)

@@ -49,4 +49,5 @@ fi
 # the estimator's and the controller's compiled loops (Numba): compiled into __pycache__ once
 # per machine (seconds), so no service compiles them at its start; milliseconds when cached
 PYTHONPATH="$PWD" .venv/bin/python -c "from services.rk4_jit import warm_up; warm_up()
-from controller_service.servo_jit import warm_up as servo; servo()"
+from controller_service.servo_jit import warm_up as servo; servo()
+from controller_service.ibvs_jit import warm_up as laws; laws()"
