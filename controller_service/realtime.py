@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 import time
 
@@ -20,6 +21,9 @@ from services.lockstep import deliver
 from services.log import log_event
 from services.node import SenderEmitter, ZenohNode
 from services.rtloop import LoopStats, lift_helper_threads, run_periodic, try_realtime
+
+SWITCH_INTERVAL_S = 0.0005
+"""[s] the controller process's interpreter switch interval in real time (Python: 5 ms)."""
 
 
 def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event,
@@ -40,6 +44,11 @@ def run_realtime(node: ZenohNode, handler: ServiceHandler, stop: threading.Event
     node.announce()
     if try_realtime(node.log, cpu=None):
         lift_helper_threads(node.log)  # the lock's other holders (docs/benchmarks.md)
+    # a thread waiting for the interpreter lock asks its holder to let go after this long
+    # (Python's default: 5 ms). A Zenoh callback thread handing over a burst of samples
+    # takes the lock back between them; the loop, waking at its deadline, would wait that
+    # long behind it (cycles 1-3.2 ms late at throw starts, docs/benchmarks.md)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     clock = ScaledWallClock(scale)
     stats = LoopStats()
     controller = handler if isinstance(handler, ControllerHandler) else None
@@ -101,6 +110,8 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
         "period_err_us_p50": float(np.percentile(late, 50)),
         "period_err_us_p99": float(np.percentile(late, 99)),
         "period_err_us_max": float(np.max(late)),
+        # the latest start of the whole run (the first 100 cycles too) and its Unix time
+        "worst_late_us": stats.worst_late_ns / 1e3, "worst_late_at": stats.worst_late_at,
         "compute_us_p50": float(np.percentile(comp, 50)),
         "compute_us_p99": float(np.percentile(comp, 99)),
         # where a cycle's time goes: its own CPU, and the rest (waiting for the interpreter

@@ -41,6 +41,8 @@ class LoopStats:
     # part did not run): the controller's "inputs", "step" and "publish"
     parts: dict[str, list[int]] = field(default_factory=dict)
     _marks: dict[str, int] = field(default_factory=dict)
+    worst_late_ns: int = 0  # the latest start of any cycle so far [ns] ...
+    worst_late_at: float = 0.0  # ... and when it started (Unix time [s]: to match other logs)
 
     def mark(self, part: str, ns: int) -> None:
         """Add ``ns`` of wall time to ``part`` of the current cycle (taken by :meth:`record`)."""
@@ -55,6 +57,8 @@ class LoopStats:
         """
         self.cycles += 1
         self.late_cycles += int(late)
+        if lateness > self.worst_late_ns:
+            self.worst_late_ns, self.worst_late_at = lateness, time.time()
         if len(self.lateness_ns) >= self.capacity:
             del self.lateness_ns[: self.capacity // 2]
             del self.compute_ns[: self.capacity // 2]

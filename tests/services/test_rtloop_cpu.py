@@ -125,3 +125,6 @@ def test_the_parts_a_body_marks_are_summarised_per_cycle():
     assert s["part_a_us_p50"] == s["part_servo_a_us_p99"] == 2.0
     assert s["part_servo_b_us_p50"] == s["part_servo_b_us_p99"] == 5.0
     assert s["part_b_us_p99"] == 5.0
+    # the latest start over the whole run, and when (Unix time: to find it in other logs)
+    assert s["worst_late_us"] >= s["period_err_us_max"] >= 0.0
+    assert abs(s["worst_late_at"] - time.time()) < 60.0
