@@ -57,12 +57,18 @@ BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=4 << 20,
                                  flush_num_rows=4096)
 """Rows are gathered into chunks of up to a second (or 4 MiB): a recording of a few large
 chunks instead of thousands of tiny ones."""
-LIVE_HZ = 10.0
-"""Live stream: rows a second (wall clock) per group of entities: those of the ground truth
-(ball, glove, camera), of the joint states (arm, joint plot), of the detection, of the
-estimate."""
+LIVE_HZ = 4.0
+"""Live stream: rows a second (wall clock) per entity: the 3D scene's (``/world/live``: ball,
+glove, camera, arm, estimate) and the catch point's plot."""
 LIVE_IMAGE_HZ = 4.0
 """Live stream: palm-camera images a second (wall clock)."""
+LIVE_IMAGE_STEP = 2
+"""Live stream: every this many pixels of the palm camera's image, sent raw (not JPEG: the web
+viewer decodes a JPEG in a later frame and showed its loading dots instead, an image arriving
+before the last was decoded)."""
+LIVE_PLOT_WINDOW_S = 10.0
+"""Live blueprint: the plot shows the last this many seconds of sim time (the whole run's
+history, redrawn every frame, slowed the web viewer down as the run went on)."""
 WEB_VIEWER_CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
                             "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
 """Chromium's flags for the web viewer (``--serve``) headless, rendered in software."""
@@ -71,15 +77,14 @@ VIEWER_FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance
                    else done(n / (performance.now() - t0) * 1000); }
     requestAnimationFrame(f); })"""
 """Frames a second a page draws (the web viewer blocks them while it loads or ingests)."""
-LIVE_FLUSH_S = 1.0
-"""Live stream to the web viewer: the batcher's flush period [s], the most it adds to the
-viewer's latency. Each flush sends a chunk per entity, and the web viewer (one thread,
-WebAssembly) ingests for 10 ms a frame: on a software rasterizer here, about a frame a
-second, it kept up with the live stream flushed every second, not every half second."""
-NATIVE_FLUSH_S = 0.25
-"""Live stream to the native viewer alone (``--spawn`` without ``--serve``): it kept up with
-the complete stream's 39 chunks a second here, so it gets the live stream four times a
-second."""
+LIVE_FLUSH_S = 0.25
+"""Live stream: the batcher's flush period [s], the most it adds to the viewer's latency (and
+to Rerun's figure, which counts from a chunk's first row). Each flush sends a chunk per
+entity with new rows, and the web viewer (one thread, WebAssembly) ingests for 10 ms a
+frame: on a software rasterizer here it managed about eight chunks a second, so the live
+stream has three entities with rows (docs/benchmarks.md, "The live dashboard")."""
+NATIVE_FLUSH_S = LIVE_FLUSH_S
+"""Live stream to the native viewer alone (``--spawn`` without ``--serve``): the same."""
 
 
 def live_batching(flush_s: float) -> rr.ChunkBatcherConfig:
@@ -91,8 +96,11 @@ def live_batching(flush_s: float) -> rr.ChunkBatcherConfig:
 LIVE_CATCH_SERIES = ("estimate_y", "estimate_z", "true_y", "true_z")
 """Live stream: the series of ``/plots/catch`` [m] (true: from the last ground truth)."""
 LIVE_BODY_COLOURS = [[255, 115, 0], [25, 150, 50], [40, 40, 40], [255, 0, 0]]
-"""Live stream: ``/world/bodies`` are the ball, the glove, the palm camera and the latest
-estimated catch point."""
+"""Live stream: the points of ``/world/live`` are the ball, the glove, the palm camera and the
+latest estimated catch point."""
+LIVE_STRIP_COLOURS = [[240, 150, 60], [90, 80, 255]]
+"""Live stream: the lines of ``/world/live`` are the arm (through its links' origins) and
+the latest estimated trajectory."""
 LIVE_MEMORY = "32MiB"
 """What the live gRPC server keeps for a viewer that connects late (the oldest is dropped;
 static data, the robot's model and the blueprint, is always kept)."""
@@ -218,16 +226,23 @@ class UrdfRobot:
 def blueprint(live: bool = False) -> rrb.Blueprint:
     """3D world and camera image on top, time series and events below.
 
-    ``live``: without the views of what only the recording has (joint rates, estimator,
-    loop): fewer views to draw each frame.
+    ``live``: the live stream's views only (the 3D scene, the camera, the catch point's plot
+    over the last :data:`LIVE_PLOT_WINDOW_S` of sim time, the events): each view costs the
+    web viewer on a software rasterizer a part of every frame.
     """
-    plots = [rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
-             rrb.TimeSeriesView(name="catch point: estimate vs true [m]", origin="plots/catch"),
-             rrb.TimeSeriesView(name="joints [m, rad]", origin="plots/joint_q")]
-    if not live:
-        plots += [rrb.TimeSeriesView(name="joint rates [m/s, rad/s]", origin="plots/joint_qd"),
-                  rrb.TimeSeriesView(name="estimator", origin="plots/estimator"),
-                  rrb.TimeSeriesView(name="loop [us]", origin="plots/loop")]
+    catch = "catch point: estimate vs true [m]"
+    if live:
+        window = rrb.VisibleTimeRange(
+            "sim_time", start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_PLOT_WINDOW_S),
+            end=rrb.TimeRangeBoundary.cursor_relative())
+        plots = [rrb.TimeSeriesView(name=catch, origin="plots/catch", time_ranges=window)]
+    else:
+        plots = [rrb.TimeSeriesView(name="image error [px]", origin="plots/image"),
+                 rrb.TimeSeriesView(name=catch, origin="plots/catch"),
+                 rrb.TimeSeriesView(name="joints [m, rad]", origin="plots/joint_q"),
+                 rrb.TimeSeriesView(name="joint rates [m/s, rad/s]", origin="plots/joint_qd"),
+                 rrb.TimeSeriesView(name="estimator", origin="plots/estimator"),
+                 rrb.TimeSeriesView(name="loop [us]", origin="plots/loop")]
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
@@ -303,6 +318,8 @@ class DashboardRecorder:
         self._truth_n = 0
         self._catch_point: tuple[float, float, float] | None = None
         self._ring: tuple[float, float, float] | None = None  # the latest detection
+        self._arm_q: tuple[float, ...] | None = None  # live: the latest joint positions
+        self._trajectory: np.ndarray | None = None  # live: the latest estimate's, (30, 3)
         if live is None:
             self.robot: UrdfRobot | None = UrdfRobot(rec)  # fingers open: the URDF's zero
         else:  # live: the arm as a line through its links' origins (one entity)
@@ -320,9 +337,23 @@ class DashboardRecorder:
                                               rotation_axis_angles=turn,
                                               colors=[[80, 80, 200]]), static=True)
         if live is not None:  # the live stream's batched series, named once
-            rec.log("plots/joint_q", rr.SeriesLines(names=[n for n, _ in JOINT_PLOTS]),
-                    static=True)
             rec.log("plots/catch", rr.SeriesLines(names=list(LIVE_CATCH_SERIES)), static=True)
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Live: a first row of each view's kind at sim time 0, drawn while the viewer loads.
+
+        A viewer compiles what draws points, lines and images the first time it has some:
+        on a software rasterizer that took seconds, and the first data after it had loaded
+        stalled it for 5-20 s. Hence a dot and a stroke of a millimetre at the goal's point
+        and a grey image before the first camera frame; the system's rows replace them.
+        """
+        o = np.asarray(self.world.goal.origin, dtype=float)
+        self.rec.set_time("sim_time", duration=0.0)
+        self.rec.log("world/live", rr.Points3D([o], radii=[0.001], colors=[[128, 128, 128]]),
+                     rr.LineStrips3D([[o, o + [0.0, 0.0, 0.001]]], radii=[0.0005],
+                                     colors=[[128, 128, 128]]))
+        self.rec.log("camera/image", rr.Image(np.full((4, 4, 3), 128, np.uint8)))
 
     def subscriptions(self) -> list[Sub]:
         """Everything worth seeing."""
@@ -351,21 +382,22 @@ class DashboardRecorder:
         return True
 
     def _wanted(self, msg: Message, payload: bytes | None) -> bool:
-        """Whether ``msg`` is logged at all (the decimation; live: the rate per group)."""
+        """Whether ``msg`` is logged at all (the decimation; live: the image's rate; the 3D
+        scene's and the plot's rates are :meth:`_log_live`'s)."""
         if isinstance(msg, GroundTruth):
             self._truth_n += 1
-            return self._take("truth")
+            return True
         if isinstance(msg, JointState):
-            return msg.step % self.joints_every == 0 and self._take("joints")
+            return msg.step % self.joints_every == 0
         if isinstance(msg, CameraFrameHeader):
             if payload is None:
                 return False
             self._frames += 1
             return self._frames % self.image_every == 0 and self._take("image")
-        if isinstance(msg, BallMeasurement):
-            return msg.found and self._take("ball")
+        if isinstance(msg, BallMeasurement):  # live: only its ring, drawn into the image
+            return msg.found and self.live is None
         if isinstance(msg, TrajectoryEstimate):
-            return msg.valid and self._take("estimate")
+            return msg.valid
         if isinstance(msg, ControllerStatus):  # live: only its events
             self._status_row = self.live is None
             return self._status_row or bool(msg.detail)
@@ -433,28 +465,22 @@ class DashboardRecorder:
     def _log_live(self, msg: Message, payload: bytes | None) -> bool:
         """The live stream's own rows for ``msg``; False: it logs them as the recording does.
 
-        Fewer entities than the recording, since each entity is a chunk per flush and a
-        viewer on a software rasterizer ingests a few chunks a frame: the ball, the glove,
-        the camera and the latest catch point as the points of one entity, the arm as one
-        line through its links' origins (:meth:`RobotKinematics.fk_frames`; not the URDF
-        model, which takes an entity per joint), the ROI and the detection's ring drawn into
-        the image, the joint positions and the catch point's four series as one entity
-        each. No joint rates, estimator diagnostics, loop time or controller image error:
-        the recording has them all.
+        Few entities, since each is a chunk per flush and the web viewer on a software
+        rasterizer ingests a few a frame: the 3D scene is one entity, ``/world/live``, its
+        points the ball, the glove, the camera and the latest catch point, its lines the arm
+        through its links' origins (:meth:`RobotKinematics.fk_frames`; not the URDF model,
+        which takes an entity per joint) and the latest estimated trajectory, logged at most
+        :data:`LIVE_HZ` times a second with the latest of each; the ROI and the detection's
+        ring are drawn into the image; the catch point's four series are one entity. No
+        joint plots, image error, estimator diagnostics or loop time: the recording has them.
         """
         rec = self.rec
-        if isinstance(msg, GroundTruth):  # ball, glove, camera and the latest catch point
+        if isinstance(msg, GroundTruth):
             self._last_truth = msg
-            pts = [msg.ball_pos, msg.glove_pos, msg.camera_pos]
-            if self._catch_point is not None:
-                pts.append(self._catch_point)
-            radii = [self.world.ball.radius_m, 0.05, 0.04, 0.03][:len(pts)]
-            rec.log("world/bodies", rr.Points3D(pts, radii=radii,
-                                                colors=LIVE_BODY_COLOURS[:len(pts)]))
+            self._log_scene()
         elif isinstance(msg, JointState):
-            links = [pos for _, _, pos in self.kinematics.fk_frames(msg.q)]
-            rec.log("world/arm", rr.LineStrips3D([links], radii=[0.04], colors=[[240, 150, 60]]))
-            rec.log("plots/joint_q", rr.Scalars(msg.q))  # one entity, seven series
+            self._arm_q = tuple(msg.q)
+            self._log_scene()
         elif isinstance(msg, CameraFrameHeader) and payload is not None:
             img = _full_frame(msg, payload)
             r = msg.roi  # the ROI's outline drawn in, 2 px
@@ -472,27 +498,51 @@ class DashboardRecorder:
                     y = np.round(v + rr_ * np.sin(a)).astype(int)
                     ok = (x >= 0) & (x < img.shape[1]) & (y >= 0) & (y < img.shape[0])
                     img[y[ok], x[ok]] = (0, 255, 255)
-            rec.log("camera/image", rr.Image(img).compress(jpeg_quality=70))
-        elif isinstance(msg, BallMeasurement):  # the ring is in the image
-            rec.log("plots/image/error_px", rr.Scalars(float(np.hypot(
-                msg.u - 250.0, msg.v - 187.5))))
+            rec.log("camera/image", rr.Image(img[::LIVE_IMAGE_STEP, ::LIVE_IMAGE_STEP]))
         elif isinstance(msg, TrajectoryEstimate):
-            true = [np.nan, np.nan]
-            t = self._last_truth
-            if t is not None and t.phase == "flight":
-                hit = self.world.goal.flight_crossing(
-                    np.array(t.ball_pos), np.array(t.ball_vel), self.world.ball.drag_k,
-                    self.world.g, t_max=2.0)
-                if hit is not None:
-                    true = [float(hit[1][1]), float(hit[1][2])]
             self._catch_point = msg.catch_point
             ts = msg.t_ref + np.linspace(0.0, max(msg.catch_time - msg.t_ref, 0.05), 30)
-            rec.log("world/estimates", rr.LineStrips3D([estimate_positions(msg, ts)],
-                                                       colors=[[90, 80, 255]], radii=[0.004]))
-            rec.log("plots/catch", rr.Scalars([msg.catch_point[1], msg.catch_point[2], *true]))
+            self._trajectory = estimate_positions(msg, ts)
+            if self._take("catch"):
+                true = [np.nan, np.nan]
+                t = self._last_truth
+                if t is not None and t.phase == "flight":
+                    hit = self.world.goal.flight_crossing(
+                        np.array(t.ball_pos), np.array(t.ball_vel), self.world.ball.drag_k,
+                        self.world.g, t_max=2.0)
+                    if hit is not None:
+                        true = [float(hit[1][1]), float(hit[1][2])]
+                rec.log("plots/catch", rr.Scalars([msg.catch_point[1], msg.catch_point[2],
+                                                   *true]))
+            self._log_scene()
         else:
             return False
         return True
+
+    def _log_scene(self) -> None:
+        """Live: ``/world/live``, the latest of everything in the 3D scene (at most
+        :data:`LIVE_HZ` rows a second)."""
+        if not self._take("scene"):
+            return
+        pts: list[tuple[float, float, float]] = []
+        t = self._last_truth
+        if t is not None:
+            pts = [t.ball_pos, t.glove_pos, t.camera_pos]
+            if self._catch_point is not None:
+                pts.append(self._catch_point)
+        strips, colours, radii = [], [], []
+        if self._arm_q is not None:
+            strips.append([pos for _, _, pos in self.kinematics.fk_frames(self._arm_q)])
+            colours.append(LIVE_STRIP_COLOURS[0])
+            radii.append(0.04)
+        if self._trajectory is not None:
+            strips.append(self._trajectory)
+            colours.append(LIVE_STRIP_COLOURS[1])
+            radii.append(0.004)
+        self.rec.log("world/live",
+                     rr.Points3D(pts, radii=[self.world.ball.radius_m, 0.05, 0.04, 0.03][
+                         :len(pts)], colors=LIVE_BODY_COLOURS[:len(pts)]),
+                     rr.LineStrips3D(strips, radii=radii, colors=colours))
 
     def _log_true_crossing(self, msg: GroundTruth) -> None:
         """Where the true ball will cross the goal plane (drag, from ground truth)."""

@@ -22,6 +22,7 @@ to read. Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -44,6 +45,35 @@ from sim_service.driver import SimDriver
 from sim_service.throws import ThrowGenerator
 
 CHROMIUM_ARGS, FPS_JS = d.WEB_VIEWER_CHROMIUM_ARGS, d.VIEWER_FPS_JS
+FRAMES_JS = """window.__frames = 0;
+    (function f() { window.__frames++; requestAnimationFrame(f); })();"""
+"""Counts the page's frames (``window.__frames``): read at each screenshot."""
+READY_JS = "() => !!document.querySelector('#the_canvas_id.visible')"
+"""Whether the viewer's canvas is up (the page draws freely while it loads too)."""
+VIEWS = ("world", "camera", "image", "catch", "joints", "events")
+
+
+def experiment_blueprint(views: list[str], plot_window_s: float | None) -> Any:
+    """The live blueprint with only ``views``; plots showing the last ``plot_window_s``."""
+    import rerun.blueprint as rrb
+
+    rng = None if plot_window_s is None else rrb.VisibleTimeRange(
+        "sim_time", start=rrb.TimeRangeBoundary.cursor_relative(seconds=-plot_window_s),
+        end=rrb.TimeRangeBoundary.cursor_relative())
+    top = [v for k, v in (("world", rrb.Spatial3DView(name="world", origin="world")),
+                          ("camera", rrb.Spatial2DView(name="palm camera", origin="camera")))
+           if k in views]
+    bottom = [rrb.TimeSeriesView(name=name, origin=origin, time_ranges=rng)
+              for k, name, origin in (("image", "image error [px]", "plots/image"),
+                                      ("catch", "catch point [m]", "plots/catch"),
+                                      ("joints", "joints [m, rad]", "plots/joint_q"))
+              if k in views]
+    if "events" in views:
+        bottom.append(rrb.TextLogView(name="events", origin="events"))
+    rows = [rrb.Horizontal(*r) for r in (top, bottom) if r]
+    return rrb.Blueprint(rrb.Vertical(*rows), rrb.TimePanel(state="collapsed",
+                                                             timeline="sim_time"),
+                         collapse_panels=True)
 
 
 def full_stream(keys: Keys, spawn: bool, grpc_port: int) -> tuple[d.DashboardRecorder, str]:
@@ -57,6 +87,14 @@ def full_stream(keys: Keys, spawn: bool, grpc_port: int) -> tuple[d.DashboardRec
         url = rec.serve_grpc(grpc_port=grpc_port)
     rec.send_blueprint(d.blueprint())
     return d.DashboardRecorder(keys, rec), url
+
+
+def lag(out: Path, shot_s: float, shown_sim_s: float) -> float:
+    """How long before ``shot_s`` (wall, as in the shot's name) the system was at the sim time
+    the viewer shows in it (read off the shot): the viewer's lag behind the system [s]."""
+    clock = json.loads((out / "clock.json").read_text())
+    past = [w for w, sim in clock if sim <= shown_sim_s]
+    return shot_s - (past[-1] if past else clock[0][0])
 
 
 def strip(out: Path) -> None:
@@ -85,7 +123,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default="1280x720", help="the page's or window's size")
     p.add_argument("--chromium", default="/usr/bin/chromium")
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--views", default=None,
+                   help=f"experiment: only these live views, of {','.join(VIEWS)}")
+    p.add_argument("--plot-window", type=float, default=None,
+                   help="experiment: the plots show the last this many seconds of sim time")
+    p.add_argument("--flush", type=float, default=None,
+                   help="experiment: the live stream's flush period [s]")
+    p.add_argument("--hz", type=float, default=None, help="experiment: live rows a second")
+    p.add_argument("--image-hz", type=float, default=None,
+                   help="experiment: live images a second")
     ns = p.parse_args(argv)
+    if ns.flush is not None:
+        d.LIVE_FLUSH_S = d.NATIVE_FLUSH_S = ns.flush
+    rate = d.LiveRate(hz=ns.hz or d.LIVE_HZ, image_hz=ns.image_hz or d.LIVE_IMAGE_HZ)
+    if ns.views is not None or ns.plot_window is not None:
+        views = ns.views.split(",") if ns.views else list(VIEWS)
+        bp = experiment_blueprint(views, ns.plot_window)
+        d.blueprint = lambda live=False: bp  # type: ignore[assignment]
     ns.out.mkdir(parents=True, exist_ok=True)
     width, height = (int(v) for v in ns.size.split("x"))
     keys = Keys("smartsix")
@@ -100,13 +154,23 @@ def main(argv: list[str] | None = None) -> int:
             rr.serve_web_viewer(web_port=web_port, connect_to=url, open_browser=False)
     else:
         sink = d.Dashboard(keys, spawn=native, serve=not native, grpc_port=grpc_port,
-                           web_port=web_port)
+                           web_port=web_port, live_rate=rate)
         url = sink.url.split("url=", 1)[1] if sink.url else ""
     wanted = {s.key for s in d.subscriptions(keys)}
     bus = InProcessBus(SimDriver(SimConfig(), keys, WorldConfig()), build_handlers(keys, "best"))
-    bus.taps.append(lambda k, m, b: sink.on_message(k, m, b) if k in wanted else None)
     done = threading.Event()
     t0 = [time.time()]
+    clock: list[tuple[float, float]] = []  # (wall s since t0, the system's sim time s)
+    recorder = sink.recorders[-1] if isinstance(sink, d.Dashboard) else sink
+
+    def tap(k: str, m: Any, b: Any) -> None:
+        if k in wanted:
+            sink.on_message(k, m, b)
+            sim = recorder._run_base + recorder._last_stamp
+            if not clock or sim > clock[-1][1] + 0.02:
+                clock.append((time.time() - t0[0], sim))
+
+    bus.taps.append(tap)
 
     def throws() -> None:
         gen = ThrowGenerator(world=WorldConfig())
@@ -116,13 +180,22 @@ def main(argv: list[str] | None = None) -> int:
             print(f"throw {i}: {start:.1f}-{time.time() - t0[0]:.1f} s", flush=True)
         done.set()
 
-    def watch(shot: Any) -> None:
+    def watch(shot: Any, frames: Any = None) -> None:
         k = after = 0
+        last = (time.monotonic(), frames() if frames else 0)
         while after < 4 and k < 60:
             time.sleep(ns.every)
             t = time.time() - t0[0]
             shot(ns.out / f"shot{k:02d}_{t:05.1f}s.png")
-            print(f"shot {k} at {t:.1f} s (taken by {time.time() - t0[0]:.1f} s)", flush=True)
+            fps = ""
+            if frames is not None:
+                now = (time.monotonic(), frames())
+                fps = f", {(now[1] - last[1]) / (now[0] - last[0]):.1f} frames/s"
+                last = now
+            r = sink.recorders[-1] if isinstance(sink, d.Dashboard) else sink
+            sim = r._run_base + r._last_stamp  # the system's sim time when shot
+            print(f"shot {k} at {t:.1f} s (taken by {time.time() - t0[0]:.1f} s{fps}), "
+                  f"system at sim {sim:.2f} s", flush=True)
             k, after = k + 1, after + done.is_set()
 
     print(f"load before: {Path('/proc/loadavg').read_text().strip()}", flush=True)
@@ -142,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
             browser = pw.chromium.launch(executable_path=ns.chromium, headless=True,
                                          args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": width, "height": height})
+            page.add_init_script(FRAMES_JS)
             if ns.open_after >= 0:
                 threading.Thread(target=throws, daemon=True).start()
                 time.sleep(ns.open_after)
@@ -149,16 +223,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"page opened at {time.time() - t0[0]:.1f} s", flush=True)
             if ns.open_after < 0:  # the viewer loads, then the system throws
                 end = time.monotonic() + 300.0
-                while time.monotonic() < end and page.evaluate(FPS_JS) < 10:
+                while time.monotonic() < end and not (page.evaluate(READY_JS)
+                                                       and page.evaluate(FPS_JS) > 10):
                     pass
                 print(f"viewer ready at {time.time() - t0[0]:.1f} s", flush=True)
                 t0[0] = time.time()
                 threading.Thread(target=throws, daemon=True).start()
-            watch(lambda f: page.screenshot(path=str(f)))
+            watch(lambda f: page.screenshot(path=str(f)),
+                  lambda: page.evaluate("window.__frames"))
             browser.close()
     if isinstance(sink, d.Dashboard):
         sink.close()
     print(f"load after: {Path('/proc/loadavg').read_text().strip()}", flush=True)
+    (ns.out / "clock.json").write_text(json.dumps(clock))  # for lag(): the shown sim time
     strip(ns.out)
     return 0
 

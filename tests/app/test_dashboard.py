@@ -295,24 +295,28 @@ def test_robot_drawn_from_its_urdf_follows_the_joint_states(run: Run) -> None:
 
 
 def test_live_stream_is_thinned_to_few_entities(run: Run) -> None:
-    """The live stream: the main views' entities, few of them, at most LIVE_HZ rows a second.
+    """The live stream: three entities with rows (and the events), at most LIVE_HZ a second.
 
     Each entity costs the viewer a chunk per flush (a viewer on a software rasterizer
-    ingests a few a frame), so the live stream has fewer entities than the recording and
-    at most ``LIVE_HZ`` rows a second of its clock per entity (``LIVE_IMAGE_HZ`` images).
+    ingests a few a frame), so the live stream's 3D scene is one entity, the catch point's
+    plot another, the image the third, each at most ``LIVE_HZ`` rows a second of its clock
+    (``LIVE_IMAGE_HZ`` images).
     """
     got = entities(run.live)
     temporal = {c.entity_path for c in run.live.stream() if not c.is_static}
-    for entity in ("/world/bodies", "/world/arm", "/world/estimates", "/camera/image",
-                   "/plots/catch", "/plots/joint_q", "/plots/image/error_px", "/events"):
-        assert entity in temporal, f"{entity} missing live; have {sorted(temporal)}"
-    assert len(temporal) <= 10, sorted(temporal)
-    assert not any(e.startswith("/tf/") for e in temporal)  # the arm is one entity live
+    assert temporal == {"/world/live", "/camera/image", "/plots/catch", "/events"}, temporal
     bound = run.duration * LIVE_HZ + 2
-    for entity in temporal - {"/events", "/camera/image"}:
-        assert got[entity] <= bound, (entity, got[entity], bound)
+    for entity in ("/world/live", "/plots/catch"):
+        assert 0 < got[entity] <= bound, (entity, got[entity], bound)
     assert 0 < got["/camera/image"] <= run.duration * LIVE_IMAGE_HZ + 2
     full = entities(run.store)
-    assert got["/world/bodies"] < full["/world/ball_truth"] / 3  # thinned, the file is not
+    assert got["/world/live"] < full["/world/ball_truth"] / 3  # thinned, the file is not
     catch = [v for _, v in rows(run.live, "/plots/catch", "Scalars:scalars")]
     assert catch and all(len(v) == 4 for v in catch)  # estimate y, z and true y, z
+    points = [v for _, v in rows(run.live, "/world/live", "Points3D:positions")]
+    strips = [v for _, v in rows(run.live, "/world/live", "LineStrips3D:strips")]
+    assert sum(len(v) == 1 for v in points) == 1  # the warm-up's dot (at sim time 0)
+    points = [v for v in points if len(v) > 1]
+    assert points and all(3 <= len(v) <= 4 for v in points)  # ball, glove, camera (catch)
+    assert max(len(v) for v in points) == 4  # the latest catch point, once estimated
+    assert strips and max(len(v) for v in strips) == 2  # the arm and the estimate
