@@ -11,13 +11,14 @@ loop (the dashboard is not a lockstep participant).
 
 Two streams (:class:`Dashboard`): the recording (``--save``, an ``.rrd`` file) gets every
 row the recorder makes; the live stream (``--spawn``: the native viewer, ``--serve``: the web
-viewer) gets a thinned copy, at most :data:`LIVE_HZ` rows a second of wall time per group of
-entities and :data:`LIVE_IMAGE_HZ` camera images, in chunks flushed every
-:data:`LIVE_FLUSH_S`, from a gRPC server that keeps only the last :data:`LIVE_MEMORY` for a
-viewer that connects late. Rerun sends a chunk per entity per flush, and the web viewer on a
-software rasterizer ingested only about ten chunks a second here: the complete stream, 39
-entities, put it a minute behind the system (docs/benchmarks.md, "The live dashboard";
-docs/architecture.md, "The dashboard: live and recorded").
+viewer) gets a thinned copy: three entities with rows (the 3D scene, the camera's image, the
+catch point's plot), at most :data:`LIVE_HZ` rows a second of wall time each and
+:data:`LIVE_IMAGE_HZ` images, in chunks flushed every :data:`LIVE_FLUSH_S`, from a gRPC
+server that keeps only the last :data:`LIVE_MEMORY` for a viewer that connects late. Rerun
+sends a chunk per entity per flush, and the web viewer on a software rasterizer ingested only
+about ten chunks a second here: the complete stream, 39 entities, put it a minute behind the
+system (docs/benchmarks.md, "The live dashboard"; docs/architecture.md, "The dashboard: live
+and recorded").
 """
 
 from __future__ import annotations
@@ -60,8 +61,9 @@ chunks instead of thousands of tiny ones."""
 LIVE_HZ = 4.0
 """Live stream: rows a second (wall clock) per entity: the 3D scene's (``/world/live``: ball,
 glove, camera, arm, estimate) and the catch point's plot."""
-LIVE_IMAGE_HZ = 4.0
-"""Live stream: palm-camera images a second (wall clock)."""
+LIVE_IMAGE_HZ = 2.0
+"""Live stream: palm-camera images a second (wall clock): the image is the heaviest chunk
+(raw, 141 kB), and at 4 a second the web viewer fell 2-7 s behind at load 6 here."""
 LIVE_IMAGE_STEP = 2
 """Live stream: every this many pixels of the palm camera's image, sent raw (not JPEG: the web
 viewer decodes a JPEG in a later frame and showed its loading dots instead, an image arriving
@@ -77,14 +79,84 @@ VIEWER_FPS_JS = """() => new Promise(done => { let n = 0; const t0 = performance
                    else done(n / (performance.now() - t0) * 1000); }
     requestAnimationFrame(f); })"""
 """Frames a second a page draws (the web viewer blocks them while it loads or ingests)."""
+VIEWER_CAPTURE_JS = """() => { if (typeof wasm_bindgen === "undefined") return;
+    const p = wasm_bindgen.WebHandle.prototype; if (p.__ballcatch) return;
+    const has_panicked = p.has_panicked; p.__ballcatch = true;
+    p.has_panicked = function() { window.__rerun = this; return has_panicked.call(this); }; }"""
+"""Keeps the page's viewer handle as ``window.__rerun`` (the page asks it every second whether
+it has panicked)."""
+VIEWER_STATE_JS = "() => window.__rerun ? Array.from(window.__rerun.viewer_state()) : null"
+"""The viewer's state, the encoded ``GetStateResponse`` of its Viewer Control API."""
+
+
+def _varint(buf: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = buf[i]
+        i += 1
+        value |= (b & 0x7F) << shift
+        shift += 7
+        if b < 0x80:
+            return value, i
+
+
+def _fields(buf: bytes) -> list[tuple[int, int | bytes]]:
+    """A protobuf message's fields: (number, varint or bytes); ValueError if it is not one."""
+    out: list[tuple[int, int | bytes]] = []
+    i = 0
+    try:
+        while i < len(buf):
+            key, i = _varint(buf, i)
+            wire = key & 7
+            if wire == 0:
+                v, i = _varint(buf, i)
+                out.append((key >> 3, v))
+            elif wire == 2:
+                n, i = _varint(buf, i)
+                if i + n > len(buf):
+                    raise ValueError("truncated")
+                out.append((key >> 3, buf[i:i + n]))
+                i += n
+            elif wire in (1, 5):
+                i += 8 if wire == 1 else 4
+            else:
+                raise ValueError(f"wire type {wire}")
+    except IndexError as e:
+        raise ValueError("truncated") from e
+    return out
+
+
+def shown_sim_time(state: bytes) -> float | None:
+    """The ``sim_time`` the viewer's time cursor is at [s], from its encoded state.
+
+    Its timelines are messages of (1: the timeline, 1: its name), (3: the range of its data)
+    and (4: the cursor, 1: its time [ns]); found wherever they are nested.
+    """
+    try:
+        fields = _fields(state)
+    except ValueError:
+        return None
+    subs = dict((n, v) for n, v in fields if isinstance(v, bytes))
+    try:
+        name = dict(_fields(subs[1])).get(1) if 1 in subs else None
+        if name == b"sim_time" and 4 in subs:
+            cursor = dict(_fields(subs[4])).get(1)
+            if isinstance(cursor, int):
+                return cursor / 1e9
+    except ValueError:
+        pass
+    for _, v in fields:
+        if isinstance(v, bytes):
+            t = shown_sim_time(v)
+            if t is not None:
+                return t
+    return None
 LIVE_FLUSH_S = 0.25
 """Live stream: the batcher's flush period [s], the most it adds to the viewer's latency (and
 to Rerun's figure, which counts from a chunk's first row). Each flush sends a chunk per
 entity with new rows, and the web viewer (one thread, WebAssembly) ingests for 10 ms a
 frame: on a software rasterizer here it managed about eight chunks a second, so the live
 stream has three entities with rows (docs/benchmarks.md, "The live dashboard")."""
-NATIVE_FLUSH_S = LIVE_FLUSH_S
-"""Live stream to the native viewer alone (``--spawn`` without ``--serve``): the same."""
 
 
 def live_batching(flush_s: float) -> rr.ChunkBatcherConfig:
@@ -101,9 +173,12 @@ latest estimated catch point."""
 LIVE_STRIP_COLOURS = [[240, 150, 60], [90, 80, 255]]
 """Live stream: the lines of ``/world/live`` are the arm (through its links' origins) and
 the latest estimated trajectory."""
-LIVE_MEMORY = "32MiB"
-"""What the live gRPC server keeps for a viewer that connects late (the oldest is dropped;
-static data, the robot's model and the blueprint, is always kept)."""
+LIVE_MEMORY = "256KiB"
+"""What the live gRPC server keeps for a viewer that connects late: about the last 10 s of the
+live stream here (it keeps chunks compressed; the oldest is dropped; static data, the
+blueprint among it, is always kept). A viewer that joined late replayed all it was given at
+a frame or two a second: with 32 MiB, the whole run, it did not catch up while the system
+threw; with 2 MiB it began 35 s back."""
 ARM_JOINTS = ("track", "j1", "j2", "j3", "j4", "j5", "j6")
 """The URDF joints posed by :class:`~schemas.robot.JointState` ``q``, in its order."""
 ROBOT_PREFIX = "world"
@@ -289,9 +364,9 @@ class LiveRate:
 class DashboardRecorder:
     """Logs bus messages to a Rerun recording stream.
 
-    ``live`` (for the live stream) thins the rows further: each group of entities (ball and
-    camera pose, robot pose and joint plots, detection, controller status, estimate, image)
-    gets at most one row per ``1 / hz`` of wall clock; events and throw results are all kept.
+    ``live`` (for the live stream) logs its own few entities (:meth:`_log_live`): the 3D
+    scene and the catch point's plot get at most one row per ``1 / hz`` of wall clock, the
+    image one per ``1 / image_hz``; events and throw results are all kept.
     Without it (the recording) every ``image_every``-th frame and ``joints_every``-th joint
     state, and every other message, is logged.
     """
@@ -351,7 +426,7 @@ class DashboardRecorder:
         o = np.asarray(self.world.goal.origin, dtype=float)
         self.rec.set_time("sim_time", duration=0.0)
         self.rec.log("world/live", rr.Points3D([o], radii=[0.001], colors=[[128, 128, 128]]),
-                     rr.LineStrips3D([[o, o + [0.0, 0.0, 0.001]]], radii=[0.0005],
+                     rr.LineStrips3D([[o, o + np.array([0.0, 0.0, 0.001])]], radii=[0.0005],
                                      colors=[[128, 128, 128]]))
         self.rec.log("camera/image", rr.Image(np.full((4, 4, 3), 128, np.uint8)))
 
@@ -382,8 +457,11 @@ class DashboardRecorder:
         return True
 
     def _wanted(self, msg: Message, payload: bytes | None) -> bool:
-        """Whether ``msg`` is logged at all (the decimation; live: the image's rate; the 3D
-        scene's and the plot's rates are :meth:`_log_live`'s)."""
+        """Whether ``msg`` is logged at all.
+
+        The decimation; live: the image's rate (the 3D scene's and the plot's rates are
+        :meth:`_log_live`'s).
+        """
         if isinstance(msg, GroundTruth):
             self._truth_n += 1
             return True
@@ -520,8 +598,10 @@ class DashboardRecorder:
         return True
 
     def _log_scene(self) -> None:
-        """Live: ``/world/live``, the latest of everything in the 3D scene (at most
-        :data:`LIVE_HZ` rows a second)."""
+        """Live: ``/world/live``, the latest of everything in the 3D scene.
+
+        At most :data:`LIVE_HZ` rows a second.
+        """
         if not self._take("scene"):
             return
         pts: list[tuple[float, float, float]] = []
@@ -530,9 +610,11 @@ class DashboardRecorder:
             pts = [t.ball_pos, t.glove_pos, t.camera_pos]
             if self._catch_point is not None:
                 pts.append(self._catch_point)
-        strips, colours, radii = [], [], []
+        strips: list[np.ndarray] = []
+        colours: list[list[int]] = []
+        radii: list[float] = []
         if self._arm_q is not None:
-            strips.append([pos for _, _, pos in self.kinematics.fk_frames(self._arm_q)])
+            strips.append(np.array([pos for _, _, pos in self.kinematics.fk_frames(self._arm_q)]))
             colours.append(LIVE_STRIP_COLOURS[0])
             radii.append(0.04)
         if self._trajectory is not None:
@@ -588,8 +670,7 @@ def open_live(spawn: bool, serve: bool, grpc_port: int | None = None,
               web_port: int | None = None) -> LiveStream | None:
     """The live stream to the native viewer (``spawn``) and/or the web viewer (``serve``).
 
-    Flushed every :data:`LIVE_FLUSH_S` (:data:`NATIVE_FLUSH_S` for the native viewer
-    alone); the web viewer's gRPC server keeps the last
+    Flushed every :data:`LIVE_FLUSH_S`; the web viewer's gRPC server keeps the last
     :data:`LIVE_MEMORY` (a viewer that connects late starts near the present, not at the
     system's start). None when there is neither, or ``spawn`` has no display (the caller
     records to a file instead).
@@ -600,8 +681,7 @@ def open_live(spawn: bool, serve: bool, grpc_port: int | None = None,
     spawn = spawn and display
     if not (spawn or serve):
         return None
-    rec = rr.RecordingStream("ballcatch", batcher_config=live_batching(
-        LIVE_FLUSH_S if serve else NATIVE_FLUSH_S))
+    rec = rr.RecordingStream("ballcatch", batcher_config=live_batching(LIVE_FLUSH_S))
     sinks: list[rr.GrpcSink | rr.GrpcServerSink] = []
     live = LiveStream(rec)
     if serve:
@@ -627,10 +707,10 @@ class Dashboard:
     """The dashboard's streams: every row to the recording, a thinned copy live.
 
     ``save``: the ``.rrd`` recording (everything the recorder logs, as before);
-    ``spawn`` / ``serve``: the live stream to the native / the web viewer, with at most
-    :data:`LIVE_HZ` rows a second per group of entities (:class:`LiveRate`), the robot's
-    joints and the two-valued series as one entity each, and without the joint rates, the
-    estimator's diagnostics and the loop time (the recording has them). ``spawn`` without a
+    ``spawn`` / ``serve``: the live stream to the native / the web viewer, the 3D scene,
+    the image and the catch point's plot with at most :data:`LIVE_HZ` rows a second each
+    (:class:`LiveRate`), without the joint plots, the image error, the estimator's
+    diagnostics and the loop time (the recording has them). ``spawn`` without a
     display records to ``save`` or, without one, to ``runs/dashboard.rrd``. The two are
     separate recordings (their entities differ).
     """

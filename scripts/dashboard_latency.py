@@ -13,10 +13,15 @@ The system in lockstep, in process, throws ``--throws`` times while a viewer fol
 entity per joint and series, chunks of a second, a gRPC server keeping 1 GiB. Every
 ``--every`` seconds a screenshot goes to ``OUT/shotNN_<s>.png``, and ``OUT/strip.png`` puts
 their top bars (Rerun's "N s latency") beside their time cursors (the sim time shown),
-to read. Usage::
+to read. For the web viewer each shot's line also gives its frames a second since the last
+shot and its time cursor (read from the viewer's state) against the system's clock: how long
+ago the system was at the sim time shown. ``--module FILE`` measures another version's
+``ballcatch/dashboard.py`` (``git show COMMIT:ballcatch/dashboard.py > FILE``: a before and
+after); ``--views``, ``--plot-window``, ``--flush``, ``--hz`` and ``--image-hz`` change the
+live blueprint and stream for experiments (docs/benchmarks.md, "The live dashboard"). Usage::
 
     PYTHONPATH=. MUJOCO_GL=egl .venv/bin/python scripts/dashboard_latency.py --viewer web
-        --stream live --throws 8 --open-after -1 --out runs/dash_live
+        --stream live --throws 12 --open-after -1 --every 4 --out runs/dash_live
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import rerun as rr
 from PIL import Image, ImageGrab
 
 import ballcatch.dashboard as d
+import ballcatch.dashboard as viewer_api  # the viewer's state, read the same way for any --module
 from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
 from schemas.keys import Keys
@@ -63,11 +69,11 @@ def experiment_blueprint(views: list[str], plot_window_s: float | None) -> Any:
     top = [v for k, v in (("world", rrb.Spatial3DView(name="world", origin="world")),
                           ("camera", rrb.Spatial2DView(name="palm camera", origin="camera")))
            if k in views]
-    bottom = [rrb.TimeSeriesView(name=name, origin=origin, time_ranges=rng)
-              for k, name, origin in (("image", "image error [px]", "plots/image"),
-                                      ("catch", "catch point [m]", "plots/catch"),
-                                      ("joints", "joints [m, rad]", "plots/joint_q"))
-              if k in views]
+    bottom: list[Any] = [rrb.TimeSeriesView(name=name, origin=origin, time_ranges=rng)
+                         for k, name, origin in (("image", "image error [px]", "plots/image"),
+                                                 ("catch", "catch point [m]", "plots/catch"),
+                                                 ("joints", "joints [m, rad]", "plots/joint_q"))
+                         if k in views]
     if "events" in views:
         bottom.append(rrb.TextLogView(name="events", origin="events"))
     rows = [rrb.Horizontal(*r) for r in (top, bottom) if r]
@@ -87,14 +93,6 @@ def full_stream(keys: Keys, spawn: bool, grpc_port: int) -> tuple[d.DashboardRec
         url = rec.serve_grpc(grpc_port=grpc_port)
     rec.send_blueprint(d.blueprint())
     return d.DashboardRecorder(keys, rec), url
-
-
-def lag(out: Path, shot_s: float, shown_sim_s: float) -> float:
-    """How long before ``shot_s`` (wall, as in the shot's name) the system was at the sim time
-    the viewer shows in it (read off the shot): the viewer's lag behind the system [s]."""
-    clock = json.loads((out / "clock.json").read_text())
-    past = [w for w, sim in clock if sim <= shown_sim_s]
-    return shot_s - (past[-1] if past else clock[0][0])
 
 
 def strip(out: Path) -> None:
@@ -132,9 +130,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hz", type=float, default=None, help="experiment: live rows a second")
     p.add_argument("--image-hz", type=float, default=None,
                    help="experiment: live images a second")
+    p.add_argument("--module", type=Path, default=None,
+                   help="measure this file's dashboard instead of ballcatch.dashboard (e.g. "
+                        "an earlier commit's, from git show, for a before and after)")
     ns = p.parse_args(argv)
+    global d
+    if ns.module is not None:
+        import importlib.util
+
+        spec = importlib.util.spec_from_file_location("dashboard_measured", ns.module)
+        assert spec is not None and spec.loader is not None
+        d = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = d  # its dataclasses look their module up
+        spec.loader.exec_module(d)
+        print(f"the dashboard of {ns.module}", flush=True)
     if ns.flush is not None:
-        d.LIVE_FLUSH_S = d.NATIVE_FLUSH_S = ns.flush
+        d.LIVE_FLUSH_S = ns.flush
     rate = d.LiveRate(hz=ns.hz or d.LIVE_HZ, image_hz=ns.image_hz or d.LIVE_IMAGE_HZ)
     if ns.views is not None or ns.plot_window is not None:
         views = ns.views.split(",") if ns.views else list(VIEWS)
@@ -180,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"throw {i}: {start:.1f}-{time.time() - t0[0]:.1f} s", flush=True)
         done.set()
 
-    def watch(shot: Any, frames: Any = None) -> None:
+    def watch(shot: Any, frames: Any = None, state: Any = None) -> None:
         k = after = 0
         last = (time.monotonic(), frames() if frames else 0)
         while after < 4 and k < 60:
@@ -192,10 +203,14 @@ def main(argv: list[str] | None = None) -> int:
                 now = (time.monotonic(), frames())
                 fps = f", {(now[1] - last[1]) / (now[0] - last[0]):.1f} frames/s"
                 last = now
-            r = sink.recorders[-1] if isinstance(sink, d.Dashboard) else sink
-            sim = r._run_base + r._last_stamp  # the system's sim time when shot
+            seen = ""
+            shown = state() if state is not None else None
+            read, sim = time.time() - t0[0], recorder._run_base + recorder._last_stamp
+            if shown is not None:  # the viewer's time cursor, and how old that moment is
+                then = next((w for w, s in clock if s >= shown), read)
+                seen = f", viewer at sim {shown:.2f} s, the system's {read - then:.1f} s ago"
             print(f"shot {k} at {t:.1f} s (taken by {time.time() - t0[0]:.1f} s{fps}), "
-                  f"system at sim {sim:.2f} s", flush=True)
+                  f"system at sim {sim:.2f} s{seen}", flush=True)
             k, after = k + 1, after + done.is_set()
 
     print(f"load before: {Path('/proc/loadavg').read_text().strip()}", flush=True)
@@ -229,13 +244,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"viewer ready at {time.time() - t0[0]:.1f} s", flush=True)
                 t0[0] = time.time()
                 threading.Thread(target=throws, daemon=True).start()
+            def shown() -> float | None:
+                page.evaluate(viewer_api.VIEWER_CAPTURE_JS)  # until the viewer has started
+                raw = page.evaluate(viewer_api.VIEWER_STATE_JS)
+                return viewer_api.shown_sim_time(bytes(raw)) if raw is not None else None
+
             watch(lambda f: page.screenshot(path=str(f)),
-                  lambda: page.evaluate("window.__frames"))
+                  lambda: page.evaluate("window.__frames"), shown)
             browser.close()
     if isinstance(sink, d.Dashboard):
         sink.close()
     print(f"load after: {Path('/proc/loadavg').read_text().strip()}", flush=True)
-    (ns.out / "clock.json").write_text(json.dumps(clock))  # for lag(): the shown sim time
+    (ns.out / "clock.json").write_text(json.dumps(clock))  # (wall s, the system's sim s)
     strip(ns.out)
     return 0
 

@@ -6,8 +6,12 @@ in process (the handlers of every service and the simulator, ``InProcessBus``), 
 while headless Chromium shows the viewer with software rendering (SwiftShader). The test
 asserts behaviour, not speed: the viewer loads (a canvas filling the page, no panic in the
 console), then the throws' data arrive and are drawn (the palm camera's view goes from
-empty to the camera's image, and the page changes while the system throws). Waits are
-generous: on this 2-core machine the viewer alone takes 15-45 s to start.
+empty to the camera's image, and the page changes while the system throws), and the viewer
+keeps up: its time cursor, read from the viewer's state, reaches the last throw within
+:data:`KEEP_UP_S` of the system's stopping (a generous margin: 2.7 s here, counted from
+before the test's last screenshot of the throws; the stream of commit 44ca6df, 13-28 s
+behind in one run at load 5-7, would have failed it there). Waits are generous: on this
+2-core machine the viewer alone takes 15-45 s to start.
 
 Skips where Chromium (``/usr/bin/chromium``, ``chromium`` on ``PATH`` or
 ``BALLCATCH_CHROMIUM``) or the ``playwright`` package (the ``dev`` extra) is missing.
@@ -29,9 +33,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from ballcatch.dashboard import VIEWER_CAPTURE_JS as CAPTURE_JS
 from ballcatch.dashboard import VIEWER_FPS_JS as FPS_JS
+from ballcatch.dashboard import VIEWER_STATE_JS as STATE_JS
 from ballcatch.dashboard import WEB_VIEWER_CHROMIUM_ARGS as CHROMIUM_ARGS
-from ballcatch.dashboard import Dashboard, subscriptions
+from ballcatch.dashboard import Dashboard, shown_sim_time, subscriptions
 from ballcatch.inprocess import InProcessBus
 from ballcatch.workers import build_handlers
 from schemas.keys import Keys
@@ -45,8 +51,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 VIEWPORT = {"width": 1280, "height": 720}
 MAX_THROWS = 6  # thrown at most while the viewer has not drawn two different images
-
-
+KEEP_UP_S = 10.0
+"""The viewer shows the last throw's data at most this long after the system stopped [s]."""
 def chromium() -> str | None:
     """The system's Chromium, if any."""
     env = os.environ.get("BALLCATCH_CHROMIUM")
@@ -120,9 +126,11 @@ def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
         wait_ready(page, 300.0)
         box = page.locator("canvas").first.bounding_box()
         assert box is not None and box["width"] >= 0.9 * VIEWPORT["width"], box
-        empty = camera_view(page.screenshot())  # no data yet
+        empty = camera_view(page.screenshot())  # no data yet (the warm-up's grey image)
+        page.evaluate(CAPTURE_JS)
 
         done, enough = threading.Event(), threading.Event()
+        stopped = [0.0]
 
         def throws() -> None:
             # two throws, and more while the viewer (behind on a loaded machine) has not
@@ -132,6 +140,7 @@ def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
                 if i >= 2 and enough.is_set():
                     break
                 bus.run_episode(gen.sample(seed))
+            stopped[0] = time.monotonic()
             done.set()
 
         threading.Thread(target=throws, daemon=True).start()
@@ -146,7 +155,20 @@ def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
                 break
         enough.set()
         assert done.wait(120.0), "the throws did not finish"
-        time.sleep(5.0)  # the last second's chunk
+        last_throw = dash.recorders[-1]._run_base  # the sim time the last throw began at
+        shown: float | None = None
+        while time.monotonic() < stopped[0] + 3 * KEEP_UP_S:  # the viewer catches up
+            raw = page.evaluate(STATE_JS)
+            assert raw is not None, "no viewer handle to read the viewer's state from"
+            shown = shown_sim_time(bytes(raw))
+            assert shown is not None, "the viewer's state has no sim_time cursor"
+            if shown >= last_throw:
+                break
+            time.sleep(0.5)
+        caught_up = time.monotonic() - stopped[0]
+        print(f"the viewer showed the last throw (sim {last_throw:.2f} s) "
+              f"{caught_up:.1f} s after the system stopped")
+        time.sleep(2.0)  # the last chunk drawn
         shots.append(page.screenshot())
     finally:
         page.close()
@@ -160,3 +182,7 @@ def test_web_viewer_shows_the_live_system(browser: Any, tmp_path: Path) -> None:
     views = {camera_view(s).tobytes() for s in shots if drawn(s, empty)}
     assert len(views) >= 2, "the camera's image did not change: no live data"
     assert (tmp_path / "all.rrd").stat().st_size > 100_000  # the recording has everything
+    assert shown is not None and shown >= last_throw, (
+        f"the viewer was still at sim time {shown} s {caught_up:.0f} s after the system "
+        f"stopped, the last throw began at {last_throw:.2f} s")
+    assert caught_up <= KEEP_UP_S, f"the viewer showed the last throw {caught_up:.1f} s late"
