@@ -151,6 +151,8 @@ def shown_sim_time(state: bytes) -> float | None:
             if t is not None:
                 return t
     return None
+
+
 LIVE_FLUSH_S = 0.25
 """Live stream: the batcher's flush period [s], the most it adds to the viewer's latency (and
 to Rerun's figure, which counts from a chunk's first row). Each flush sends a chunk per
