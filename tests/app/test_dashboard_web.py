@@ -8,10 +8,11 @@ asserts behaviour, not speed: the viewer loads (a canvas filling the page, no pa
 console), then the throws' data arrive and are drawn (the palm camera's view goes from
 empty to the camera's image, and the page changes while the system throws), and the viewer
 keeps up: its time cursor, read from the viewer's state, reaches the last throw within
-:data:`KEEP_UP_S` of the system's stopping (a generous margin: 2.7 s here, counted from
-before the test's last screenshot of the throws; the stream of commit 44ca6df, 13-28 s
-behind in one run at load 5-7, would have failed it there). Waits are generous: on this
-2-core machine the viewer alone takes 15-45 s to start.
+:data:`KEEP_UP_S` of the system's stopping (a generous margin: 1.0 and 2.7 s here, counted
+from before the test's last screenshot of the throws; the stream of commit 44ca6df, 13-28 s
+behind in one run at load 5-7, got there 6-10 s after the stop, at the margin, and kept up
+in runs at lower load: the test catches a viewer minutes behind, not one a few seconds
+behind). Waits are generous: on this 2-core machine the viewer alone takes 15-45 s to start.
 
 Skips where Chromium (``/usr/bin/chromium``, ``chromium`` on ``PATH`` or
 ``BALLCATCH_CHROMIUM``) or the ``playwright`` package (the ``dev`` extra) is missing.
@@ -53,6 +54,8 @@ VIEWPORT = {"width": 1280, "height": 720}
 MAX_THROWS = 6  # thrown at most while the viewer has not drawn two different images
 KEEP_UP_S = 10.0
 """The viewer shows the last throw's data at most this long after the system stopped [s]."""
+
+
 def chromium() -> str | None:
     """The system's Chromium, if any."""
     env = os.environ.get("BALLCATCH_CHROMIUM")
