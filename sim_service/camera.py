@@ -75,12 +75,6 @@ Roi = tuple[int, int, int, int]
 """(x0, y0, w, h) [px]: top-left pixel (OpenCV), width and height."""
 
 
-NOISE_BANK_SAMPLES = 1 << 20
-"""Starts of a search window's noise slice in :meth:`PalmCamera.noise_bank` (1 Mi)."""
-NOISE_BANK_SEED = 20261222
-"""The seed of the noise bank's own generator (the starts come from the throw's)."""
-
-
 class RenderError(BallCatchError):
     """The camera cannot render the requested window."""
 
@@ -248,9 +242,6 @@ class PalmCamera:
                                     for n in (BALL_GEOM, GLOVE_GEOM)) if g >= 0]
         self.culled = 0
         """Geoms left out of the last render's scene (for benches and tests)."""
-        self._noise_bank: npt.NDArray[np.float32] | None = None
-        if self.cfg.pixel_noise_sigma > 0.0:
-            self.noise_bank()  # now (~20 ms), not at the first search: that is mid-throw
 
     @property
     def full_roi(self) -> Roi:
@@ -556,35 +547,9 @@ class PalmCamera:
             img = blur(img, blur_px)
         sigma = self.cfg.pixel_noise_sigma if noise_sigma is None else noise_sigma
         if rng is not None and sigma > 0.0:
-            if self._search(w, h):  # a search window: its noise a slice of the bank
-                bank = self.noise_bank()
-                start = int(rng.integers(0, NOISE_BANK_SAMPLES))
-                std = bank[start:start + img.size].reshape(img.shape)
-            else:
-                std = rng.standard_normal(img.shape, dtype=np.float32)
-            noise = std * np.float32(sigma)
+            noise = rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sigma)
             img = np.clip(img.astype(np.float32) + noise, 0.0, 255.0).astype(np.uint8)
         return img
-
-    def noise_bank(self) -> npt.NDArray[np.float32]:
-        """Standard normal samples a search window's noise is sliced from (made once).
-
-        Made with the camera when it has noise (~20 ms: at the start, not at a first search
-        in the middle of a throw). ``NOISE_BANK_SAMPLES`` plus a full frame's values, so
-        that a slice from any start below ``NOISE_BANK_SAMPLES`` holds a whole frame; drawn
-        from a generator of its own (``NOISE_BANK_SEED``), the same for every camera.
-        Drawing a full frame's Gaussian noise afresh took 5.4 ms here, two thirds of such a
-        frame's 7.8 ms, and the vision asks for search windows (growing ones, then the full
-        frame) every frame while the ball is lost: the simulator's time on the wall clock.
-        Each pixel's noise is still a standard normal draw scaled by ``pixel_noise_sigma``,
-        independent of its neighbours'; consecutive frames take it from random starts of
-        one sequence.
-        """
-        if self._noise_bank is None:
-            n = NOISE_BANK_SAMPLES + self.cfg.width * self.cfg.height * 3
-            gen = np.random.default_rng(NOISE_BANK_SEED)
-            self._noise_bank = gen.standard_normal(n, dtype=np.float32)
-        return self._noise_bank
 
     def close(self) -> None:
         """Release the render contexts, each with its own GL context current, then those.

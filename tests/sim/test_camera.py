@@ -86,38 +86,6 @@ def test_noise_is_seeded(scene) -> None:  # type: ignore[no-untyped-def]
     assert 2.0 < float(np.std(a.astype(float) - clean)) < 3.5
 
 
-def test_a_search_windows_noise_comes_from_the_bank(scene) -> None:  # type: ignore[no-untyped-def]
-    """A search window's noise: seeded, of the configured sigma, uncorrelated between pixels.
-
-    It is the bank's slice at a start drawn from the frame's generator: the same seed gives
-    the same image, another seed another noise; the tracking window keeps fresh draws.
-    """
-    m, d, _, _ = scene
-    cam = PalmCamera(m, d, CameraConfig(pixel_noise_sigma=3.0))
-    clean = cam.render()
-    a, b = cam.render(None, np.random.default_rng(5)), cam.render(None, np.random.default_rng(5))
-    np.testing.assert_array_equal(a, b)
-    other = cam.render(None, np.random.default_rng(6))
-    assert not np.array_equal(a, other)
-    lit = ((clean > 20) & (clean < 235)).ravel()  # (no clipping at 0 or 255 there)
-    x = (a.astype(float) - clean).ravel()
-    # sigma 3; the mean -0.5: the conversion to uint8 truncates, as for every window
-    assert 2.5 < float(np.std(x[lit])) < 3.5 and abs(float(np.mean(x[lit])) + 0.5) < 0.2
-    # neighbours independent: the correlation of a pixel's noise with the next one's is ~0
-    both = lit[:-3] & lit[3:]
-    assert abs(float(np.corrcoef(x[:-3][both], x[3:][both])[0, 1])) < 0.02
-    bank = cam.noise_bank()
-    assert bank.dtype == np.float32 and bank.size >= clean.size
-    assert 0.99 < float(np.std(bank[:100_000])) < 1.01
-    # the tracking window's noise is drawn afresh, as before: not a slice of the bank
-    roi = (100, 100, 150, 150)
-    rng = np.random.default_rng(7)
-    expect = np.random.default_rng(7).standard_normal((150, 150, 3), dtype=np.float32) * 3.0
-    win = cam.render(roi, rng).astype(np.float32) - cam.render(roi)
-    inside = (cam.render(roi) > 20) & (cam.render(roi) < 235)
-    np.testing.assert_allclose(win[inside], np.round(expect[inside]), atol=1.0)
-
-
 def test_clamp_roi_keeps_windows_inside() -> None:
     """ROIs are moved inside the frame, keeping their size."""
     assert clamp_roi((-20, 300, 150, 150), 500, 375) == (0, 225, 150, 150)

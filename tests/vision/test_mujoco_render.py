@@ -49,16 +49,6 @@ def _place_ball(model: Any, data: Any, p_w: np.ndarray) -> None:
     mujoco.mj_forward(model, data)
 
 
-def _with_fresh_noise(clean: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """The camera's sensor noise, drawn afresh for every pixel.
-
-    As the camera draws it in a tracking window (a search window, as the full frame is,
-    slices it from its bank): the images of this test as they were before the bank.
-    """
-    noise = rng.standard_normal(clean.shape, dtype=np.float32) * np.float32(sigma)
-    return np.clip(clean.astype(np.float32) + noise, 0.0, 255.0).astype(np.uint8)
-
-
 def test_centroid_matches_projection_1_to_7_m(rig: tuple[Any, Any, Any]) -> None:
     """Ball rendered at 1-7 m: centroid within 0.5 px of the projected centre (1 px at 1 m)."""
     model, data, cam = rig
@@ -72,7 +62,7 @@ def test_centroid_matches_projection_1_to_7_m(rig: tuple[Any, Any, Any]) -> None
             x_c = np.array([rng.uniform(-0.25, 0.25), rng.uniform(-0.2, 0.2), 1.0]) * dist
             r_wc = data.cam_xmat[cid].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])  # OpenCV axes
             _place_ball(model, data, data.cam_xpos[cid] + r_wc @ x_c)
-            img = _with_fresh_noise(cam.render(), cam.cfg.pixel_noise_sigma, rng)
+            img = cam.render(rng=rng)
             d = det.detect(img)
             u, v = project_point_camera(x_c, intr)
             assert d.found, (dist, x_c)
