@@ -141,6 +141,7 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
         steps += 1
     dt = time.perf_counter() - t0
     full, roi = _render_times(core)
+    full_n, roi_n = _render_times(core, noise=True)  # as published: with the sensor noise
     # the earlier camera: 2 x 2 supersampled windows with 4x MSAA, no detail pass
     earlier = throwing(camera(supersample=2, msaa=4))
     full_e, roi_e = _render_times(earlier)
@@ -160,12 +161,15 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
                 f"detail pass {c.detail_supersample}x{c.detail_supersample} with msaa "
                 f"{c.detail_msaa}), *_earlier with the earlier one (supersample 2, msaa 4 "
                 "everywhere), *_plain with one sample a pixel (no detail pass); each figure "
-                "from 100 renders of one throw's scene; render_threads: Mesa llvmpipe's "
+                "from 100 renders of one throw's scene, without the sensor noise (*_noisy: "
+                "with it, as the simulator publishes them; a search window's noise is sliced "
+                "from the camera's bank); render_threads: Mesa llvmpipe's "
                 f"rasterizer threads in this process (camera.render_threads {c.render_threads}"
                 ", 0: the rendering thread rasterizes)",
         "render_threads": rasterizer_threads(),
         "render_full_ms_p50": _pct(full, 50), "render_full_ms_p99": _pct(full, 99),
         "render_roi_ms_p50": _pct(roi, 50), "render_roi_ms_p99": _pct(roi, 99),
+        "render_full_noisy_ms_p50": _pct(full_n, 50), "render_roi_noisy_ms_p50": _pct(roi_n, 50),
         "render_full_ms_p50_earlier": _pct(full_e, 50),
         "render_roi_ms_p50_earlier": _pct(roi_e, 50),
         "render_full_ms_p50_plain": _pct(full_1, 50), "render_roi_ms_p50_plain": _pct(roi_1, 50),
@@ -174,17 +178,20 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
     }
 
 
-def _render_times(core: Any) -> tuple[list[float], list[float]]:
-    """[ms] 100 full-frame renders, then 100 renders of a 150x150 window, of ``core``."""
+def _render_times(core: Any, noise: bool = False) -> tuple[list[float], list[float]]:
+    """[ms] 100 full-frame renders, then 100 renders of a 150x150 window, of ``core``.
+
+    ``noise``: with the camera's sensor noise (the simulator's frames), else without.
+    """
     full: list[float] = []
     roi: list[float] = []
     # one window size after the other, as in a throw (switching GL contexts every frame
     # would measure the switch, not the render)
     for window, out in ((None, full), ((175, 112, 150, 150), roi)):
-        core.render_window(window, noise=False)  # warm-up: creates the renderer
+        core.render_window(window, noise=noise)  # warm-up: creates the renderer
         for _ in range(100):
             t = time.perf_counter()
-            core.render_window(window, noise=False)
+            core.render_window(window, noise=noise)
             out.append((time.perf_counter() - t) * 1e3)
     return full, roi
 
