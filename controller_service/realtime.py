@@ -98,7 +98,7 @@ def loop_summary(stats: LoopStats) -> dict[str, float]:
     tags = stats.tags[100:] or stats.tags
     parts: dict[str, float] = {}
     for name, lst in sorted(stats.parts.items()):  # where the body's wall time went
-        vals = lst[100:] if stats.tags[100:] else lst
+        vals = lst[100:] or lst  # (one entry per cycle, as the tags)
         every = np.asarray(vals or [0], dtype=float) / 1e3
         srv = np.asarray([v for v, t in zip(vals, tags, strict=False) if t == 1] or [0],
                          dtype=float) / 1e3

@@ -11,7 +11,7 @@ from schemas.base import N_JOINTS, Finite, Message
 _ABS_LIMIT = 100.0  # [rad or m] anything beyond this is not a joint value but garbage
 
 BoundedJointVec = Annotated[
-    tuple[Annotated[float, Field(allow_inf_nan=False, ge=-_ABS_LIMIT, le=_ABS_LIMIT)], ...],
+    tuple[Annotated[Finite, Field(ge=-_ABS_LIMIT, le=_ABS_LIMIT)], ...],
     Field(min_length=N_JOINTS, max_length=N_JOINTS)]
 """Seven finite joint values within +-100 (rad or m): beyond is not a joint value but
 garbage. Checked in pydantic's core, every 2 ms on the bridge and the controller."""

@@ -534,11 +534,15 @@ class ZenohEmitter(SeqEmitterBase):
     def emit(self, key: str, cls: type[M], payload: bytes | None = None, **fields: Any) -> M:
         """Build and publish; frames carry the header as attachment and pixels as payload."""
         msg = self.build(key, cls, fields)
+        self.send(key, msg, payload)
+        return msg
+
+    def send(self, key: str, msg: Message, payload: bytes | None = None) -> None:
+        """Encode a built message and put it on ``key`` (a frame: header as attachment)."""
         if payload is None:
             self.node.put(key, encode(msg))
         else:
             self.node.put(key, payload, attachment=encode(msg))
-        return msg
 
 
 class SenderEmitter:
@@ -578,10 +582,7 @@ class SenderEmitter:
                 return
             key, msg, payload = item
             try:
-                if payload is None:
-                    self.node.put(key, encode(msg))
-                else:
-                    self.node.put(key, payload, attachment=encode(msg))
+                self.base.send(key, msg, payload)
             except Exception as exc:  # a closing session: counted, logged once
                 self.failed += 1
                 if self.failed == 1:

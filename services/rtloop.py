@@ -42,7 +42,7 @@ class LoopStats:
     parts: dict[str, list[int]] = field(default_factory=dict)
     _marks: dict[str, int] = field(default_factory=dict)
     worst_late_ns: int = 0  # the latest start of any cycle so far [ns] ...
-    worst_late_at: float = 0.0  # ... and when it started (Unix time [s]: to match other logs)
+    worst_late_at: float = 0.0  # ... and when that cycle ended (Unix time [s], as the logs)
 
     def mark(self, part: str, ns: int) -> None:
         """Add ``ns`` of wall time to ``part`` of the current cycle (taken by :meth:`record`)."""

@@ -162,8 +162,7 @@ def bench_sim(n: int = 2000, sim: Any = None) -> dict[str, Any]:
                 f"{c.detail_msaa}), *_earlier with the earlier one (supersample 2, msaa 4 "
                 "everywhere), *_plain with one sample a pixel (no detail pass); each figure "
                 "from 100 renders of one throw's scene, without the sensor noise (*_noisy: "
-                "with it, as the simulator publishes them; a search window's noise is sliced "
-                "from the camera's bank); render_threads: Mesa llvmpipe's "
+                "with it, as the simulator publishes them); render_threads: Mesa llvmpipe's "
                 f"rasterizer threads in this process (camera.render_threads {c.render_threads}"
                 ", 0: the rendering thread rasterizes)",
         "render_threads": rasterizer_threads(),
